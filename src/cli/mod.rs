@@ -1,0 +1,91 @@
+//! The `balloon` command line: parsing, then one function per command.
+
+mod equilibrium;
+mod simulate;
+
+use crate::exit;
+use crate::scene::{Scene, SceneError};
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Real-time controller service for dielectric elastomer balloon actuators.
+///
+/// All quantities are dimensionless unless named otherwise: time in units of
+/// t0 = R1·sqrt(ρ1/μ1), voltage in units of H1·sqrt(μ1/ε).
+#[derive(Debug, Parser)]
+#[command(name = "balloon", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Simulate a scene in this process and write trace, Poincaré samples,
+    /// summary and plots.
+    Simulate(SimulateArgs),
+    /// Print every static equilibrium of a scene and its stability.
+    Equilibrium(SceneArgs),
+}
+
+/// Which scene to use.
+#[derive(Debug, Clone, Args)]
+pub struct SceneArgs {
+    /// Scene file (TOML, see config/README.md); without it the built-in
+    /// default scene runs (paper parameters, G = 5, open loop, 20 periods).
+    #[arg(long, value_name = "FILE")]
+    pub scene: Option<PathBuf>,
+    /// Override a scene key, e.g. `--set passive.g=3` (repeatable, applied in order).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+}
+
+impl SceneArgs {
+    /// Load the scene file or the built-in scene, with overrides.
+    pub fn load(&self) -> Result<Scene, SceneError> {
+        match &self.scene {
+            Some(path) => Scene::load(path, &self.overrides),
+            None => Scene::builtin(&self.overrides),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "out/simulate")]
+    pub out: PathBuf,
+}
+
+/// Parse the process's arguments, set up logging, run the command.
+pub fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .init();
+    ExitCode::from(run(Cli::parse()))
+}
+
+/// Run a parsed command line; returns the exit code.
+pub fn run(cli: Cli) -> u8 {
+    match cli.command {
+        Command::Simulate(args) => simulate::run(&args),
+        Command::Equilibrium(args) => equilibrium::run(&args),
+    }
+}
+
+/// Print a one-line error to stderr and return its exit code.
+fn fail(message: impl std::fmt::Display, code: u8) -> u8 {
+    eprintln!("error: {message}");
+    code
+}
+
+/// Load a scene or report why not.
+fn load_scene(args: &SceneArgs) -> Result<Scene, u8> {
+    args.load().map_err(|e| fail(e, exit::BAD_INPUT))
+}

@@ -1,0 +1,13 @@
+//! Process exit codes shared by every command (documented in the README).
+
+/// The run finished.
+pub const OK: u8 = 0;
+/// An unexpected internal failure.
+pub const INTERNAL: u8 = 1;
+/// Bad input: a scene key, a `--set`, a command-line argument. Nothing was written.
+pub const BAD_INPUT: u8 = 2;
+/// The run started but the state left the model's domain or the integrator
+/// failed; the outputs hold everything up to that point.
+pub const DIVERGED: u8 = 3;
+/// An output file could not be written.
+pub const OUTPUT: u8 = 4;

@@ -1,0 +1,21 @@
+//! Core of the DE balloon controller service.
+//!
+//! - [`model`]: the physics (paper Eq. 11), assembled from a scene's terms.
+//! - [`integrate`]: time integrators behind one trait.
+//! - [`scene`]: TOML scenes, overrides and range checks.
+//! - [`sim`]: the tick loop shared by every mode.
+//! - [`output`]: traces, summaries and plots.
+//! - [`simulate`]: one scene run in this process, written to a folder.
+//! - [`cli`]: the `balloon` command line.
+//!
+//! Everything here is dimensionless (time in `t0 = R1·sqrt(ρ1/μ1)`, voltage in
+//! `Φ0 = H1·sqrt(μ1/ε)`); physical units appear only at the edges.
+
+pub mod cli;
+pub mod exit;
+pub mod integrate;
+pub mod model;
+pub mod output;
+pub mod scene;
+pub mod sim;
+pub mod simulate;

@@ -1,0 +1,10 @@
+//! What a run leaves on disk: `trace.csv`, `poincare.csv`, `summary.json` and
+//! the plots. Files are written as the run goes, so a run that stops early
+//! keeps every tick it recorded.
+
+pub mod plot;
+mod recorder;
+mod summary;
+
+pub use recorder::{PlotData, Recorder};
+pub use summary::{write_json_atomic, Summary};

@@ -1,0 +1,78 @@
+//! The observer that streams a run to CSV and keeps a thinned copy for plots.
+
+use crate::model::State;
+use crate::sim::{Observer, Sample};
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::Path;
+
+/// At most this many trace points are kept in memory for the plots.
+const PLOT_POINTS: u64 = 20_000;
+
+/// The series the plots are drawn from.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PlotData {
+    /// `(T, λ1, λ1', voltage)`, thinned to at most [`PLOT_POINTS`].
+    pub trace: Vec<[f64; 4]>,
+    /// `(T, λ1, λ1')` at every stroboscopic instant.
+    pub strobes: Vec<[f64; 3]>,
+}
+
+/// Streams `trace.csv` (every `decimate`-th tick and the last) and `poincare.csv`.
+pub struct Recorder {
+    trace: BufWriter<File>,
+    poincare: BufWriter<File>,
+    decimate: u64,
+    last_tick: u64,
+    plot_stride: u64,
+    pub plots: PlotData,
+    /// λ1's range over the recorded samples.
+    pub lambda_range: (f64, f64),
+}
+
+impl Recorder {
+    /// Create both CSV files in `dir` with their header rows.
+    pub fn create(dir: &Path, decimate: u64, last_tick: u64) -> io::Result<Self> {
+        let mut trace = BufWriter::new(File::create(dir.join("trace.csv"))?);
+        writeln!(trace, "t,lambda1,lambda1_dot,voltage")?;
+        let mut poincare = BufWriter::new(File::create(dir.join("poincare.csv"))?);
+        writeln!(poincare, "k,t,lambda1,lambda1_dot")?;
+        Ok(Self {
+            trace,
+            poincare,
+            decimate,
+            last_tick,
+            plot_stride: (last_tick / PLOT_POINTS).max(1),
+            plots: PlotData::default(),
+            lambda_range: (f64::INFINITY, f64::NEG_INFINITY),
+        })
+    }
+
+    /// Flush both files; call at the end of a run, complete or not.
+    pub fn finish(&mut self) -> io::Result<()> {
+        self.trace.flush()?;
+        self.poincare.flush()
+    }
+}
+
+impl Observer for Recorder {
+    type Error = io::Error;
+
+    fn sample(&mut self, s: &Sample) -> io::Result<()> {
+        let (l, v) = (s.state[0], s.state[1]);
+        self.lambda_range = (self.lambda_range.0.min(l), self.lambda_range.1.max(l));
+        if s.n.is_multiple_of(self.decimate) || s.n == self.last_tick {
+            writeln!(self.trace, "{},{},{},{}", s.t, l, v, s.voltage)?;
+        }
+        if s.n.is_multiple_of(self.plot_stride) {
+            self.plots.trace.push([s.t, l, v, s.voltage]);
+        }
+        Ok(())
+    }
+
+    fn strobe(&mut self, k: u64, t: f64, x: &State) -> io::Result<()> {
+        writeln!(self.poincare, "{k},{t},{},{}", x[0], x[1])?;
+        self.plots.strobes.push([t, x[0], x[1]]);
+        Ok(())
+    }
+}

@@ -1,0 +1,60 @@
+//! `summary.json`: what a run found, and the scene as it was resolved.
+
+use crate::integrate::StepCounts;
+use crate::model::equilibrium::Equilibrium;
+use crate::scene::Scene;
+use serde::Serialize;
+use std::io::{self, Write};
+use std::path::Path;
+
+/// Everything `balloon simulate` reports about a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// The smallest stable equilibrium under the DC voltage (null if none).
+    pub lambda_eq: Option<f64>,
+    pub equilibria: Vec<Equilibrium>,
+    /// The Gent limit stretch (null for neo-Hookean).
+    pub stretch_limit: Option<f64>,
+    /// Ticks fully integrated.
+    pub ticks: u64,
+    /// Integrator steps taken (RK4 substeps count one each).
+    pub steps: u64,
+    pub rejected_steps: u64,
+    pub rhs_evals: u64,
+    /// The time reached.
+    pub t_end: f64,
+    pub lambda1_min: f64,
+    pub lambda1_max: f64,
+    pub diverged: bool,
+    pub error: Option<String>,
+    pub exit_code: i32,
+    pub wall_seconds: f64,
+    /// Seconds per unit of dimensionless time.
+    pub time_unit_seconds: f64,
+    /// Volts per unit of dimensionless voltage.
+    pub voltage_unit_volts: f64,
+    pub scene: Scene,
+}
+
+impl Summary {
+    /// Fill in the integrator's work.
+    pub fn with_counts(mut self, c: StepCounts) -> Self {
+        self.steps = c.accepted;
+        self.rejected_steps = c.rejected;
+        self.rhs_evals = c.rhs_evals;
+        self
+    }
+}
+
+/// Write JSON to `path` by writing a sibling temporary file and renaming it,
+/// so a reader never sees half a file.
+pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> io::Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        serde_json::to_writer_pretty(&mut f, value).map_err(io::Error::other)?;
+        f.write_all(b"\n")?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)
+}

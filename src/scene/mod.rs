@@ -1,0 +1,262 @@
+//! Scenes: what to simulate, read from TOML with every key checked.
+//!
+//! A scene is parsed with serde (unknown keys rejected), then `--set key=value`
+//! overrides are applied to the parsed table, then every value is checked
+//! against its range ([`validate`]). `config/README.md` documents each key.
+
+mod assemble;
+mod error;
+mod overrides;
+mod validate;
+
+pub use assemble::{dispatch, SceneVisitor};
+pub use error::SceneError;
+
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+use std::path::Path;
+
+/// The whole scene. Every section has defaults: the paper's parameters, G = 5.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scene {
+    pub material: Material,
+    pub geometry: Geometry,
+    pub passive: Passive,
+    pub load: Load,
+    pub initial: Initial,
+    pub run: Run,
+    pub output: Output,
+    pub units: Units,
+}
+
+/// The membrane's hyperelastic law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Law {
+    Gent,
+    NeoHookean,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Material {
+    pub law: Law,
+    /// Gent chain-extensibility limit `Jlim` (ignored by neo-Hookean).
+    pub jlim: f64,
+}
+
+impl Default for Material {
+    fn default() -> Self {
+        Self {
+            law: Law::Gent,
+            jlim: 120.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Geometry {
+    /// `a = R1/H1`, the membrane's radius over its thickness.
+    pub r1_over_h1: f64,
+}
+
+impl Default for Geometry {
+    fn default() -> Self {
+        Self { r1_over_h1: 10.0 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Passive {
+    /// Whether the balloon wears a passive layer at all.
+    pub enabled: bool,
+    /// `G = R2/R1`; 1 means a layer of zero thickness (no effect).
+    pub g: f64,
+    /// `M = μ2/μ1`.
+    pub m: f64,
+    /// `ρ2/ρ1`; 0 neglects the layer's inertia.
+    pub density_ratio: f64,
+}
+
+impl Default for Passive {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            g: 5.0,
+            m: 0.11,
+            density_ratio: 1.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Load {
+    /// Dimensionless pressure `(p − pa)·R1/(μ1·H1)`.
+    pub pressure: f64,
+    /// Dimensionless DC voltage `Φdc·sqrt(ε/μ1)/H1`.
+    pub v_dc: f64,
+    /// Dimensionless AC amplitude.
+    pub v_ac: f64,
+    /// Dimensionless excitation frequency `Ω`; its period `2π/Ω` is also the
+    /// stroboscopic (Poincaré) period.
+    pub omega: f64,
+}
+
+impl Default for Load {
+    fn default() -> Self {
+        Self {
+            pressure: 2.5,
+            v_dc: 0.1,
+            v_ac: 0.05,
+            omega: 2.0 * PI / 50.0,
+        }
+    }
+}
+
+impl Load {
+    /// The excitation period `2π/Ω`.
+    pub fn period(&self) -> f64 {
+        2.0 * PI / self.omega
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Initial {
+    /// Starting stretch; absent means rest at λ_eq.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lambda1: Option<f64>,
+    /// Starting rate dλ1/dT.
+    pub lambda1_dot: f64,
+}
+
+/// The integrator stepping each tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IntegratorKind {
+    Rk4,
+    Dopri5,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Run {
+    /// Simulated span in dimensionless time.
+    pub duration: f64,
+    /// The loop's tick (sampling and control period), dimensionless.
+    pub tick: f64,
+    /// RK4 steps per tick.
+    pub substeps: u32,
+    pub integrator: IntegratorKind,
+    /// Relative tolerance of the adaptive integrator.
+    pub rtol: f64,
+    /// Absolute tolerance of the adaptive integrator.
+    pub atol: f64,
+}
+
+impl Default for Run {
+    fn default() -> Self {
+        Self {
+            duration: 1000.0,
+            tick: 0.01,
+            substeps: 1,
+            integrator: IntegratorKind::Rk4,
+            rtol: 1e-9,
+            atol: 1e-12,
+        }
+    }
+}
+
+impl Run {
+    /// Number of whole ticks in the run.
+    pub fn ticks(&self) -> u64 {
+        (self.duration / self.tick * (1.0 + 1e-12)).floor() as u64
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Output {
+    /// Write every Nth tick to `trace.csv` (the last tick always).
+    pub decimate: u64,
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Self { decimate: 1 }
+    }
+}
+
+/// Physical units: used only at the edges (real time, hardware), never by the core.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Units {
+    /// Permittivity ε of the DE, F/m.
+    pub permittivity: f64,
+    /// Shear modulus μ1 of the DE, Pa.
+    pub shear_modulus: f64,
+    /// Density ρ1 of the DE, kg/m³.
+    pub density: f64,
+    /// Radius R1 of the undeformed membrane, m.
+    pub r1: f64,
+    /// Thickness H1, m; absent means `r1 / geometry.r1_over_h1`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub h1: Option<f64>,
+}
+
+impl Default for Units {
+    fn default() -> Self {
+        Self {
+            permittivity: 3.98e-11,
+            shear_modulus: 65e3,
+            density: 960.0,
+            r1: 0.01,
+            h1: None,
+        }
+    }
+}
+
+impl Scene {
+    /// Read a scene file and apply `--set` overrides; every value is checked.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Self, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SceneError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml(&text, &path.display().to_string(), overrides)
+    }
+
+    /// Parse scene text (named `origin` in errors) and apply overrides.
+    pub fn from_toml(text: &str, origin: &str, overrides: &[String]) -> Result<Self, SceneError> {
+        let scene = overrides::parse_file(text, origin)?;
+        let scene = overrides::apply(scene, text, overrides)?;
+        validate::validate(&scene)?;
+        Ok(scene)
+    }
+
+    /// The built-in default scene with overrides applied.
+    pub fn builtin(overrides: &[String]) -> Result<Self, SceneError> {
+        Self::from_toml("", "built-in scene", overrides)
+    }
+
+    /// The membrane thickness H1 in metres.
+    pub fn h1(&self) -> f64 {
+        self.units
+            .h1
+            .unwrap_or(self.units.r1 / self.geometry.r1_over_h1)
+    }
+
+    /// Seconds per unit of dimensionless time, `t0 = R1·sqrt(ρ1/μ1)`.
+    pub fn time_unit_seconds(&self) -> f64 {
+        self.units.r1 * (self.units.density / self.units.shear_modulus).sqrt()
+    }
+
+    /// Volts per unit of dimensionless voltage, `Φ0 = H1·sqrt(μ1/ε)`.
+    pub fn voltage_unit_volts(&self) -> f64 {
+        self.h1() * (self.units.shear_modulus / self.units.permittivity).sqrt()
+    }
+}

@@ -1,0 +1,115 @@
+//! Parsing scene text and applying `--set key=value` overrides.
+
+use super::{Scene, SceneError};
+
+/// Deserialise the file itself, reporting syntax and key errors with the
+/// line and column where they sit.
+pub fn parse_file(text: &str, origin: &str) -> Result<Scene, SceneError> {
+    let de = toml::Deserializer::new(text);
+    serde_path_to_error::deserialize(de).map_err(|err| {
+        let path = err.path().to_string();
+        let inner = err.into_inner();
+        let message = first_line(inner.message());
+        match inner.span() {
+            Some(span) => {
+                let (line, column) = line_column(text, span.start);
+                let message = if path.is_empty() || path == "." {
+                    message
+                } else {
+                    format!("`{path}`: {message}")
+                };
+                SceneError::Syntax {
+                    origin: origin.to_string(),
+                    line,
+                    column,
+                    message,
+                }
+            }
+            None => SceneError::Key {
+                origin: origin.to_string(),
+                key: path,
+                message,
+            },
+        }
+    })
+}
+
+/// Apply overrides in order to the file's table and deserialise again. Each
+/// override is checked on its own, so an error names the one at fault.
+pub fn apply(scene: Scene, text: &str, overrides: &[String]) -> Result<Scene, SceneError> {
+    if overrides.is_empty() {
+        return Ok(scene);
+    }
+    // The file parsed above, so it parses as a table too.
+    let mut table: toml::Table = text.parse().unwrap_or_default();
+    let mut scene = scene;
+    for arg in overrides {
+        let fail = |message: String| SceneError::Override {
+            arg: arg.clone(),
+            message,
+        };
+        let (key, value) = split(arg)?;
+        insert(&mut table, key, value).map_err(fail)?;
+        scene =
+            serde_path_to_error::deserialize(toml::Value::Table(table.clone())).map_err(|err| {
+                let key = err.path().to_string();
+                fail(format!(
+                    "`{key}`: {}",
+                    first_line(err.into_inner().message())
+                ))
+            })?;
+    }
+    Ok(scene)
+}
+
+fn split(arg: &str) -> Result<(&str, toml::Value), SceneError> {
+    let bad = |message: &str| SceneError::Override {
+        arg: arg.to_string(),
+        message: message.to_string(),
+    };
+    let (key, raw) = arg
+        .split_once('=')
+        .ok_or_else(|| bad("expected key=value, e.g. passive.g=3"))?;
+    let key = key.trim();
+    if key.is_empty() || key.split('.').any(|part| part.is_empty()) {
+        return Err(bad("the key must be a dotted path such as passive.g"));
+    }
+    Ok((key, parse_value(raw.trim())))
+}
+
+/// A TOML literal (number, boolean, array, quoted string, `nan`, `inf`), or
+/// else the raw text as a string, so `--set material.law=gent` needs no quotes.
+fn parse_value(raw: &str) -> toml::Value {
+    format!("v = {raw}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()))
+}
+
+fn insert(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), String> {
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let last = parts.pop().unwrap_or(key);
+    let mut node = table;
+    for (i, part) in parts.iter().enumerate() {
+        let entry = node
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        node = entry
+            .as_table_mut()
+            .ok_or_else(|| format!("`{}` is a value, not a section", parts[..=i].join(".")))?;
+    }
+    node.insert(last.to_string(), value);
+    Ok(())
+}
+
+fn first_line(message: &str) -> String {
+    message.lines().next().unwrap_or(message).trim().to_string()
+}
+
+fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, column)
+}

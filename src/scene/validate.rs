@@ -1,0 +1,148 @@
+//! Range checks on every numeric key of a scene.
+
+use super::{Law, Scene, SceneError};
+use crate::model::law::gent_limit_stretch;
+
+/// The most ticks a run may ask for (about 30 minutes of RK4 at full speed).
+pub const MAX_TICKS: f64 = 1e10;
+
+/// Check every value; the first one out of range is reported.
+pub fn validate(s: &Scene) -> Result<(), SceneError> {
+    positive("material.jlim", s.material.jlim)?;
+    positive("geometry.r1_over_h1", s.geometry.r1_over_h1)?;
+    at_least(
+        "passive.g",
+        s.passive.g,
+        1.0,
+        "must be ≥ 1 (G = R2/R1: the layer lies outside the membrane)",
+    )?;
+    at_least("passive.m", s.passive.m, 0.0, "must be ≥ 0 (M = μ2/μ1)")?;
+    at_least(
+        "passive.density_ratio",
+        s.passive.density_ratio,
+        0.0,
+        "must be ≥ 0 (ρ2/ρ1; 0 neglects the layer's inertia)",
+    )?;
+    at_least(
+        "load.pressure",
+        s.load.pressure,
+        0.0,
+        "must be ≥ 0 (dimensionless inner overpressure)",
+    )?;
+    at_least(
+        "load.v_dc",
+        s.load.v_dc,
+        0.0,
+        "must be ≥ 0 (dimensionless voltage)",
+    )?;
+    at_least(
+        "load.v_ac",
+        s.load.v_ac,
+        0.0,
+        "must be ≥ 0 (dimensionless voltage amplitude)",
+    )?;
+    positive("load.omega", s.load.omega)?;
+    if let Some(l) = s.initial.lambda1 {
+        let limit = match s.material.law {
+            Law::Gent => gent_limit_stretch(s.material.jlim),
+            Law::NeoHookean => f64::INFINITY,
+        };
+        finite("initial.lambda1", l)?;
+        if !(l > 0.0 && l < limit) {
+            return Err(SceneError::range(
+                "initial.lambda1",
+                l,
+                format!("must lie in (0, {limit}) (the Gent limit)"),
+            ));
+        }
+    }
+    finite("initial.lambda1_dot", s.initial.lambda1_dot)?;
+    positive("run.duration", s.run.duration)?;
+    positive("run.tick", s.run.tick)?;
+    if s.run.tick > s.run.duration {
+        return Err(SceneError::range(
+            "run.tick",
+            s.run.tick,
+            format!("must not exceed run.duration = {}", s.run.duration),
+        ));
+    }
+    if s.run.duration / s.run.tick > MAX_TICKS {
+        return Err(SceneError::range(
+            "run.tick",
+            s.run.tick,
+            format!(
+                "gives {:e} ticks over run.duration = {}; at most {MAX_TICKS:e} are allowed",
+                s.run.duration / s.run.tick,
+                s.run.duration
+            ),
+        ));
+    }
+    if s.run.substeps == 0 {
+        return Err(SceneError::range(
+            "run.substeps",
+            0,
+            "must be a whole number ≥ 1",
+        ));
+    }
+    positive("run.rtol", s.run.rtol)?;
+    if s.run.rtol >= 1.0 || s.run.rtol < 1e-14 {
+        return Err(SceneError::range(
+            "run.rtol",
+            s.run.rtol,
+            "must lie in [1e-14, 1)",
+        ));
+    }
+    positive("run.atol", s.run.atol)?;
+    if s.output.decimate == 0 {
+        return Err(SceneError::range(
+            "output.decimate",
+            0,
+            "must be a whole number ≥ 1 (1 writes every tick)",
+        ));
+    }
+    positive("units.permittivity", s.units.permittivity)?;
+    positive("units.shear_modulus", s.units.shear_modulus)?;
+    positive("units.density", s.units.density)?;
+    positive("units.r1", s.units.r1)?;
+    if let Some(h1) = s.units.h1 {
+        positive("units.h1", h1)?;
+        let a = s.units.r1 / h1;
+        if ((a - s.geometry.r1_over_h1) / s.geometry.r1_over_h1).abs() > 1e-9 {
+            return Err(SceneError::range(
+                "units.h1",
+                h1,
+                format!(
+                    "units.r1/units.h1 = {a} must equal geometry.r1_over_h1 = {} (or leave units.h1 out)",
+                    s.geometry.r1_over_h1
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn finite(key: &str, v: f64) -> Result<(), SceneError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(SceneError::range(key, v, "must be a finite number"))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<(), SceneError> {
+    finite(key, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(SceneError::range(key, v, "must be > 0"))
+    }
+}
+
+fn at_least(key: &str, v: f64, min: f64, allowed: &str) -> Result<(), SceneError> {
+    finite(key, v)?;
+    if v >= min {
+        Ok(())
+    } else {
+        Err(SceneError::range(key, v, allowed))
+    }
+}

@@ -1,0 +1,210 @@
+//! The tick loop shared by every way of running a scene.
+//!
+//! Each tick: the [`Drive`] answers the sample at the tick's start with the
+//! voltage law for the tick, the [`Observer`] records the sample, and the
+//! integrator advances the model across the tick under that law. Open loop
+//! evaluates the excitation inside the integrator's stages; closed loop holds
+//! the controller's command over the tick (zero-order hold).
+
+mod voltage;
+
+pub use voltage::{Excitation, Held, VoltageLaw};
+
+use crate::integrate::{IntegrationError, Integrator};
+use crate::model::{Dynamics, State};
+
+/// What supplies the voltage: the open-loop excitation or a controller.
+pub trait Drive {
+    type Law: VoltageLaw;
+    /// The voltage law applied from `t` until the next tick, answering the
+    /// sample `x` taken at tick `n`, `t = n·tick`.
+    fn command(&mut self, n: u64, t: f64, x: &State) -> Self::Law;
+}
+
+/// The open loop: the scene's excitation `v_dc + v_ac·sin(ΩT)` at all times.
+#[derive(Debug, Clone, Copy)]
+pub struct OpenLoop(pub Excitation);
+
+impl Drive for OpenLoop {
+    type Law = Excitation;
+    fn command(&mut self, _n: u64, _t: f64, _x: &State) -> Excitation {
+        self.0
+    }
+}
+
+/// One recorded instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Tick index.
+    pub n: u64,
+    pub t: f64,
+    pub state: State,
+    /// The voltage applied at `t`.
+    pub voltage: f64,
+}
+
+/// Receives the samples of a run; an error stops the run.
+pub trait Observer {
+    type Error;
+    /// A sample at every tick, in order, the final instant included.
+    fn sample(&mut self, s: &Sample) -> Result<(), Self::Error>;
+    /// A stroboscopic sample at `t = k·period`.
+    fn strobe(&mut self, k: u64, t: f64, x: &State) -> Result<(), Self::Error>;
+}
+
+/// The timing of a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Schedule {
+    pub tick: f64,
+    pub ticks: u64,
+    /// Stroboscopic period (the excitation's, `2π/Ω`).
+    pub period: f64,
+}
+
+/// Why the state left the model's domain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DivergenceKind {
+    /// λ1 reached the stretch where the Gent law locks up.
+    GentLimit,
+    /// The state became NaN or infinite.
+    NonFinite,
+    /// λ1 fell to zero or below.
+    Collapsed,
+}
+
+/// How a run ended early.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RunError<E> {
+    #[error("diverged between T = {t_from} and T = {t_to}: {}", describe(*.kind, *.limit))]
+    Diverged {
+        kind: DivergenceKind,
+        t_from: f64,
+        t_to: f64,
+        limit: f64,
+    },
+    #[error(transparent)]
+    Integration(IntegrationError),
+    #[error("recording failed at T = {t}: {error}")]
+    Observer { t: f64, error: E },
+}
+
+fn describe(kind: DivergenceKind, limit: f64) -> String {
+    match kind {
+        DivergenceKind::GentLimit => format!("λ1 reached the Gent limit λ = {limit:.6}"),
+        DivergenceKind::NonFinite => {
+            "the state became non-finite (a step overshot the Gent limit or the loop is unstable)"
+                .into()
+        }
+        DivergenceKind::Collapsed => "λ1 fell to zero".into(),
+    }
+}
+
+/// The result of a run: how far it got, and why it stopped if it stopped early.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome<E> {
+    /// Ticks fully integrated.
+    pub ticks: u64,
+    /// The last recorded sample's time and state.
+    pub t: f64,
+    pub state: State,
+    pub error: Option<RunError<E>>,
+}
+
+/// Where `x` stands against the model's domain.
+pub fn check_domain<M: Dynamics>(model: &M, x: &State) -> Option<DivergenceKind> {
+    if !(x[0].is_finite() && x[1].is_finite()) {
+        Some(DivergenceKind::NonFinite)
+    } else if x[0] >= model.stretch_limit() {
+        Some(DivergenceKind::GentLimit)
+    } else if x[0] <= 0.0 {
+        Some(DivergenceKind::Collapsed)
+    } else {
+        None
+    }
+}
+
+/// Run `schedule.ticks` ticks from `x0`. Every sample handed to the observer
+/// lies inside the model's domain (finite, below the Gent limit).
+pub fn run<M, I, D, O>(
+    model: &M,
+    integrator: &mut I,
+    drive: &mut D,
+    observer: &mut O,
+    schedule: &Schedule,
+    x0: State,
+) -> Outcome<O::Error>
+where
+    M: Dynamics,
+    I: Integrator + Clone,
+    D: Drive,
+    O: Observer,
+{
+    let tick = schedule.tick;
+    let eps = 1e-9 * tick;
+    let mut x = x0;
+    let mut next_strobe = 0u64;
+    let mut n = 0u64;
+    let stop = |n, t, state, error| Outcome {
+        ticks: n,
+        t,
+        state,
+        error,
+    };
+    loop {
+        let t = n as f64 * tick;
+        let last = n == schedule.ticks;
+        let law = drive.command(n, t, &x);
+        let f = |s: f64, y: &State| model.deriv(y, law.at(s));
+        let sample = Sample {
+            n,
+            t,
+            state: x,
+            voltage: law.at(t),
+        };
+        if let Err(error) = observer.sample(&sample) {
+            return stop(n, t, x, Some(RunError::Observer { t, error }));
+        }
+        // Stroboscopic instants in [t, t + tick), or at t itself on the last tick.
+        let window_end = if last { t + eps } else { t + tick - eps };
+        loop {
+            let ts = next_strobe as f64 * schedule.period;
+            if ts >= window_end {
+                break;
+            }
+            let strobe = if ts <= t + eps {
+                Some((t, x))
+            } else {
+                // Integrate a copy up to the instant; the trajectory is untouched.
+                match integrator.clone().advance(f, t, x, ts - t) {
+                    Ok(xs) if check_domain(model, &xs).is_none() => Some((ts, xs)),
+                    _ => None, // the tick's own step below reports the failure
+                }
+            };
+            if let Some((ts, xs)) = strobe {
+                if let Err(error) = observer.strobe(next_strobe, ts, &xs) {
+                    return stop(n, t, x, Some(RunError::Observer { t, error }));
+                }
+            }
+            next_strobe += 1;
+        }
+        if last {
+            return stop(n, t, x, None);
+        }
+        let next = match integrator.advance(f, t, x, tick) {
+            Ok(next) => next,
+            Err(e) => return stop(n, t, x, Some(RunError::Integration(e))),
+        };
+        if let Some(kind) = check_domain(model, &next) {
+            let error = RunError::Diverged {
+                kind,
+                t_from: t,
+                t_to: t + tick,
+                limit: model.stretch_limit(),
+            };
+            return stop(n, t, x, Some(error));
+        }
+        x = next;
+        n += 1;
+    }
+}

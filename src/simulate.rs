@@ -1,0 +1,207 @@
+//! `balloon simulate`: one scene, in this process, written to a folder.
+
+use crate::exit;
+use crate::integrate::Integrator;
+use crate::model::equilibrium::{equilibria, Equilibrium};
+use crate::model::{Dynamics, State};
+use crate::output::plot::{self, Frame, Series, Style};
+use crate::output::{write_json_atomic, PlotData, Recorder, Summary};
+use crate::scene::{dispatch, Scene, SceneError, SceneVisitor};
+use crate::sim::{self, Excitation, OpenLoop, Schedule};
+use plotters::style::{BLUE, RED};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Why a job could not run (as opposed to a run that diverged, which is a
+/// result with `diverged: true`).
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    #[error("no stable equilibrium for load.pressure = {pressure} and load.v_dc = {v_dc}: the balloon would inflate without bound; lower either, or set initial.lambda1")]
+    NoEquilibrium { pressure: f64, v_dc: f64 },
+    #[error("cannot write {path}: {message}")]
+    Output { path: String, message: String },
+}
+
+impl JobError {
+    /// The process exit code for this error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Scene(_) | Self::NoEquilibrium { .. } => exit::BAD_INPUT,
+            Self::Output { .. } => exit::OUTPUT,
+        }
+    }
+
+    fn output(path: &Path, e: impl std::fmt::Display) -> Self {
+        Self::Output {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        }
+    }
+}
+
+/// The static equilibria under the DC voltage, and the starting state the
+/// scene asks for (rest at λ_eq unless `initial.lambda1` is set).
+pub fn starting_point<M: Dynamics>(
+    model: &M,
+    scene: &Scene,
+) -> Result<(Vec<Equilibrium>, State), JobError> {
+    let eqs = equilibria(model, scene.load.v_dc);
+    let lambda_eq = eqs.iter().find(|e| e.stable).map(|e| e.lambda1);
+    let l0 = scene
+        .initial
+        .lambda1
+        .or(lambda_eq)
+        .ok_or(JobError::NoEquilibrium {
+            pressure: scene.load.pressure,
+            v_dc: scene.load.v_dc,
+        })?;
+    Ok((eqs, State::new(l0, scene.initial.lambda1_dot)))
+}
+
+/// The stroboscopic schedule of a scene.
+pub fn schedule(scene: &Scene) -> Schedule {
+    Schedule {
+        tick: scene.run.tick,
+        ticks: scene.run.ticks(),
+        period: scene.load.period(),
+    }
+}
+
+/// Run `scene` open loop and write `trace.csv`, `poincare.csv`,
+/// `summary.json` and the three plots into `dir`.
+pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
+    dispatch(
+        scene,
+        Job {
+            scene,
+            dir: dir.to_path_buf(),
+        },
+    )
+}
+
+struct Job<'a> {
+    scene: &'a Scene,
+    dir: PathBuf,
+}
+
+impl SceneVisitor for Job<'_> {
+    type Output = Result<Summary, JobError>;
+
+    fn visit<M: Dynamics, I: Integrator + Clone>(
+        self,
+        model: M,
+        mut integrator: I,
+    ) -> Self::Output {
+        let scene = self.scene;
+        let (eqs, x0) = starting_point(&model, scene)?;
+        std::fs::create_dir_all(&self.dir).map_err(|e| JobError::output(&self.dir, e))?;
+        let schedule = schedule(scene);
+        let mut recorder = Recorder::create(&self.dir, scene.output.decimate, schedule.ticks)
+            .map_err(|e| JobError::output(&self.dir, e))?;
+        let excitation = Excitation {
+            dc: scene.load.v_dc,
+            ac: scene.load.v_ac,
+            omega: scene.load.omega,
+        };
+        let started = Instant::now();
+        let outcome = sim::run(
+            &model,
+            &mut integrator,
+            &mut OpenLoop(excitation),
+            &mut recorder,
+            &schedule,
+            x0,
+        );
+        let wall_seconds = started.elapsed().as_secs_f64();
+        recorder
+            .finish()
+            .map_err(|e| JobError::output(&self.dir, e))?;
+        if let Some(sim::RunError::Observer { error, .. }) = &outcome.error {
+            return Err(JobError::output(&self.dir, error));
+        }
+        let limit = model.stretch_limit();
+        let summary = Summary {
+            lambda_eq: eqs.iter().find(|e| e.stable).map(|e| e.lambda1),
+            equilibria: eqs,
+            stretch_limit: limit.is_finite().then_some(limit),
+            ticks: outcome.ticks,
+            steps: 0,
+            rejected_steps: 0,
+            rhs_evals: 0,
+            t_end: outcome.t,
+            lambda1_min: recorder.lambda_range.0,
+            lambda1_max: recorder.lambda_range.1,
+            diverged: outcome.error.is_some(),
+            error: outcome.error.as_ref().map(|e| e.to_string()),
+            exit_code: i32::from(if outcome.error.is_some() {
+                exit::DIVERGED
+            } else {
+                exit::OK
+            }),
+            wall_seconds,
+            time_unit_seconds: scene.time_unit_seconds(),
+            voltage_unit_volts: scene.voltage_unit_volts(),
+            scene: scene.clone(),
+        }
+        .with_counts(integrator.counts());
+        let path = self.dir.join("summary.json");
+        write_json_atomic(&path, &summary).map_err(|e| JobError::output(&path, e))?;
+        draw_open_loop(&self.dir, &recorder.plots)?;
+        Ok(summary)
+    }
+}
+
+/// Fig. 2's three panels: response, phase path, Poincaré map.
+fn draw_open_loop(dir: &Path, data: &PlotData) -> Result<(), JobError> {
+    let trace = |f: fn(&[f64; 4]) -> (f64, f64)| data.trace.iter().map(f).collect::<Vec<_>>();
+    let panels = [
+        (
+            "response.png",
+            Frame {
+                caption: "Dynamic response",
+                x_label: "T",
+                y_label: "λ1",
+            },
+            Style::Line,
+            trace(|p| (p[0], p[1])),
+        ),
+        (
+            "phase.png",
+            Frame {
+                caption: "Phase path",
+                x_label: "λ1",
+                y_label: "dλ1/dT",
+            },
+            Style::Line,
+            trace(|p| (p[1], p[2])),
+        ),
+        (
+            "poincare.png",
+            Frame {
+                caption: "Poincaré map (T = k·2π/Ω)",
+                x_label: "λ1",
+                y_label: "dλ1/dT",
+            },
+            Style::Dots,
+            data.strobes.iter().map(|p| (p[1], p[2])).collect(),
+        ),
+    ];
+    for (name, frame, style, points) in panels {
+        let color = if style == Style::Dots { RED } else { BLUE };
+        let path = dir.join(name);
+        plot::draw(
+            &path,
+            &frame,
+            style,
+            &[Series {
+                label: name,
+                points,
+                color,
+            }],
+        )
+        .map_err(|e| JobError::output(&path, e))?;
+    }
+    Ok(())
+}
