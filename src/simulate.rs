@@ -1,15 +1,15 @@
 //! `balloon simulate`: one scene, in this process, written to a folder.
 
 use crate::exit;
-use crate::integrate::Integrator;
+use crate::integrate::{Integrator, StepCounts};
 use crate::model::equilibrium::{equilibria, Equilibrium};
 use crate::model::{Dynamics, State};
 use crate::output::plot::{self, Frame, Series, Style};
 use crate::output::{write_json_atomic, PlotData, Recorder, Summary};
 use crate::scene::{dispatch, Scene, SceneError, SceneVisitor};
-use crate::sim::{self, Excitation, OpenLoop, Schedule};
+use crate::sim::{self, Excitation, Observer, OpenLoop, Schedule};
 use plotters::style::{BLUE, RED};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 /// Why a job could not run (as opposed to a run that diverged, which is a
@@ -69,25 +69,35 @@ pub fn schedule(scene: &Scene) -> Schedule {
     }
 }
 
-/// Run `scene` open loop and write `trace.csv`, `poincare.csv`,
-/// `summary.json` and the three plots into `dir`.
-pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
-    dispatch(
-        scene,
-        Job {
-            scene,
-            dir: dir.to_path_buf(),
-        },
-    )
+/// What one run of a scene found, whatever observed it.
+#[derive(Debug)]
+pub struct Report<E> {
+    pub equilibria: Vec<Equilibrium>,
+    pub outcome: sim::Outcome<E>,
+    pub counts: StepCounts,
+    pub stretch_limit: f64,
+    pub wall_seconds: f64,
 }
 
-struct Job<'a> {
+impl<E> Report<E> {
+    /// The smallest stable equilibrium, λ_eq.
+    pub fn lambda_eq(&self) -> Option<f64> {
+        self.equilibria.iter().find(|e| e.stable).map(|e| e.lambda1)
+    }
+}
+
+/// Run `scene` open loop, handing every sample to `observer`.
+pub fn observe<O: Observer>(scene: &Scene, observer: &mut O) -> Result<Report<O::Error>, JobError> {
+    dispatch(scene, Job { scene, observer })
+}
+
+struct Job<'a, O> {
     scene: &'a Scene,
-    dir: PathBuf,
+    observer: &'a mut O,
 }
 
-impl SceneVisitor for Job<'_> {
-    type Output = Result<Summary, JobError>;
+impl<O: Observer> SceneVisitor for Job<'_, O> {
+    type Output = Result<Report<O::Error>, JobError>;
 
     fn visit<M: Dynamics, I: Integrator + Clone>(
         self,
@@ -95,11 +105,7 @@ impl SceneVisitor for Job<'_> {
         mut integrator: I,
     ) -> Self::Output {
         let scene = self.scene;
-        let (eqs, x0) = starting_point(&model, scene)?;
-        std::fs::create_dir_all(&self.dir).map_err(|e| JobError::output(&self.dir, e))?;
-        let schedule = schedule(scene);
-        let mut recorder = Recorder::create(&self.dir, scene.output.decimate, schedule.ticks)
-            .map_err(|e| JobError::output(&self.dir, e))?;
+        let (equilibria, x0) = starting_point(&model, scene)?;
         let excitation = Excitation {
             dc: scene.load.v_dc,
             ac: scene.load.v_ac,
@@ -110,46 +116,73 @@ impl SceneVisitor for Job<'_> {
             &model,
             &mut integrator,
             &mut OpenLoop(excitation),
-            &mut recorder,
-            &schedule,
+            self.observer,
+            &schedule(scene),
             x0,
         );
-        let wall_seconds = started.elapsed().as_secs_f64();
-        recorder
-            .finish()
-            .map_err(|e| JobError::output(&self.dir, e))?;
-        if let Some(sim::RunError::Observer { error, .. }) = &outcome.error {
-            return Err(JobError::output(&self.dir, error));
-        }
-        let limit = model.stretch_limit();
-        let summary = Summary {
-            lambda_eq: eqs.iter().find(|e| e.stable).map(|e| e.lambda1),
-            equilibria: eqs,
-            stretch_limit: limit.is_finite().then_some(limit),
-            ticks: outcome.ticks,
-            steps: 0,
-            rejected_steps: 0,
-            rhs_evals: 0,
-            t_end: outcome.t,
-            lambda1_min: recorder.lambda_range.0,
-            lambda1_max: recorder.lambda_range.1,
-            diverged: outcome.error.is_some(),
-            error: outcome.error.as_ref().map(|e| e.to_string()),
-            exit_code: i32::from(if outcome.error.is_some() {
-                exit::DIVERGED
-            } else {
-                exit::OK
-            }),
-            wall_seconds,
-            time_unit_seconds: scene.time_unit_seconds(),
-            voltage_unit_volts: scene.voltage_unit_volts(),
-            scene: scene.clone(),
-        }
-        .with_counts(integrator.counts());
-        let path = self.dir.join("summary.json");
-        write_json_atomic(&path, &summary).map_err(|e| JobError::output(&path, e))?;
-        draw_open_loop(&self.dir, &recorder.plots)?;
-        Ok(summary)
+        Ok(Report {
+            equilibria,
+            outcome,
+            counts: integrator.counts(),
+            stretch_limit: model.stretch_limit(),
+            wall_seconds: started.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+/// Run `scene` open loop and write `trace.csv`, `poincare.csv`,
+/// `summary.json` and the three plots into `dir`.
+pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
+    // Check the scene has a starting point before anything is written.
+    dispatch(scene, StartCheck { scene })?;
+    std::fs::create_dir_all(dir).map_err(|e| JobError::output(dir, e))?;
+    let mut recorder = Recorder::create(dir, scene.output.decimate, scene.run.ticks())
+        .map_err(|e| JobError::output(dir, e))?;
+    let report = observe(scene, &mut recorder)?;
+    recorder.finish().map_err(|e| JobError::output(dir, e))?;
+    let outcome = &report.outcome;
+    if let Some(sim::RunError::Observer { error, .. }) = &outcome.error {
+        return Err(JobError::output(dir, error));
+    }
+    let limit = report.stretch_limit;
+    let summary = Summary {
+        lambda_eq: report.lambda_eq(),
+        equilibria: report.equilibria.clone(),
+        stretch_limit: limit.is_finite().then_some(limit),
+        ticks: outcome.ticks,
+        steps: 0,
+        rejected_steps: 0,
+        rhs_evals: 0,
+        t_end: outcome.t,
+        lambda1_min: recorder.lambda_range.0,
+        lambda1_max: recorder.lambda_range.1,
+        diverged: outcome.error.is_some(),
+        error: outcome.error.as_ref().map(|e| e.to_string()),
+        exit_code: i32::from(if outcome.error.is_some() {
+            exit::DIVERGED
+        } else {
+            exit::OK
+        }),
+        wall_seconds: report.wall_seconds,
+        time_unit_seconds: scene.time_unit_seconds(),
+        voltage_unit_volts: scene.voltage_unit_volts(),
+        scene: scene.clone(),
+    }
+    .with_counts(report.counts);
+    let path = dir.join("summary.json");
+    write_json_atomic(&path, &summary).map_err(|e| JobError::output(&path, e))?;
+    draw_open_loop(dir, &recorder.plots)?;
+    Ok(summary)
+}
+
+struct StartCheck<'a> {
+    scene: &'a Scene,
+}
+
+impl SceneVisitor for StartCheck<'_> {
+    type Output = Result<(), JobError>;
+    fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, _: I) -> Self::Output {
+        starting_point(&model, self.scene).map(|_| ())
     }
 }
 

@@ -28,22 +28,56 @@ pub struct Equilibrium {
 pub fn equilibria<D: Dynamics>(model: &D, phi: f64) -> Vec<Equilibrium> {
     let limit = model.stretch_limit().min(UNBOUNDED_SEARCH_LIMIT);
     let g = |l: f64| model.static_force(l, phi);
-    let grid = scan_grid(limit);
+    let grid: Vec<(f64, f64)> = scan_grid(limit).into_iter().map(|l| (l, g(l))).collect();
     let mut roots = Vec::new();
     if g(1.0) == 0.0 {
         roots.push(1.0);
     }
-    for pair in grid.windows(2) {
-        let (a, b) = (pair[0], pair[1]);
-        let (ga, gb) = (g(a), g(b));
-        if ga.is_finite() && gb.is_finite() && ga * gb < 0.0 {
+    for (i, pair) in grid.windows(2).enumerate() {
+        let ((a, ga), (b, gb)) = (pair[0], pair[1]);
+        if !(ga.is_finite() && gb.is_finite()) {
+            continue;
+        }
+        if ga * gb < 0.0 {
             roots.push(bisect(&g, a, b, ga));
+        } else if let Some(&(c, gc)) = grid.get(i + 2) {
+            // A local extremum between a and c that does not cross zero on the
+            // grid may still cross between grid points (two roots close to a fold).
+            if gc.is_finite() && ga * gc > 0.0 && (gb - ga) * (gc - gb) < 0.0 {
+                let (x, gx) = extremum(&g, a, c, gb > ga);
+                if gx * ga < 0.0 {
+                    roots.push(bisect(&g, a, x, ga));
+                    roots.push(bisect(&g, x, c, gx));
+                }
+            }
         }
     }
+    roots.sort_by(f64::total_cmp);
+    roots.dedup();
     roots
         .into_iter()
         .map(|l| classify(model, phi, l, limit))
         .collect()
+}
+
+/// Golden-section search for the maximum (or minimum) of `g` on `[a, b]`.
+fn extremum(g: &impl Fn(f64) -> f64, mut a: f64, mut b: f64, maximum: bool) -> (f64, f64) {
+    let sign = if maximum { 1.0 } else { -1.0 };
+    let ratio = 0.5 * (5f64.sqrt() - 1.0);
+    for _ in 0..200 {
+        if b - a <= 1e-15 * b.abs() {
+            break;
+        }
+        let x1 = b - ratio * (b - a);
+        let x2 = a + ratio * (b - a);
+        if sign * g(x1) > sign * g(x2) {
+            b = x2;
+        } else {
+            a = x1;
+        }
+    }
+    let x = 0.5 * (a + b);
+    (x, g(x))
 }
 
 /// The paper's λ_eq: the smallest stable equilibrium, the one reached by

@@ -1,0 +1,66 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use balloon::model::State;
+use balloon::scene::Scene;
+use balloon::sim::{Observer, Sample};
+use std::convert::Infallible;
+use std::path::PathBuf;
+
+/// A scene file from `config/`, with overrides.
+pub fn scene(name: &str, overrides: &[&str]) -> Scene {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("config")
+        .join(name);
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    Scene::load(&path, &overrides).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// Keeps every sample and stroboscopic point in memory.
+#[derive(Default)]
+pub struct Keep {
+    pub samples: Vec<Sample>,
+    pub strobes: Vec<(u64, f64, State)>,
+}
+
+impl Observer for Keep {
+    type Error = Infallible;
+    fn sample(&mut self, s: &Sample) -> Result<(), Infallible> {
+        self.samples.push(*s);
+        Ok(())
+    }
+    fn strobe(&mut self, k: u64, t: f64, x: &State) -> Result<(), Infallible> {
+        self.strobes.push((k, t, *x));
+        Ok(())
+    }
+}
+
+/// Keeps only the last sample.
+#[derive(Default)]
+pub struct Last(pub Option<Sample>);
+
+impl Observer for Last {
+    type Error = Infallible;
+    fn sample(&mut self, s: &Sample) -> Result<(), Infallible> {
+        self.0 = Some(*s);
+        Ok(())
+    }
+    fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
+        Ok(())
+    }
+}
+
+/// The state at the end of a run of `scene`.
+pub fn final_state(scene: &Scene) -> State {
+    let mut last = Last::default();
+    let report = balloon::simulate::observe(scene, &mut last).unwrap();
+    assert!(report.outcome.error.is_none(), "{:?}", report.outcome.error);
+    last.0.unwrap().state
+}
+
+/// A fresh, empty scratch folder for one test.
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
