@@ -30,9 +30,7 @@ fn step_through_trait<M: Dynamics>(c: &mut Criterion, name: &str, model: M, x0: 
         let mut t = 0.0;
         b.iter(|| {
             let m = black_box(&model);
-            x = rk4
-                .advance(|s, y| m.deriv(y, EXCITATION.at(s)), t, x, TICK)
-                .unwrap();
+            x = rk4.advance(|s, y| m.deriv(y, EXCITATION.at(s)), t, x, TICK).unwrap();
             t += TICK;
             if t > 1000.0 {
                 (t, x) = (0.0, x0);
@@ -74,12 +72,7 @@ fn plain_coupled_step(t: f64, l: f64, v: f64) -> (f64, f64) {
 
 fn benches(c: &mut Criterion) {
     let x0 = State::new(1.6987183085039665, 0.0);
-    step_through_trait(
-        c,
-        "rk4 step, coupled (Gent + inertial layer, G = 8)",
-        coupled(),
-        x0,
-    );
+    step_through_trait(c, "rk4 step, coupled (Gent + inertial layer, G = 8)", coupled(), x0);
     let bare = Balloon {
         law: NeoHookean,
         layer: NoLayer,

@@ -43,20 +43,13 @@ impl JobError {
 
 /// The static equilibria under the DC voltage, and the starting state the
 /// scene asks for (rest at λ_eq unless `initial.lambda1` is set).
-pub fn starting_point<M: Dynamics>(
-    model: &M,
-    scene: &Scene,
-) -> Result<(Vec<Equilibrium>, State), JobError> {
+pub fn starting_point<M: Dynamics>(model: &M, scene: &Scene) -> Result<(Vec<Equilibrium>, State), JobError> {
     let eqs = equilibria(model, scene.load.v_dc);
     let lambda_eq = eqs.iter().find(|e| e.stable).map(|e| e.lambda1);
-    let l0 = scene
-        .initial
-        .lambda1
-        .or(lambda_eq)
-        .ok_or(JobError::NoEquilibrium {
-            pressure: scene.load.pressure,
-            v_dc: scene.load.v_dc,
-        })?;
+    let l0 = scene.initial.lambda1.or(lambda_eq).ok_or(JobError::NoEquilibrium {
+        pressure: scene.load.pressure,
+        v_dc: scene.load.v_dc,
+    })?;
     Ok((eqs, State::new(l0, scene.initial.lambda1_dot)))
 }
 
@@ -99,11 +92,7 @@ struct Job<'a, O> {
 impl<O: Observer> SceneVisitor for Job<'_, O> {
     type Output = Result<Report<O::Error>, JobError>;
 
-    fn visit<M: Dynamics, I: Integrator + Clone>(
-        self,
-        model: M,
-        mut integrator: I,
-    ) -> Self::Output {
+    fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, mut integrator: I) -> Self::Output {
         let scene = self.scene;
         let (equilibria, x0) = starting_point(&model, scene)?;
         let excitation = Excitation {
@@ -136,8 +125,8 @@ pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
     // Check the scene has a starting point before anything is written.
     dispatch(scene, StartCheck { scene })?;
     std::fs::create_dir_all(dir).map_err(|e| JobError::output(dir, e))?;
-    let mut recorder = Recorder::create(dir, scene.output.decimate, scene.run.ticks())
-        .map_err(|e| JobError::output(dir, e))?;
+    let mut recorder =
+        Recorder::create(dir, scene.output.decimate, scene.run.ticks()).map_err(|e| JobError::output(dir, e))?;
     let report = observe(scene, &mut recorder)?;
     recorder.finish().map_err(|e| JobError::output(dir, e))?;
     let outcome = &report.outcome;

@@ -30,10 +30,7 @@ fn rk4_is_fourth_order() {
     let errors: Vec<f64> = ["0.1", "0.05", "0.025"]
         .iter()
         .map(|tick| {
-            let x = final_state(&scene(
-                "fig2-g8.toml",
-                &[HORIZON, &format!("run.tick={tick}")],
-            ));
+            let x = final_state(&scene("fig2-g8.toml", &[HORIZON, &format!("run.tick={tick}")]));
             (x - exact).norm()
         })
         .collect();
@@ -41,16 +38,10 @@ fn rk4_is_fourth_order() {
     for pair in errors.windows(2) {
         let ratio = pair[0] / pair[1];
         // 2^4 = 16; the next term of the error expansion moves it by a few %.
-        assert!(
-            (14.5..17.5).contains(&ratio),
-            "errors {errors:?}: ratio {ratio}"
-        );
+        assert!((14.5..17.5).contains(&ratio), "errors {errors:?}: ratio {ratio}");
     }
     // Substeps are the same steps: tick 0.1 with 4 substeps equals tick 0.025.
-    let sub = final_state(&scene(
-        "fig2-g8.toml",
-        &[HORIZON, "run.tick=0.1", "run.substeps=4"],
-    ));
+    let sub = final_state(&scene("fig2-g8.toml", &[HORIZON, "run.tick=0.1", "run.substeps=4"]));
     assert!(((sub - exact).norm() - errors[2]).abs() < 1e-3 * errors[2]);
 }
 
@@ -102,22 +93,12 @@ fn energy_is_conserved_at_constant_voltage() {
         });
         // Released from rest well away from λ_eq ≈ 1.817: a large oscillation.
         let x0 = State::new(2.6, 0.0);
-        let out = sim::run(
-            &model,
-            &mut Rk4::new(1),
-            &mut drive,
-            &mut keep,
-            &schedule,
-            x0,
-        );
+        let out = sim::run(&model, &mut Rk4::new(1), &mut drive, &mut keep, &schedule, x0);
         assert!(out.error.is_none());
         let e0 = model.energy(&x0, phi);
         let lambdas = keep.samples.iter().map(|s| s.state[0]);
         let (lo, hi) = lambdas.fold((f64::MAX, f64::MIN), |(a, b), l| (a.min(l), b.max(l)));
-        assert!(
-            lo < 1.5 && hi > 2.5,
-            "the test wants a large oscillation: {lo}..{hi}"
-        );
+        assert!(lo < 1.5 && hi > 2.5, "the test wants a large oscillation: {lo}..{hi}");
         keep.samples
             .iter()
             .map(|s| (model.energy(&s.state, phi) - e0).abs())
@@ -128,22 +109,14 @@ fn energy_is_conserved_at_constant_voltage() {
     // The potential's scale here is O(1): twelve digits kept over 10 periods.
     assert!(fine < 1e-12, "energy drift {fine:e}");
     // And the drift is the integrator's: it shrinks as h^4.
-    assert!(
-        (12.0..20.0).contains(&(coarse / fine)),
-        "drift {coarse:e} → {fine:e}"
-    );
+    assert!((12.0..20.0).contains(&(coarse / fine)), "drift {coarse:e} → {fine:e}");
 }
 
 #[test]
 fn integrator_counts_its_work() {
     let mut rk4 = Rk4::new(3);
     let x = rk4
-        .advance(
-            |_, y| State::new(y[1], -y[0]),
-            0.0,
-            State::new(1.0, 0.0),
-            0.3,
-        )
+        .advance(|_, y| State::new(y[1], -y[0]), 0.0, State::new(1.0, 0.0), 0.3)
         .unwrap();
     assert!((x[0] - 0.3f64.cos()).abs() < 1e-7);
     assert_eq!(rk4.counts().accepted, 3);

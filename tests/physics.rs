@@ -22,8 +22,7 @@ fn bare_balloon_pressure_peaks_at_seventh_root() {
     // P = 2(λ⁻¹ − λ⁻⁷) peaks at λ = 7^(1/6).
     let peak_l = 7f64.powf(1.0 / 6.0);
     let peak_p = 2.0 * (1.0 / peak_l - peak_l.powi(-7));
-    let below =
-        lambda_eq(&bare(peak_p * (1.0 - 1e-8)), 0.0).expect("an equilibrium below the peak");
+    let below = lambda_eq(&bare(peak_p * (1.0 - 1e-8)), 0.0).expect("an equilibrium below the peak");
     // Near a fold the root moves as the square root of the distance.
     assert!((below - peak_l).abs() < 1e-3, "{below} vs {peak_l}");
     assert_eq!(lambda_eq(&bare(peak_p * (1.0 + 1e-8)), 0.0), None);
@@ -73,10 +72,7 @@ fn bare_balloon_small_oscillation_has_frequency_sqrt_12() {
     assert!(periods >= 9);
     let omega = std::f64::consts::TAU * periods as f64 / (crossings[periods] - crossings[0]);
     // Amplitude 1e-4: the nonlinear shift is O(amplitude), ~1e-4 relative.
-    assert!(
-        (omega - 12f64.sqrt()).abs() < 5e-4 * 12f64.sqrt(),
-        "ω = {omega}"
-    );
+    assert!((omega - 12f64.sqrt()).abs() < 5e-4 * 12f64.sqrt(), "ω = {omega}");
 }
 
 /// λ_eq computed from the energy alone (paper Eqs. 6–10), with the layer's
@@ -140,12 +136,7 @@ fn poincare(file: &str, periods: u32) -> (Vec<(f64, f64)>, Keep) {
     let mut keep = Keep::default();
     let report = balloon::simulate::observe(&s, &mut keep).unwrap();
     assert!(report.outcome.error.is_none());
-    let points = keep
-        .strobes
-        .iter()
-        .skip(1)
-        .map(|(_, _, x)| (x[0], x[1]))
-        .collect();
+    let points = keep.strobes.iter().skip(1).map(|(_, _, x)| (x[0], x[1])).collect();
     (points, keep)
 }
 
@@ -155,9 +146,7 @@ fn poincare(file: &str, periods: u32) -> (Vec<(f64, f64)>, Keep) {
 /// neighbours (relative to the mean radius).
 fn closed_curve_defects(points: &[(f64, f64)]) -> (f64, f64) {
     let n = points.len() as f64;
-    let (cx, cy) = points
-        .iter()
-        .fold((0.0, 0.0), |(a, b), p| (a + p.0 / n, b + p.1 / n));
+    let (cx, cy) = points.iter().fold((0.0, 0.0), |(a, b), p| (a + p.0 / n, b + p.1 / n));
     let sx = (points.iter().map(|p| (p.0 - cx).powi(2)).sum::<f64>() / n).sqrt();
     let sy = (points.iter().map(|p| (p.1 - cy).powi(2)).sum::<f64>() / n).sqrt();
     let mut polar: Vec<(f64, f64)> = points
@@ -185,8 +174,8 @@ fn fig2_g8_poincare_points_lie_on_a_closed_curve() {
     assert!(gap < 0.1, "angular gap {gap}");
     assert!(jump < 0.02, "radius jump {jump}");
     // Not a periodic orbit: the points spread along the curve.
-    let spread = points.iter().map(|p| p.0).fold(f64::MIN, f64::max)
-        - points.iter().map(|p| p.0).fold(f64::MAX, f64::min);
+    let spread =
+        points.iter().map(|p| p.0).fold(f64::MIN, f64::max) - points.iter().map(|p| p.0).fold(f64::MAX, f64::min);
     assert!(spread > 0.1, "λ1 spread {spread}");
 }
 
@@ -197,15 +186,10 @@ fn fig2_g5_snaps_through_aperiodically_below_the_gent_limit() {
     // Scattered: neighbours in angle are far apart in radius.
     assert!(jump > 0.5, "radius jump {jump}");
     let lambdas: Vec<f64> = points.iter().map(|p| p.0).collect();
-    let spread = lambdas.iter().copied().fold(f64::MIN, f64::max)
-        - lambdas.iter().copied().fold(f64::MAX, f64::min);
+    let spread = lambdas.iter().copied().fold(f64::MIN, f64::max) - lambdas.iter().copied().fold(f64::MAX, f64::min);
     assert!(spread > 3.0, "Poincaré λ1 spread {spread}");
     // Bounded above by strain stiffening, below the Gent limit 7.842.
-    let max = keep
-        .samples
-        .iter()
-        .map(|s| s.state[0])
-        .fold(f64::MIN, f64::max);
+    let max = keep.samples.iter().map(|s| s.state[0]).fold(f64::MIN, f64::max);
     assert!(max < 7.8 && max > 7.0, "max λ1 {max}");
     // Snap-through: many passages between a slightly (< 2.5) and a largely
     // (> 6) stretched state.

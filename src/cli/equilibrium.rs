@@ -34,10 +34,7 @@ impl SceneVisitor for Table {
         );
         for e in &eqs {
             let (w, period) = match e.natural_frequency {
-                Some(w) => (
-                    format!("{w:.6}"),
-                    format!("{:.4}", std::f64::consts::TAU / w),
-                ),
+                Some(w) => (format!("{w:.6}"), format!("{:.4}", std::f64::consts::TAU / w)),
                 None => ("-".into(), "-".into()),
             };
             println!(

@@ -10,9 +10,7 @@ pub fn run(args: &SimulateArgs) -> u8 {
     };
     match crate::simulate::simulate(&scene, &args.out) {
         Ok(summary) => {
-            let lambda_eq = summary
-                .lambda_eq
-                .map_or("none".into(), |l| format!("{l:.6}"));
+            let lambda_eq = summary.lambda_eq.map_or("none".into(), |l| format!("{l:.6}"));
             println!(
                 "λ_eq = {lambda_eq}, {} ticks to T = {}, λ1 in [{:.4}, {:.4}], {:.3} s wall → {}",
                 summary.ticks,

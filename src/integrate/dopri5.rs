@@ -80,14 +80,8 @@ impl Dopri5 {
         let k2 = f(t + C2 * h, &(x + k1 * (A21 * h)));
         let k3 = f(t + C3 * h, &(x + (k1 * A31 + k2 * A32) * h));
         let k4 = f(t + C4 * h, &(x + (k1 * A41 + k2 * A42 + k3 * A43) * h));
-        let k5 = f(
-            t + C5 * h,
-            &(x + (k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54) * h),
-        );
-        let k6 = f(
-            t + h,
-            &(x + (k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65) * h),
-        );
+        let k5 = f(t + C5 * h, &(x + (k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54) * h));
+        let k6 = f(t + h, &(x + (k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65) * h));
         let x_new = x + (k1 * B1 + k3 * B3 + k4 * B4 + k5 * B5 + k6 * B6) * h;
         let k7 = f(t + h, &x_new);
         let err = (k1 * E1 + k3 * E3 + k4 * E4 + k5 * E5 + k6 * E6 + k7 * E7) * h;
@@ -101,13 +95,7 @@ impl Dopri5 {
 }
 
 impl Integrator for Dopri5 {
-    fn advance<F>(
-        &mut self,
-        mut f: F,
-        t0: f64,
-        mut x: State,
-        span: f64,
-    ) -> Result<State, IntegrationError>
+    fn advance<F>(&mut self, mut f: F, t0: f64, mut x: State, span: f64) -> Result<State, IntegrationError>
     where
         F: FnMut(f64, &State) -> State,
     {
@@ -144,11 +132,7 @@ impl Integrator for Dopri5 {
                 };
                 // A step cut short to land on the tick end says little about
                 // the step the solution allows: keep the longer proposal.
-                h = if last {
-                    h.max(h_try * factor)
-                } else {
-                    h_try * factor
-                };
+                h = if last { h.max(h_try * factor) } else { h_try * factor };
             } else {
                 self.counts.rejected += 1;
                 let factor = if err.is_finite() {

@@ -37,13 +37,7 @@ where
 
 impl Integrator for Rk4 {
     #[inline]
-    fn advance<F>(
-        &mut self,
-        mut f: F,
-        t: f64,
-        mut x: State,
-        h: f64,
-    ) -> Result<State, IntegrationError>
+    fn advance<F>(&mut self, mut f: F, t: f64, mut x: State, h: f64) -> Result<State, IntegrationError>
     where
         F: FnMut(f64, &State) -> State,
     {

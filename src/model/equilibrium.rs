@@ -54,10 +54,7 @@ pub fn equilibria<D: Dynamics>(model: &D, phi: f64) -> Vec<Equilibrium> {
     }
     roots.sort_by(f64::total_cmp);
     roots.dedup();
-    roots
-        .into_iter()
-        .map(|l| classify(model, phi, l, limit))
-        .collect()
+    roots.into_iter().map(|l| classify(model, phi, l, limit)).collect()
 }
 
 /// Golden-section search for the maximum (or minimum) of `g` on `[a, b]`.
@@ -83,10 +80,7 @@ fn extremum(g: &impl Fn(f64) -> f64, mut a: f64, mut b: f64, maximum: bool) -> (
 /// The paper's λ_eq: the smallest stable equilibrium, the one reached by
 /// loading quasi-statically from λ1 = 1.
 pub fn lambda_eq<D: Dynamics>(model: &D, phi: f64) -> Option<f64> {
-    equilibria(model, phi)
-        .into_iter()
-        .find(|e| e.stable)
-        .map(|e| e.lambda1)
+    equilibria(model, phi).into_iter().find(|e| e.stable).map(|e| e.lambda1)
 }
 
 fn scan_grid(limit: f64) -> Vec<f64> {

@@ -121,10 +121,9 @@ mod tests {
 
     #[test]
     fn stress_is_energy_derivative() {
-        let laws: [&dyn Fn(f64) -> (f64, f64); 2] =
-            [&|l| (NeoHookean.stress(l), NeoHookean.energy(l)), &|l| {
-                (Gent::new(120.0).stress(l), Gent::new(120.0).energy(l))
-            }];
+        let laws: [&dyn Fn(f64) -> (f64, f64); 2] = [&|l| (NeoHookean.stress(l), NeoHookean.energy(l)), &|l| {
+            (Gent::new(120.0).stress(l), Gent::new(120.0).energy(l))
+        }];
         for law in laws {
             for l in [1.1, 2.0, 5.0, 7.5] {
                 let h = 1e-6;

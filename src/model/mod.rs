@@ -79,9 +79,7 @@ impl<L: ElastomerLaw, Y: PassiveLayer> Dynamics for Balloon<L, Y> {
     }
     fn potential(&self, l: f64, phi: f64) -> f64 {
         let l3 = l * l * l;
-        self.law.energy(l) + self.layer.energy(l)
-            - self.pressure * (l3 - 1.0) / 3.0
-            - 0.5 * phi * phi * (l3 * l - 1.0)
+        self.law.energy(l) + self.layer.energy(l) - self.pressure * (l3 - 1.0) / 3.0 - 0.5 * phi * phi * (l3 * l - 1.0)
     }
     fn stretch_limit(&self) -> f64 {
         self.law.limit_stretch()
@@ -119,20 +117,15 @@ mod tests {
         for (l1, v) in [(1.8_f64, 0.2_f64), (3.0, -0.5), (6.5, 1.0)] {
             let l2 = (1.0 + (l1.powi(3) - 1.0) / g_ratio.powi(3)).cbrt();
             let k = l1 / (g_ratio * l2);
-            let q =
-                (k.powi(4) / 2.0 - 2.0 * k + 1.5) / (1.0 / (rho * a * l1 * l1) + l1 * (1.0 - k));
-            let gent =
-                2.0 * (l1 - l1.powi(-5)) / (1.0 - (2.0 * l1 * l1 + l1.powi(-4) - 3.0) / jlim);
+            let q = (k.powi(4) / 2.0 - 2.0 * k + 1.5) / (1.0 / (rho * a * l1 * l1) + l1 * (1.0 - k));
+            let gent = 2.0 * (l1 - l1.powi(-5)) / (1.0 - (2.0 * l1 * l1 + l1.powi(-4) - 3.0) / jlim);
             let layer = m * a * l1 * (l1 - l2) / (2.0 * l2)
                 * (4.0 + (1.0 / l1 + 1.0 / l2) * (1.0 / (l1 * l1) + 1.0 / (l2 * l2)));
             let g = gent - p * l1 * l1 - 2.0 * phi * phi * l1.powi(3) + layer;
             let r = g / (1.0 + rho * a * l1.powi(3) * (1.0 - k));
             let paper = -q * v * v - r;
             let ours = model.accel(l1, v, phi);
-            assert!(
-                (ours - paper).abs() < 1e-12 * paper.abs().max(1.0),
-                "{ours} vs {paper}"
-            );
+            assert!((ours - paper).abs() < 1e-12 * paper.abs().max(1.0), "{ours} vs {paper}");
         }
     }
 }

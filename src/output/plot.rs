@@ -50,13 +50,8 @@ pub fn draw(path: &Path, frame: &Frame, style: Style, series: &[Series]) -> Resu
     for s in series {
         let color = s.color;
         let drawn = match style {
-            Style::Line => chart.draw_series(LineSeries::new(
-                s.points.iter().copied(),
-                color.stroke_width(1),
-            )),
-            Style::Dots => {
-                chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 2, color.filled())))
-            }
+            Style::Line => chart.draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(1))),
+            Style::Dots => chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 2, color.filled()))),
         }
         .map_err(|e| err(&e))?;
         if series.len() > 1 {

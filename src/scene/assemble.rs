@@ -6,9 +6,7 @@
 
 use super::{IntegratorKind, Law, Scene};
 use crate::integrate::{Dopri5, Integrator, Rk4};
-use crate::model::{
-    Balloon, Dynamics, ElasticLayer, ElastomerLaw, Gent, InertialLayer, NeoHookean, NoLayer,
-};
+use crate::model::{Balloon, Dynamics, ElasticLayer, ElastomerLaw, Gent, InertialLayer, NeoHookean, NoLayer};
 
 /// Work to do once the scene's concrete types are known.
 pub trait SceneVisitor {
@@ -40,26 +38,10 @@ fn with_layer<L: ElastomerLaw, V: SceneVisitor>(scene: &Scene, law: L, visitor: 
         )
     } else if p.density_ratio == 0.0 {
         let layer = ElasticLayer::new(p.g, p.m, a);
-        with_integrator(
-            scene,
-            Balloon {
-                law,
-                layer,
-                pressure,
-            },
-            visitor,
-        )
+        with_integrator(scene, Balloon { law, layer, pressure }, visitor)
     } else {
         let layer = InertialLayer::new(p.g, p.m, a, p.density_ratio);
-        with_integrator(
-            scene,
-            Balloon {
-                law,
-                layer,
-                pressure,
-            },
-            visitor,
-        )
+        with_integrator(scene, Balloon { law, layer, pressure }, visitor)
     }
 }
 

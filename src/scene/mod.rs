@@ -245,9 +245,7 @@ impl Scene {
 
     /// The membrane thickness H1 in metres.
     pub fn h1(&self) -> f64 {
-        self.units
-            .h1
-            .unwrap_or(self.units.r1 / self.geometry.r1_over_h1)
+        self.units.h1.unwrap_or(self.units.r1 / self.geometry.r1_over_h1)
     }
 
     /// Seconds per unit of dimensionless time, `t0 = R1·sqrt(ρ1/μ1)`.

@@ -50,14 +50,10 @@ pub fn apply(scene: Scene, text: &str, overrides: &[String]) -> Result<Scene, Sc
         };
         let (key, value) = split(arg)?;
         insert(&mut table, key, value).map_err(fail)?;
-        scene =
-            serde_path_to_error::deserialize(toml::Value::Table(table.clone())).map_err(|err| {
-                let key = err.path().to_string();
-                fail(format!(
-                    "`{key}`: {}",
-                    first_line(err.into_inner().message())
-                ))
-            })?;
+        scene = serde_path_to_error::deserialize(toml::Value::Table(table.clone())).map_err(|err| {
+            let key = err.path().to_string();
+            fail(format!("`{key}`: {}", first_line(err.into_inner().message())))
+        })?;
     }
     Ok(scene)
 }

@@ -29,12 +29,7 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
         0.0,
         "must be ≥ 0 (dimensionless inner overpressure)",
     )?;
-    at_least(
-        "load.v_dc",
-        s.load.v_dc,
-        0.0,
-        "must be ≥ 0 (dimensionless voltage)",
-    )?;
+    at_least("load.v_dc", s.load.v_dc, 0.0, "must be ≥ 0 (dimensionless voltage)")?;
     at_least(
         "load.v_ac",
         s.load.v_ac,
@@ -78,19 +73,11 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
         ));
     }
     if s.run.substeps == 0 {
-        return Err(SceneError::range(
-            "run.substeps",
-            0,
-            "must be a whole number ≥ 1",
-        ));
+        return Err(SceneError::range("run.substeps", 0, "must be a whole number ≥ 1"));
     }
     positive("run.rtol", s.run.rtol)?;
     if s.run.rtol >= 1.0 || s.run.rtol < 1e-14 {
-        return Err(SceneError::range(
-            "run.rtol",
-            s.run.rtol,
-            "must lie in [1e-14, 1)",
-        ));
+        return Err(SceneError::range("run.rtol", s.run.rtol, "must lie in [1e-14, 1)"));
     }
     positive("run.atol", s.run.atol)?;
     if s.output.decimate == 0 {

@@ -93,8 +93,7 @@ fn describe(kind: DivergenceKind, limit: f64) -> String {
     match kind {
         DivergenceKind::GentLimit => format!("λ1 reached the Gent limit λ = {limit:.6}"),
         DivergenceKind::NonFinite => {
-            "the state became non-finite (a step overshot the Gent limit or the loop is unstable)"
-                .into()
+            "the state became non-finite (a step overshot the Gent limit or the loop is unstable)".into()
         }
         DivergenceKind::Collapsed => "λ1 fell to zero".into(),
     }

@@ -9,9 +9,7 @@ use std::path::PathBuf;
 
 /// A scene file from `config/`, with overrides.
 pub fn scene(name: &str, overrides: &[&str]) -> Scene {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("config")
-        .join(name);
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config").join(name);
     let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
     Scene::load(&path, &overrides).unwrap_or_else(|e| panic!("{e}"))
 }
