@@ -2,6 +2,7 @@
 //!
 //! - [`model`]: the physics (paper Eq. 11), assembled from a scene's terms.
 //! - [`integrate`]: time integrators behind one trait.
+//! - [`control`]: PD and ILC-PD controllers and their error metrics.
 //! - [`scene`]: TOML scenes, overrides and range checks.
 //! - [`sim`]: the tick loop shared by every mode.
 //! - [`output`]: traces, summaries and plots.
@@ -12,6 +13,7 @@
 //! `Φ0 = H1·sqrt(μ1/ε)`); physical units appear only at the edges.
 
 pub mod cli;
+pub mod control;
 pub mod exit;
 pub mod integrate;
 pub mod model;

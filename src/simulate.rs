@@ -1,13 +1,14 @@
 //! `balloon simulate`: one scene, in this process, written to a folder.
 
+use crate::control::{self, metrics::PeriodErrors};
 use crate::exit;
 use crate::integrate::{Integrator, StepCounts};
 use crate::model::equilibrium::{equilibria, Equilibrium};
 use crate::model::{Dynamics, State};
 use crate::output::plot::{self, Frame, Series, Style};
 use crate::output::{write_json_atomic, PlotData, Recorder, Summary};
-use crate::scene::{dispatch, Scene, SceneError, SceneVisitor};
-use crate::sim::{self, Excitation, Observer, OpenLoop, Schedule};
+use crate::scene::{dispatch, ControlKind, DerivativeSource, Scene, SceneError, SceneVisitor};
+use crate::sim::{self, ClosedLoop, Excitation, Observer, OpenLoop, Schedule};
 use plotters::style::{BLUE, RED};
 use std::path::Path;
 use std::time::Instant;
@@ -79,7 +80,7 @@ impl<E> Report<E> {
     }
 }
 
-/// Run `scene` open loop, handing every sample to `observer`.
+/// Run `scene` (open or closed loop), handing every sample to `observer`.
 pub fn observe<O: Observer>(scene: &Scene, observer: &mut O) -> Result<Report<O::Error>, JobError> {
     dispatch(scene, Job { scene, observer })
 }
@@ -95,20 +96,42 @@ impl<O: Observer> SceneVisitor for Job<'_, O> {
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, mut integrator: I) -> Self::Output {
         let scene = self.scene;
         let (equilibria, x0) = starting_point(&model, scene)?;
-        let excitation = Excitation {
-            dc: scene.load.v_dc,
-            ac: scene.load.v_ac,
-            omega: scene.load.omega,
+        let lambda_eq = equilibria.iter().find(|e| e.stable).map(|e| e.lambda1);
+        let schedule = schedule(scene);
+        // The reference oscillates about λ_eq: closed loop needs one.
+        let reference_centre = match scene.control.kind {
+            ControlKind::None => None,
+            _ => Some(lambda_eq.ok_or(JobError::NoEquilibrium {
+                pressure: scene.load.pressure,
+                v_dc: scene.load.v_dc,
+            })?),
         };
         let started = Instant::now();
-        let outcome = sim::run(
-            &model,
-            &mut integrator,
-            &mut OpenLoop(excitation),
-            self.observer,
-            &schedule(scene),
-            x0,
-        );
+        let outcome = match reference_centre.and_then(|l| control::from_scene(scene, l)) {
+            None => {
+                let excitation = Excitation {
+                    dc: scene.load.v_dc,
+                    ac: scene.load.v_ac,
+                    omega: scene.load.omega,
+                };
+                sim::run(
+                    &model,
+                    &mut integrator,
+                    &mut OpenLoop(excitation),
+                    self.observer,
+                    &schedule,
+                    x0,
+                )
+            }
+            Some(controller) => {
+                let measured_rate = scene.control.derivative == DerivativeSource::Measured;
+                let mut drive = ClosedLoop {
+                    controller,
+                    measured_rate,
+                };
+                sim::run(&model, &mut integrator, &mut drive, self.observer, &schedule, x0)
+            }
+        };
         Ok(Report {
             equilibria,
             outcome,
@@ -119,14 +142,17 @@ impl<O: Observer> SceneVisitor for Job<'_, O> {
     }
 }
 
-/// Run `scene` open loop and write `trace.csv`, `poincare.csv`,
-/// `summary.json` and the three plots into `dir`.
+/// Run `scene` and write `trace.csv`, `poincare.csv`, `summary.json` and the
+/// plots into `dir` (open loop: Fig. 2's three panels; closed loop: the
+/// response against λ1d and the error, as in Figs. 3–4).
 pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
     // Check the scene has a starting point before anything is written.
     dispatch(scene, StartCheck { scene })?;
     std::fs::create_dir_all(dir).map_err(|e| JobError::output(dir, e))?;
-    let mut recorder =
-        Recorder::create(dir, scene.output.decimate, scene.run.ticks()).map_err(|e| JobError::output(dir, e))?;
+    let closed_loop = scene.control.kind != ControlKind::None;
+    let errors = closed_loop.then(|| PeriodErrors::new(scene.load.period(), scene.whole_periods()));
+    let mut recorder = Recorder::create(dir, scene.output.decimate, scene.run.ticks(), errors)
+        .map_err(|e| JobError::output(dir, e))?;
     let report = observe(scene, &mut recorder)?;
     recorder.finish().map_err(|e| JobError::output(dir, e))?;
     let outcome = &report.outcome;
@@ -134,6 +160,9 @@ pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
         return Err(JobError::output(dir, error));
     }
     let limit = report.stretch_limit;
+    let [first, last] = scene.steady_periods();
+    let steady = recorder.errors.as_ref().and_then(|e| e.steady_max(first, last));
+    let amplitude = closed_loop.then_some(scene.control.amplitude);
     let summary = Summary {
         lambda_eq: report.lambda_eq(),
         equilibria: report.equilibria.clone(),
@@ -145,6 +174,11 @@ pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
         t_end: outcome.t,
         lambda1_min: recorder.lambda_range.0,
         lambda1_max: recorder.lambda_range.1,
+        amplitude,
+        period_max_error: recorder.errors.as_ref().map(|e| e.max_error.clone()),
+        steady_periods: closed_loop.then_some([first, last]),
+        steady_max_error: steady,
+        steady_max_error_pct: steady.zip(amplitude).map(|(e, a)| 100.0 * e / a),
         diverged: outcome.error.is_some(),
         error: outcome.error.as_ref().map(|e| e.to_string()),
         exit_code: i32::from(if outcome.error.is_some() {
@@ -160,7 +194,11 @@ pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
     .with_counts(report.counts);
     let path = dir.join("summary.json");
     write_json_atomic(&path, &summary).map_err(|e| JobError::output(&path, e))?;
-    draw_open_loop(dir, &recorder.plots)?;
+    if closed_loop {
+        draw_closed_loop(dir, &recorder.plots)?;
+    } else {
+        draw_open_loop(dir, &recorder.plots)?;
+    }
     Ok(summary)
 }
 
@@ -173,6 +211,44 @@ impl SceneVisitor for StartCheck<'_> {
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, _: I) -> Self::Output {
         starting_point(&model, self.scene).map(|_| ())
     }
+}
+
+/// Figs. 3–4's two panels: response against the desired trajectory, and the error.
+fn draw_closed_loop(dir: &Path, data: &PlotData) -> Result<(), JobError> {
+    let t = || data.trace.iter().map(|p| p[0]);
+    let lambda = Series {
+        label: "λ1",
+        points: t().zip(data.trace.iter().map(|p| p[1])).collect(),
+        color: BLUE,
+    };
+    let desired = Series {
+        label: "λ1d",
+        points: t().zip(data.control.iter().map(|c| c[0])).collect(),
+        color: RED,
+    };
+    let error = Series {
+        label: "e",
+        points: t().zip(data.control.iter().map(|c| c[1])).collect(),
+        color: BLUE,
+    };
+    let response = Frame {
+        caption: "Controlled response",
+        x_label: "T",
+        y_label: "λ1",
+    };
+    let err_frame = Frame {
+        caption: "Control error e = λ1d − λ1",
+        x_label: "T",
+        y_label: "e",
+    };
+    for (name, frame, series) in [
+        ("response.png", response, vec![lambda, desired]),
+        ("error.png", err_frame, vec![error]),
+    ] {
+        let path = dir.join(name);
+        plot::draw(&path, &frame, Style::Line, &series).map_err(|e| JobError::output(&path, e))?;
+    }
+    Ok(())
 }
 
 /// Fig. 2's three panels: response, phase path, Poincaré map.

@@ -1,5 +1,6 @@
 //! The observer that streams a run to CSV and keeps a thinned copy for plots.
 
+use crate::control::metrics::PeriodErrors;
 use crate::model::State;
 use crate::sim::{Observer, Sample};
 use std::fs::File;
@@ -14,6 +15,8 @@ const PLOT_POINTS: u64 = 20_000;
 pub struct PlotData {
     /// `(T, λ1, λ1', voltage)`, thinned to at most [`PLOT_POINTS`].
     pub trace: Vec<[f64; 4]>,
+    /// `(λ1d, e)` beside each `trace` point, in closed loop.
+    pub control: Vec<[f64; 2]>,
     /// `(T, λ1, λ1')` at every stroboscopic instant.
     pub strobes: Vec<[f64; 3]>,
 }
@@ -28,13 +31,21 @@ pub struct Recorder {
     pub plots: PlotData,
     /// λ1's range over the recorded samples.
     pub lambda_range: (f64, f64),
+    /// Tracking error per period, in closed loop.
+    pub errors: Option<PeriodErrors>,
 }
 
 impl Recorder {
-    /// Create both CSV files in `dir` with their header rows.
-    pub fn create(dir: &Path, decimate: u64, last_tick: u64) -> io::Result<Self> {
+    /// Create both CSV files in `dir` with their header rows. With `errors`
+    /// (closed loop) the trace gains the controller's columns.
+    pub fn create(dir: &Path, decimate: u64, last_tick: u64, errors: Option<PeriodErrors>) -> io::Result<Self> {
         let mut trace = BufWriter::new(File::create(dir.join("trace.csv"))?);
-        writeln!(trace, "t,lambda1,lambda1_dot,voltage")?;
+        let control_columns = if errors.is_some() {
+            ",lambda_d,error,phi_pd,phi_ilc"
+        } else {
+            ""
+        };
+        writeln!(trace, "t,lambda1,lambda1_dot,voltage{control_columns}")?;
         let mut poincare = BufWriter::new(File::create(dir.join("poincare.csv"))?);
         writeln!(poincare, "k,t,lambda1,lambda1_dot")?;
         Ok(Self {
@@ -45,6 +56,7 @@ impl Recorder {
             plot_stride: (last_tick / PLOT_POINTS).max(1),
             plots: PlotData::default(),
             lambda_range: (f64::INFINITY, f64::NEG_INFINITY),
+            errors,
         })
     }
 
@@ -61,11 +73,25 @@ impl Observer for Recorder {
     fn sample(&mut self, s: &Sample) -> io::Result<()> {
         let (l, v) = (s.state[0], s.state[1]);
         self.lambda_range = (self.lambda_range.0.min(l), self.lambda_range.1.max(l));
-        if s.n.is_multiple_of(self.decimate) || s.n == self.last_tick {
-            writeln!(self.trace, "{},{},{},{}", s.t, l, v, s.voltage)?;
+        let written = s.n.is_multiple_of(self.decimate) || s.n == self.last_tick;
+        if written {
+            write!(self.trace, "{},{},{},{}", s.t, l, v, s.voltage)?;
         }
-        if s.n.is_multiple_of(self.plot_stride) {
+        let plotted = s.n.is_multiple_of(self.plot_stride);
+        if plotted {
             self.plots.trace.push([s.t, l, v, s.voltage]);
+        }
+        if let (Some(c), Some(errors)) = (&s.control, &mut self.errors) {
+            errors.record(s.t, c.error);
+            if written {
+                write!(self.trace, ",{},{},{},{}", c.lambda_d, c.error, c.phi_pd, c.phi_ilc)?;
+            }
+            if plotted {
+                self.plots.control.push([c.lambda_d, c.error]);
+            }
+        }
+        if written {
+            writeln!(self.trace)?;
         }
         Ok(())
     }

@@ -25,6 +25,16 @@ pub struct Summary {
     pub t_end: f64,
     pub lambda1_min: f64,
     pub lambda1_max: f64,
+    /// Closed loop: A of the desired trajectory.
+    pub amplitude: Option<f64>,
+    /// Closed loop: max |e| in each whole period k = 1..n reached.
+    pub period_max_error: Option<Vec<f64>>,
+    /// Closed loop: the steady-state window, periods first..=last.
+    pub steady_periods: Option<[u32; 2]>,
+    /// Closed loop: max |e| over the steady window (null if not reached).
+    pub steady_max_error: Option<f64>,
+    /// `100 · steady_max_error / amplitude`.
+    pub steady_max_error_pct: Option<f64>,
     pub diverged: bool,
     pub error: Option<String>,
     pub exit_code: i32,

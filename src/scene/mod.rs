@@ -26,6 +26,8 @@ pub struct Scene {
     pub load: Load,
     pub initial: Initial,
     pub run: Run,
+    pub control: Control,
+    pub metrics: Metrics,
     pub output: Output,
     pub units: Units,
 }
@@ -132,6 +134,89 @@ pub struct Initial {
     pub lambda1: Option<f64>,
     /// Starting rate dλ1/dT.
     pub lambda1_dot: f64,
+}
+
+/// Which control law closes the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControlKind {
+    /// Open loop: the excitation alone.
+    None,
+    Pd,
+    IlcPd,
+}
+
+/// Where the controller's λ1' comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DerivativeSource {
+    /// The plant's λ1' (the paper's assumption).
+    Measured,
+    /// Estimated from the λ1 samples alone, as a stretch sensor gives them.
+    Estimated,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Control {
+    pub kind: ControlKind,
+    pub kp: f64,
+    pub kd: f64,
+    /// A in `λ1d = λ_eq + A·sin(ΩT)`.
+    pub amplitude: f64,
+    /// Time learning switches on (ILC-PD).
+    pub ilc_start: f64,
+    /// Time constant of the learning ramp (ILC-PD).
+    pub ilc_ramp: f64,
+    /// Upper voltage limit; absent: none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub v_max: Option<f64>,
+    pub derivative: DerivativeSource,
+}
+
+impl Default for Control {
+    fn default() -> Self {
+        Self {
+            kind: ControlKind::None,
+            kp: 0.0,
+            kd: 0.0,
+            amplitude: 0.05,
+            ilc_start: 100.0,
+            ilc_ramp: 50.0,
+            v_max: None,
+            derivative: DerivativeSource::Measured,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Metrics {
+    /// First and last period (1-based, inclusive) of the steady-state window;
+    /// absent: [10, 20] for pd, [15, 20] for ilc-pd.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub steady_periods: Option<[u32; 2]>,
+}
+
+impl Scene {
+    /// The steady-state window in periods, defaulted by controller kind.
+    pub fn steady_periods(&self) -> [u32; 2] {
+        self.metrics.steady_periods.unwrap_or(match self.control.kind {
+            ControlKind::IlcPd => [15, 20],
+            _ => [10, 20],
+        })
+    }
+
+    /// Whole excitation periods in the run.
+    pub fn whole_periods(&self) -> usize {
+        (self.run.duration / self.load.period() * (1.0 + 1e-12)).floor() as usize
+    }
+
+    /// Ticks per excitation period, when that is a whole number (to 1e-9).
+    pub fn ticks_per_period(&self) -> Option<usize> {
+        let n = self.load.period() / self.run.tick;
+        ((n - n.round()).abs() < 1e-9 * n && n.round() >= 1.0).then(|| n.round() as usize)
+    }
 }
 
 /// The integrator stepping each tick.

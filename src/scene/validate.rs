@@ -1,6 +1,6 @@
 //! Range checks on every numeric key of a scene.
 
-use super::{Law, Scene, SceneError};
+use super::{ControlKind, Law, Scene, SceneError};
 use crate::model::law::gent_limit_stretch;
 
 /// The most ticks a run may ask for (about 30 minutes of RK4 at full speed).
@@ -80,6 +80,7 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
         return Err(SceneError::range("run.rtol", s.run.rtol, "must lie in [1e-14, 1)"));
     }
     positive("run.atol", s.run.atol)?;
+    validate_control(s)?;
     if s.output.decimate == 0 {
         return Err(SceneError::range(
             "output.decimate",
@@ -104,6 +105,59 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
                 ),
             ));
         }
+    }
+    Ok(())
+}
+
+fn validate_control(s: &Scene) -> Result<(), SceneError> {
+    let c = &s.control;
+    at_least(
+        "control.kp",
+        c.kp,
+        0.0,
+        "must be ≥ 0 (a negative gain is positive feedback)",
+    )?;
+    at_least(
+        "control.kd",
+        c.kd,
+        0.0,
+        "must be ≥ 0 (a negative gain is positive feedback)",
+    )?;
+    positive("control.amplitude", c.amplitude)?;
+    at_least(
+        "control.ilc_start",
+        c.ilc_start,
+        0.0,
+        "must be ≥ 0 (the time learning starts)",
+    )?;
+    positive("control.ilc_ramp", c.ilc_ramp)?;
+    if let Some(v) = c.v_max {
+        at_least("control.v_max", v, 0.0, "must be ≥ 0 (the amplifier's upper limit)")?;
+    }
+    if c.kind == ControlKind::None {
+        return Ok(());
+    }
+    let [first, last] = s.steady_periods();
+    let whole = s.whole_periods();
+    if first < 1 || last < first || last as usize > whole {
+        return Err(SceneError::range(
+            "metrics.steady_periods",
+            format!("[{first}, {last}]"),
+            format!(
+                "must be [first, last] with 1 ≤ first ≤ last ≤ {whole}, the whole periods in run.duration = {}",
+                s.run.duration
+            ),
+        ));
+    }
+    if c.kind == ControlKind::IlcPd && s.ticks_per_period().is_none() {
+        return Err(SceneError::range(
+            "run.tick",
+            s.run.tick,
+            format!(
+                "ilc-pd learns per tick of the period, so the period 2π/Ω = {} must be a whole number of ticks",
+                s.load.period()
+            ),
+        ));
     }
     Ok(())
 }

@@ -10,15 +10,23 @@ mod voltage;
 
 pub use voltage::{Excitation, Held, VoltageLaw};
 
+use crate::control::{ControlTerms, Controller, StretchSample};
 use crate::integrate::{IntegrationError, Integrator};
 use crate::model::{Dynamics, State};
+
+/// The voltage for one tick, and the controller's terms when there is one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command<L> {
+    pub law: L,
+    pub control: Option<ControlTerms>,
+}
 
 /// What supplies the voltage: the open-loop excitation or a controller.
 pub trait Drive {
     type Law: VoltageLaw;
     /// The voltage law applied from `t` until the next tick, answering the
     /// sample `x` taken at tick `n`, `t = n·tick`.
-    fn command(&mut self, n: u64, t: f64, x: &State) -> Self::Law;
+    fn command(&mut self, n: u64, t: f64, x: &State) -> Command<Self::Law>;
 }
 
 /// The open loop: the scene's excitation `v_dc + v_ac·sin(ΩT)` at all times.
@@ -27,8 +35,36 @@ pub struct OpenLoop(pub Excitation);
 
 impl Drive for OpenLoop {
     type Law = Excitation;
-    fn command(&mut self, _n: u64, _t: f64, _x: &State) -> Excitation {
-        self.0
+    fn command(&mut self, _n: u64, _t: f64, _x: &State) -> Command<Excitation> {
+        Command {
+            law: self.0,
+            control: None,
+        }
+    }
+}
+
+/// The closed loop: a controller answers each sample, its command is held
+/// over the tick (zero-order hold, as an amplifier holds its input).
+pub struct ClosedLoop<C> {
+    pub controller: C,
+    /// Whether the controller is given the plant's λ1' (`measured`) or only λ1.
+    pub measured_rate: bool,
+}
+
+impl<C: Controller> Drive for ClosedLoop<C> {
+    type Law = Held;
+    fn command(&mut self, n: u64, t: f64, x: &State) -> Command<Held> {
+        let sample = StretchSample {
+            n,
+            t,
+            lambda1: x[0],
+            lambda1_dot: self.measured_rate.then_some(x[1]),
+        };
+        let terms = self.controller.command(&sample);
+        Command {
+            law: Held(terms.voltage),
+            control: Some(terms),
+        }
     }
 }
 
@@ -41,6 +77,8 @@ pub struct Sample {
     pub state: State,
     /// The voltage applied at `t`.
     pub voltage: f64,
+    /// The controller's terms (closed loop only).
+    pub control: Option<ControlTerms>,
 }
 
 /// Receives the samples of a run; an error stops the run.
@@ -153,13 +191,14 @@ where
     loop {
         let t = n as f64 * tick;
         let last = n == schedule.ticks;
-        let law = drive.command(n, t, &x);
+        let Command { law, control } = drive.command(n, t, &x);
         let f = |s: f64, y: &State| model.deriv(y, law.at(s));
         let sample = Sample {
             n,
             t,
             state: x,
             voltage: law.at(t),
+            control,
         };
         if let Err(error) = observer.sample(&sample) {
             return stop(n, t, x, Some(RunError::Observer { t, error }));

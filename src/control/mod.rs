@@ -1,0 +1,114 @@
+//! Controllers: each tick they answer a stretch sample with an input voltage.
+//!
+//! The paper's laws (section 4): PD (Eqs. 14–16) and ILC-PD (Eqs. 17–19),
+//! both clamped to `[0, v_max]` because a negative voltage stretches the
+//! balloon just as a positive one does. They run in sampled-data fashion, as
+//! they will over the wire: once per tick, the command held until the next.
+
+mod derivative;
+mod ilc;
+pub mod metrics;
+mod pd;
+
+pub use derivative::RateEstimator;
+pub use ilc::{IlcPd, LearningSchedule};
+pub use pd::{Pd, Reference};
+
+use crate::scene::{ControlKind, Scene};
+use crate::sim::Excitation;
+use serde::Serialize;
+
+/// What a controller sees each tick: the sensor's reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StretchSample {
+    /// Tick index since the start of the run.
+    pub n: u64,
+    /// Dimensionless time of the sample.
+    pub t: f64,
+    pub lambda1: f64,
+    /// dλ1/dT where the source measures it; `None` for a plain stretch sensor.
+    pub lambda1_dot: Option<f64>,
+}
+
+/// A controller's answer, with the terms that made it (for the trace).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ControlTerms {
+    /// The clamped input voltage Φ_in.
+    pub voltage: f64,
+    /// The desired stretch λ1d.
+    pub lambda_d: f64,
+    /// `e = λ1d − λ1`.
+    pub error: f64,
+    /// The feedback term `Kp·e + Kd·e'`.
+    pub phi_pd: f64,
+    /// The learned feed-forward term (0 for PD).
+    pub phi_ilc: f64,
+}
+
+/// A control law in sampled-data form.
+pub trait Controller: Send {
+    /// Answer the sample taken at tick `sample.n`; called once per tick, in order.
+    fn command(&mut self, sample: &StretchSample) -> ControlTerms;
+}
+
+/// The input limits every controller applies: `max(0, ·)`, and `v_max` when set.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clamp {
+    pub v_max: Option<f64>,
+}
+
+impl Clamp {
+    /// `v` limited to `[0, v_max]`; a non-finite request becomes 0 (no
+    /// voltage rather than an undefined one).
+    #[inline]
+    pub fn apply(&self, v: f64) -> f64 {
+        if !v.is_finite() {
+            return 0.0;
+        }
+        let v = v.max(0.0);
+        self.v_max.map_or(v, |max| v.min(max))
+    }
+}
+
+impl<C: Controller + ?Sized> Controller for Box<C> {
+    fn command(&mut self, sample: &StretchSample) -> ControlTerms {
+        (**self).command(sample)
+    }
+}
+
+/// The scene's controller around the equilibrium `lambda_eq`, or `None` for
+/// open loop. The scene has been validated (ILC-PD's period is whole ticks).
+pub fn from_scene(scene: &Scene, lambda_eq: f64) -> Option<Box<dyn Controller>> {
+    let c = &scene.control;
+    let load = &scene.load;
+    let reference = Reference {
+        lambda_eq,
+        amplitude: c.amplitude,
+        omega: load.omega,
+    };
+    let excitation = Excitation {
+        dc: load.v_dc,
+        ac: load.v_ac,
+        omega: load.omega,
+    };
+    let pd = Pd::new(
+        c.kp,
+        c.kd,
+        reference,
+        excitation,
+        Clamp { v_max: c.v_max },
+        scene.run.tick,
+    );
+    match c.kind {
+        ControlKind::None => None,
+        ControlKind::Pd => Some(Box::new(pd)),
+        ControlKind::IlcPd => {
+            let schedule = LearningSchedule {
+                start: c.ilc_start,
+                ramp: c.ilc_ramp,
+            };
+            let ticks = scene.ticks_per_period().unwrap_or(1);
+            Some(Box::new(IlcPd::new(pd, schedule, ticks)))
+        }
+    }
+}

@@ -1,0 +1,84 @@
+//! PD control of the stretch, paper Eqs. (14)–(16).
+
+use super::{Clamp, ControlTerms, Controller, RateEstimator, StretchSample};
+use crate::sim::{Excitation, VoltageLaw};
+
+/// The desired trajectory `λ1d = λ_eq + A·sin(ΩT)` (Eq. 14).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reference {
+    pub lambda_eq: f64,
+    pub amplitude: f64,
+    pub omega: f64,
+}
+
+impl Reference {
+    /// `(λ1d, dλ1d/dT)` at `t`.
+    #[inline]
+    pub fn at(&self, t: f64) -> (f64, f64) {
+        let (s, c) = (self.omega * t).sin_cos();
+        (self.lambda_eq + self.amplitude * s, self.amplitude * self.omega * c)
+    }
+}
+
+/// `Φ_in = clamp(Φ_E + Kp·e + Kd·e')` with `Φ_E` the open-loop excitation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pd {
+    pub kp: f64,
+    pub kd: f64,
+    pub reference: Reference,
+    /// The excitation `Φ_E = v_dc + v_ac·sin(ΩT)` the feedback adds to.
+    pub excitation: Excitation,
+    pub clamp: Clamp,
+    rate: RateEstimator,
+}
+
+/// The PD part of a command, before clamping.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PdTerms {
+    pub lambda_d: f64,
+    pub error: f64,
+    pub phi_e: f64,
+    pub phi_pd: f64,
+}
+
+impl Pd {
+    /// A PD controller; `tick` is the sampling period the rate estimator uses
+    /// when the samples carry no measured rate.
+    pub fn new(kp: f64, kd: f64, reference: Reference, excitation: Excitation, clamp: Clamp, tick: f64) -> Self {
+        Self {
+            kp,
+            kd,
+            reference,
+            excitation,
+            clamp,
+            rate: RateEstimator::new(tick),
+        }
+    }
+
+    /// Error, excitation and feedback for this sample.
+    pub fn terms(&mut self, s: &StretchSample) -> PdTerms {
+        let (lambda_d, lambda_d_dot) = self.reference.at(s.t);
+        let rate = s.lambda1_dot.unwrap_or_else(|| self.rate.update(s.lambda1));
+        let error = lambda_d - s.lambda1;
+        let error_dot = lambda_d_dot - rate;
+        PdTerms {
+            lambda_d,
+            error,
+            phi_e: self.excitation.at(s.t),
+            phi_pd: self.kp * error + self.kd * error_dot,
+        }
+    }
+}
+
+impl Controller for Pd {
+    fn command(&mut self, s: &StretchSample) -> ControlTerms {
+        let p = self.terms(s);
+        ControlTerms {
+            voltage: self.clamp.apply(p.phi_e + p.phi_pd),
+            lambda_d: p.lambda_d,
+            error: p.error,
+            phi_pd: p.phi_pd,
+            phi_ilc: 0.0,
+        }
+    }
+}
