@@ -7,6 +7,7 @@
 //! - [`sim`]: the tick loop shared by every mode.
 //! - [`output`]: traces, summaries and plots.
 //! - [`simulate`]: one scene run in this process, written to a folder.
+//! - [`sweep`]: grids of gains run in parallel (Fig. 5).
 //! - [`cli`]: the `balloon` command line.
 //!
 //! Everything here is dimensionless (time in `t0 = R1·sqrt(ρ1/μ1)`, voltage in
@@ -21,3 +22,4 @@ pub mod output;
 pub mod scene;
 pub mod sim;
 pub mod simulate;
+pub mod sweep;

@@ -111,36 +111,57 @@ fn decimation_keeps_every_nth_tick_and_the_last() {
 fn bad_input_is_refused_with_exit_code_2_and_writes_nothing() {
     let dir = std::env::temp_dir().join("balloon-bad-input-never-written");
     let _ = std::fs::remove_dir_all(&dir);
-    let cases: &[(&str, &str)] = &[
-        ("passive.g=0.5", "passive.g"),
-        ("passive.m=-1", "passive.m"),
-        ("passive.density_ratio=-0.1", "passive.density_ratio"),
-        ("material.jlim=0", "material.jlim"),
-        ("material.jlim=-3", "material.jlim"),
-        ("run.tick=0", "run.tick"),
-        ("run.tick=-0.01", "run.tick"),
-        ("passive.g=nan", "passive.g"),
-        ("load.pressure=inf", "load.pressure"),
-        ("load.v_dc=-0.1", "load.v_dc"),
-        ("load.omega=0", "load.omega"),
-        ("passive.gg=3", "passive.gg"),
-        ("nosuch.key=1", "nosuch"),
-        ("passive.g=abc", "passive.g"),
-        ("run.substeps=0", "run.substeps"),
-        ("run.substeps=-1", "run.substeps"),
-        ("run.substeps=2.5", "run.substeps"),
-        ("material.law=mooney-rivlin", "material.law"),
-        ("run.integrator=euler", "run.integrator"),
-        ("output.decimate=0", "output.decimate"),
-        ("initial.lambda1=9", "initial.lambda1"),
-        ("run.duration=0", "run.duration"),
-        ("run.rtol=2", "run.rtol"),
-        ("units.h1=0.002", "units.h1"),
-        ("passive=3", "passive"),
-        ("novalue", "novalue"),
+    let cases: &[(&[&str], &str)] = &[
+        (&["passive.g=0.5"], "passive.g"),
+        (&["passive.m=-1"], "passive.m"),
+        (&["passive.density_ratio=-0.1"], "passive.density_ratio"),
+        (&["material.jlim=0"], "material.jlim"),
+        (&["material.jlim=-3"], "material.jlim"),
+        (&["run.tick=0"], "run.tick"),
+        (&["run.tick=-0.01"], "run.tick"),
+        (&["passive.g=nan"], "passive.g"),
+        (&["load.pressure=inf"], "load.pressure"),
+        (&["load.v_dc=-0.1"], "load.v_dc"),
+        (&["load.omega=0"], "load.omega"),
+        (&["passive.gg=3"], "passive.gg"),
+        (&["nosuch.key=1"], "nosuch"),
+        (&["passive.g=abc"], "passive.g"),
+        (&["run.substeps=0"], "run.substeps"),
+        (&["run.substeps=-1"], "run.substeps"),
+        (&["run.substeps=2.5"], "run.substeps"),
+        (&["material.law=mooney-rivlin"], "material.law"),
+        (&["run.integrator=euler"], "run.integrator"),
+        (&["output.decimate=0"], "output.decimate"),
+        (&["initial.lambda1=9"], "initial.lambda1"),
+        (&["run.duration=0"], "run.duration"),
+        (&["run.rtol=2"], "run.rtol"),
+        (&["units.h1=0.002"], "units.h1"),
+        (&["passive=3"], "passive"),
+        (&["novalue"], "novalue"),
+        (&["control.kp=-1"], "control.kp"),
+        (&["control.kd=-0.5"], "control.kd"),
+        (&["control.amplitude=0"], "control.amplitude"),
+        (&["control.v_max=-1"], "control.v_max"),
+        (&["control.ilc_ramp=0"], "control.ilc_ramp"),
+        (&["control.kind=pid"], "control.kind"),
+        (&["control.derivative=guessed"], "control.derivative"),
+        (
+            &["control.kind=pd", "metrics.steady_periods=[10, 30]"],
+            "metrics.steady_periods",
+        ),
+        (
+            &["control.kind=pd", "metrics.steady_periods=[0, 5]"],
+            "metrics.steady_periods",
+        ),
+        (&["control.kind=ilc-pd", "run.tick=0.03"], "run.tick"),
     ];
-    for (set, key) in cases {
-        let out = balloon(&["simulate", "--set", set, "--out", dir.to_str().unwrap()]);
+    for (sets, key) in cases {
+        let mut args = vec!["simulate", "--out", dir.to_str().unwrap()];
+        for set in sets.iter() {
+            args.extend(["--set", set]);
+        }
+        let out = balloon(&args);
+        let set = sets.join(" ");
         let err = stderr(&out);
         assert_eq!(out.status.code(), Some(2), "--set {set}: {err}");
         assert_eq!(err.trim_end().lines().count(), 1, "--set {set}: one line: {err}");

@@ -2,6 +2,7 @@
 
 mod equilibrium;
 mod simulate;
+mod sweep;
 
 use crate::exit;
 use crate::scene::{Scene, SceneError};
@@ -27,6 +28,30 @@ pub enum Command {
     Simulate(SimulateArgs),
     /// Print every static equilibrium of a scene and its stability.
     Equilibrium(SceneArgs),
+    /// Run a grid of PD / ILC-PD gains in parallel and map the steady error
+    /// (paper Fig. 5).
+    Sweep(SweepArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct SweepArgs {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Proportional gains, `start:stop:step` (inclusive) or one value.
+    #[arg(long, value_name = "RANGE", default_value = "0:20:1")]
+    pub kp: String,
+    /// Derivative gains, `start:stop:step` (inclusive) or one value.
+    #[arg(long, value_name = "RANGE", default_value = "0:20:1")]
+    pub kd: String,
+    /// Controller kinds to sweep, comma-separated.
+    #[arg(long, value_name = "KINDS", default_value = "pd,ilc-pd")]
+    pub kinds: String,
+    /// Worker threads (default: one per core).
+    #[arg(long, value_name = "N")]
+    pub jobs: Option<usize>,
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "out/sweep")]
+    pub out: PathBuf,
 }
 
 /// Which scene to use.
@@ -74,6 +99,7 @@ pub fn run(cli: Cli) -> u8 {
     match cli.command {
         Command::Simulate(args) => simulate::run(&args),
         Command::Equilibrium(args) => equilibrium::run(&args),
+        Command::Sweep(args) => sweep::run(&args),
     }
 }
 

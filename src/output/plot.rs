@@ -90,3 +90,140 @@ fn pad((lo, hi): (f64, f64)) -> std::ops::Range<f64> {
     let span = (hi - lo).max(1e-9 * lo.abs().max(1.0));
     (lo - 0.05 * span)..(hi + 0.05 * span)
 }
+
+/// One cell of a heat map on a regular grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeatCell {
+    pub x: f64,
+    pub y: f64,
+    /// The colour's value; `None` draws the cell grey (no value: diverged).
+    pub value: Option<f64>,
+    /// Whether the cell belongs to the outlined region.
+    pub outlined: bool,
+}
+
+/// A viridis-like colour for `u` in [0, 1].
+fn colour(u: f64) -> RGBColor {
+    const STOPS: [(f64, f64, f64); 5] = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let u = u.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
+    let i = (u.floor() as usize).min(STOPS.len() - 2);
+    let f = u - i as f64;
+    let mix = |a: f64, b: f64| (a + (b - a) * f).round() as u8;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// The smallest spacing between distinct values, or 1 for a single value.
+fn spacing(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.dedup();
+    let min = v.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min);
+    if min.is_finite() {
+        min
+    } else {
+        1.0
+    }
+}
+
+/// A heat map of `cells` with a colour bar; the border of the outlined region
+/// is drawn in black.
+pub fn heat_map(path: &Path, caption: &str, x_label: &str, y_label: &str, cells: &[HeatCell]) -> Result<(), String> {
+    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let dx = spacing(cells.iter().map(|c| c.x).collect());
+    let dy = spacing(cells.iter().map(|c| c.y).collect());
+    let (x_lo, x_hi) = cells
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), c| (a.min(c.x), b.max(c.x)));
+    let (y_lo, y_hi) = cells
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), c| (a.min(c.y), b.max(c.y)));
+    let values = cells.iter().filter_map(|c| c.value);
+    let (v_lo, v_hi) = values.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    let (v_lo, v_hi) = if v_lo <= v_hi {
+        (v_lo, v_hi.max(v_lo + 1e-9))
+    } else {
+        (0.0, 1.0)
+    };
+    let root = BitMapBackend::new(path, (1000, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let (main, bar) = root.split_horizontally(860);
+    let mut chart = ChartBuilder::on(&main)
+        .caption(caption, ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(55)
+        .build_cartesian_2d(
+            (x_lo - dx / 2.0)..(x_hi + dx / 2.0),
+            (y_lo - dy / 2.0)..(y_hi + dy / 2.0),
+        )
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 20))
+        .draw()
+        .map_err(|e| err(&e))?;
+    let rect = |c: &HeatCell| [(c.x - dx / 2.0, c.y - dy / 2.0), (c.x + dx / 2.0, c.y + dy / 2.0)];
+    chart
+        .draw_series(cells.iter().map(|c| {
+            let fill = c
+                .value
+                .map_or(RGBColor(150, 150, 150), |v| colour((v - v_lo) / (v_hi - v_lo)));
+            Rectangle::new(rect(c), fill.filled())
+        }))
+        .map_err(|e| err(&e))?;
+    // The outline: every edge between an outlined cell and one that is not.
+    let inside = |x: f64, y: f64| {
+        cells
+            .iter()
+            .any(|c| c.outlined && (c.x - x).abs() < dx / 4.0 && (c.y - y).abs() < dy / 4.0)
+    };
+    let mut edges = Vec::new();
+    for c in cells.iter().filter(|c| c.outlined) {
+        let (l, r, b, t) = (c.x - dx / 2.0, c.x + dx / 2.0, c.y - dy / 2.0, c.y + dy / 2.0);
+        for (nx, ny, a, z) in [
+            (c.x - dx, c.y, (l, b), (l, t)),
+            (c.x + dx, c.y, (r, b), (r, t)),
+            (c.x, c.y - dy, (l, b), (r, b)),
+            (c.x, c.y + dy, (l, t), (r, t)),
+        ] {
+            if !inside(nx, ny) {
+                edges.push(PathElement::new(vec![a, z], BLACK.stroke_width(3)));
+            }
+        }
+    }
+    chart.draw_series(edges).map_err(|e| err(&e))?;
+    // Colour bar.
+    let mut scale = ChartBuilder::on(&bar)
+        .margin_top(60)
+        .margin_bottom(60)
+        .margin_right(10)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..1.0, v_lo..v_hi)
+        .map_err(|e| err(&e))?;
+    scale
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| err(&e))?;
+    let steps = 100;
+    scale
+        .draw_series((0..steps).map(|i| {
+            let (a, b) = (i as f64 / steps as f64, (i + 1) as f64 / steps as f64);
+            let (lo, hi) = (v_lo + a * (v_hi - v_lo), v_lo + b * (v_hi - v_lo));
+            Rectangle::new([(0.0, lo), (1.0, hi)], colour(a).filled())
+        }))
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))
+}

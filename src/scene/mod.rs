@@ -323,6 +323,12 @@ impl Scene {
         Ok(scene)
     }
 
+    /// Check every value against its range (done by every constructor; call
+    /// again after changing fields in code).
+    pub fn validate(&self) -> Result<(), SceneError> {
+        validate::validate(self)
+    }
+
     /// The built-in default scene with overrides applied.
     pub fn builtin(overrides: &[String]) -> Result<Self, SceneError> {
         Self::from_toml("", "built-in scene", overrides)
