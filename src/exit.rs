@@ -11,3 +11,6 @@ pub const BAD_INPUT: u8 = 2;
 pub const DIVERGED: u8 = 3;
 /// An output file could not be written.
 pub const OUTPUT: u8 = 4;
+/// The two-process loop failed: a daemon lost its peer or the link broke.
+/// The outputs hold everything up to that point.
+pub const LOOP: u8 = 5;

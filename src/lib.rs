@@ -6,6 +6,7 @@
 //! - [`scene`]: TOML scenes, overrides and range checks.
 //! - [`sim`]: the tick loop shared by every mode.
 //! - [`output`]: traces, summaries and plots.
+//! - [`wire`]: the messages between plant and controller; [`ipc`]: the iceoryx2 link.
 //! - [`simulate`]: one scene run in this process, written to a folder.
 //! - [`sweep`]: grids of gains run in parallel (Fig. 5).
 //! - [`cli`]: the `balloon` command line.
@@ -17,9 +18,11 @@ pub mod cli;
 pub mod control;
 pub mod exit;
 pub mod integrate;
+pub mod ipc;
 pub mod model;
 pub mod output;
 pub mod scene;
 pub mod sim;
 pub mod simulate;
 pub mod sweep;
+pub mod wire;

@@ -6,9 +6,9 @@ use crate::integrate::{Integrator, StepCounts};
 use crate::model::equilibrium::{equilibria, Equilibrium};
 use crate::model::{Dynamics, State};
 use crate::output::plot::{self, Frame, Series, Style};
-use crate::output::{write_json_atomic, PlotData, Recorder, Summary};
+use crate::output::{write_json_atomic, LoopStats, PlotData, Recorder, Summary};
 use crate::scene::{dispatch, ControlKind, DerivativeSource, Scene, SceneError, SceneVisitor};
-use crate::sim::{self, ClosedLoop, Excitation, Observer, OpenLoop, Schedule};
+use crate::sim::{self, ClosedLoop, Drive, DriveStop, Excitation, Observer, OpenLoop, Schedule};
 use plotters::style::{BLUE, RED};
 use std::path::Path;
 use std::time::Instant;
@@ -42,16 +42,56 @@ impl JobError {
     }
 }
 
-/// The static equilibria under the DC voltage, and the starting state the
-/// scene asks for (rest at λ_eq unless `initial.lambda1` is set).
-pub fn starting_point<M: Dynamics>(model: &M, scene: &Scene) -> Result<(Vec<Equilibrium>, State), JobError> {
-    let eqs = equilibria(model, scene.load.v_dc);
-    let lambda_eq = eqs.iter().find(|e| e.stable).map(|e| e.lambda1);
-    let l0 = scene.initial.lambda1.or(lambda_eq).ok_or(JobError::NoEquilibrium {
-        pressure: scene.load.pressure,
-        v_dc: scene.load.v_dc,
-    })?;
-    Ok((eqs, State::new(l0, scene.initial.lambda1_dot)))
+/// Where a run starts: the static equilibria under the DC voltage and the
+/// initial state (rest at λ_eq unless `initial.lambda1` is set).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Start {
+    pub equilibria: Vec<Equilibrium>,
+    pub x0: State,
+}
+
+impl Start {
+    /// The smallest stable equilibrium, λ_eq.
+    pub fn lambda_eq(&self) -> Option<f64> {
+        self.equilibria.iter().find(|e| e.stable).map(|e| e.lambda1)
+    }
+
+    /// λ_eq, required by a closed loop (its reference oscillates about it).
+    pub fn require_lambda_eq(&self, scene: &Scene) -> Result<f64, JobError> {
+        self.lambda_eq().ok_or(JobError::NoEquilibrium {
+            pressure: scene.load.pressure,
+            v_dc: scene.load.v_dc,
+        })
+    }
+}
+
+/// The equilibria and starting state of `scene`.
+pub fn start(scene: &Scene) -> Result<Start, JobError> {
+    dispatch(scene, StartVisitor { scene })
+}
+
+struct StartVisitor<'a> {
+    scene: &'a Scene,
+}
+
+impl SceneVisitor for StartVisitor<'_> {
+    type Output = Result<Start, JobError>;
+    fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, _: I) -> Self::Output {
+        let scene = self.scene;
+        let equilibria = equilibria(&model, scene.load.v_dc);
+        let start = Start {
+            x0: State::default(),
+            equilibria,
+        };
+        let l0 = match scene.initial.lambda1 {
+            Some(l) => l,
+            None => start.require_lambda_eq(scene)?,
+        };
+        Ok(Start {
+            x0: State::new(l0, scene.initial.lambda1_dot),
+            ..start
+        })
+    }
 }
 
 /// The stroboscopic schedule of a scene.
@@ -80,65 +120,78 @@ impl<E> Report<E> {
     }
 }
 
-/// Run `scene` (open or closed loop), handing every sample to `observer`.
-pub fn observe<O: Observer>(scene: &Scene, observer: &mut O) -> Result<Report<O::Error>, JobError> {
-    dispatch(scene, Job { scene, observer })
+/// Run `scene` from `start` under `drive` (any source of voltage: the
+/// excitation, a controller in this process, or one across the wire),
+/// handing every sample to `observer`.
+pub fn run_drive<D: Drive, O: Observer>(
+    scene: &Scene,
+    start: &Start,
+    drive: &mut D,
+    observer: &mut O,
+) -> Report<O::Error> {
+    dispatch(
+        scene,
+        Job {
+            scene,
+            start,
+            drive,
+            observer,
+        },
+    )
 }
 
-struct Job<'a, O> {
+/// Run `scene` in this process, open or closed loop as it says.
+pub fn observe<O: Observer>(scene: &Scene, observer: &mut O) -> Result<Report<O::Error>, JobError> {
+    let start = start(scene)?;
+    if scene.control.kind == ControlKind::None {
+        let excitation = Excitation {
+            dc: scene.load.v_dc,
+            ac: scene.load.v_ac,
+            omega: scene.load.omega,
+        };
+        return Ok(run_drive(scene, &start, &mut OpenLoop(excitation), observer));
+    }
+    let controller = control::from_scene(scene, start.require_lambda_eq(scene)?);
+    let measured_rate = scene.control.derivative == DerivativeSource::Measured;
+    Ok(run_drive(
+        scene,
+        &start,
+        &mut ClosedLoop {
+            controller,
+            measured_rate,
+        },
+        observer,
+    ))
+}
+
+struct Job<'a, D, O> {
     scene: &'a Scene,
+    start: &'a Start,
+    drive: &'a mut D,
     observer: &'a mut O,
 }
 
-impl<O: Observer> SceneVisitor for Job<'_, O> {
-    type Output = Result<Report<O::Error>, JobError>;
+impl<D: Drive, O: Observer> SceneVisitor for Job<'_, D, O> {
+    type Output = Report<O::Error>;
 
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, mut integrator: I) -> Self::Output {
-        let scene = self.scene;
-        let (equilibria, x0) = starting_point(&model, scene)?;
-        let lambda_eq = equilibria.iter().find(|e| e.stable).map(|e| e.lambda1);
-        let schedule = schedule(scene);
-        // The reference oscillates about λ_eq: closed loop needs one.
-        let reference_centre = match scene.control.kind {
-            ControlKind::None => None,
-            _ => Some(lambda_eq.ok_or(JobError::NoEquilibrium {
-                pressure: scene.load.pressure,
-                v_dc: scene.load.v_dc,
-            })?),
-        };
         let started = Instant::now();
-        let outcome = match reference_centre.and_then(|l| control::from_scene(scene, l)) {
-            None => {
-                let excitation = Excitation {
-                    dc: scene.load.v_dc,
-                    ac: scene.load.v_ac,
-                    omega: scene.load.omega,
-                };
-                sim::run(
-                    &model,
-                    &mut integrator,
-                    &mut OpenLoop(excitation),
-                    self.observer,
-                    &schedule,
-                    x0,
-                )
-            }
-            Some(controller) => {
-                let measured_rate = scene.control.derivative == DerivativeSource::Measured;
-                let mut drive = ClosedLoop {
-                    controller,
-                    measured_rate,
-                };
-                sim::run(&model, &mut integrator, &mut drive, self.observer, &schedule, x0)
-            }
-        };
-        Ok(Report {
-            equilibria,
+        let schedule = schedule(self.scene);
+        let outcome = sim::run(
+            &model,
+            &mut integrator,
+            self.drive,
+            self.observer,
+            &schedule,
+            self.start.x0,
+        );
+        Report {
+            equilibria: self.start.equilibria.clone(),
             outcome,
             counts: integrator.counts(),
             stretch_limit: model.stretch_limit(),
             wall_seconds: started.elapsed().as_secs_f64(),
-        })
+        }
     }
 }
 
@@ -146,15 +199,30 @@ impl<O: Observer> SceneVisitor for Job<'_, O> {
 /// plots into `dir` (open loop: Fig. 2's three panels; closed loop: the
 /// response against λ1d and the error, as in Figs. 3–4).
 pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
-    // Check the scene has a starting point before anything is written.
-    dispatch(scene, StartCheck { scene })?;
+    let start = start(scene)?;
+    if scene.control.kind != ControlKind::None {
+        start.require_lambda_eq(scene)?;
+    }
+    record(scene, dir, |recorder| Ok((observe(scene, recorder)?, None)))
+}
+
+/// Create `dir`, run `run` with a [`Recorder`] streaming into it, then write
+/// `summary.json` (with the loop's own figures, if any) and the plots. The
+/// caller checks the scene can start before calling, so that bad input
+/// writes nothing.
+pub fn record<F>(scene: &Scene, dir: &Path, run: F) -> Result<Summary, JobError>
+where
+    F: FnOnce(&mut Recorder) -> Result<(Report<std::io::Error>, Option<LoopStats>), JobError>,
+{
     std::fs::create_dir_all(dir).map_err(|e| JobError::output(dir, e))?;
     let closed_loop = scene.control.kind != ControlKind::None;
     let errors = closed_loop.then(|| PeriodErrors::new(scene.load.period(), scene.whole_periods()));
     let mut recorder = Recorder::create(dir, scene.output.decimate, scene.run.ticks(), errors)
         .map_err(|e| JobError::output(dir, e))?;
-    let report = observe(scene, &mut recorder)?;
+    let result = run(&mut recorder);
+    // Whatever happened, what was recorded reaches the disk.
     recorder.finish().map_err(|e| JobError::output(dir, e))?;
+    let (report, loop_stats) = result?;
     let outcome = &report.outcome;
     if let Some(sim::RunError::Observer { error, .. }) = &outcome.error {
         return Err(JobError::output(dir, error));
@@ -163,6 +231,19 @@ pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
     let [first, last] = scene.steady_periods();
     let steady = recorder.errors.as_ref().and_then(|e| e.steady_max(first, last));
     let amplitude = closed_loop.then_some(scene.control.amplitude);
+    let diverged = matches!(
+        outcome.error,
+        Some(sim::RunError::Diverged { .. } | sim::RunError::Integration(_))
+    );
+    let exit_code = match &outcome.error {
+        None
+        | Some(sim::RunError::Drive {
+            reason: DriveStop::Interrupted,
+            ..
+        }) => exit::OK,
+        Some(sim::RunError::Drive { .. }) => exit::LOOP,
+        Some(_) => exit::DIVERGED,
+    };
     let summary = Summary {
         lambda_eq: report.lambda_eq(),
         equilibria: report.equilibria.clone(),
@@ -179,16 +260,13 @@ pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
         steady_periods: closed_loop.then_some([first, last]),
         steady_max_error: steady,
         steady_max_error_pct: steady.zip(amplitude).map(|(e, a)| 100.0 * e / a),
-        diverged: outcome.error.is_some(),
+        diverged,
         error: outcome.error.as_ref().map(|e| e.to_string()),
-        exit_code: i32::from(if outcome.error.is_some() {
-            exit::DIVERGED
-        } else {
-            exit::OK
-        }),
+        exit_code: i32::from(exit_code),
         wall_seconds: report.wall_seconds,
         time_unit_seconds: scene.time_unit_seconds(),
         voltage_unit_volts: scene.voltage_unit_volts(),
+        loop_stats,
         scene: scene.clone(),
     }
     .with_counts(report.counts);
@@ -200,17 +278,6 @@ pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
         draw_open_loop(dir, &recorder.plots)?;
     }
     Ok(summary)
-}
-
-struct StartCheck<'a> {
-    scene: &'a Scene,
-}
-
-impl SceneVisitor for StartCheck<'_> {
-    type Output = Result<(), JobError>;
-    fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, _: I) -> Self::Output {
-        starting_point(&model, self.scene).map(|_| ())
-    }
 }
 
 /// Figs. 3–4's two panels: response against the desired trajectory, and the error.

@@ -15,7 +15,7 @@ pub use ilc::{IlcPd, LearningSchedule};
 pub use pd::{Pd, Reference};
 
 use crate::scene::{ControlKind, Scene};
-use crate::sim::Excitation;
+use crate::sim::{Excitation, VoltageLaw};
 use serde::Serialize;
 
 /// What a controller sees each tick: the sensor's reading.
@@ -76,9 +76,32 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     }
 }
 
-/// The scene's controller around the equilibrium `lambda_eq`, or `None` for
-/// open loop. The scene has been validated (ILC-PD's period is whole ticks).
-pub fn from_scene(scene: &Scene, lambda_eq: f64) -> Option<Box<dyn Controller>> {
+/// `control.kind = none` across the wire: the open-loop excitation sampled at
+/// each tick and held (in one process, open loop evaluates it continuously instead).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeldExcitation {
+    pub excitation: Excitation,
+    pub reference: Reference,
+    pub clamp: Clamp,
+}
+
+impl Controller for HeldExcitation {
+    fn command(&mut self, s: &StretchSample) -> ControlTerms {
+        let (lambda_d, _) = self.reference.at(s.t);
+        ControlTerms {
+            voltage: self.clamp.apply(self.excitation.at(s.t)),
+            lambda_d,
+            error: lambda_d - s.lambda1,
+            phi_pd: 0.0,
+            phi_ilc: 0.0,
+        }
+    }
+}
+
+/// The scene's controller around the equilibrium `lambda_eq` (for
+/// `control.kind = none`, the held excitation). The scene has been validated
+/// (ILC-PD's period is a whole number of ticks).
+pub fn from_scene(scene: &Scene, lambda_eq: f64) -> Box<dyn Controller> {
     let c = &scene.control;
     let load = &scene.load;
     let reference = Reference {
@@ -100,15 +123,19 @@ pub fn from_scene(scene: &Scene, lambda_eq: f64) -> Option<Box<dyn Controller>> 
         scene.run.tick,
     );
     match c.kind {
-        ControlKind::None => None,
-        ControlKind::Pd => Some(Box::new(pd)),
+        ControlKind::None => Box::new(HeldExcitation {
+            excitation,
+            reference,
+            clamp: Clamp { v_max: c.v_max },
+        }),
+        ControlKind::Pd => Box::new(pd),
         ControlKind::IlcPd => {
             let schedule = LearningSchedule {
                 start: c.ilc_start,
                 ramp: c.ilc_ramp,
             };
             let ticks = scene.ticks_per_period().unwrap_or(1);
-            Some(Box::new(IlcPd::new(pd, schedule, ticks)))
+            Box::new(IlcPd::new(pd, schedule, ticks))
         }
     }
 }

@@ -43,7 +43,70 @@ pub struct Summary {
     pub time_unit_seconds: f64,
     /// Volts per unit of dimensionless voltage.
     pub voltage_unit_volts: f64,
+    /// The two-process loop's own figures (`balloon launch` only).
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub loop_stats: Option<LoopStats>,
     pub scene: Scene,
+}
+
+/// Percentiles of a latency, nanoseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, serde::Deserialize)]
+pub struct Percentiles {
+    pub p50: u64,
+    pub p99: u64,
+    pub p999: u64,
+    pub max: u64,
+}
+
+impl Percentiles {
+    /// From raw samples (sorted here); all zero for none.
+    pub fn of(mut samples: Vec<u64>) -> Self {
+        if samples.is_empty() {
+            return Self::default();
+        }
+        samples.sort_unstable();
+        let at = |q: f64| samples[((samples.len() - 1) as f64 * q).round() as usize];
+        Self {
+            p50: at(0.5),
+            p99: at(0.99),
+            p999: at(0.999),
+            max: samples[samples.len() - 1],
+        }
+    }
+}
+
+/// What the plant measured of the link.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, serde::Deserialize)]
+pub struct IpcStats {
+    /// Sample published → its command received.
+    pub round_trip_ns: Percentiles,
+    pub ticks_per_second: f64,
+}
+
+/// What the plant measured of its wall-clock ticks (realtime mode).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, serde::Deserialize)]
+pub struct RealtimeStats {
+    pub ticks: u64,
+    /// Commands that arrived after the tick's deadline (the previous one was held).
+    pub late_commands: u64,
+    /// Samples never answered before the next tick.
+    pub missing_commands: u64,
+    /// How late each tick started against its wall-clock schedule.
+    pub lateness_ns: Percentiles,
+    /// The tick period on the wall clock, seconds.
+    pub period_seconds: f64,
+    /// Plant CPU time over wall time (1 = a full core).
+    pub cpu_share: f64,
+}
+
+/// The loop's figures in `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct LoopStats {
+    pub mode: crate::scene::LoopMode,
+    pub wait: crate::scene::WaitStrategy,
+    pub ipc: IpcStats,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<RealtimeStats>,
 }
 
 impl Summary {

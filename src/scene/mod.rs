@@ -28,6 +28,8 @@ pub struct Scene {
     pub run: Run,
     pub control: Control,
     pub metrics: Metrics,
+    pub realtime: Realtime,
+    pub ipc: Ipc,
     pub output: Output,
     pub units: Units,
 }
@@ -219,6 +221,65 @@ impl Scene {
     }
 }
 
+/// How the two-process loop paces itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LoopMode {
+    /// Tick k is integrated only once the command answering sample k is in:
+    /// as fast as the machine allows, deterministic.
+    Lockstep,
+    /// Ticks follow the wall clock; late commands are held over.
+    Realtime,
+}
+
+/// How a daemon waits for its peer's message or its next tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitStrategy {
+    /// Sleep in the kernel until woken: no CPU, slow to wake (tens of µs).
+    Block,
+    /// Poll without pause: a full core, the fastest answer.
+    Spin,
+    /// Poll briefly, then block: fast when the peer answers at once.
+    Hybrid,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Realtime {
+    /// Wall-clock seconds per tick = `run.tick · t0 · time_scale`.
+    pub time_scale: f64,
+    /// How the daemons wait (in both modes).
+    pub wait: WaitStrategy,
+    /// Fraction of a tick the plant waits for the answer to its sample
+    /// before it holds the previous command (realtime mode).
+    pub deadline: f64,
+}
+
+impl Default for Realtime {
+    fn default() -> Self {
+        Self {
+            time_scale: 100.0,
+            wait: WaitStrategy::Hybrid,
+            deadline: 0.5,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ipc {
+    /// Seconds a daemon waits for its peer (to connect, or to answer in
+    /// lockstep) before it gives up.
+    pub timeout: f64,
+}
+
+impl Default for Ipc {
+    fn default() -> Self {
+        Self { timeout: 5.0 }
+    }
+}
+
 /// The integrator stepping each tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -230,6 +291,8 @@ pub enum IntegratorKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Run {
+    /// How the two-process loop paces itself (`balloon launch`).
+    pub mode: LoopMode,
     /// Simulated span in dimensionless time.
     pub duration: f64,
     /// The loop's tick (sampling and control period), dimensionless.
@@ -246,6 +309,7 @@ pub struct Run {
 impl Default for Run {
     fn default() -> Self {
         Self {
+            mode: LoopMode::Lockstep,
             duration: 1000.0,
             tick: 0.01,
             substeps: 1,
@@ -342,6 +406,11 @@ impl Scene {
     /// Seconds per unit of dimensionless time, `t0 = R1·sqrt(ρ1/μ1)`.
     pub fn time_unit_seconds(&self) -> f64 {
         self.units.r1 * (self.units.density / self.units.shear_modulus).sqrt()
+    }
+
+    /// Wall-clock period of a realtime tick, seconds.
+    pub fn realtime_period_seconds(&self) -> f64 {
+        self.run.tick * self.time_unit_seconds() * self.realtime.time_scale
     }
 
     /// Volts per unit of dimensionless voltage, `Φ0 = H1·sqrt(μ1/ε)`.

@@ -81,6 +81,22 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
     }
     positive("run.atol", s.run.atol)?;
     validate_control(s)?;
+    positive("realtime.time_scale", s.realtime.time_scale)?;
+    if !(s.realtime.deadline > 0.0 && s.realtime.deadline <= 1.0) {
+        return Err(SceneError::range(
+            "realtime.deadline",
+            s.realtime.deadline,
+            "must lie in (0, 1] (a fraction of the tick)",
+        ));
+    }
+    positive("ipc.timeout", s.ipc.timeout)?;
+    if s.ipc.timeout > 3600.0 {
+        return Err(SceneError::range(
+            "ipc.timeout",
+            s.ipc.timeout,
+            "must be at most 3600 seconds",
+        ));
+    }
     if s.output.decimate == 0 {
         return Err(SceneError::range(
             "output.decimate",

@@ -21,12 +21,24 @@ pub struct Command<L> {
     pub control: Option<ControlTerms>,
 }
 
+/// Why a drive could not supply the next command.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DriveStop {
+    /// SIGINT or SIGTERM: a requested stop.
+    #[error("interrupted by a signal")]
+    Interrupted,
+    /// The peer across the link went silent or refused the exchange.
+    #[error("{0}")]
+    PeerLost(String),
+}
+
 /// What supplies the voltage: the open-loop excitation or a controller.
 pub trait Drive {
     type Law: VoltageLaw;
     /// The voltage law applied from `t` until the next tick, answering the
     /// sample `x` taken at tick `n`, `t = n·tick`.
-    fn command(&mut self, n: u64, t: f64, x: &State) -> Command<Self::Law>;
+    /// An error stops the run; what was recorded is kept.
+    fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Self::Law>, DriveStop>;
 }
 
 /// The open loop: the scene's excitation `v_dc + v_ac·sin(ΩT)` at all times.
@@ -35,11 +47,11 @@ pub struct OpenLoop(pub Excitation);
 
 impl Drive for OpenLoop {
     type Law = Excitation;
-    fn command(&mut self, _n: u64, _t: f64, _x: &State) -> Command<Excitation> {
-        Command {
+    fn command(&mut self, _n: u64, _t: f64, _x: &State) -> Result<Command<Excitation>, DriveStop> {
+        Ok(Command {
             law: self.0,
             control: None,
-        }
+        })
     }
 }
 
@@ -53,7 +65,7 @@ pub struct ClosedLoop<C> {
 
 impl<C: Controller> Drive for ClosedLoop<C> {
     type Law = Held;
-    fn command(&mut self, n: u64, t: f64, x: &State) -> Command<Held> {
+    fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Held>, DriveStop> {
         let sample = StretchSample {
             n,
             t,
@@ -61,10 +73,10 @@ impl<C: Controller> Drive for ClosedLoop<C> {
             lambda1_dot: self.measured_rate.then_some(x[1]),
         };
         let terms = self.controller.command(&sample);
-        Command {
+        Ok(Command {
             law: Held(terms.voltage),
             control: Some(terms),
-        }
+        })
     }
 }
 
@@ -123,6 +135,8 @@ pub enum RunError<E> {
     },
     #[error(transparent)]
     Integration(IntegrationError),
+    #[error("stopped at T = {t}: {reason}")]
+    Drive { t: f64, reason: DriveStop },
     #[error("recording failed at T = {t}: {error}")]
     Observer { t: f64, error: E },
 }
@@ -191,7 +205,10 @@ where
     loop {
         let t = n as f64 * tick;
         let last = n == schedule.ticks;
-        let Command { law, control } = drive.command(n, t, &x);
+        let Command { law, control } = match drive.command(n, t, &x) {
+            Ok(c) => c,
+            Err(stop_reason) => return stop(n, t, x, Some(RunError::Drive { t, reason: stop_reason })),
+        };
         let f = |s: f64, y: &State| model.deriv(y, law.at(s));
         let sample = Sample {
             n,

@@ -1,0 +1,251 @@
+//! The iceoryx2 link between the plant and controller daemons.
+//!
+//! One [`Link`] per side: it publishes one message type and subscribes to the
+//! other, each on a publish-subscribe service with exactly one publisher and
+//! one subscriber (a second controller is refused by iceoryx2 itself), plus
+//! an event service of the same name whose notifications wake a reader that
+//! blocks. How a side waits is a [`WaitStrategy`].
+
+use crate::scene::WaitStrategy;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::fmt::Debug;
+use std::time::{Duration, Instant};
+
+/// How long a hybrid wait spins before it blocks. Long enough to catch a
+/// lockstep reply on a busy-polling peer (about 2 µs here), short enough not
+/// to burn a core while the peer is descheduled.
+pub const HYBRID_SPIN: Duration = Duration::from_micros(50);
+
+/// How often a spinning wait checks for SIGINT / SIGTERM, in polls.
+const SIGNAL_CHECK_POLLS: u32 = 1 << 14;
+
+/// What went wrong on the link.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    #[error("iceoryx2: {0}")]
+    Iceoryx(String),
+    #[error("no peer on the instance's services after {0:?}")]
+    NoPeer(Duration),
+}
+
+fn iox(e: impl Debug) -> LinkError {
+    LinkError::Iceoryx(format!("{e:?}"))
+}
+
+/// What a wait for a message ended with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Received<T> {
+    Message(T),
+    TimedOut,
+    /// SIGINT or SIGTERM arrived: stop, keep what was recorded.
+    Interrupted,
+}
+
+/// The explicit configuration every node uses (no config-file search, so no
+/// warning about a missing file; dead nodes are cleaned when a node starts).
+pub fn config() -> Config {
+    let mut config = Config::default();
+    config.global.node.cleanup_dead_nodes_on_creation = true;
+    config.global.service.cleanup_dead_nodes_on_open = true;
+    config
+}
+
+/// A node named `name` that turns SIGINT/SIGTERM into interruptions of its waits.
+pub fn node(name: &str) -> Result<Node<ipc::Service>, LinkError> {
+    NodeBuilder::new()
+        .name(&NodeName::new(name).map_err(iox)?)
+        .config(&config())
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<ipc::Service>()
+        .map_err(iox)
+}
+
+/// One side of the loop: publishes `Tx`, receives `Rx`.
+pub struct Link<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend + 'static> {
+    tx_service: PubSubFactory<ipc::Service, Tx, ()>,
+    rx_service: PubSubFactory<ipc::Service, Rx, ()>,
+    publisher: Publisher<ipc::Service, Tx, ()>,
+    subscriber: Subscriber<ipc::Service, Rx, ()>,
+    notifier: Notifier<ipc::Service>,
+    listener: Listener<ipc::Service>,
+    _events: [EventFactory<ipc::Service>; 2],
+    notify: bool,
+}
+
+fn pubsub<T: Debug + ZeroCopySend>(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> Result<PubSubFactory<ipc::Service, T, ()>, LinkError> {
+    let name = ServiceName::new(name).map_err(iox)?;
+    retry_open(|| {
+        node.service_builder(&name)
+            .publish_subscribe::<T>()
+            .max_publishers(1)
+            .max_subscribers(1)
+            .history_size(0)
+            .subscriber_max_buffer_size(4)
+            .subscriber_max_borrowed_samples(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+    })
+}
+
+fn event(node: &Node<ipc::Service>, name: &str) -> Result<EventFactory<ipc::Service>, LinkError> {
+    let name = ServiceName::new(name).map_err(iox)?;
+    retry_open(|| {
+        node.service_builder(&name)
+            .event()
+            .max_notifiers(1)
+            .max_listeners(1)
+            .open_or_create()
+    })
+}
+
+/// Both daemons open the same services at about the same time; one of them
+/// may find a service half created. Retry for a short while.
+fn retry_open<T, E: Debug>(mut open: impl FnMut() -> Result<T, E>) -> Result<T, LinkError> {
+    let started = Instant::now();
+    loop {
+        match open() {
+            Ok(v) => return Ok(v),
+            Err(e) if started.elapsed() > Duration::from_secs(2) => return Err(iox(e)),
+            Err(_) => std::thread::sleep(Duration::from_millis(2)),
+        }
+    }
+}
+
+impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy + 'static> Link<Tx, Rx> {
+    /// Open (or create) the services `tx` and `rx` and this side's ports.
+    /// With `notify`, every message also wakes the peer (needed when the peer
+    /// blocks; a spinning pair saves the system call).
+    pub fn open(node: &Node<ipc::Service>, tx: &str, rx: &str, notify: bool) -> Result<Self, LinkError> {
+        let tx_service = pubsub::<Tx>(node, tx)?;
+        let rx_service = pubsub::<Rx>(node, rx)?;
+        let tx_event = event(node, tx)?;
+        let rx_event = event(node, rx)?;
+        Ok(Self {
+            publisher: tx_service.publisher_builder().create().map_err(iox)?,
+            subscriber: rx_service.subscriber_builder().create().map_err(iox)?,
+            notifier: tx_event.notifier_builder().create().map_err(iox)?,
+            listener: rx_event.listener_builder().create().map_err(iox)?,
+            tx_service,
+            rx_service,
+            _events: [tx_event, rx_event],
+            notify,
+        })
+    }
+
+    /// Whether the peer's publisher and subscriber are there.
+    pub fn peer_connected(&self) -> bool {
+        self.tx_service.dynamic_config().number_of_subscribers() >= 1
+            && self.rx_service.dynamic_config().number_of_publishers() >= 1
+    }
+
+    /// Wait until the peer is connected (messages sent before are lost).
+    pub fn wait_for_peer(&self, node: &Node<ipc::Service>, timeout: Duration) -> Result<Received<()>, LinkError> {
+        let started = Instant::now();
+        while !self.peer_connected() {
+            if node.wait(Duration::from_millis(1)).is_err() {
+                return Ok(Received::Interrupted);
+            }
+            if started.elapsed() > timeout {
+                return Err(LinkError::NoPeer(timeout));
+            }
+        }
+        Ok(Received::Message(()))
+    }
+
+    /// Publish `msg` (zero-copy: loan, write, send) and wake the peer.
+    pub fn send(&self, msg: Tx) -> Result<(), LinkError> {
+        let sample = self.publisher.loan_uninit().map_err(iox)?;
+        sample.write_payload(msg).send().map_err(iox)?;
+        if self.notify {
+            self.notifier.notify().map_err(iox)?;
+        }
+        Ok(())
+    }
+
+    /// The oldest message waiting, if any, copied out of shared memory.
+    pub fn try_recv(&self) -> Result<Option<Rx>, LinkError> {
+        Ok(self.subscriber.receive().map_err(iox)?.map(|s| *s))
+    }
+
+    /// Wait up to `timeout` for a message, the way `strategy` says.
+    pub fn recv(
+        &self,
+        node: &Node<ipc::Service>,
+        strategy: WaitStrategy,
+        timeout: Duration,
+    ) -> Result<Received<Rx>, LinkError> {
+        let deadline = Instant::now() + timeout;
+        match strategy {
+            WaitStrategy::Spin => self.spin_until(node, deadline),
+            WaitStrategy::Block => self.block_until(deadline),
+            WaitStrategy::Hybrid => match self.spin_until(node, deadline.min(Instant::now() + HYBRID_SPIN))? {
+                Received::TimedOut => self.block_until(deadline),
+                other => Ok(other),
+            },
+        }
+    }
+
+    fn spin_until(&self, node: &Node<ipc::Service>, deadline: Instant) -> Result<Received<Rx>, LinkError> {
+        let mut polls: u32 = 0;
+        loop {
+            if let Some(msg) = self.try_recv()? {
+                return Ok(Received::Message(msg));
+            }
+            polls = polls.wrapping_add(1);
+            if polls % SIGNAL_CHECK_POLLS == 0 {
+                if node.wait(Duration::ZERO).is_err() {
+                    return Ok(Received::Interrupted);
+                }
+                if Instant::now() >= deadline {
+                    return Ok(Received::TimedOut);
+                }
+            } else if polls % 64 == 0 && Instant::now() >= deadline {
+                return Ok(Received::TimedOut);
+            }
+            std::hint::spin_loop();
+        }
+    }
+
+    fn block_until(&self, deadline: Instant) -> Result<Received<Rx>, LinkError> {
+        loop {
+            if let Some(msg) = self.try_recv()? {
+                // Drain the wake-ups that announced it (the listener is level-triggered).
+                self.listener.try_wait(|_| {}).map_err(iox)?;
+                return Ok(Received::Message(msg));
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(Received::TimedOut);
+            }
+            // A wake-up may be stale (its message already taken): loop and re-check.
+            match self.listener.timed_wait(|_| {}, deadline - now) {
+                Ok(_) => {}
+                Err(ListenerWaitError::InterruptSignal) => return Ok(Received::Interrupted),
+                Err(e) => return Err(iox(e)),
+            }
+        }
+    }
+}
+
+/// Names of the services still registered under `prefix` (for checks after a run).
+pub fn services_with_prefix(prefix: &str) -> Result<Vec<String>, LinkError> {
+    let mut names = Vec::new();
+    ipc::Service::list(&config(), |service| {
+        let name = service.static_details.name().to_string();
+        if name.starts_with(prefix) {
+            names.push(name);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(iox)?;
+    Ok(names)
+}

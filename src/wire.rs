@@ -1,0 +1,215 @@
+//! The wire format between the plant and the controller: the contract a
+//! driver in another language speaks (`docs/wire.md` gives every field's
+//! offset, unit and meaning).
+//!
+//! Both messages are `#[repr(C)]`, fixed size, little-endian on these
+//! machines, with explicit `type_name`s so that a C or Python peer opening the
+//! service by the same name and layout is accepted by iceoryx2. All
+//! quantities are dimensionless (time in t0, voltage in Φ0).
+
+use crate::control::ControlTerms;
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Sample flag: the run is over; no command is expected for this sample.
+pub const SAMPLE_END: u32 = 1;
+
+/// Command flag: the voltage is the safe voltage, not a control law's output.
+pub const COMMAND_SAFE: u32 = 1;
+
+/// Type name of [`StretchMsg`] on the wire.
+pub const STRETCH_TYPE_NAME: &str = "balloon::StretchSample";
+/// Type name of [`CommandMsg`] on the wire.
+pub const COMMAND_TYPE_NAME: &str = "balloon::VoltageCommand";
+
+/// Plant → controller, once per tick.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("balloon::StretchSample")]
+pub struct StretchMsg {
+    /// Tick index n, from 0; the command answering it carries the same number.
+    pub seq: u64,
+    /// Time of the sample, `n·tick`.
+    pub t: f64,
+    /// Stretch λ1.
+    pub lambda1: f64,
+    /// dλ1/dT, or NaN where the source cannot measure it.
+    pub lambda1_dot: f64,
+    /// [`SAMPLE_END`] and future flags; unknown bits are ignored.
+    pub flags: u32,
+    /// Zero; keeps the size a multiple of 8.
+    pub reserved: u32,
+}
+
+/// Controller → plant, answering one sample.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("balloon::VoltageCommand")]
+pub struct CommandMsg {
+    /// The `seq` of the sample this answers.
+    pub seq: u64,
+    /// That sample's time.
+    pub t: f64,
+    /// The input voltage, already clamped to `[0, v_max]`.
+    pub voltage: f64,
+    /// Diagnostics for the trace, NaN where a controller does not provide
+    /// them: desired stretch λ1d,
+    pub lambda_d: f64,
+    /// error `λ1d − λ1`,
+    pub error: f64,
+    /// feedback term,
+    pub phi_pd: f64,
+    /// learned feed-forward term.
+    pub phi_ilc: f64,
+    /// [`COMMAND_SAFE`] and future flags; unknown bits are ignored.
+    pub flags: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// Why a received command cannot be applied.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum WireError {
+    #[error("command voltage {0} is not a finite number")]
+    NonFiniteVoltage(f64),
+    #[error("command voltage {0} is negative")]
+    NegativeVoltage(f64),
+}
+
+impl StretchMsg {
+    /// A sample of tick `seq`; `lambda1_dot` `None` goes out as NaN.
+    pub fn new(seq: u64, t: f64, lambda1: f64, lambda1_dot: Option<f64>, flags: u32) -> Self {
+        Self {
+            seq,
+            t,
+            lambda1,
+            lambda1_dot: lambda1_dot.unwrap_or(f64::NAN),
+            flags,
+            reserved: 0,
+        }
+    }
+
+    /// The measured rate, if the source measured one.
+    pub fn rate(&self) -> Option<f64> {
+        self.lambda1_dot.is_finite().then_some(self.lambda1_dot)
+    }
+}
+
+impl CommandMsg {
+    /// A command answering sample `seq` with a controller's terms.
+    pub fn from_terms(seq: u64, t: f64, terms: &ControlTerms) -> Self {
+        Self {
+            seq,
+            t,
+            voltage: terms.voltage,
+            lambda_d: terms.lambda_d,
+            error: terms.error,
+            phi_pd: terms.phi_pd,
+            phi_ilc: terms.phi_ilc,
+            flags: 0,
+            reserved: 0,
+        }
+    }
+
+    /// The command as controller terms, refusing a voltage that cannot be
+    /// applied. Missing diagnostics (NaN) become 0 so no NaN reaches a file.
+    pub fn terms(&self) -> Result<ControlTerms, WireError> {
+        if !self.voltage.is_finite() {
+            return Err(WireError::NonFiniteVoltage(self.voltage));
+        }
+        if self.voltage < 0.0 {
+            return Err(WireError::NegativeVoltage(self.voltage));
+        }
+        let or_zero = |v: f64| if v.is_finite() { v } else { 0.0 };
+        Ok(ControlTerms {
+            voltage: self.voltage,
+            lambda_d: or_zero(self.lambda_d),
+            error: or_zero(self.error),
+            phi_pd: or_zero(self.phi_pd),
+            phi_ilc: or_zero(self.phi_ilc),
+        })
+    }
+}
+
+/// The services of one loop instance. Each name is used twice: once for the
+/// publish-subscribe service carrying the messages, once for the event
+/// service whose notifications wake a blocked reader.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceNames {
+    /// Plant → controller samples.
+    pub stretch: String,
+    /// Controller → plant commands.
+    pub command: String,
+}
+
+impl ServiceNames {
+    /// `<instance>/stretch` and `<instance>/command`.
+    pub fn new(instance: &str) -> Self {
+        Self {
+            stretch: format!("{instance}/stretch"),
+            command: format!("{instance}/command"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::{offset_of, size_of};
+
+    /// The layout documented in docs/wire.md.
+    #[test]
+    fn layout_is_as_documented() {
+        assert_eq!(size_of::<StretchMsg>(), 40);
+        assert_eq!(
+            [
+                offset_of!(StretchMsg, seq),
+                offset_of!(StretchMsg, t),
+                offset_of!(StretchMsg, lambda1)
+            ],
+            [0, 8, 16]
+        );
+        assert_eq!(
+            [offset_of!(StretchMsg, lambda1_dot), offset_of!(StretchMsg, flags)],
+            [24, 32]
+        );
+        assert_eq!(size_of::<CommandMsg>(), 64);
+        assert_eq!(
+            [
+                offset_of!(CommandMsg, seq),
+                offset_of!(CommandMsg, t),
+                offset_of!(CommandMsg, voltage)
+            ],
+            [0, 8, 16]
+        );
+        assert_eq!(
+            [
+                offset_of!(CommandMsg, lambda_d),
+                offset_of!(CommandMsg, error),
+                offset_of!(CommandMsg, phi_pd),
+                offset_of!(CommandMsg, phi_ilc),
+                offset_of!(CommandMsg, flags)
+            ],
+            [24, 32, 40, 48, 56]
+        );
+    }
+
+    #[test]
+    fn bad_voltages_are_refused() {
+        let terms = ControlTerms {
+            voltage: 0.1,
+            lambda_d: 1.0,
+            error: 0.0,
+            phi_pd: 0.0,
+            phi_ilc: 0.0,
+        };
+        let mut msg = CommandMsg::from_terms(3, 0.03, &terms);
+        assert_eq!(msg.terms().unwrap(), terms);
+        msg.voltage = f64::NAN;
+        assert!(msg.terms().is_err());
+        msg.voltage = -0.1;
+        assert!(msg.terms().is_err());
+        msg.voltage = 0.2;
+        msg.phi_ilc = f64::NAN;
+        assert_eq!(msg.terms().unwrap().phi_ilc, 0.0);
+    }
+}
