@@ -201,14 +201,14 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
                 return Ok(Received::Message(msg));
             }
             polls = polls.wrapping_add(1);
-            if polls % SIGNAL_CHECK_POLLS == 0 {
+            if polls.is_multiple_of(SIGNAL_CHECK_POLLS) {
                 if node.wait(Duration::ZERO).is_err() {
                     return Ok(Received::Interrupted);
                 }
                 if Instant::now() >= deadline {
                     return Ok(Received::TimedOut);
                 }
-            } else if polls % 64 == 0 && Instant::now() >= deadline {
+            } else if polls.is_multiple_of(64) && Instant::now() >= deadline {
                 return Ok(Received::TimedOut);
             }
             std::hint::spin_loop();
