@@ -1,31 +1,38 @@
-//! `balloon-controller`: the controller daemon.
-//!
-//! Not done yet: the iceoryx2 tick loop arrives with the daemons issue. Today
-//! it checks its scene like every other command and says so, with a non-zero
-//! exit, rather than pretend to run.
+//! `balloon-controller`: parse the command line, serve the plant, exit with its code.
 
-use balloon::cli::SceneArgs;
+use balloon::cli::DaemonArgs;
 use clap::Parser;
 use std::process::ExitCode;
 
-/// The controller daemon (not implemented yet: use `balloon simulate`).
+/// The controller daemon: answers each stretch sample from the plant with
+/// the scene's control law's clamped voltage, over iceoryx2.
 #[derive(Debug, Parser)]
 #[command(name = "balloon-controller", version, about)]
 struct Args {
     #[command(flatten)]
-    scene: SceneArgs,
+    daemon: DaemonArgs,
 }
 
 fn main() -> ExitCode {
+    balloon::cli::init_logging();
     let args = Args::parse();
-    match args.scene.load() {
-        Ok(_) => {
-            eprintln!("balloon-controller: the two-process loop is not implemented yet; use `balloon simulate`");
-            ExitCode::from(balloon::exit::INTERNAL)
+    let scene = match args.daemon.scene() {
+        Ok(s) => s,
+        Err(e) => return balloon::cli::report_failure(e, balloon::exit::BAD_INPUT),
+    };
+    match balloon_controller::run(&scene, &args.daemon.instance) {
+        Ok(served) => {
+            tracing::info!(
+                answered = served.answered,
+                refused = served.refused,
+                interrupted = served.interrupted,
+                "controller done"
+            );
+            ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(balloon::exit::BAD_INPUT)
+            let code = e.exit_code();
+            balloon::cli::report_failure(e, code)
         }
     }
 }

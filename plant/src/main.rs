@@ -1,31 +1,44 @@
-//! `balloon-plant`: the plant daemon.
-//!
-//! Not done yet: the iceoryx2 tick loop arrives with the daemons issue. Today
-//! it checks its scene like every other command and says so, with a non-zero
-//! exit, rather than pretend to run.
+//! `balloon-plant`: parse the command line, run the plant, exit with its code.
 
-use balloon::cli::SceneArgs;
+use balloon::cli::DaemonArgs;
 use clap::Parser;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// The plant daemon (not implemented yet: use `balloon simulate`).
+/// The plant daemon: integrates the balloon in fixed ticks, publishes each
+/// stretch sample over iceoryx2 and applies the controller's voltage.
 #[derive(Debug, Parser)]
 #[command(name = "balloon-plant", version, about)]
 struct Args {
     #[command(flatten)]
-    scene: SceneArgs,
+    daemon: DaemonArgs,
+    /// Output folder for trace.csv, summary.json and the plots.
+    #[arg(long, value_name = "DIR", default_value = "out/launch")]
+    out: PathBuf,
 }
 
 fn main() -> ExitCode {
+    balloon::cli::init_logging();
     let args = Args::parse();
-    match args.scene.load() {
-        Ok(_) => {
-            eprintln!("balloon-plant: the two-process loop is not implemented yet; use `balloon simulate`");
-            ExitCode::from(balloon::exit::INTERNAL)
+    let scene = match args.daemon.scene() {
+        Ok(s) => s,
+        Err(e) => return balloon::cli::report_failure(e, balloon::exit::BAD_INPUT),
+    };
+    let options = balloon_plant::Options {
+        scene,
+        instance: args.daemon.instance,
+        out: args.out,
+    };
+    match balloon_plant::run(&options) {
+        Ok(summary) => {
+            if let Some(e) = &summary.error {
+                tracing::warn!("{e}");
+            }
+            ExitCode::from(u8::try_from(summary.exit_code).unwrap_or(balloon::exit::INTERNAL))
         }
         Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(balloon::exit::BAD_INPUT)
+            let code = e.exit_code();
+            balloon::cli::report_failure(e, code)
         }
     }
 }

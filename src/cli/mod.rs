@@ -5,7 +5,7 @@ mod simulate;
 mod sweep;
 
 use crate::exit;
-use crate::scene::{Scene, SceneError};
+use crate::scene::{LoopMode, Scene, SceneError};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -85,12 +85,47 @@ pub struct SimulateArgs {
     pub out: PathBuf,
 }
 
-/// Parse the process's arguments, set up logging, run the command.
-pub fn main() -> ExitCode {
+/// What both daemons take on their command lines.
+#[derive(Debug, Clone, Args)]
+pub struct DaemonArgs {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Prefix of every service name, so several loops run side by side.
+    #[arg(long, value_name = "NAME", default_value = "balloon")]
+    pub instance: String,
+    /// Override run.mode.
+    #[arg(long, value_enum)]
+    pub mode: Option<LoopMode>,
+}
+
+impl DaemonArgs {
+    /// The scene with `--mode` applied.
+    pub fn scene(&self) -> Result<Scene, SceneError> {
+        let mut scene = self.scene.load()?;
+        if let Some(mode) = self.mode {
+            scene.run.mode = mode;
+        }
+        Ok(scene)
+    }
+}
+
+/// Logs (ours and iceoryx2's, through tracing) to stderr; `RUST_LOG` sets the
+/// level, `warn` by default.
+pub fn init_logging() {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
         .init();
+}
+
+/// Print a one-line error and turn `code` into the process's exit code.
+pub fn report_failure(message: impl std::fmt::Display, code: u8) -> ExitCode {
+    ExitCode::from(fail(message, code))
+}
+
+/// Parse the process's arguments, set up logging, run the command.
+pub fn main() -> ExitCode {
+    init_logging();
     ExitCode::from(run(Cli::parse()))
 }
 

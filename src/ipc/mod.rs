@@ -249,3 +249,33 @@ pub fn services_with_prefix(prefix: &str) -> Result<Vec<String>, LinkError> {
     .map_err(iox)?;
     Ok(names)
 }
+
+/// Wait until `target` on the wall clock, the way `strategy` says: block
+/// sleeps (waking tens of µs late), spin polls the clock, hybrid sleeps until
+/// [`HYBRID_SLEEP_MARGIN`] before and spins the rest.
+pub fn wait_until(node: &Node<ipc::Service>, target: Instant, strategy: WaitStrategy) -> Received<()> {
+    let sleep_until = match strategy {
+        WaitStrategy::Block => Some(target),
+        WaitStrategy::Hybrid => target.checked_sub(HYBRID_SLEEP_MARGIN),
+        WaitStrategy::Spin => None,
+    };
+    if let Some(wake) = sleep_until {
+        let now = Instant::now();
+        if wake > now && node.wait(wake - now).is_err() {
+            return Received::Interrupted;
+        }
+    }
+    let mut polls: u32 = 0;
+    while Instant::now() < target {
+        polls = polls.wrapping_add(1);
+        if polls.is_multiple_of(SIGNAL_CHECK_POLLS) && node.wait(Duration::ZERO).is_err() {
+            return Received::Interrupted;
+        }
+        std::hint::spin_loop();
+    }
+    Received::Message(())
+}
+
+/// How long before a tick a hybrid wait stops sleeping and starts to spin:
+/// about the oversleep of a timed sleep on these machines.
+pub const HYBRID_SLEEP_MARGIN: Duration = Duration::from_micros(150);

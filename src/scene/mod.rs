@@ -222,7 +222,7 @@ impl Scene {
 }
 
 /// How the two-process loop paces itself.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum LoopMode {
     /// Tick k is integrated only once the command answering sample k is in:

@@ -1,0 +1,137 @@
+//! Realtime: ticks follow the wall clock, `run.tick · t0 · time_scale`
+//! seconds apart. Each tick the plant publishes its sample, waits up to
+//! `realtime.deadline` of the tick for the answer, and integrates the tick
+//! with the newest command it has (held, as an amplifier holds its last
+//! input), counting the commands that came late or never.
+
+use crate::exchange::Exchange;
+use balloon::control::ControlTerms;
+use balloon::ipc::{self, Received};
+use balloon::model::State;
+use balloon::output::{IpcStats, Percentiles, RealtimeStats};
+use balloon::scene::Scene;
+use balloon::sim::{Command, Drive, DriveStop, Held};
+use nix::sys::resource::{getrusage, UsageWho};
+use std::time::{Duration, Instant};
+
+pub struct Realtime<'n> {
+    exchange: Exchange<'n>,
+    period: Duration,
+    deadline: Duration,
+    started: Option<(Instant, Duration)>,
+    /// The newest valid command received, and the sample it answered.
+    held: Option<(u64, ControlTerms)>,
+    received: Vec<bool>,
+    late: u64,
+    missing: u64,
+    lateness: Vec<u64>,
+    last: (u64, f64),
+}
+
+/// User plus system CPU time of this process.
+fn cpu_time() -> Duration {
+    getrusage(UsageWho::RUSAGE_SELF).map_or(Duration::ZERO, |u| {
+        let tv = |t: nix::sys::time::TimeVal| Duration::new(t.tv_sec() as u64, t.tv_usec() as u32 * 1000);
+        tv(u.user_time()) + tv(u.system_time())
+    })
+}
+
+impl<'n> Realtime<'n> {
+    pub fn new(exchange: Exchange<'n>, scene: &Scene) -> Self {
+        let period = Duration::from_secs_f64(scene.realtime_period_seconds());
+        let ticks = scene.run.ticks() as usize + 1;
+        Self {
+            exchange,
+            period,
+            deadline: period.mul_f64(scene.realtime.deadline),
+            started: None,
+            held: None,
+            received: vec![false; ticks],
+            late: 0,
+            missing: 0,
+            lateness: Vec::with_capacity(ticks),
+            last: (0, 0.0),
+        }
+    }
+
+    /// Tell the controller the run is over; the link's and the clock's figures.
+    pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>) {
+        let (n, t) = self.last;
+        self.exchange.end(n + 1, t);
+        if !self.received.get(n as usize).copied().unwrap_or(true) {
+            self.missing += 1;
+        }
+        let (wall, cpu) = self
+            .started
+            .map_or((Duration::ZERO, Duration::ZERO), |(w, c)| (w.elapsed(), cpu_time() - c));
+        let realtime = RealtimeStats {
+            ticks: self.lateness.len() as u64,
+            late_commands: self.late,
+            missing_commands: self.missing,
+            lateness_ns: Percentiles::of(std::mem::take(&mut self.lateness)),
+            period_seconds: self.period.as_secs_f64(),
+            cpu_share: if wall.is_zero() {
+                0.0
+            } else {
+                cpu.as_secs_f64() / wall.as_secs_f64()
+            },
+        };
+        let round_trips = std::mem::take(&mut self.exchange.round_trips);
+        let ipc = IpcStats {
+            round_trip_ns: Percentiles::of(round_trips),
+            ticks_per_second: 0.0,
+        };
+        (ipc, Some(realtime))
+    }
+}
+
+impl Drive for Realtime<'_> {
+    type Law = Held;
+
+    fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Held>, DriveStop> {
+        self.last = (n, t);
+        let (origin, _) = *self.started.get_or_insert_with(|| (Instant::now(), cpu_time()));
+        let scheduled = origin + self.period.mul_f64(n as f64);
+        if ipc::wait_until(self.exchange.node, scheduled, self.exchange.wait) == Received::Interrupted {
+            return Err(DriveStop::Interrupted);
+        }
+        self.lateness.push(scheduled.elapsed().as_nanos() as u64);
+        if n > 0 && !self.received[n as usize - 1] {
+            self.missing += 1;
+        }
+        self.exchange.publish(n, t, x)?;
+        let (received, held) = (&mut self.received, &mut self.held);
+        let mut adopt = |seq: u64, terms: ControlTerms| {
+            if let Some(r) = received.get_mut(seq as usize) {
+                *r = true;
+            }
+            if held.is_none_or(|(s, _)| seq > s) {
+                *held = Some((seq, terms));
+            }
+        };
+        let answer = self.exchange.answer(n, scheduled + self.deadline, |late| {
+            if let Ok(terms) = late.terms() {
+                adopt(late.seq, terms);
+            }
+        })?;
+        match answer {
+            Some(terms) => adopt(n, terms),
+            None => self.late += 1,
+        }
+        // Before any command arrived the plant applies no voltage.
+        let terms = self.held.map_or(
+            ControlTerms {
+                voltage: 0.0,
+                lambda_d: 0.0,
+                error: 0.0,
+                phi_pd: 0.0,
+                phi_ilc: 0.0,
+            },
+            |(_, c)| c,
+        );
+        Ok(Command {
+            law: Held(terms.voltage),
+            control: Some(terms),
+        })
+    }
+}
