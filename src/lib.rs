@@ -9,6 +9,7 @@
 //! - [`wire`]: the messages between plant and controller; [`ipc`]: the iceoryx2 link.
 //! - [`simulate`]: one scene run in this process, written to a folder.
 //! - [`sweep`]: grids of gains run in parallel (Fig. 5).
+//! - [`launch`]: the supervisor of the two daemons.
 //! - [`cli`]: the `balloon` command line.
 //!
 //! Everything here is dimensionless (time in `t0 = R1·sqrt(ρ1/μ1)`, voltage in
@@ -19,6 +20,7 @@ pub mod control;
 pub mod exit;
 pub mod integrate;
 pub mod ipc;
+pub mod launch;
 pub mod model;
 pub mod output;
 pub mod scene;

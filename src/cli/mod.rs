@@ -1,6 +1,7 @@
 //! The `balloon` command line: parsing, then one function per command.
 
 mod equilibrium;
+mod launch;
 mod simulate;
 mod sweep;
 
@@ -28,9 +29,29 @@ pub enum Command {
     Simulate(SimulateArgs),
     /// Print every static equilibrium of a scene and its stability.
     Equilibrium(SceneArgs),
+    /// Run the plant and controller daemons over iceoryx2 under a supervisor
+    /// (default: ILC-PD, G = 5, lockstep) and print a short table.
+    Launch(LaunchArgs),
     /// Run a grid of PD / ILC-PD gains in parallel and map the steady error
     /// (paper Fig. 5).
     Sweep(SweepArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct LaunchArgs {
+    /// Scene file; without it: the built-in scene with control.kind=ilc-pd,
+    /// control.kp=2, control.kd=8 (Table 1, G = 5), lockstep.
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Override run.mode.
+    #[arg(long, value_enum)]
+    pub mode: Option<LoopMode>,
+    /// Prefix of every service name, so several loops run side by side.
+    #[arg(long, value_name = "NAME", default_value = "balloon")]
+    pub instance: String,
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "out/launch")]
+    pub out: PathBuf,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -135,6 +156,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Simulate(args) => simulate::run(&args),
         Command::Equilibrium(args) => equilibrium::run(&args),
         Command::Sweep(args) => sweep::run(&args),
+        Command::Launch(args) => launch::run(&args),
     }
 }
 

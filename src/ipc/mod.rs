@@ -260,8 +260,13 @@ pub fn wait_until(node: &Node<ipc::Service>, target: Instant, strategy: WaitStra
         WaitStrategy::Spin => None,
     };
     if let Some(wake) = sleep_until {
+        // A plain timed sleep (node.wait sleeps in coarse steps); a signal
+        // arriving meanwhile is seen by the check below.
         let now = Instant::now();
-        if wake > now && node.wait(wake - now).is_err() {
+        if wake > now {
+            std::thread::sleep(wake - now);
+        }
+        if node.wait(Duration::ZERO).is_err() {
             return Received::Interrupted;
         }
     }

@@ -1,0 +1,151 @@
+//! `balloon launch`: both daemons under the supervisor, then a short table.
+
+use super::{fail, LaunchArgs};
+use crate::exit;
+use crate::launch::{launch, Ended, Launch};
+use crate::output::{write_json_atomic, Percentiles};
+use crate::scene::{ControlKind, Scene};
+use crate::simulate;
+use serde_json::Value;
+
+/// The main job's built-in scene: ILC-PD at G = 5 with Table 1's gains, lockstep.
+pub const DEFAULT_SCENE: [&str; 3] = ["control.kind=ilc-pd", "control.kp=2", "control.kd=8"];
+
+pub fn run(args: &LaunchArgs) -> u8 {
+    let loaded = match &args.scene.scene {
+        Some(path) => Scene::load(path, &args.scene.overrides),
+        None => {
+            let mut sets: Vec<String> = DEFAULT_SCENE.iter().map(|s| s.to_string()).collect();
+            sets.extend(args.scene.overrides.iter().cloned());
+            Scene::builtin(&sets)
+        }
+    };
+    let mut scene = match loaded {
+        Ok(s) => s,
+        Err(e) => return fail(e, exit::BAD_INPUT),
+    };
+    if let Some(mode) = args.mode {
+        scene.run.mode = mode;
+    }
+    // Refuse what cannot start before anything is written or spawned.
+    let checked = simulate::start(&scene).and_then(|start| match scene.control.kind {
+        ControlKind::None => Ok(()),
+        _ => start.require_lambda_eq(&scene).map(|_| ()),
+    });
+    if let Err(e) = checked {
+        return fail(&e, e.exit_code());
+    }
+    let bin_dir = match std::env::current_exe() {
+        Ok(exe) => exe.parent().map(|p| p.to_path_buf()).unwrap_or_default(),
+        Err(e) => return fail(format!("cannot locate the daemons: {e}"), exit::INTERNAL),
+    };
+    let job = Launch {
+        scene,
+        instance: args.instance.clone(),
+        out: args.out.clone(),
+        bin_dir,
+    };
+    let ended = match launch(&job) {
+        Ok(ended) => ended,
+        Err(e) => return fail(&e, e.exit_code()),
+    };
+    let path = job.out.join("summary.json");
+    match std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+    {
+        Some(mut summary) => {
+            summary["daemons"] = serde_json::json!({
+                "plant_exit_code": ended.plant,
+                "controller_exit_code": ended.controller,
+                "signal": ended.signal.map(|s| s.as_str()),
+            });
+            if let Err(e) = write_json_atomic(&path, &summary) {
+                return fail(format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
+            }
+            print_table(&job.scene, &summary, &ended);
+        }
+        None => eprintln!("error: the plant left no summary in {}", job.out.display()),
+    }
+    ended.exit_code()
+}
+
+fn print_table(scene: &Scene, s: &Value, ended: &Ended) {
+    let pct = |e: f64| 100.0 * e / scene.control.amplitude;
+    let kind = match scene.control.kind {
+        ControlKind::None => "open loop (held excitation)",
+        ControlKind::Pd => "PD",
+        ControlKind::IlcPd => "ILC-PD",
+    };
+    let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+    println!(
+        "{kind}, G = {}, {:?}, wait {:?}: {} ticks to T = {} in {:.2} s",
+        scene.passive.g,
+        scene.run.mode,
+        scene.realtime.wait,
+        s["ticks"],
+        s["t_end"],
+        f(&s["wall_seconds"])
+    );
+    let periods: Vec<f64> = s["period_max_error"]
+        .as_array()
+        .map(|a| a.iter().map(f).collect())
+        .unwrap_or_default();
+    if scene.control.kind == ControlKind::IlcPd {
+        // The PD phase: the last whole period before learning starts.
+        let k = ((scene.control.ilc_start / scene.load.period()).floor() as usize).max(1);
+        if let Some(e) = periods.get(k - 1) {
+            println!(
+                "  steady error, PD phase (period {k}):     {e:.3e} ({:.4} % of A)",
+                pct(*e)
+            );
+        }
+    }
+    if let (Some(e), Some([a, b])) = (
+        s["steady_max_error"].as_f64(),
+        scene.metrics.steady_periods.or(Some(scene.steady_periods())),
+    ) {
+        println!(
+            "  steady error, periods {a}–{b}:            {e:.3e} ({:.4} % of A)",
+            pct(e)
+        );
+    }
+    let ipc = &s["ipc"];
+    println!(
+        "  ticks per second:                     {:.0}",
+        f(&ipc["ticks_per_second"])
+    );
+    if let Ok(rt) = serde_json::from_value::<Percentiles>(ipc["round_trip_ns"].clone()) {
+        println!("  round trip: {}", us(&rt));
+    }
+    if let Some(rt) = s.get("realtime") {
+        println!(
+            "  realtime: period {:.1} µs, late {} / missing {} of {} ticks, CPU share {:.2}",
+            f(&rt["period_seconds"]) * 1e6,
+            rt["late_commands"],
+            rt["missing_commands"],
+            rt["ticks"],
+            f(&rt["cpu_share"])
+        );
+        if let Ok(l) = serde_json::from_value::<Percentiles>(rt["lateness_ns"].clone()) {
+            println!("  tick lateness: {}", us(&l));
+        }
+    }
+    if let Some(e) = s["error"].as_str() {
+        println!("  stopped: {e}");
+    }
+    if let Some(sig) = ended.signal {
+        println!("  {} forwarded to both daemons", sig.as_str());
+    }
+}
+
+fn us(p: &Percentiles) -> String {
+    let u = |ns: u64| ns as f64 / 1000.0;
+    format!(
+        "p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
+        u(p.p50),
+        u(p.p99),
+        u(p.p999),
+        u(p.max)
+    )
+}

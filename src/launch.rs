@@ -1,0 +1,196 @@
+//! `balloon launch`: a tokio supervisor for the two daemons.
+//!
+//! It writes the resolved scene where both daemons read it, starts
+//! `balloon-controller` and `balloon-plant` as child processes, forwards their
+//! logs to its stderr (prefixed with the daemon's name), forwards SIGINT and
+//! SIGTERM to them, and reaps them. Tokio serves only this supervision; each
+//! daemon's tick loop runs on its own thread.
+
+use crate::exit;
+use crate::scene::Scene;
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::Duration;
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::{Child, Command};
+use tokio::signal::unix::{signal, SignalKind};
+
+/// How long a daemon may take to exit after its peer did, before it is
+/// asked to (SIGTERM), and again before it is killed.
+const GRACE: Duration = Duration::from_secs(2);
+
+/// What to launch.
+#[derive(Debug, Clone)]
+pub struct Launch {
+    pub scene: Scene,
+    pub instance: String,
+    pub out: PathBuf,
+    /// Where `balloon-plant` and `balloon-controller` are.
+    pub bin_dir: PathBuf,
+}
+
+/// How the daemons ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ended {
+    pub plant: Option<i32>,
+    pub controller: Option<i32>,
+    /// The signal the supervisor received and forwarded, if any.
+    pub signal: Option<Signal>,
+}
+
+impl Ended {
+    /// The supervisor's exit code: 0 after a forwarded signal or a clean run,
+    /// else the plant's code, else [`exit::LOOP`] for a failed controller.
+    pub fn exit_code(&self) -> u8 {
+        let code = |c: Option<i32>| c.map_or(exit::LOOP, |c| u8::try_from(c).unwrap_or(exit::LOOP));
+        match (self.signal, code(self.plant), code(self.controller)) {
+            (Some(_), _, _) => exit::OK,
+            (None, 0, 0) => exit::OK,
+            (None, 0, _) => exit::LOOP,
+            (None, p, _) => p,
+        }
+    }
+}
+
+/// Why the daemons could not be started.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    #[error("cannot start {path}: {message} (build the workspace: cargo build --release --workspace)")]
+    Spawn { path: String, message: String },
+    #[error("cannot write {path}: {message}")]
+    Output { path: String, message: String },
+    #[error("supervisor runtime: {0}")]
+    Runtime(String),
+}
+
+impl LaunchError {
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Output { .. } => exit::OUTPUT,
+            Self::Spawn { .. } | Self::Runtime(_) => exit::INTERNAL,
+        }
+    }
+}
+
+/// Run both daemons to the end of the scene (or a signal).
+pub fn launch(launch: &Launch) -> Result<Ended, LaunchError> {
+    std::fs::create_dir_all(&launch.out).map_err(|e| output_error(&launch.out, e))?;
+    let scene_path = launch.out.join("scene.toml");
+    let text = toml::to_string(&launch.scene).map_err(|e| output_error(&scene_path, e))?;
+    std::fs::write(&scene_path, text).map_err(|e| output_error(&scene_path, e))?;
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| LaunchError::Runtime(e.to_string()))?;
+    runtime.block_on(supervise(launch, &scene_path))
+}
+
+fn output_error(path: &Path, e: impl std::fmt::Display) -> LaunchError {
+    LaunchError::Output {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+fn spawn(bin_dir: &Path, name: &str, args: &[&str]) -> Result<Child, LaunchError> {
+    let path = bin_dir.join(name);
+    let mut child = Command::new(&path)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .map_err(|e| LaunchError::Spawn {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+    // Forward the daemon's output, line by line, prefixed with its name.
+    for stream in [
+        child.stdout.take().map(Stream::Out),
+        child.stderr.take().map(Stream::Err),
+    ]
+    .into_iter()
+    .flatten()
+    {
+        let name = name.to_string();
+        tokio::spawn(async move {
+            let mut lines = match stream {
+                Stream::Out(s) => Box::pin(BufReader::new(s)) as std::pin::Pin<Box<dyn tokio::io::AsyncBufRead + Send>>,
+                Stream::Err(s) => Box::pin(BufReader::new(s)),
+            }
+            .lines();
+            while let Ok(Some(line)) = lines.next_line().await {
+                eprintln!("[{name}] {line}");
+            }
+        });
+    }
+    Ok(child)
+}
+
+enum Stream {
+    Out(tokio::process::ChildStdout),
+    Err(tokio::process::ChildStderr),
+}
+
+fn send(child: &Child, sig: Signal) {
+    if let Some(pid) = child.id() {
+        let _ = kill(Pid::from_raw(pid as i32), sig);
+    }
+}
+
+/// Wait for `child` for `grace`, then SIGTERM it, then SIGKILL it.
+async fn reap(child: &mut Child, grace: Duration) -> Option<i32> {
+    if let Ok(status) = tokio::time::timeout(grace, child.wait()).await {
+        return status.ok().and_then(|s| s.code());
+    }
+    send(child, Signal::SIGTERM);
+    if let Ok(status) = tokio::time::timeout(GRACE, child.wait()).await {
+        return status.ok().and_then(|s| s.code());
+    }
+    let _ = child.kill().await;
+    None
+}
+
+async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchError> {
+    let scene_arg = scene_path.to_string_lossy().into_owned();
+    let out_arg = launch.out.to_string_lossy().into_owned();
+    let common = ["--scene", scene_arg.as_str(), "--instance", launch.instance.as_str()];
+    let mut sigint = signal(SignalKind::interrupt()).map_err(|e| LaunchError::Runtime(e.to_string()))?;
+    let mut sigterm = signal(SignalKind::terminate()).map_err(|e| LaunchError::Runtime(e.to_string()))?;
+    let mut controller = spawn(&launch.bin_dir, "balloon-controller", &common)?;
+    let mut plant_args = common.to_vec();
+    plant_args.extend(["--out", out_arg.as_str()]);
+    let mut plant = spawn(&launch.bin_dir, "balloon-plant", &plant_args)?;
+    // A peer that stays silent is noticed by the other within ipc.timeout.
+    let peer_grace = Duration::from_secs_f64(launch.scene.ipc.timeout) + GRACE;
+    let mut signal_seen = None;
+    loop {
+        tokio::select! {
+            status = plant.wait() => {
+                let plant_code = status.ok().and_then(|s| s.code());
+                let controller_code = reap(&mut controller, peer_grace).await;
+                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen });
+            }
+            status = controller.wait() => {
+                let controller_code = status.ok().and_then(|s| s.code());
+                let plant_code = reap(&mut plant, peer_grace).await;
+                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen });
+            }
+            _ = sigint.recv() => {
+                tracing::warn!("SIGINT: stopping both daemons");
+                signal_seen = Some(Signal::SIGINT);
+                send(&plant, Signal::SIGINT);
+                send(&controller, Signal::SIGINT);
+            }
+            _ = sigterm.recv() => {
+                tracing::warn!("SIGTERM: stopping both daemons");
+                signal_seen = Some(Signal::SIGTERM);
+                send(&plant, Signal::SIGTERM);
+                send(&controller, Signal::SIGTERM);
+            }
+        }
+    }
+}

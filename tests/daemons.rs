@@ -1,0 +1,208 @@
+//! The two daemons as separate processes under `balloon launch`: lockstep
+//! traces equal `balloon simulate`'s bit for bit and meet the controller
+//! issue's error bounds; a realtime run completes with its lateness figures;
+//! nothing is left behind.
+
+mod common;
+
+use common::scratch;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_BIN_EXE_balloon")).with_file_name(name)
+}
+
+fn run(name: &str, args: &[&str]) -> Output {
+    Command::new(bin(name))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap()
+}
+
+/// A service-name prefix no other test (or run) uses.
+fn instance(test: &str) -> String {
+    format!("balloon-test-{test}-{}", std::process::id())
+}
+
+fn summary(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// Processes whose command line mentions `instance`.
+fn processes_of(instance: &str) -> Vec<String> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        if let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) {
+            let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+            if cmdline.contains(instance) && !cmdline.contains("daemons-") {
+                found.push(cmdline);
+            }
+        }
+    }
+    found
+}
+
+fn assert_nothing_left(instance: &str) {
+    assert_eq!(processes_of(instance), Vec::<String>::new(), "daemon processes left");
+    let services = balloon::ipc::services_with_prefix(instance).unwrap();
+    assert!(services.is_empty(), "services left: {services:?}");
+}
+
+fn launch(test: &str, scene: &str, extra: &[&str]) -> (String, PathBuf, Output) {
+    let instance = instance(test);
+    let dir = scratch(&format!("launch-{test}"));
+    let mut args = vec![
+        "launch",
+        "--scene",
+        scene,
+        "--instance",
+        &instance,
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    let out = run("balloon", &args);
+    (instance, dir, out)
+}
+
+fn lockstep_equals_simulate(test: &str, scene: &str, expected_pct: f64, tolerance: f64) {
+    let (instance, dir, out) = launch(test, scene, &["--mode", "lockstep"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&dir);
+    let pct = s["steady_max_error_pct"].as_f64().unwrap();
+    assert!(
+        (pct - expected_pct).abs() < tolerance,
+        "{scene}: {pct} % vs {expected_pct} %"
+    );
+    assert_eq!(s["daemons"]["plant_exit_code"], 0);
+    assert_eq!(s["daemons"]["controller_exit_code"], 0);
+    assert!(s["ipc"]["round_trip_ns"]["p50"].as_u64().unwrap() > 0);
+    assert!(s["ipc"]["ticks_per_second"].as_f64().unwrap() > 1000.0);
+    let single = scratch(&format!("simulate-{test}"));
+    let sim = run(
+        "balloon",
+        &["simulate", "--scene", scene, "--out", single.to_str().unwrap()],
+    );
+    assert!(sim.status.success());
+    let (a, b) = (
+        std::fs::read(dir.join("trace.csv")).unwrap(),
+        std::fs::read(single.join("trace.csv")).unwrap(),
+    );
+    assert!(a == b, "{scene}: the lockstep trace differs from simulate's");
+    assert_eq!(
+        std::fs::read(dir.join("poincare.csv")).unwrap(),
+        std::fs::read(single.join("poincare.csv")).unwrap()
+    );
+    assert_nothing_left(&instance);
+}
+
+#[test]
+fn lockstep_pd_g5_equals_simulate() {
+    lockstep_equals_simulate("pd5", "config/fig3-pd-g5.toml", 45.4552, 0.003);
+}
+
+#[test]
+fn lockstep_ilc_g5_equals_simulate() {
+    lockstep_equals_simulate("ilc5", "config/fig4-ilc-g5.toml", 0.011493, 0.0005);
+}
+
+#[test]
+fn lockstep_ilc_g7_equals_simulate() {
+    lockstep_equals_simulate("ilc7", "config/fig4-ilc-g7.toml", 0.0005761, 0.00002);
+}
+
+#[test]
+fn realtime_completes_within_a_factor_of_lockstep() {
+    // Tick 0.05 (1000 per period) at time_scale 40: a 2.4 ms wall-clock tick,
+    // 2001 ticks in about 5 s, with room on two busy cores.
+    let sets = [
+        "--set",
+        "run.tick=0.05",
+        "--set",
+        "run.duration=100",
+        "--set",
+        "metrics.steady_periods=[2, 2]",
+    ];
+    let mut rt_args = sets.to_vec();
+    rt_args.extend(["--mode", "realtime", "--set", "realtime.time_scale=40"]);
+    let (instance, dir, out) = launch("realtime", "config/fig3-pd-g5.toml", &rt_args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&instance);
+    let rt = summary(&dir);
+    let mut ls_args = sets.to_vec();
+    ls_args.extend(["--mode", "lockstep"]);
+    let (instance, ls_dir, out) = launch("realtime-ref", "config/fig3-pd-g5.toml", &ls_args);
+    assert!(out.status.success());
+    assert_nothing_left(&instance);
+    let lockstep = summary(&ls_dir)["steady_max_error"].as_f64().unwrap();
+    let realtime = rt["steady_max_error"].as_f64().unwrap();
+    let r = &rt["realtime"];
+    eprintln!("realtime: {realtime:e} against lockstep {lockstep:e}; {r}");
+    assert_eq!(r["ticks"], 2001);
+    assert!((r["period_seconds"].as_f64().unwrap() - 0.05 * 40.0 * 1.2152872405e-3).abs() < 1e-9);
+    for key in ["p50", "p99", "p999", "max"] {
+        assert!(r["lateness_ns"][key].is_u64(), "{key}");
+    }
+    assert!(r["late_commands"].as_u64().unwrap() >= r["missing_commands"].as_u64().unwrap());
+    // Late commands are held over a tick at most now and then: the error stays
+    // within a factor 1.5 of lockstep's.
+    assert!(
+        realtime < 1.5 * lockstep && realtime > lockstep / 1.5,
+        "{realtime} vs {lockstep}"
+    );
+}
+
+#[test]
+fn a_plant_without_controller_gives_up_with_exit_5() {
+    let dir = scratch("lonely-plant");
+    let instance = instance("lonely");
+    let out = run(
+        "balloon-plant",
+        &[
+            "--scene",
+            "config/fig3-pd-g5.toml",
+            "--instance",
+            &instance,
+            "--set",
+            "ipc.timeout=0.3",
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(out.status.code(), Some(5), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no peer"));
+    assert_nothing_left(&instance);
+}
+
+#[test]
+fn bad_input_to_launch_and_daemons_exits_2_and_starts_nothing() {
+    let dir = scratch("launch-bad");
+    let instance = instance("bad");
+    for (program, args) in [
+        ("balloon", vec!["launch", "--set", "passive.g=0.5"]),
+        (
+            "balloon",
+            vec!["launch", "--set", "control.kind=ilc-pd", "--set", "run.tick=0.03"],
+        ),
+        ("balloon-plant", vec!["--set", "control.kp=-1"]),
+        ("balloon-controller", vec!["--set", "realtime.wait=sometimes"]),
+    ] {
+        let mut args = args.clone();
+        args.extend(["--instance", &instance, "--out", dir.to_str().unwrap()]);
+        if program == "balloon-controller" {
+            args.truncate(args.len() - 2);
+        }
+        let out = run(program, &args);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{program} {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(!dir.exists(), "{program} {args:?} wrote output");
+    }
+    assert_nothing_left(&instance);
+}
