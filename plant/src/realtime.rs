@@ -1,8 +1,10 @@
 //! Realtime: ticks follow the wall clock, `run.tick · t0 · time_scale`
 //! seconds apart. Each tick the plant publishes its sample, waits up to
-//! `realtime.deadline` of the tick for the answer, and integrates the tick
-//! with the newest command it has (held, as an amplifier holds its last
-//! input), counting the commands that came late or never.
+//! `realtime.deadline` of a tick from then for the answer, and integrates the
+//! tick with the newest command it has (held, as an amplifier holds its last
+//! input), counting the commands that came late or never. A plant that fell
+//! behind its schedule (the machine stalled it) runs the missed ticks back to
+//! back until it has caught up; their lateness is recorded.
 
 use crate::exchange::Exchange;
 use balloon::control::ControlTerms;
@@ -100,6 +102,9 @@ impl Drive for Realtime<'_> {
             self.missing += 1;
         }
         self.exchange.publish(n, t, x)?;
+        // The controller has `deadline` of a tick from the moment the sample
+        // goes out, also when the plant itself is behind its schedule.
+        let published = Instant::now().max(scheduled);
         let (received, held) = (&mut self.received, &mut self.held);
         let mut adopt = |seq: u64, terms: ControlTerms| {
             if let Some(r) = received.get_mut(seq as usize) {
@@ -109,7 +114,7 @@ impl Drive for Realtime<'_> {
                 *held = Some((seq, terms));
             }
         };
-        let answer = self.exchange.answer(n, scheduled + self.deadline, |late| {
+        let answer = self.exchange.answer(n, published + self.deadline, |late| {
             if let Ok(terms) = late.terms() {
                 adopt(late.seq, terms);
             }
