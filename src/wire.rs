@@ -71,8 +71,6 @@ pub struct CommandMsg {
 pub enum WireError {
     #[error("command voltage {0} is not a finite number")]
     NonFiniteVoltage(f64),
-    #[error("command voltage {0} is negative")]
-    NegativeVoltage(f64),
 }
 
 impl StretchMsg {
@@ -105,19 +103,17 @@ impl CommandMsg {
             error: terms.error,
             phi_pd: terms.phi_pd,
             phi_ilc: terms.phi_ilc,
-            flags: 0,
+            flags: if terms.safe { COMMAND_SAFE } else { 0 },
             reserved: 0,
         }
     }
 
-    /// The command as controller terms, refusing a voltage that cannot be
-    /// applied. Missing diagnostics (NaN) become 0 so no NaN reaches a file.
+    /// The command as controller terms, refusing a non-finite voltage (the
+    /// plant treats it as a missing command; it clamps the range itself).
+    /// Missing diagnostics (NaN) become 0 so no NaN reaches a file.
     pub fn terms(&self) -> Result<ControlTerms, WireError> {
         if !self.voltage.is_finite() {
             return Err(WireError::NonFiniteVoltage(self.voltage));
-        }
-        if self.voltage < 0.0 {
-            return Err(WireError::NegativeVoltage(self.voltage));
         }
         let or_zero = |v: f64| if v.is_finite() { v } else { 0.0 };
         Ok(ControlTerms {
@@ -126,6 +122,7 @@ impl CommandMsg {
             error: or_zero(self.error),
             phi_pd: or_zero(self.phi_pd),
             phi_ilc: or_zero(self.phi_ilc),
+            safe: self.flags & COMMAND_SAFE != 0,
         })
     }
 }
@@ -194,22 +191,26 @@ mod tests {
     }
 
     #[test]
-    fn bad_voltages_are_refused() {
+    fn non_finite_voltages_are_refused() {
         let terms = ControlTerms {
             voltage: 0.1,
             lambda_d: 1.0,
             error: 0.0,
             phi_pd: 0.0,
             phi_ilc: 0.0,
+            safe: false,
         };
         let mut msg = CommandMsg::from_terms(3, 0.03, &terms);
         assert_eq!(msg.terms().unwrap(), terms);
-        msg.voltage = f64::NAN;
-        assert!(msg.terms().is_err());
-        msg.voltage = -0.1;
-        assert!(msg.terms().is_err());
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            msg.voltage = bad;
+            assert!(msg.terms().is_err());
+        }
         msg.voltage = 0.2;
         msg.phi_ilc = f64::NAN;
         assert_eq!(msg.terms().unwrap().phi_ilc, 0.0);
+        let safe = CommandMsg::from_terms(4, 0.04, &ControlTerms::safe(0.0));
+        assert_eq!(safe.flags, COMMAND_SAFE);
+        assert!(safe.terms().unwrap().safe);
     }
 }

@@ -1,23 +1,45 @@
 //! The controller daemon: answers each stretch sample from the plant with a
 //! clamped input voltage, running the scene's control law (PD, ILC-PD, or
 //! the held excitation for `control.kind = none`).
+//!
+//! Faults: a plant silent for `safety.sample_timeout` gets the safe voltage
+//! published (again every timeout while it stays silent) and the law is not
+//! fed, so learning is frozen; the controller keeps waiting and picks up a
+//! restarted plant. A signal publishes the safe voltage and ends the loop.
+//! ILC-PD's learned feed-forward is checkpointed at each completed period.
 
-use balloon::control::{self, Controller, StretchSample};
+mod checkpoint;
+
+pub use checkpoint::{Checkpoint, CheckpointError};
+
+use balloon::control::{self, ControlTerms, Controller, StretchSample};
 use balloon::ipc::{self, Link, LinkError, Received};
 use balloon::scene::{DerivativeSource, Scene, WaitStrategy};
 use balloon::simulate::{self, JobError};
-use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, COMMAND_SAFE, SAMPLE_END};
+use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END};
+use std::path::PathBuf;
 use std::time::Duration;
 
+/// What the controller is asked to do.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub scene: Scene,
+    pub instance: String,
+    /// Where ILC-PD keeps its learned feed-forward between restarts.
+    pub checkpoint: Option<PathBuf>,
+}
+
 /// What the controller did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Served {
-    /// Samples answered.
+    /// Samples answered by the control law.
     pub answered: u64,
-    /// Samples answered with the safe voltage because they could not be used.
-    pub refused: u64,
+    /// Safe-voltage commands published (unusable samples, silent plant, stop).
+    pub safe: u64,
     /// Whether a signal ended the loop (rather than the plant's end of run).
     pub interrupted: bool,
+    /// The period the learned feed-forward was restored from, if any.
+    pub restored_period: Option<u64>,
 }
 
 /// Why the controller stopped in error.
@@ -25,46 +47,62 @@ pub struct Served {
 pub enum ControllerError {
     #[error(transparent)]
     Job(#[from] JobError),
-    #[error(transparent)]
+    #[error("{0} (is another controller serving this instance?)")]
     Link(#[from] LinkError),
-    #[error("no stretch sample for {0:?}: the plant is gone")]
-    PlantSilent(Duration),
 }
 
 impl ControllerError {
     pub fn exit_code(&self) -> u8 {
         match self {
             Self::Job(e) => e.exit_code(),
-            Self::Link(_) | Self::PlantSilent(_) => balloon::exit::LOOP,
+            Self::Link(_) => balloon::exit::LOOP,
         }
     }
 }
 
-/// Serve the plant of `instance` until it ends the run or a signal arrives.
-pub fn run(scene: &Scene, instance: &str) -> Result<Served, ControllerError> {
+/// Serve the plant of `options.instance` until it ends the run or a signal arrives.
+pub fn run(options: &Options) -> Result<Served, ControllerError> {
+    let scene = &options.scene;
     let start = simulate::start(scene)?;
     let mut law = control::from_scene(scene, start.require_lambda_eq(scene)?);
-    let node = ipc::node(&format!("{}-controller", instance.replace('/', "-")))?;
-    let names = ServiceNames::new(instance);
+    let mut served = Served::default();
+    let checkpoint = options
+        .checkpoint
+        .as_ref()
+        .map(|path| Checkpoint::new(path.clone(), scene, &options.instance));
+    if let Some(cp) = &checkpoint {
+        served.restored_period = cp.restore(law.as_mut());
+    }
+    let node = ipc::node(&format!("{}-controller", options.instance.replace('/', "-")))?;
+    let names = ServiceNames::new(&options.instance);
     let wait = scene.realtime.wait;
     let link: Link<CommandMsg, StretchMsg> =
         Link::open(&node, &names.command, &names.stretch, wait != WaitStrategy::Spin)?;
-    let timeout = Duration::from_secs_f64(scene.ipc.timeout);
-    let mut served = Served {
-        answered: 0,
-        refused: 0,
-        interrupted: false,
-    };
-    if link.wait_for_peer(&node, timeout)? == Received::Interrupted {
-        served.interrupted = true;
-        return Ok(served);
-    }
+    let safe = ControlTerms::safe(scene.safety.safe_voltage);
+    let sample_timeout = Duration::from_secs_f64(scene.safety.sample_timeout);
     let use_rate = scene.control.derivative == DerivativeSource::Measured;
+    let period_ticks = scene.ticks_per_period();
+    let mut last: Option<StretchMsg> = None;
+    let mut plant_silent = false;
     loop {
-        let msg = match link.recv(&node, wait, timeout)? {
+        let msg = match link.recv(&node, wait, sample_timeout)? {
             Received::Message(msg) => msg,
-            Received::TimedOut => return Err(ControllerError::PlantSilent(timeout)),
+            Received::TimedOut => {
+                if !plant_silent {
+                    tracing::warn!(
+                        "no sample from the plant for {sample_timeout:?}: safe voltage published, learning frozen"
+                    );
+                    plant_silent = true;
+                }
+                let (seq, t) = last.map_or((0, 0.0), |m| (m.seq + 1, m.t));
+                link.send(CommandMsg::from_terms(seq, t, &safe))?;
+                served.safe += 1;
+                continue;
+            }
             Received::Interrupted => {
+                let (seq, t) = last.map_or((0, 0.0), |m| (m.seq + 1, m.t));
+                link.send(CommandMsg::from_terms(seq, t, &safe))?;
+                served.safe += 1;
                 served.interrupted = true;
                 return Ok(served);
             }
@@ -72,32 +110,38 @@ pub fn run(scene: &Scene, instance: &str) -> Result<Served, ControllerError> {
         if msg.flags & SAMPLE_END != 0 {
             return Ok(served);
         }
-        link.send(answer(law.as_mut(), &msg, use_rate, &mut served))?;
+        if plant_silent {
+            tracing::warn!(seq = msg.seq, "the plant is back");
+            plant_silent = false;
+        }
+        let terms = answer(law.as_mut(), &msg, use_rate, &safe);
+        if terms.safe {
+            served.safe += 1;
+        } else {
+            served.answered += 1;
+        }
+        link.send(CommandMsg::from_terms(msg.seq, msg.t, &terms))?;
+        // The sample closing a period: save what was learned over it.
+        if let (Some(cp), Some(n)) = (&checkpoint, period_ticks) {
+            if (msg.seq + 1) % n as u64 == 0 {
+                cp.save(law.as_ref(), (msg.seq + 1) / n as u64);
+            }
+        }
+        last = Some(msg);
     }
 }
 
-/// The command answering `msg`: the law's, or the safe voltage 0 for a
-/// sample that cannot be used (a non-finite stretch).
-fn answer(law: &mut dyn Controller, msg: &StretchMsg, use_rate: bool, served: &mut Served) -> CommandMsg {
-    if !(msg.lambda1.is_finite() && msg.t.is_finite()) {
-        served.refused += 1;
-        if served.refused == 1 {
-            tracing::warn!(
-                seq = msg.seq,
-                "sample with a non-finite stretch or time: answering with the safe voltage"
-            );
-        }
-        let safe = control::ControlTerms {
-            voltage: 0.0,
-            lambda_d: 0.0,
-            error: 0.0,
-            phi_pd: 0.0,
-            phi_ilc: 0.0,
-        };
-        return CommandMsg {
-            flags: COMMAND_SAFE,
-            ..CommandMsg::from_terms(msg.seq, msg.t, &safe)
-        };
+/// The law's answer to `msg`, or the safe voltage for a sample that cannot
+/// be used (a non-finite stretch or time): a bad sample never reaches the law.
+pub fn answer(law: &mut dyn Controller, msg: &StretchMsg, use_rate: bool, safe: &ControlTerms) -> ControlTerms {
+    if !(msg.lambda1.is_finite() && msg.lambda1 > 0.0 && msg.t.is_finite()) {
+        tracing::warn!(
+            seq = msg.seq,
+            "unusable sample (λ1 = {}, t = {}): safe voltage",
+            msg.lambda1,
+            msg.t
+        );
+        return *safe;
     }
     let sample = StretchSample {
         n: msg.seq,
@@ -105,6 +149,5 @@ fn answer(law: &mut dyn Controller, msg: &StretchMsg, use_rate: bool, served: &m
         lambda1: msg.lambda1,
         lambda1_dot: if use_rate { msg.rate() } else { None },
     };
-    served.answered += 1;
-    CommandMsg::from_terms(msg.seq, msg.t, &law.command(&sample))
+    law.command(&sample)
 }

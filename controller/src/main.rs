@@ -2,6 +2,7 @@
 
 use balloon::cli::DaemonArgs;
 use clap::Parser;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// The controller daemon: answers each stretch sample from the plant with
@@ -11,6 +12,10 @@ use std::process::ExitCode;
 struct Args {
     #[command(flatten)]
     daemon: DaemonArgs,
+    /// Keep ILC-PD's learned feed-forward in this file (written at each
+    /// completed period, read at start).
+    #[arg(long, value_name = "FILE")]
+    checkpoint: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -20,11 +25,16 @@ fn main() -> ExitCode {
         Ok(s) => s,
         Err(e) => return balloon::cli::report_failure(e, balloon::exit::BAD_INPUT),
     };
-    match balloon_controller::run(&scene, &args.daemon.instance) {
+    let options = balloon_controller::Options {
+        scene,
+        instance: args.daemon.instance,
+        checkpoint: args.checkpoint,
+    };
+    match balloon_controller::run(&options) {
         Ok(served) => {
             tracing::info!(
                 answered = served.answered,
-                refused = served.refused,
+                safe = served.safe,
                 interrupted = served.interrupted,
                 "controller done"
             );

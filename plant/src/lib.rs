@@ -9,6 +9,7 @@
 mod exchange;
 mod lockstep;
 mod realtime;
+mod watchdog;
 
 use balloon::ipc::{self, LinkError, Received};
 use balloon::output::{IpcStats, LoopStats, Summary};
@@ -67,7 +68,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
     let summary = simulate::record(scene, &options.out, |recorder| {
         let (report, stats) = match scene.run.mode {
             LoopMode::Lockstep => {
-                let mut drive = lockstep::Lockstep::new(exchange, timeout);
+                let mut drive = lockstep::Lockstep::new(exchange, scene);
                 let report = simulate::run_drive(scene, &start, &mut drive, recorder);
                 (report, drive.finish())
             }
@@ -77,7 +78,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
                 (report, drive.finish())
             }
         };
-        let (ipc, realtime) = stats;
+        let (ipc, realtime, faults) = stats;
         let ipc = IpcStats {
             ticks_per_second: report.outcome.ticks as f64 / report.wall_seconds,
             ..ipc
@@ -87,6 +88,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             wait: scene.realtime.wait,
             ipc,
             realtime,
+            faults,
         };
         Ok((report, Some(loop_stats)))
     })?;

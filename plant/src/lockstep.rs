@@ -1,35 +1,52 @@
 //! Lockstep: tick n is integrated only once the command answering sample n
 //! is in. Deterministic: the trace equals `balloon simulate`'s bit for bit.
+//!
+//! A controller that does not answer within `safety.lockstep_wait` leaves the
+//! tick to the [`Watchdog`] (hold, then the safe voltage); while it stays
+//! silent the plant polls for only [`OUTAGE_POLL`] per tick, so the run goes
+//! on at a useful pace, and any answer (even to an older sample) brings the
+//! full wait back.
 
 use crate::exchange::Exchange;
+use crate::watchdog::Watchdog;
 use balloon::model::State;
-use balloon::output::{IpcStats, Percentiles, RealtimeStats};
+use balloon::output::{Fault, IpcStats, Percentiles, RealtimeStats};
+use balloon::scene::Scene;
 use balloon::sim::{Command, Drive, DriveStop, Held};
 use std::time::{Duration, Instant};
 
+/// How long a lockstep plant waits for each answer during an outage.
+pub const OUTAGE_POLL: Duration = Duration::from_millis(1);
+
 pub struct Lockstep<'n> {
     exchange: Exchange<'n>,
-    timeout: Duration,
+    wait: Duration,
+    watchdog: Watchdog,
+    /// An answer to an older sample came in: the controller is back.
+    resync: bool,
     last: (u64, f64),
 }
 
 impl<'n> Lockstep<'n> {
-    pub fn new(exchange: Exchange<'n>, timeout: Duration) -> Self {
+    pub fn new(exchange: Exchange<'n>, scene: &Scene) -> Self {
         Self {
             exchange,
-            timeout,
+            wait: Duration::from_secs_f64(scene.safety.lockstep_wait),
+            watchdog: Watchdog::new(scene),
+            resync: false,
             last: (0, 0.0),
         }
     }
 
-    /// Tell the controller the run is over; the link's figures.
-    pub fn finish(self) -> (IpcStats, Option<RealtimeStats>) {
+    /// Tell the controller the run is over; the link's figures and the faults.
+    pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>, Vec<Fault>) {
         self.exchange.end(self.last.0 + 1, self.last.1);
+        let round_trips = std::mem::take(&mut self.exchange.round_trips);
         let ipc = IpcStats {
-            round_trip_ns: Percentiles::of(self.exchange.round_trips),
+            round_trip_ns: Percentiles::of(round_trips),
             ticks_per_second: 0.0,
         };
-        (ipc, None)
+        (ipc, None, self.watchdog.finish())
     }
 }
 
@@ -39,16 +56,21 @@ impl Drive for Lockstep<'_> {
     fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Held>, DriveStop> {
         self.last = (n, t);
         self.exchange.publish(n, t, x)?;
-        let deadline = Instant::now() + self.timeout;
-        match self.exchange.answer(n, deadline, |_| {})? {
-            Some(terms) => Ok(Command {
-                law: Held(terms.voltage),
-                control: Some(terms),
-            }),
-            None => Err(DriveStop::PeerLost(format!(
-                "no valid command for sample {n} within {:?} (controller gone?)",
-                self.timeout
-            ))),
-        }
+        let wait = if self.watchdog.in_outage() && !self.resync {
+            OUTAGE_POLL
+        } else {
+            self.wait
+        };
+        let mut alive = false;
+        let answer = self.exchange.answer(n, Instant::now() + wait, |_| alive = true)?;
+        self.resync = alive;
+        let terms = match answer {
+            Some(terms) => self.watchdog.fresh(t, terms),
+            None => self.watchdog.silent(t),
+        };
+        Ok(Command {
+            law: Held(terms.voltage),
+            control: Some(terms),
+        })
     }
 }

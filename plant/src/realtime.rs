@@ -2,15 +2,17 @@
 //! seconds apart. Each tick the plant publishes its sample, waits up to
 //! `realtime.deadline` of a tick from then for the answer, and integrates the
 //! tick with the newest command it has (held, as an amplifier holds its last
-//! input), counting the commands that came late or never. A plant that fell
-//! behind its schedule (the machine stalled it) runs the missed ticks back to
-//! back until it has caught up; their lateness is recorded.
+//! input), counting the commands that came late or never; the [`Watchdog`]
+//! applies the safe voltage when none came for `safety.command_timeout` ticks.
+//! A plant that fell behind its schedule (the machine stalled it) runs the
+//! missed ticks back to back until it has caught up; their lateness is recorded.
 
 use crate::exchange::Exchange;
+use crate::watchdog::Watchdog;
 use balloon::control::ControlTerms;
 use balloon::ipc::{self, Received};
 use balloon::model::State;
-use balloon::output::{IpcStats, Percentiles, RealtimeStats};
+use balloon::output::{Fault, IpcStats, Percentiles, RealtimeStats};
 use balloon::scene::Scene;
 use balloon::sim::{Command, Drive, DriveStop, Held};
 use nix::sys::resource::{getrusage, UsageWho};
@@ -21,8 +23,9 @@ pub struct Realtime<'n> {
     period: Duration,
     deadline: Duration,
     started: Option<(Instant, Duration)>,
-    /// The newest valid command received, and the sample it answered.
-    held: Option<(u64, ControlTerms)>,
+    watchdog: Watchdog,
+    /// The sample answered by the command applied last.
+    applied: Option<u64>,
     received: Vec<bool>,
     late: u64,
     missing: u64,
@@ -47,7 +50,8 @@ impl<'n> Realtime<'n> {
             period,
             deadline: period.mul_f64(scene.realtime.deadline),
             started: None,
-            held: None,
+            watchdog: Watchdog::new(scene),
+            applied: None,
             received: vec![false; ticks],
             late: 0,
             missing: 0,
@@ -56,8 +60,9 @@ impl<'n> Realtime<'n> {
         }
     }
 
-    /// Tell the controller the run is over; the link's and the clock's figures.
-    pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>) {
+    /// Tell the controller the run is over; the link's and the clock's
+    /// figures, and the faults.
+    pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>, Vec<Fault>) {
         let (n, t) = self.last;
         self.exchange.end(n + 1, t);
         if !self.received.get(n as usize).copied().unwrap_or(true) {
@@ -83,7 +88,7 @@ impl<'n> Realtime<'n> {
             round_trip_ns: Percentiles::of(round_trips),
             ticks_per_second: 0.0,
         };
-        (ipc, Some(realtime))
+        (ipc, Some(realtime), self.watchdog.finish())
     }
 }
 
@@ -105,35 +110,36 @@ impl Drive for Realtime<'_> {
         // The controller has `deadline` of a tick from the moment the sample
         // goes out, also when the plant itself is behind its schedule.
         let published = Instant::now().max(scheduled);
-        let (received, held) = (&mut self.received, &mut self.held);
-        let mut adopt = |seq: u64, terms: ControlTerms| {
-            if let Some(r) = received.get_mut(seq as usize) {
+        // Answers to older samples arriving now: the newest is a command too.
+        let received = &mut self.received;
+        let mut newest_late: Option<(u64, ControlTerms)> = None;
+        let answer = self.exchange.answer(n, published + self.deadline, |late| {
+            if let Some(r) = received.get_mut(late.seq as usize) {
                 *r = true;
             }
-            if held.is_none_or(|(s, _)| seq > s) {
-                *held = Some((seq, terms));
-            }
-        };
-        let answer = self.exchange.answer(n, published + self.deadline, |late| {
             if let Ok(terms) = late.terms() {
-                adopt(late.seq, terms);
+                if newest_late.is_none_or(|(s, _)| late.seq > s) {
+                    newest_late = Some((late.seq, terms));
+                }
             }
         })?;
-        match answer {
-            Some(terms) => adopt(n, terms),
-            None => self.late += 1,
-        }
-        // Before any command arrived the plant applies no voltage.
-        let terms = self.held.map_or(
-            ControlTerms {
-                voltage: 0.0,
-                lambda_d: 0.0,
-                error: 0.0,
-                phi_pd: 0.0,
-                phi_ilc: 0.0,
-            },
-            |(_, c)| c,
-        );
+        let command = match answer {
+            Some(terms) => {
+                self.received[n as usize] = true;
+                Some((n, terms))
+            }
+            None => {
+                self.late += 1;
+                newest_late.filter(|(seq, _)| self.applied.is_none_or(|a| *seq > a))
+            }
+        };
+        let terms = match command {
+            Some((seq, terms)) => {
+                self.applied = Some(seq);
+                self.watchdog.fresh(t, terms)
+            }
+            None => self.watchdog.silent(t),
+        };
         Ok(Command {
             law: Held(terms.voltage),
             control: Some(terms),

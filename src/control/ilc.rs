@@ -53,6 +53,18 @@ impl IlcPd {
 }
 
 impl Controller for IlcPd {
+    fn learned(&self) -> Option<&[f64]> {
+        Some(&self.memory)
+    }
+
+    fn restore_learned(&mut self, memory: &[f64]) -> bool {
+        if memory.len() != self.memory.len() {
+            return false;
+        }
+        self.memory.copy_from_slice(memory);
+        true
+    }
+
     fn command(&mut self, s: &StretchSample) -> ControlTerms {
         let p = self.pd.terms(s);
         let slot = (s.n % self.memory.len() as u64) as usize;
@@ -64,6 +76,7 @@ impl Controller for IlcPd {
             error: p.error,
             phi_pd: p.phi_pd,
             phi_ilc,
+            safe: false,
         }
     }
 }

@@ -43,12 +43,39 @@ pub struct ControlTerms {
     pub phi_pd: f64,
     /// The learned feed-forward term (0 for PD).
     pub phi_ilc: f64,
+    /// Whether this is the safe voltage applied for want of a command.
+    pub safe: bool,
+}
+
+impl ControlTerms {
+    /// The safe voltage, applied when no usable command is at hand.
+    pub fn safe(voltage: f64) -> Self {
+        Self {
+            voltage,
+            lambda_d: 0.0,
+            error: 0.0,
+            phi_pd: 0.0,
+            phi_ilc: 0.0,
+            safe: true,
+        }
+    }
 }
 
 /// A control law in sampled-data form.
 pub trait Controller: Send {
     /// Answer the sample taken at tick `sample.n`; called once per tick, in order.
     fn command(&mut self, sample: &StretchSample) -> ControlTerms;
+
+    /// What the law has learned, one value per tick of the period (ILC-PD only).
+    fn learned(&self) -> Option<&[f64]> {
+        None
+    }
+
+    /// Take over learned values saved from [`Controller::learned`]; false if
+    /// they do not fit this law (it keeps its own then).
+    fn restore_learned(&mut self, _memory: &[f64]) -> bool {
+        false
+    }
 }
 
 /// The input limits every controller applies: `max(0, ·)`, and `v_max` when set.
@@ -74,6 +101,12 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     fn command(&mut self, sample: &StretchSample) -> ControlTerms {
         (**self).command(sample)
     }
+    fn learned(&self) -> Option<&[f64]> {
+        (**self).learned()
+    }
+    fn restore_learned(&mut self, memory: &[f64]) -> bool {
+        (**self).restore_learned(memory)
+    }
 }
 
 /// `control.kind = none` across the wire: the open-loop excitation sampled at
@@ -94,6 +127,7 @@ impl Controller for HeldExcitation {
             error: lambda_d - s.lambda1,
             phi_pd: 0.0,
             phi_ilc: 0.0,
+            safe: false,
         }
     }
 }

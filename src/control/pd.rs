@@ -79,6 +79,7 @@ impl Controller for Pd {
             error: p.error,
             phi_pd: p.phi_pd,
             phi_ilc: 0.0,
+            safe: false,
         }
     }
 }

@@ -64,6 +64,12 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, LinkError> {
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
         .map_err(iox)
+        .inspect(|node| {
+            // iceoryx2 installs its SIGINT/SIGTERM handlers on a node's first
+            // wait; without them a signal during a listener wait kills the
+            // process before it can flush its record.
+            let _ = node.wait(Duration::ZERO);
+        })
 }
 
 /// One side of the loop: publishes `Tx`, receives `Rx`.
@@ -74,7 +80,8 @@ pub struct Link<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend + '
     subscriber: Subscriber<ipc::Service, Rx, ()>,
     notifier: Notifier<ipc::Service>,
     listener: Listener<ipc::Service>,
-    _events: [EventFactory<ipc::Service>; 2],
+    /// The event services of what this side sends, and of what it receives.
+    events: [EventFactory<ipc::Service>; 2],
     notify: bool,
 }
 
@@ -136,15 +143,18 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             listener: rx_event.listener_builder().create().map_err(iox)?,
             tx_service,
             rx_service,
-            _events: [tx_event, rx_event],
+            events: [tx_event, rx_event],
             notify,
         })
     }
 
-    /// Whether the peer's publisher and subscriber are there.
+    /// Whether all the peer's ports are there: its subscriber and listener
+    /// for what this side sends (a wake-up sent before its listener exists
+    /// is lost), and its publisher for what this side receives.
     pub fn peer_connected(&self) -> bool {
         self.tx_service.dynamic_config().number_of_subscribers() >= 1
             && self.rx_service.dynamic_config().number_of_publishers() >= 1
+            && self.events[0].dynamic_config().number_of_listeners() >= 1
     }
 
     /// Wait until the peer is connected (messages sent before are lost).

@@ -41,7 +41,7 @@ impl Recorder {
     pub fn create(dir: &Path, decimate: u64, last_tick: u64, errors: Option<PeriodErrors>) -> io::Result<Self> {
         let mut trace = BufWriter::new(File::create(dir.join("trace.csv"))?);
         let control_columns = if errors.is_some() {
-            ",lambda_d,error,phi_pd,phi_ilc"
+            ",lambda_d,error,phi_pd,phi_ilc,safe"
         } else {
             ""
         };
@@ -84,7 +84,15 @@ impl Observer for Recorder {
         if let (Some(c), Some(errors)) = (&s.control, &mut self.errors) {
             errors.record(s.t, c.error);
             if written {
-                write!(self.trace, ",{},{},{},{}", c.lambda_d, c.error, c.phi_pd, c.phi_ilc)?;
+                write!(
+                    self.trace,
+                    ",{},{},{},{},{}",
+                    c.lambda_d,
+                    c.error,
+                    c.phi_pd,
+                    c.phi_ilc,
+                    u8::from(c.safe)
+                )?;
             }
             if plotted {
                 self.plots.control.push([c.lambda_d, c.error]);

@@ -99,6 +99,17 @@ pub struct RealtimeStats {
     pub cpu_share: f64,
 }
 
+/// Something that went wrong during a run, and what was done about it.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct Fault {
+    pub kind: String,
+    /// When it began (dimensionless time), if known.
+    pub start_t: Option<f64>,
+    /// When it ended; null if it lasted to the end of the run.
+    pub end_t: Option<f64>,
+    pub action: String,
+}
+
 /// The loop's figures in `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct LoopStats {
@@ -107,6 +118,8 @@ pub struct LoopStats {
     pub ipc: IpcStats,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub realtime: Option<RealtimeStats>,
+    /// Outages and other faults the plant saw (the supervisor adds its restarts).
+    pub faults: Vec<Fault>,
 }
 
 impl Summary {

@@ -30,6 +30,8 @@ pub struct Scene {
     pub metrics: Metrics,
     pub realtime: Realtime,
     pub ipc: Ipc,
+    pub safety: Safety,
+    pub supervise: Supervise,
     pub output: Output,
     pub units: Units,
 }
@@ -277,6 +279,62 @@ pub struct Ipc {
 impl Default for Ipc {
     fn default() -> Self {
         Self { timeout: 5.0 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Safety {
+    /// Ticks without a fresh command after which the plant applies the safe
+    /// voltage (it holds the last command until then).
+    pub command_timeout: u64,
+    /// The voltage applied when the controller is silent, or at a stop.
+    pub safe_voltage: f64,
+    /// Seconds the controller waits for a fresh sample before it publishes
+    /// the safe voltage and freezes learning.
+    pub sample_timeout: f64,
+    /// Seconds a lockstep plant waits for each answer before it counts the
+    /// command as missing and goes on.
+    pub lockstep_wait: f64,
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Self {
+            command_timeout: 10,
+            safe_voltage: 0.0,
+            sample_timeout: 0.5,
+            lockstep_wait: 0.2,
+        }
+    }
+}
+
+/// What the supervisor does when a daemon dies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    Never,
+    /// Restart a controller that exited with an error or was killed.
+    OnFailure,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Supervise {
+    pub restart: RestartPolicy,
+    /// Seconds before the first restart; doubled for each further one.
+    pub backoff: f64,
+    /// Restarts allowed over the run.
+    pub max_restarts: u32,
+}
+
+impl Default for Supervise {
+    fn default() -> Self {
+        Self {
+            restart: RestartPolicy::OnFailure,
+            backoff: 0.2,
+            max_restarts: 3,
+        }
     }
 }
 

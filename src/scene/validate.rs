@@ -90,6 +90,7 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
         ));
     }
     positive("ipc.timeout", s.ipc.timeout)?;
+    validate_safety(s)?;
     if s.ipc.timeout > 3600.0 {
         return Err(SceneError::range(
             "ipc.timeout",
@@ -173,6 +174,50 @@ fn validate_control(s: &Scene) -> Result<(), SceneError> {
                 "ilc-pd learns per tick of the period, so the period 2π/Ω = {} must be a whole number of ticks",
                 s.load.period()
             ),
+        ));
+    }
+    Ok(())
+}
+
+fn validate_safety(s: &Scene) -> Result<(), SceneError> {
+    let safety = &s.safety;
+    if safety.command_timeout == 0 {
+        return Err(SceneError::range(
+            "safety.command_timeout",
+            0,
+            "must be a whole number of ticks ≥ 1",
+        ));
+    }
+    at_least(
+        "safety.safe_voltage",
+        safety.safe_voltage,
+        0.0,
+        "must be ≥ 0 (a voltage the amplifier can hold)",
+    )?;
+    if let Some(max) = s.control.v_max {
+        if safety.safe_voltage > max {
+            return Err(SceneError::range(
+                "safety.safe_voltage",
+                safety.safe_voltage,
+                format!("must not exceed control.v_max = {max}"),
+            ));
+        }
+    }
+    positive("safety.sample_timeout", safety.sample_timeout)?;
+    positive("safety.lockstep_wait", safety.lockstep_wait)?;
+    at_least("supervise.backoff", s.supervise.backoff, 0.0, "must be ≥ 0 seconds")?;
+    if s.supervise.backoff > 60.0 {
+        return Err(SceneError::range(
+            "supervise.backoff",
+            s.supervise.backoff,
+            "must be at most 60 seconds",
+        ));
+    }
+    if s.supervise.max_restarts > 100 {
+        return Err(SceneError::range(
+            "supervise.max_restarts",
+            s.supervise.max_restarts,
+            "must be at most 100",
         ));
     }
     Ok(())

@@ -1,0 +1,124 @@
+//! The plant's last line of defence: every command is clamped to
+//! `[0, v_max]`, a tick without a usable command holds the last one, and
+//! after `safety.command_timeout` such ticks in a row the safe voltage is
+//! applied until a controller answers again. Each outage is logged once when
+//! it starts and once when it ends, and recorded as a [`Fault`].
+
+use balloon::control::{Clamp, ControlTerms};
+use balloon::output::Fault;
+use balloon::scene::Scene;
+
+pub struct Watchdog {
+    timeout_ticks: u64,
+    safe_voltage: f64,
+    clamp: Clamp,
+    held: Option<ControlTerms>,
+    /// Consecutive ticks without a usable command.
+    silent_ticks: u64,
+    /// When the current outage began, and whether the safe voltage is on.
+    outage: Option<(f64, bool)>,
+    clamped: u64,
+    pub faults: Vec<Fault>,
+}
+
+impl Watchdog {
+    pub fn new(scene: &Scene) -> Self {
+        Self {
+            timeout_ticks: scene.safety.command_timeout,
+            safe_voltage: scene.safety.safe_voltage,
+            clamp: Clamp {
+                v_max: scene.control.v_max,
+            },
+            held: None,
+            silent_ticks: 0,
+            outage: None,
+            clamped: 0,
+            faults: Vec::new(),
+        }
+    }
+
+    /// Whether the plant is in an outage (no usable command lately).
+    pub fn in_outage(&self) -> bool {
+        self.outage.is_some()
+    }
+
+    /// A usable command arrived for the tick at `t`: clamp it, close any outage.
+    pub fn fresh(&mut self, t: f64, mut terms: ControlTerms) -> ControlTerms {
+        let clamped = self.clamp.apply(terms.voltage);
+        if clamped != terms.voltage {
+            self.clamped += 1;
+            if self.clamped == 1 {
+                tracing::warn!(
+                    t,
+                    voltage = terms.voltage,
+                    applied = clamped,
+                    "command out of [0, v_max]: clamped (logged once)"
+                );
+            }
+            terms.voltage = clamped;
+        }
+        if let Some((start, safe_applied)) = self.outage.take() {
+            tracing::warn!(t, "controller answering again after {} silent ticks", self.silent_ticks);
+            let action = if safe_applied {
+                format!(
+                    "held the last command for {} ticks, then applied the safe voltage {} until the controller answered",
+                    self.timeout_ticks - 1,
+                    self.safe_voltage
+                )
+            } else {
+                "held the last command until the controller answered".to_string()
+            };
+            self.faults.push(Fault {
+                kind: "controller-silent".into(),
+                start_t: Some(start),
+                end_t: Some(t),
+                action,
+            });
+        }
+        self.silent_ticks = 0;
+        self.held = Some(terms);
+        terms
+    }
+
+    /// No usable command for the tick at `t`: what to apply.
+    pub fn silent(&mut self, t: f64) -> ControlTerms {
+        self.silent_ticks += 1;
+        let outage = self.outage.get_or_insert_with(|| {
+            tracing::warn!(t, "no command from the controller: holding the last one");
+            (t, false)
+        });
+        match self.held {
+            Some(held) if self.silent_ticks < self.timeout_ticks => held,
+            _ => {
+                if !outage.1 {
+                    outage.1 = true;
+                    tracing::warn!(
+                        t,
+                        voltage = self.safe_voltage,
+                        "controller silent for {} ticks: safe voltage applied",
+                        self.silent_ticks
+                    );
+                }
+                ControlTerms::safe(self.safe_voltage)
+            }
+        }
+    }
+
+    /// Close the books at the end of the run (an outage still open is recorded).
+    pub fn finish(&mut self) -> Vec<Fault> {
+        if let Some((start, safe_applied)) = self.outage.take() {
+            let action = if safe_applied {
+                "safe voltage applied until the end of the run"
+            } else {
+                "held the last command until the end of the run"
+            };
+            self.faults.push(Fault {
+                kind: "controller-silent".into(),
+                start_t: Some(start),
+                end_t: None,
+                action: action.into(),
+            });
+        }
+        std::mem::take(&mut self.faults)
+    }
+}
