@@ -7,7 +7,7 @@
 //! daemon's tick loop runs on its own thread.
 
 use crate::exit;
-use crate::scene::Scene;
+use crate::scene::{RestartPolicy, Scene};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use std::path::{Path, PathBuf};
@@ -38,13 +38,18 @@ pub struct Ended {
     pub controller: Option<i32>,
     /// The signal the supervisor received and forwarded, if any.
     pub signal: Option<Signal>,
+    /// What the supervisor did about daemons that died.
+    pub restarts: Vec<Restart>,
 }
 
 impl Ended {
-    /// The supervisor's exit code: 0 after a forwarded signal or a clean run,
-    /// else the plant's code, else [`exit::LOOP`] for a failed controller.
+    /// The supervisor's exit code: 0 after a forwarded signal or a clean run
+    /// (a controller that was restarted and then finished cleanly counts as
+    /// clean), else the plant's code, else [`exit::LOOP`] for a failed controller.
     pub fn exit_code(&self) -> u8 {
         let code = |c: Option<i32>| c.map_or(exit::LOOP, |c| u8::try_from(c).unwrap_or(exit::LOOP));
+        // A restarted controller's earlier failure is in `restarts`; what
+        // counts is how the last one ended.
         match (self.signal, code(self.plant), code(self.controller)) {
             (Some(_), _, _) => exit::OK,
             (None, 0, 0) => exit::OK,
@@ -96,7 +101,14 @@ fn output_error(path: &Path, e: impl std::fmt::Display) -> LaunchError {
 
 fn spawn(bin_dir: &Path, name: &str, args: &[&str]) -> Result<Child, LaunchError> {
     let path = bin_dir.join(name);
-    let mut child = Command::new(&path)
+    let mut command = Command::new(&path);
+    // Should the supervisor die (even by SIGKILL), its daemons get SIGTERM:
+    // no orphan keeps driving the balloon.
+    // SAFETY: only an async-signal-safe prctl runs between fork and exec.
+    unsafe {
+        command.pre_exec(|| nix::sys::prctl::set_pdeathsig(Signal::SIGTERM).map_err(std::io::Error::from));
+    }
+    let mut child = command
         .args(args)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -154,30 +166,82 @@ async fn reap(child: &mut Child, grace: Duration) -> Option<i32> {
     None
 }
 
+/// One restart (or refusal to restart) of a daemon by the supervisor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Restart {
+    pub daemon: &'static str,
+    /// How it ended: an exit code or the signal that killed it.
+    pub ended: String,
+    /// Seconds since the launch began.
+    pub at_seconds: f64,
+    /// What the supervisor did.
+    pub action: String,
+}
+
+fn describe(status: std::io::Result<std::process::ExitStatus>) -> (Option<i32>, String) {
+    use std::os::unix::process::ExitStatusExt;
+    match status {
+        Ok(s) => match (s.code(), s.signal()) {
+            (Some(c), _) => (Some(c), format!("exit code {c}")),
+            (None, Some(sig)) => (None, format!("killed by signal {sig}")),
+            _ => (None, "ended".into()),
+        },
+        Err(e) => (None, format!("unknown ({e})")),
+    }
+}
+
 async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchError> {
+    let started = std::time::Instant::now();
     let scene_arg = scene_path.to_string_lossy().into_owned();
     let out_arg = launch.out.to_string_lossy().into_owned();
+    let checkpoint = launch.out.join("ilc-checkpoint.json");
+    // A fresh launch learns afresh; only restarts within it reload.
+    let _ = std::fs::remove_file(&checkpoint);
+    let checkpoint_arg = checkpoint.to_string_lossy().into_owned();
     let common = ["--scene", scene_arg.as_str(), "--instance", launch.instance.as_str()];
-    let mut sigint = signal(SignalKind::interrupt()).map_err(|e| LaunchError::Runtime(e.to_string()))?;
-    let mut sigterm = signal(SignalKind::terminate()).map_err(|e| LaunchError::Runtime(e.to_string()))?;
-    let mut controller = spawn(&launch.bin_dir, "balloon-controller", &common)?;
+    let mut controller_args = common.to_vec();
+    controller_args.extend(["--checkpoint", checkpoint_arg.as_str()]);
     let mut plant_args = common.to_vec();
     plant_args.extend(["--out", out_arg.as_str()]);
+    let mut sigint = signal(SignalKind::interrupt()).map_err(|e| LaunchError::Runtime(e.to_string()))?;
+    let mut sigterm = signal(SignalKind::terminate()).map_err(|e| LaunchError::Runtime(e.to_string()))?;
+    let mut controller = spawn(&launch.bin_dir, "balloon-controller", &controller_args)?;
     let mut plant = spawn(&launch.bin_dir, "balloon-plant", &plant_args)?;
     // A peer that stays silent is noticed by the other within ipc.timeout.
     let peer_grace = Duration::from_secs_f64(launch.scene.ipc.timeout) + GRACE;
+    let policy = &launch.scene.supervise;
     let mut signal_seen = None;
+    let mut restarts = Vec::new();
     loop {
         tokio::select! {
             status = plant.wait() => {
-                let plant_code = status.ok().and_then(|s| s.code());
+                let (plant_code, _) = describe(status);
                 let controller_code = reap(&mut controller, peer_grace).await;
-                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen });
+                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen, restarts });
             }
             status = controller.wait() => {
-                let controller_code = status.ok().and_then(|s| s.code());
-                let plant_code = reap(&mut plant, peer_grace).await;
-                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen });
+                let (code, ended) = describe(status);
+                let failed = code != Some(0);
+                let count = restarts.len() as u32;
+                let may_restart = policy.restart == RestartPolicy::OnFailure && count < policy.max_restarts;
+                if !(failed && may_restart && signal_seen.is_none()) {
+                    if failed {
+                        let why = if signal_seen.is_some() { "stopping on a signal" } else if may_restart { "" } else { "restart not allowed or limit reached" };
+                        restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds: started.elapsed().as_secs_f64(), action: format!("not restarted ({why})") });
+                    }
+                    let plant_code = reap(&mut plant, peer_grace).await;
+                    return Ok(Ended { plant: plant_code, controller: code, signal: signal_seen, restarts });
+                }
+                let backoff = Duration::from_secs_f64(policy.backoff * 2f64.powi(count as i32));
+                tracing::warn!("balloon-controller {ended}: restarting in {backoff:?} ({} of {})", count + 1, policy.max_restarts);
+                tokio::time::sleep(backoff).await;
+                controller = spawn(&launch.bin_dir, "balloon-controller", &controller_args)?;
+                restarts.push(Restart {
+                    daemon: "balloon-controller",
+                    ended,
+                    at_seconds: started.elapsed().as_secs_f64(),
+                    action: format!("restarted after {:.3} s ({} of {})", backoff.as_secs_f64(), count + 1, policy.max_restarts),
+                });
             }
             _ = sigint.recv() => {
                 tracing::warn!("SIGINT: stopping both daemons");

@@ -16,7 +16,7 @@ use balloon::sim::{Command, Drive, DriveStop, Held};
 use std::time::{Duration, Instant};
 
 /// How long a lockstep plant waits for each answer during an outage.
-pub const OUTAGE_POLL: Duration = Duration::from_millis(1);
+pub const OUTAGE_POLL: Duration = Duration::from_micros(200);
 
 pub struct Lockstep<'n> {
     exchange: Exchange<'n>,

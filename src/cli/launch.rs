@@ -55,6 +55,7 @@ pub fn run(args: &LaunchArgs) -> u8 {
         .and_then(|t| serde_json::from_str::<Value>(&t).ok())
     {
         Some(mut summary) => {
+            add_restarts(&mut summary, &ended);
             summary["daemons"] = serde_json::json!({
                 "plant_exit_code": ended.plant,
                 "controller_exit_code": ended.controller,
@@ -68,6 +69,39 @@ pub fn run(args: &LaunchArgs) -> u8 {
         None => eprintln!("error: the plant left no summary in {}", job.out.display()),
     }
     ended.exit_code()
+}
+
+/// The supervisor's restarts join the plant's faults in `summary.json`; the
+/// i-th restart is paired with the plant's i-th controller outage for its times.
+fn add_restarts(summary: &mut Value, ended: &Ended) {
+    let outages: Vec<(Value, Value)> = summary["faults"]
+        .as_array()
+        .map(|faults| {
+            faults
+                .iter()
+                .filter(|f| f["kind"] == "controller-silent")
+                .map(|f| (f["start_t"].clone(), f["end_t"].clone()))
+                .collect()
+        })
+        .unwrap_or_default();
+    let entries: Vec<Value> = ended
+        .restarts
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let (start, end) = outages.get(i).cloned().unwrap_or((Value::Null, Value::Null));
+            serde_json::json!({
+                "kind": format!("{}-exit", r.daemon.trim_start_matches("balloon-")),
+                "start_t": start,
+                "end_t": end,
+                "action": format!("{} ({}), {:.3} s into the launch", r.action, r.ended, r.at_seconds),
+            })
+        })
+        .collect();
+    match summary["faults"].as_array_mut() {
+        Some(faults) => faults.extend(entries),
+        None => summary["faults"] = Value::Array(entries),
+    }
 }
 
 fn print_table(scene: &Scene, s: &Value, ended: &Ended) {
@@ -133,6 +167,15 @@ fn print_table(scene: &Scene, s: &Value, ended: &Ended) {
     }
     if let Some(e) = s["error"].as_str() {
         println!("  stopped: {e}");
+    }
+    if let Some(faults) = s["faults"].as_array().filter(|f| !f.is_empty()) {
+        println!("  faults:");
+        for f in faults {
+            println!(
+                "    {} from T = {} to T = {}: {}",
+                f["kind"], f["start_t"], f["end_t"], f["action"]
+            );
+        }
     }
     if let Some(sig) = ended.signal {
         println!("  {} forwarded to both daemons", sig.as_str());

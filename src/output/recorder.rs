@@ -7,6 +7,9 @@ use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
+/// Ticks between flushes of the CSV buffers to the kernel.
+const FLUSH_TICKS: u64 = 4096;
+
 /// At most this many trace points are kept in memory for the plots.
 const PLOT_POINTS: u64 = 20_000;
 
@@ -100,6 +103,12 @@ impl Observer for Recorder {
         }
         if written {
             writeln!(self.trace)?;
+        }
+        // Hand the buffer to the kernel now and then: a process killed
+        // outright (SIGKILL) loses at most the last FLUSH_TICKS ticks.
+        if s.n.is_multiple_of(FLUSH_TICKS) {
+            self.trace.flush()?;
+            self.poincare.flush()?;
         }
         Ok(())
     }
