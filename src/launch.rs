@@ -205,9 +205,11 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
     plant_args.extend(["--out", out_arg.as_str()]);
     let mut sigint = signal(SignalKind::interrupt()).map_err(|e| LaunchError::Runtime(e.to_string()))?;
     let mut sigterm = signal(SignalKind::terminate()).map_err(|e| LaunchError::Runtime(e.to_string()))?;
-    let mut controller = spawn(&launch.bin_dir, "balloon-controller", &controller_args)?;
+    let mut controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args)?);
+    let mut controller_code = None;
     let mut plant = spawn(&launch.bin_dir, "balloon-plant", &plant_args)?;
-    // A peer that stays silent is noticed by the other within ipc.timeout.
+    // A controller left alone when its plant ended is noticed by the
+    // controller within ipc.timeout at the latest.
     let peer_grace = Duration::from_secs_f64(launch.scene.ipc.timeout) + GRACE;
     let policy = &launch.scene.supervise;
     let mut signal_seen = None;
@@ -216,45 +218,59 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
         tokio::select! {
             status = plant.wait() => {
                 let (plant_code, _) = describe(status);
-                let controller_code = reap(&mut controller, peer_grace).await;
+                if let Some(mut c) = controller.take() {
+                    controller_code = reap(&mut c, peer_grace).await;
+                }
                 return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen, restarts });
             }
-            status = controller.wait() => {
+            status = wait_for(&mut controller) => {
+                controller = None;
                 let (code, ended) = describe(status);
-                let failed = code != Some(0);
+                controller_code = code;
+                if code == Some(0) {
+                    continue; // it answered the plant's end of run
+                }
                 let count = restarts.len() as u32;
-                let may_restart = policy.restart == RestartPolicy::OnFailure && count < policy.max_restarts;
-                if !(failed && may_restart && signal_seen.is_none()) {
-                    if failed {
-                        let why = if signal_seen.is_some() { "stopping on a signal" } else if may_restart { "" } else { "restart not allowed or limit reached" };
-                        restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds: started.elapsed().as_secs_f64(), action: format!("not restarted ({why})") });
-                    }
-                    let plant_code = reap(&mut plant, peer_grace).await;
-                    return Ok(Ended { plant: plant_code, controller: code, signal: signal_seen, restarts });
+                let at_seconds = started.elapsed().as_secs_f64();
+                let allowed = policy.restart == RestartPolicy::OnFailure && count < policy.max_restarts;
+                if !allowed || signal_seen.is_some() {
+                    // The plant keeps ticking on the safe voltage to the end of its run.
+                    let why = if signal_seen.is_some() { "stopping on a signal" } else { "supervise.restart or max_restarts" };
+                    restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, action: format!("not restarted ({why})") });
+                    continue;
                 }
                 let backoff = Duration::from_secs_f64(policy.backoff * 2f64.powi(count as i32));
                 tracing::warn!("balloon-controller {ended}: restarting in {backoff:?} ({} of {})", count + 1, policy.max_restarts);
                 tokio::time::sleep(backoff).await;
-                controller = spawn(&launch.bin_dir, "balloon-controller", &controller_args)?;
-                restarts.push(Restart {
-                    daemon: "balloon-controller",
-                    ended,
-                    at_seconds: started.elapsed().as_secs_f64(),
-                    action: format!("restarted after {:.3} s ({} of {})", backoff.as_secs_f64(), count + 1, policy.max_restarts),
-                });
+                controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args)?);
+                let action = format!("restarted after {:.3} s ({} of {})", backoff.as_secs_f64(), count + 1, policy.max_restarts);
+                restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, action });
             }
             _ = sigint.recv() => {
                 tracing::warn!("SIGINT: stopping both daemons");
                 signal_seen = Some(Signal::SIGINT);
-                send(&plant, Signal::SIGINT);
-                send(&controller, Signal::SIGINT);
+                forward(&plant, &controller, Signal::SIGINT);
             }
             _ = sigterm.recv() => {
                 tracing::warn!("SIGTERM: stopping both daemons");
                 signal_seen = Some(Signal::SIGTERM);
-                send(&plant, Signal::SIGTERM);
-                send(&controller, Signal::SIGTERM);
+                forward(&plant, &controller, Signal::SIGTERM);
             }
         }
+    }
+}
+
+/// The exit of the controller, if one runs; otherwise never.
+async fn wait_for(child: &mut Option<Child>) -> std::io::Result<std::process::ExitStatus> {
+    match child {
+        Some(c) => c.wait().await,
+        None => std::future::pending().await,
+    }
+}
+
+fn forward(plant: &Child, controller: &Option<Child>, sig: Signal) {
+    send(plant, sig);
+    if let Some(c) = controller {
+        send(c, sig);
     }
 }

@@ -13,6 +13,10 @@ use iceoryx2::prelude::ZeroCopySend;
 /// Sample flag: the run is over; no command is expected for this sample.
 pub const SAMPLE_END: u32 = 1;
 
+/// Sample flag: the plant is in an outage and applies the safe voltage, not
+/// the controller's command: do not learn from it.
+pub const SAMPLE_OUTAGE: u32 = 2;
+
 /// Command flag: the voltage is the safe voltage, not a control law's output.
 pub const COMMAND_SAFE: u32 = 1;
 
@@ -34,7 +38,7 @@ pub struct StretchMsg {
     pub lambda1: f64,
     /// dλ1/dT, or NaN where the source cannot measure it.
     pub lambda1_dot: f64,
-    /// [`SAMPLE_END`] and future flags; unknown bits are ignored.
+    /// [`SAMPLE_END`], [`SAMPLE_OUTAGE`]; unknown bits are ignored.
     pub flags: u32,
     /// Zero; keeps the size a multiple of 8.
     pub reserved: u32,

@@ -33,6 +33,32 @@ pub enum CheckpointError {
     Mismatched(&'static str),
 }
 
+/// Saves snapshots off the control loop's thread; dropping it waits for the
+/// last one to reach the disk.
+pub struct CheckpointWriter {
+    checkpoint: Checkpoint,
+    tx: Option<std::sync::mpsc::Sender<File>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl CheckpointWriter {
+    /// Queue what `law` has learned over `period` completed periods.
+    pub fn save(&self, law: &dyn Controller, period: u64) {
+        if let (Some(file), Some(tx)) = (self.checkpoint.snapshot(law, period), &self.tx) {
+            let _ = tx.send(file);
+        }
+    }
+}
+
+impl Drop for CheckpointWriter {
+    fn drop(&mut self) {
+        drop(self.tx.take());
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct File {
@@ -67,19 +93,47 @@ impl Checkpoint {
         }
     }
 
-    /// Save what `law` has learned over `period` completed periods (if it learns).
-    pub fn save(&self, law: &dyn Controller, period: u64) {
-        let Some(memory) = law.learned() else { return };
-        let file = File {
+    /// The snapshot of what `law` has learned over `period` completed
+    /// periods, ready to write (`None` if the law does not learn).
+    fn snapshot(&self, law: &dyn Controller, period: u64) -> Option<File> {
+        let memory = law.learned()?;
+        Some(File {
             format: FORMAT.into(),
             instance: self.instance.clone(),
             scene_fingerprint: self.fingerprint.clone(),
             period,
             checksum: checksum(memory),
             memory: memory.to_vec(),
-        };
-        if let Err(e) = balloon::output::write_json_atomic(&self.path, &file) {
+        })
+    }
+
+    /// Save what `law` has learned, in this thread (tests, and the writer).
+    pub fn save(&self, law: &dyn Controller, period: u64) {
+        if let Some(file) = self.snapshot(law, period) {
+            self.write(&file);
+        }
+    }
+
+    fn write(&self, file: &File) {
+        if let Err(e) = balloon::output::write_json_atomic(&self.path, file) {
             tracing::warn!("cannot write the checkpoint {}: {e}", self.path.display());
+        }
+    }
+
+    /// A writer that saves snapshots on its own thread, so the control loop
+    /// never waits for the disk (an fsync can take tens of milliseconds).
+    pub fn writer(&self) -> CheckpointWriter {
+        let (tx, rx) = std::sync::mpsc::channel::<File>();
+        let target = self.clone();
+        let thread = std::thread::spawn(move || {
+            for file in rx {
+                target.write(&file);
+            }
+        });
+        CheckpointWriter {
+            checkpoint: self.clone(),
+            tx: Some(tx),
+            thread: Some(thread),
         }
     }
 
@@ -172,6 +226,7 @@ mod tests {
                 t,
                 lambda1: 1.8 + 0.01 * (t * 0.3).sin(),
                 lambda1_dot: Some(0.0),
+                learn: true,
             });
         }
     }

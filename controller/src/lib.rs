@@ -10,13 +10,13 @@
 
 mod checkpoint;
 
-pub use checkpoint::{Checkpoint, CheckpointError};
+pub use checkpoint::{Checkpoint, CheckpointError, CheckpointWriter};
 
 use balloon::control::{self, ControlTerms, Controller, StretchSample};
 use balloon::ipc::{self, Link, LinkError, Received};
 use balloon::scene::{DerivativeSource, Scene, WaitStrategy};
 use balloon::simulate::{self, JobError};
-use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END};
+use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -47,15 +47,26 @@ pub struct Served {
 pub enum ControllerError {
     #[error(transparent)]
     Job(#[from] JobError),
-    #[error("{0} (is another controller serving this instance?)")]
-    Link(#[from] LinkError),
+    #[error("{0}")]
+    Link(LinkError),
+    #[error("another controller already serves this instance: {0}")]
+    Refused(LinkError),
 }
 
 impl ControllerError {
     pub fn exit_code(&self) -> u8 {
         match self {
             Self::Job(e) => e.exit_code(),
-            Self::Link(_) => balloon::exit::LOOP,
+            Self::Link(_) | Self::Refused(_) => balloon::exit::LOOP,
+        }
+    }
+}
+
+impl From<LinkError> for ControllerError {
+    fn from(e: LinkError) -> Self {
+        match e {
+            LinkError::PortTaken(_) => Self::Refused(e),
+            other => Self::Link(other),
         }
     }
 }
@@ -73,6 +84,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
     if let Some(cp) = &checkpoint {
         served.restored_period = cp.restore(law.as_mut());
     }
+    let writer = checkpoint.as_ref().map(Checkpoint::writer);
     let node = ipc::node(&format!("{}-controller", options.instance.replace('/', "-")))?;
     let names = ServiceNames::new(&options.instance);
     let wait = scene.realtime.wait;
@@ -84,6 +96,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
     let period_ticks = scene.ticks_per_period();
     let mut last: Option<StretchMsg> = None;
     let mut plant_silent = false;
+    let mut freeze_until: Option<u64> = None;
     loop {
         let msg = match link.recv(&node, wait, sample_timeout)? {
             Received::Message(msg) => msg,
@@ -110,11 +123,20 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
         if msg.flags & SAMPLE_END != 0 {
             return Ok(served);
         }
+        let plant_was_silent = plant_silent;
         if plant_silent {
             tracing::warn!(seq = msg.seq, "the plant is back");
             plant_silent = false;
         }
-        let terms = answer(law.as_mut(), &msg, use_rate, &safe);
+        // Learning pauses for a period after an outage, a silent plant, or
+        // joining a run mid-way (a restart): the transient then is not the
+        // law's to learn. A fresh run from tick 0 learns from the start.
+        let joined_mid_run = last.is_none() && msg.seq > 0;
+        if msg.flags & SAMPLE_OUTAGE != 0 || joined_mid_run || plant_was_silent {
+            freeze_until = Some(msg.seq + period_ticks.unwrap_or(0) as u64);
+        }
+        let learn = freeze_until.is_none_or(|f| msg.seq >= f);
+        let terms = answer(law.as_mut(), &msg, use_rate, learn, &safe);
         if terms.safe {
             served.safe += 1;
         } else {
@@ -122,7 +144,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
         }
         link.send(CommandMsg::from_terms(msg.seq, msg.t, &terms))?;
         // The sample closing a period: save what was learned over it.
-        if let (Some(cp), Some(n)) = (&checkpoint, period_ticks) {
+        if let (Some(cp), Some(n)) = (&writer, period_ticks) {
             if (msg.seq + 1) % n as u64 == 0 {
                 cp.save(law.as_ref(), (msg.seq + 1) / n as u64);
             }
@@ -133,7 +155,14 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
 
 /// The law's answer to `msg`, or the safe voltage for a sample that cannot
 /// be used (a non-finite stretch or time): a bad sample never reaches the law.
-pub fn answer(law: &mut dyn Controller, msg: &StretchMsg, use_rate: bool, safe: &ControlTerms) -> ControlTerms {
+/// With `learn` false a learning law applies what it learned but learns nothing.
+pub fn answer(
+    law: &mut dyn Controller,
+    msg: &StretchMsg,
+    use_rate: bool,
+    learn: bool,
+    safe: &ControlTerms,
+) -> ControlTerms {
     if !(msg.lambda1.is_finite() && msg.lambda1 > 0.0 && msg.t.is_finite()) {
         tracing::warn!(
             seq = msg.seq,
@@ -148,6 +177,8 @@ pub fn answer(law: &mut dyn Controller, msg: &StretchMsg, use_rate: bool, safe: 
         t: msg.t,
         lambda1: msg.lambda1,
         lambda1_dot: if use_rate { msg.rate() } else { None },
+        learn,
     };
+
     law.command(&sample)
 }

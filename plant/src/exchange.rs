@@ -5,7 +5,7 @@ use balloon::ipc::{Link, LinkError, Received};
 use balloon::model::State;
 use balloon::scene::{Scene, WaitStrategy};
 use balloon::sim::DriveStop;
-use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END};
+use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE};
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 
@@ -40,10 +40,14 @@ impl<'n> Exchange<'n> {
         self.link.wait_for_peer(self.node, timeout)
     }
 
-    /// Publish the sample of tick `n`. The simulated plant measures λ1'.
-    pub fn publish(&mut self, n: u64, t: f64, x: &State) -> Result<(), DriveStop> {
+    /// Publish the sample of tick `n` (flagged [`SAMPLE_OUTAGE`] during an
+    /// outage). The simulated plant measures λ1'.
+    pub fn publish(&mut self, n: u64, t: f64, x: &State, outage: bool) -> Result<(), DriveStop> {
         self.sent_at = Instant::now();
-        self.link.send(StretchMsg::new(n, t, x[0], Some(x[1]), 0)).map_err(lost)
+        let flags = if outage { SAMPLE_OUTAGE } else { 0 };
+        self.link
+            .send(StretchMsg::new(n, t, x[0], Some(x[1]), flags))
+            .map_err(lost)
     }
 
     /// Tell the controller the run is over.

@@ -55,7 +55,7 @@ impl Drive for Lockstep<'_> {
 
     fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Held>, DriveStop> {
         self.last = (n, t);
-        self.exchange.publish(n, t, x)?;
+        self.exchange.publish(n, t, x, self.watchdog.safe_applied())?;
         let wait = if self.watchdog.in_outage() && !self.resync {
             OUTAGE_POLL
         } else {

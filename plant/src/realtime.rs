@@ -106,7 +106,7 @@ impl Drive for Realtime<'_> {
         if n > 0 && !self.received[n as usize - 1] {
             self.missing += 1;
         }
-        self.exchange.publish(n, t, x)?;
+        self.exchange.publish(n, t, x, self.watchdog.safe_applied())?;
         // The controller has `deadline` of a tick from the moment the sample
         // goes out, also when the plant itself is behind its schedule.
         let published = Instant::now().max(scheduled);

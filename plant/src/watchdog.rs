@@ -8,6 +8,10 @@ use balloon::control::{Clamp, ControlTerms};
 use balloon::output::Fault;
 use balloon::scene::Scene;
 
+/// A single tick without a command is a late command (counted by the
+/// realtime figures), not yet an outage to log and record.
+const MIN_OUTAGE_TICKS: u64 = 2;
+
 pub struct Watchdog {
     timeout_ticks: u64,
     safe_voltage: f64,
@@ -42,6 +46,12 @@ impl Watchdog {
         self.outage.is_some()
     }
 
+    /// Whether the safe voltage is on: the samples then are flagged, and the
+    /// controller learns nothing from them or the transient after.
+    pub fn safe_applied(&self) -> bool {
+        self.outage.is_some_and(|(_, safe)| safe)
+    }
+
     /// A usable command arrived for the tick at `t`: clamp it, close any outage.
     pub fn fresh(&mut self, t: f64, mut terms: ControlTerms) -> ControlTerms {
         let clamped = self.clamp.apply(terms.voltage);
@@ -57,7 +67,7 @@ impl Watchdog {
             }
             terms.voltage = clamped;
         }
-        if let Some((start, safe_applied)) = self.outage.take() {
+        if let Some((start, safe_applied)) = self.outage.take().filter(|_| self.silent_ticks >= MIN_OUTAGE_TICKS) {
             tracing::warn!(t, "controller answering again after {} silent ticks", self.silent_ticks);
             let action = if safe_applied {
                 format!(
@@ -83,10 +93,11 @@ impl Watchdog {
     /// No usable command for the tick at `t`: what to apply.
     pub fn silent(&mut self, t: f64) -> ControlTerms {
         self.silent_ticks += 1;
-        let outage = self.outage.get_or_insert_with(|| {
-            tracing::warn!(t, "no command from the controller: holding the last one");
-            (t, false)
-        });
+        let silent_ticks = self.silent_ticks;
+        let outage = self.outage.get_or_insert((t, false));
+        if silent_ticks == MIN_OUTAGE_TICKS {
+            tracing::warn!(t = outage.0, "no command from the controller: holding the last one");
+        }
         match self.held {
             Some(held) if self.silent_ticks < self.timeout_ticks => held,
             _ => {
@@ -106,7 +117,7 @@ impl Watchdog {
 
     /// Close the books at the end of the run (an outage still open is recorded).
     pub fn finish(&mut self) -> Vec<Fault> {
-        if let Some((start, safe_applied)) = self.outage.take() {
+        if let Some((start, safe_applied)) = self.outage.take().filter(|_| self.silent_ticks >= MIN_OUTAGE_TICKS) {
             let action = if safe_applied {
                 "safe voltage applied until the end of the run"
             } else {

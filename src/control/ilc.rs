@@ -69,7 +69,9 @@ impl Controller for IlcPd {
         let p = self.pd.terms(s);
         let slot = (s.n % self.memory.len() as u64) as usize;
         let phi_ilc = self.schedule.gain(s.t) * self.memory[slot];
-        self.memory[slot] = phi_ilc + p.phi_pd;
+        if s.learn {
+            self.memory[slot] = phi_ilc + p.phi_pd;
+        }
         ControlTerms {
             voltage: self.clamp.apply(p.phi_e + p.phi_pd + phi_ilc),
             lambda_d: p.lambda_d,

@@ -28,6 +28,9 @@ pub struct StretchSample {
     pub lambda1: f64,
     /// dλ1/dT where the source measures it; `None` for a plain stretch sensor.
     pub lambda1_dot: Option<f64>,
+    /// Whether a learning law may learn from this sample (false around an
+    /// outage: what the loop did then was not the law's doing).
+    pub learn: bool,
 }
 
 /// A controller's answer, with the terms that made it (for the trace).

@@ -22,6 +22,13 @@ use std::time::{Duration, Instant};
 /// to burn a core while the peer is descheduled.
 pub const HYBRID_SPIN: Duration = Duration::from_micros(50);
 
+/// Below this the listener's timed wait is too coarse (it overshoots sub-ms
+/// timeouts by milliseconds here): a blocking wait sleeps in short steps.
+const LISTENER_MIN_WAIT: Duration = Duration::from_millis(4);
+
+/// The step of such a sleep.
+const SHORT_SLEEP: Duration = Duration::from_micros(50);
+
 /// How often a spinning wait checks for SIGINT / SIGTERM, in polls.
 const SIGNAL_CHECK_POLLS: u32 = 1 << 14;
 
@@ -32,6 +39,8 @@ pub enum LinkError {
     Iceoryx(String),
     #[error("no peer on the instance's services after {0:?}")]
     NoPeer(Duration),
+    #[error("refused: {0}")]
+    PortTaken(String),
 }
 
 fn iox(e: impl Debug) -> LinkError {
@@ -136,9 +145,20 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         let rx_service = pubsub::<Rx>(node, rx)?;
         let tx_event = event(node, tx)?;
         let rx_event = event(node, rx)?;
+        // One publisher and one subscriber per service: a port already held
+        // means another daemon serves this side of the instance.
+        let taken = |what: &str, service: &str, e: &dyn Debug| {
+            LinkError::PortTaken(format!("the {what} of {service} is held by another process ({e:?})"))
+        };
         Ok(Self {
-            publisher: tx_service.publisher_builder().create().map_err(iox)?,
-            subscriber: rx_service.subscriber_builder().create().map_err(iox)?,
+            publisher: tx_service
+                .publisher_builder()
+                .create()
+                .map_err(|e| taken("publisher", tx, &e))?,
+            subscriber: rx_service
+                .subscriber_builder()
+                .create()
+                .map_err(|e| taken("subscriber", rx, &e))?,
             notifier: tx_event.notifier_builder().create().map_err(iox)?,
             listener: rx_event.listener_builder().create().map_err(iox)?,
             tx_service,
@@ -196,9 +216,9 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         let deadline = Instant::now() + timeout;
         match strategy {
             WaitStrategy::Spin => self.spin_until(node, deadline),
-            WaitStrategy::Block => self.block_until(deadline),
+            WaitStrategy::Block => self.block_until(node, deadline),
             WaitStrategy::Hybrid => match self.spin_until(node, deadline.min(Instant::now() + HYBRID_SPIN))? {
-                Received::TimedOut => self.block_until(deadline),
+                Received::TimedOut => self.block_until(node, deadline),
                 other => Ok(other),
             },
         }
@@ -225,7 +245,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         }
     }
 
-    fn block_until(&self, deadline: Instant) -> Result<Received<Rx>, LinkError> {
+    fn block_until(&self, node: &Node<ipc::Service>, deadline: Instant) -> Result<Received<Rx>, LinkError> {
         loop {
             if let Some(msg) = self.try_recv()? {
                 // Drain the wake-ups that announced it (the listener is level-triggered).
@@ -236,11 +256,27 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             if now >= deadline {
                 return Ok(Received::TimedOut);
             }
-            // A wake-up may be stale (its message already taken): loop and re-check.
-            match self.listener.timed_wait(|_| {}, deadline - now) {
-                Ok(_) => {}
-                Err(ListenerWaitError::InterruptSignal) => return Ok(Received::Interrupted),
-                Err(e) => return Err(iox(e)),
+            let left = deadline - now;
+            if left > LISTENER_MIN_WAIT {
+                // A wake-up may be stale (its message already taken): loop and
+                // re-check. The listener's timeout overshoots by up to
+                // milliseconds, so it is asked to wake early.
+                match self.listener.timed_wait(|_| {}, left - LISTENER_MIN_WAIT / 2) {
+                    Ok(_) => {}
+                    // Any signal interrupts the wait; only SIGINT/SIGTERM stop us.
+                    Err(ListenerWaitError::InterruptSignal) => {
+                        if node.wait(Duration::ZERO).is_err() {
+                            return Ok(Received::Interrupted);
+                        }
+                    }
+                    Err(e) => return Err(iox(e)),
+                }
+            } else {
+                // Short deadlines: timed sleeps, precise to their slack (~60 µs).
+                std::thread::sleep(left.min(SHORT_SLEEP));
+                if node.wait(Duration::ZERO).is_err() {
+                    return Ok(Received::Interrupted);
+                }
             }
         }
     }

@@ -137,10 +137,13 @@ impl Summary {
 pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> io::Result<()> {
     let tmp = path.with_extension("json.tmp");
     {
-        let mut f = std::fs::File::create(&tmp)?;
-        serde_json::to_writer_pretty(&mut f, value).map_err(io::Error::other)?;
+        let mut f = io::BufWriter::new(std::fs::File::create(&tmp)?);
+        serde_json::to_writer(&mut f, value).map_err(io::Error::other)?;
         f.write_all(b"\n")?;
-        f.sync_all()?;
+        f.flush()?;
     }
+    // The rename makes the switch atomic: no fsync, which can stall for tens
+    // of milliseconds here (a power cut may lose the newest file, never
+    // leave half of one).
     std::fs::rename(&tmp, path)
 }

@@ -71,6 +71,7 @@ impl<C: Controller> Drive for ClosedLoop<C> {
             t,
             lambda1: x[0],
             lambda1_dot: self.measured_rate.then_some(x[1]),
+            learn: true,
         };
         let terms = self.controller.command(&sample);
         Ok(Command {
@@ -156,7 +157,8 @@ fn describe(kind: DivergenceKind, limit: f64) -> String {
 pub struct Outcome<E> {
     /// Ticks fully integrated.
     pub ticks: u64,
-    /// The last recorded sample's time and state.
+    /// The last recorded sample's time and state (for a run stopped by its
+    /// drive, the sample before the one that found no command).
     pub t: f64,
     pub state: State,
     pub error: Option<RunError<E>>,
@@ -196,6 +198,7 @@ where
     let mut x = x0;
     let mut next_strobe = 0u64;
     let mut n = 0u64;
+    let mut last_recorded = (0.0, x0);
     let stop = |n, t, state, error| Outcome {
         ticks: n,
         t,
@@ -207,7 +210,12 @@ where
         let last = n == schedule.ticks;
         let Command { law, control } = match drive.command(n, t, &x) {
             Ok(c) => c,
-            Err(stop_reason) => return stop(n, t, x, Some(RunError::Drive { t, reason: stop_reason })),
+            // Sample n has no command, so it is not recorded: the outcome
+            // is the last recorded sample, n − 1.
+            Err(reason) => {
+                let (t_last, x_last) = last_recorded;
+                return stop(n, t_last, x_last, Some(RunError::Drive { t, reason }));
+            }
         };
         let f = |s: f64, y: &State| model.deriv(y, law.at(s));
         let sample = Sample {
@@ -220,6 +228,7 @@ where
         if let Err(error) = observer.sample(&sample) {
             return stop(n, t, x, Some(RunError::Observer { t, error }));
         }
+        last_recorded = (t, x);
         // Stroboscopic instants in [t, t + tick), or at t itself on the last tick.
         let window_end = if last { t + eps } else { t + tick - eps };
         loop {

@@ -1,0 +1,460 @@
+//! Faults across the two-process loop, with real signals to real processes:
+//! a killed controller (with and without restart), a killed plant, SIGTERM to
+//! the supervisor, a launch after a crashed one, a second controller, another
+//! user. Runs are realtime at tick 0.05 and 2 kHz (20 000 ticks, 10 s for 20
+//! periods) with blocking waits, so that a kill after a few seconds lands
+//! mid-run whatever the machine's speed.
+
+mod common;
+
+use balloon::ipc::{self, Link, Received};
+use balloon::scene::WaitStrategy;
+use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, COMMAND_SAFE};
+use common::scratch;
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output};
+use std::time::{Duration, Instant};
+
+/// Realtime runs are timed: one at a time, so that they do not share the
+/// two cores with each other.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn bin(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_BIN_EXE_balloon")).with_file_name(name)
+}
+
+fn instance(test: &str) -> String {
+    format!("balloon-fault-{test}-{}", std::process::id())
+}
+
+/// Realtime at tick 0.05 and 2 kHz: 20 periods take 10 s of wall clock.
+const REALTIME: [&str; 6] = [
+    "--mode",
+    "realtime",
+    "--set",
+    "run.tick=0.05",
+    "--set",
+    "realtime.time_scale=8.23",
+];
+
+/// Lockstep: deterministic; with blocking waits 10 000–80 000 ticks/s.
+const LOCKSTEP: [&str; 2] = ["--mode", "lockstep"];
+
+fn start_launch(instance: &str, dir: &Path, mode: &[&str], sets: &[&str]) -> Child {
+    let mut args = vec![
+        "launch",
+        "--scene",
+        "config/fig4-ilc-g5.toml",
+        "--instance",
+        instance,
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    args.extend(mode);
+    args.extend(["--set", "realtime.wait=block"]);
+    for s in sets {
+        args.extend(["--set", s]);
+    }
+    Command::new(bin("balloon"))
+        .args(&args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// PIDs of `program` serving `instance`.
+fn pids(program: &str, instance: &str) -> Vec<i32> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        if let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) {
+            let args: Vec<String> = cmdline
+                .split(|&b| b == 0)
+                .map(|a| String::from_utf8_lossy(a).into_owned())
+                .collect();
+            if args.first().is_some_and(|a| a.ends_with(program)) && args.iter().any(|a| a == instance) {
+                found.push(pid);
+            }
+        }
+    }
+    found
+}
+
+fn signal_all(program: &str, instance: &str, sig: Signal) -> usize {
+    let found = pids(program, instance);
+    for &pid in &found {
+        let _ = kill(Pid::from_raw(pid), sig);
+    }
+    found.len()
+}
+
+fn finish(child: Child) -> Output {
+    child.wait_with_output().unwrap()
+}
+
+fn summary(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+fn trace(dir: &Path) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(dir.join("trace.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect()
+}
+
+fn assert_nothing_left(instance: &str) {
+    for program in ["balloon-plant", "balloon-controller", "balloon"] {
+        assert_eq!(pids(program, instance), Vec::<i32>::new(), "{program} left running");
+    }
+    let services = ipc::services_with_prefix(instance).unwrap();
+    assert!(services.is_empty(), "services left: {services:?}");
+}
+
+/// Wait until `program` serves `instance` (it has started), at most 10 s.
+fn await_start(program: &str, instance: &str) {
+    let started = Instant::now();
+    while pids(program, instance).is_empty() {
+        assert!(started.elapsed() < Duration::from_secs(10), "{program} did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Wait until the trace has `rows` rows on disk (it is flushed every 4096 ticks).
+fn await_trace_rows(dir: &Path, rows: usize) {
+    let started = Instant::now();
+    loop {
+        let n = std::fs::read_to_string(dir.join("trace.csv")).map_or(0, |t| t.lines().count());
+        if n > rows {
+            return;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "the run did not reach {rows} ticks"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn killed_controller_is_restarted_and_learning_resumes_from_the_checkpoint() {
+    let _serial = serial();
+    let instance = instance("restart");
+    let dir = scratch("fault-restart");
+    let launch = start_launch(
+        &instance,
+        &dir,
+        &LOCKSTEP,
+        &["run.duration=2000", "metrics.steady_periods=[35, 40]"],
+    );
+    await_start("balloon-controller", &instance);
+    // Kill once learning is well under way: past T = 400 (period 9).
+    await_trace_rows(&dir, 40_000);
+    assert_eq!(signal_all("balloon-controller", &instance, Signal::SIGKILL), 1);
+    let out = finish(launch);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&dir);
+    let faults = s["faults"].as_array().unwrap();
+    let span = |f: &Value| f["end_t"].as_f64().unwrap_or(1e9) - f["start_t"].as_f64().unwrap_or(0.0);
+    let outage = faults
+        .iter()
+        .filter(|f| f["kind"] == "controller-silent")
+        .max_by(|a, b| span(a).total_cmp(&span(b)))
+        .expect("the outage is recorded");
+    let restart = faults
+        .iter()
+        .find(|f| f["kind"] == "controller-exit")
+        .expect("the restart is recorded");
+    assert!(restart["action"].as_str().unwrap().contains("restarted"), "{restart}");
+    assert_eq!(
+        s["daemons"]["controller_exit_code"], 0,
+        "the restarted controller finished the run"
+    );
+    assert_eq!(trace(&dir).len(), 200_001, "every tick recorded");
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        log.contains("restored the learned feed-forward"),
+        "the restarted controller read the checkpoint"
+    );
+    // Learning resumed from the checkpoint: two periods after the restart the
+    // error is back below 0.1 % of A (PD alone: 45 %), and the steady error of
+    // periods 35–40 is below 1e-5 (undisturbed: 3.8e-6 in period 20 already).
+    let end = outage["end_t"].as_f64().unwrap();
+    let errors: Vec<f64> = s["period_max_error"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let first = (end / 50.0).ceil() as usize + 2;
+    eprintln!("outage {outage}; period errors {errors:?}");
+    assert!(first <= 33, "the kill landed too late in the run: T = {end}");
+    for (k, e) in errors.iter().enumerate().skip(first - 1) {
+        assert!(*e < 0.001 * 0.05, "period {}: {e}", k + 1);
+    }
+    assert!(
+        s["steady_max_error"].as_f64().unwrap() < 1e-5,
+        "{}",
+        s["steady_max_error"]
+    );
+    assert_nothing_left(&instance);
+}
+
+#[test]
+fn killed_controller_without_restart_leaves_the_safe_voltage_within_the_timeout() {
+    let _serial = serial();
+    let instance = instance("norestart");
+    let dir = scratch("fault-norestart");
+    let sets = [
+        "supervise.restart=never",
+        "run.duration=300",
+        "metrics.steady_periods=[1, 6]",
+        "safety.command_timeout=10",
+    ];
+    let launch = start_launch(&instance, &dir, &REALTIME, &sets);
+    await_start("balloon-controller", &instance);
+    std::thread::sleep(Duration::from_millis(1200));
+    assert_eq!(signal_all("balloon-controller", &instance, Signal::SIGKILL), 1);
+    let out = finish(launch);
+    assert_eq!(
+        out.status.code(),
+        Some(5),
+        "a controller that failed and stayed down: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = summary(&dir);
+    assert_eq!(s["daemons"]["plant_exit_code"], 0, "the plant kept ticking to the end");
+    let rows = trace(&dir);
+    assert_eq!(rows.len(), 6001);
+    let outage = s["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["end_t"].is_null())
+        .unwrap()
+        .clone();
+    assert!(
+        outage["end_t"].is_null() && outage["action"].as_str().unwrap().contains("safe voltage"),
+        "{outage}"
+    );
+    let start = outage["start_t"].as_f64().unwrap();
+    let first_silent = rows.iter().position(|r| (r[0] - start).abs() < 1e-9).unwrap();
+    let held = rows[first_silent - 1][3];
+    // Columns: t, λ1, λ1', voltage, λd, e, φpd, φilc, safe.
+    for (i, r) in rows[first_silent..].iter().enumerate() {
+        if i < 9 {
+            assert_eq!(
+                (r[3], r[8]),
+                (held, 0.0),
+                "tick {i} of the outage holds the last command"
+            );
+        } else {
+            assert_eq!((r[3], r[8]), (0.0, 1.0), "tick {i} of the outage: the safe voltage");
+        }
+    }
+    assert_nothing_left(&instance);
+}
+
+#[test]
+fn killed_plant_gets_the_safe_voltage_and_a_new_plant_is_served() {
+    let _serial = serial();
+    let instance = instance("plantkill");
+    let dir = scratch("fault-plantkill");
+    let launch = start_launch(&instance, &dir, &REALTIME, &["safety.sample_timeout=0.3"]);
+    await_start("balloon-plant", &instance);
+    std::thread::sleep(Duration::from_secs(3));
+    assert_eq!(signal_all("balloon-plant", &instance, Signal::SIGKILL), 1);
+    // Stand in for a restarted plant on the same instance (its node creation
+    // cleans up the dead one's resources).
+    {
+        let node = ipc::node("test-plant").unwrap();
+        let names = ServiceNames::new(&instance);
+        let link: Link<StretchMsg, CommandMsg> = Link::open(&node, &names.stretch, &names.command, true).unwrap();
+        assert_eq!(
+            link.wait_for_peer(&node, Duration::from_secs(3)).unwrap(),
+            Received::Message(())
+        );
+        let safe = match link.recv(&node, WaitStrategy::Block, Duration::from_secs(2)).unwrap() {
+            Received::Message(cmd) => cmd,
+            other => panic!("no command from the controller: {other:?}"),
+        };
+        assert_eq!(
+            (safe.voltage, safe.flags & COMMAND_SAFE),
+            (0.0, COMMAND_SAFE),
+            "{safe:?}"
+        );
+        link.send(StretchMsg::new(0, 0.0, 1.8172245977215, Some(0.0), 0))
+            .unwrap();
+        let answer = loop {
+            match link.recv(&node, WaitStrategy::Block, Duration::from_secs(2)).unwrap() {
+                Received::Message(cmd) if cmd.seq == 0 && cmd.flags & COMMAND_SAFE == 0 => break cmd,
+                Received::Message(_) => continue,
+                other => panic!("the new plant was not served: {other:?}"),
+            }
+        };
+        // At rest at λ_eq at T = 0: e = 0, e' = A·Ω, so Φ = v_dc + Kd·A·Ω.
+        let expected = 0.1 + 8.0 * 0.05 * std::f64::consts::TAU / 50.0;
+        assert!((answer.voltage - expected).abs() < 1e-9, "{answer:?}");
+    }
+    let out = finish(launch);
+    assert_eq!(out.status.code(), Some(5), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(trace(&dir).len() >= 4096, "what the killed plant had flushed is kept");
+    assert_nothing_left(&instance);
+}
+
+#[test]
+fn sigterm_to_launch_stops_cleanly_and_keeps_every_tick() {
+    let _serial = serial();
+    let instance = instance("sigterm");
+    let dir = scratch("fault-sigterm");
+    let launch = start_launch(&instance, &dir, &REALTIME, &[]);
+    await_start("balloon-plant", &instance);
+    std::thread::sleep(Duration::from_secs(2));
+    kill(Pid::from_raw(launch.id() as i32), Signal::SIGTERM).unwrap();
+    let out = finish(launch);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&dir);
+    assert!(s["error"].as_str().unwrap().contains("interrupted"), "{}", s["error"]);
+    assert_eq!(s["daemons"]["signal"], "SIGTERM");
+    let ticks = s["ticks"].as_u64().unwrap();
+    assert!(ticks > 1000 && ticks < 20_000, "stopped mid-run: {ticks}");
+    let rows = trace(&dir);
+    assert_eq!(rows.len() as u64, ticks, "a row for every integrated tick");
+    assert_eq!(
+        rows.last().unwrap()[0],
+        s["t_end"].as_f64().unwrap(),
+        "the summary ends where the trace does"
+    );
+    assert_nothing_left(&instance);
+}
+
+#[test]
+fn a_launch_right_after_a_crashed_one_starts_and_passes() {
+    let _serial = serial();
+    let instance = instance("crash");
+    let dir = scratch("fault-crash");
+    let mut launch = start_launch(&instance, &dir, &REALTIME, &[]);
+    await_start("balloon-plant", &instance);
+    await_start("balloon-controller", &instance);
+    std::thread::sleep(Duration::from_millis(500));
+    // Everything dies at once, as in a power cut: nothing cleans up.
+    signal_all("balloon-controller", &instance, Signal::SIGKILL);
+    signal_all("balloon-plant", &instance, Signal::SIGKILL);
+    launch.kill().unwrap();
+    launch.wait().unwrap();
+    assert!(
+        !ipc::services_with_prefix(&instance).unwrap().is_empty(),
+        "a crash leaves its services behind"
+    );
+    let again = Command::new(bin("balloon"))
+        .args([
+            "launch",
+            "--scene",
+            "config/fig3-pd-g5.toml",
+            "--instance",
+            &instance,
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    let pct = summary(&dir)["steady_max_error_pct"].as_f64().unwrap();
+    assert!((pct - 45.4552).abs() < 0.003, "{pct}");
+    assert_nothing_left(&instance);
+}
+
+#[test]
+fn a_second_controller_is_refused_and_the_loop_is_undisturbed() {
+    let _serial = serial();
+    let instance = instance("second");
+    let dir = scratch("fault-second");
+    let launch = start_launch(
+        &instance,
+        &dir,
+        &LOCKSTEP,
+        &["run.duration=2000", "metrics.steady_periods=[15, 20]"],
+    );
+    await_start("balloon-controller", &instance);
+    std::thread::sleep(Duration::from_millis(300));
+    let second = Command::new(bin("balloon-controller"))
+        .args(["--scene", "config/fig4-ilc-g5.toml", "--instance", &instance])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert_eq!(second.status.code(), Some(5));
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(err.contains("another controller already serves this instance"), "{err}");
+    let out = finish(launch);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&dir);
+    assert!(
+        !s["faults"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|f| f["kind"] == "controller-exit"),
+        "{}",
+        s["faults"]
+    );
+    let pct = s["steady_max_error_pct"].as_f64().unwrap();
+    // Lockstep: exactly the undisturbed loop's figure (the window 15–20 of 40).
+    assert!((pct - 0.011493).abs() < 0.0005, "{pct}");
+    assert_nothing_left(&instance);
+}
+
+#[test]
+fn another_user_cannot_open_the_loop() {
+    let _serial = serial();
+    if Command::new("runuser").arg("--help").output().is_err() {
+        eprintln!("runuser is not installed: skipped");
+        return;
+    }
+    let instance = instance("nobody");
+    let dir = scratch("fault-nobody");
+    let launch = start_launch(
+        &instance,
+        &dir,
+        &REALTIME,
+        &["run.duration=300", "metrics.steady_periods=[1, 6]"],
+    );
+    await_start("balloon-controller", &instance);
+    let exe = bin("balloon-controller");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/fig4-ilc-g5.toml");
+    let intruder = Command::new("runuser")
+        .args([
+            "-u",
+            "nobody",
+            "--",
+            exe.to_str().unwrap(),
+            "--scene",
+            scene.to_str().unwrap(),
+            "--instance",
+            &instance,
+        ])
+        .output()
+        .unwrap();
+    assert!(!intruder.status.success(), "user nobody opened the loop");
+    eprintln!("nobody: {}", String::from_utf8_lossy(&intruder.stderr).trim());
+    let out = finish(launch);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!summary(&dir)["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|f| f["kind"] == "controller-exit"));
+    assert_nothing_left(&instance);
+}
