@@ -154,6 +154,19 @@ fn bad_input_is_refused_with_exit_code_2_and_writes_nothing() {
             "metrics.steady_periods",
         ),
         (&["control.kind=ilc-pd", "run.tick=0.03"], "run.tick"),
+        (&["safety.command_timeout=0"], "safety.command_timeout"),
+        (&["safety.safe_voltage=-0.1"], "safety.safe_voltage"),
+        (&["control.v_max=0.1", "safety.safe_voltage=0.2"], "safety.safe_voltage"),
+        (&["safety.sample_timeout=0"], "safety.sample_timeout"),
+        (&["safety.lockstep_wait=-1"], "safety.lockstep_wait"),
+        (&["supervise.restart=always"], "supervise.restart"),
+        (&["supervise.backoff=-1"], "supervise.backoff"),
+        (&["supervise.max_restarts=1000"], "supervise.max_restarts"),
+        (&["realtime.time_scale=0"], "realtime.time_scale"),
+        (&["realtime.deadline=1.5"], "realtime.deadline"),
+        (&["realtime.wait=sometimes"], "realtime.wait"),
+        (&["run.mode=fast"], "run.mode"),
+        (&["ipc.timeout=0"], "ipc.timeout"),
     ];
     for (sets, key) in cases {
         let mut args = vec!["simulate", "--out", dir.to_str().unwrap()];

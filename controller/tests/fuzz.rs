@@ -1,0 +1,24 @@
+//! The controller's answer to arbitrary samples: never a panic, always a
+//! finite, non-negative voltage (20 000 generated samples per law).
+
+use balloon::control::{from_scene, ControlTerms};
+use balloon::scene::Scene;
+use balloon::wire::StretchMsg;
+use proptest::prelude::*;
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(20_000))]
+
+    #[test]
+    fn any_sample_gets_a_safe_answer(
+        kind in prop_oneof![Just("none"), Just("pd"), Just("ilc-pd")],
+        seq in any::<u64>(), t in any::<f64>(), lambda1 in any::<f64>(), rate in any::<f64>(), flags in any::<u32>(),
+        use_rate in any::<bool>(), learn in any::<bool>(),
+    ) {
+        let scene = Scene::builtin(&[format!("control.kind={kind}"), "control.kp=2".into(), "control.kd=8".into()]).unwrap();
+        let mut law = from_scene(&scene, 1.817);
+        let msg = StretchMsg { seq, t, lambda1, lambda1_dot: rate, flags, reserved: 0 };
+        let terms = balloon_controller::answer(law.as_mut(), &msg, use_rate, learn, &ControlTerms::safe(0.0));
+        prop_assert!(terms.voltage.is_finite() && terms.voltage >= 0.0, "{terms:?}");
+    }
+}
