@@ -138,7 +138,7 @@ pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> io::Result<()>
     let tmp = path.with_extension("json.tmp");
     {
         let mut f = io::BufWriter::new(std::fs::File::create(&tmp)?);
-        serde_json::to_writer(&mut f, value).map_err(io::Error::other)?;
+        serde_json::to_writer_pretty(&mut f, value).map_err(io::Error::other)?;
         f.write_all(b"\n")?;
         f.flush()?;
     }
