@@ -9,6 +9,7 @@
 //! - [`wire`]: the messages between plant and controller; [`ipc`]: the iceoryx2 link.
 //! - [`simulate`]: one scene run in this process, written to a folder.
 //! - [`sweep`]: grids of gains run in parallel (Fig. 5).
+//! - [`stability`]: the sampled PD loop's stability limit, linearised.
 //! - [`launch`]: the supervisor of the two daemons.
 //! - [`cli`]: the `balloon` command line.
 //!
@@ -26,5 +27,6 @@ pub mod output;
 pub mod scene;
 pub mod sim;
 pub mod simulate;
+pub mod stability;
 pub mod sweep;
 pub mod wire;
