@@ -10,6 +10,7 @@
 //! - [`simulate`]: one scene run in this process, written to a folder.
 //! - [`sweep`]: grids of gains run in parallel (Fig. 5).
 //! - [`stability`]: the sampled PD loop's stability limit, linearised.
+//! - [`tradeoff`]: the speed-against-accuracy tables.
 //! - [`launch`]: the supervisor of the two daemons.
 //! - [`cli`]: the `balloon` command line.
 //!
@@ -29,4 +30,5 @@ pub mod sim;
 pub mod simulate;
 pub mod stability;
 pub mod sweep;
+pub mod tradeoff;
 pub mod wire;

@@ -4,6 +4,7 @@ mod equilibrium;
 mod launch;
 mod simulate;
 mod sweep;
+mod tradeoff;
 
 use crate::exit;
 use crate::scene::{LoopMode, Scene, SceneError};
@@ -32,6 +33,9 @@ pub enum Command {
     /// Run the plant and controller daemons over iceoryx2 under a supervisor
     /// (default: ILC-PD, G = 5, lockstep) and print a short table.
     Launch(LaunchArgs),
+    /// Regenerate the speed-against-accuracy tables: work-precision of the
+    /// integrators, steady error against the tick, the stability limit.
+    Tradeoff(TradeoffArgs),
     /// Run a grid of PD / ILC-PD gains in parallel and map the steady error
     /// (paper Fig. 5).
     Sweep(SweepArgs),
@@ -51,6 +55,17 @@ pub struct LaunchArgs {
     pub instance: String,
     /// Output folder (created if missing).
     #[arg(long, value_name = "DIR", default_value = "out/launch")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct TradeoffArgs {
+    /// Scene file; without it the built-in scene with passive.g=8 (Fig. 2's
+    /// non-chaotic case) for the work-precision table.
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "out/tradeoff")]
     pub out: PathBuf,
 }
 
@@ -157,6 +172,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Equilibrium(args) => equilibrium::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Launch(args) => launch::run(&args),
+        Command::Tradeoff(args) => tradeoff::run(&args),
     }
 }
 
