@@ -148,6 +148,35 @@ impl Linear {
     }
 }
 
+/// Whether `scene` (closed loop) stays stable when simulated at tick `h`: no
+/// divergence, and the max error over its steady window below A.
+pub fn simulated_stable(scene: &Scene, h: f64) -> Result<bool, JobError> {
+    let mut s = scene.clone();
+    s.run.tick = h;
+    s.validate()?;
+    let mut errors = crate::control::metrics::PeriodErrors::new(s.load.period(), s.whole_periods());
+    let report = crate::simulate::observe(&s, &mut errors)?;
+    let [first, last] = s.steady_periods();
+    Ok(report.outcome.error.is_none() && errors.steady_max(first, last).is_some_and(|e| e < s.control.amplitude))
+}
+
+/// The largest stable tick by simulation, bisected to 2 % between `lo`
+/// (stable) and `hi` (not); `None` if the bracket does not hold.
+pub fn simulated_limit(scene: &Scene, mut lo: f64, mut hi: f64) -> Result<Option<f64>, JobError> {
+    if !simulated_stable(scene, lo)? || simulated_stable(scene, hi)? {
+        return Ok(None);
+    }
+    while hi / lo > 1.02 {
+        let mid = (lo * hi).sqrt();
+        if simulated_stable(scene, mid)? {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(Some(lo))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -182,33 +211,4 @@ mod tests {
             .unwrap();
         assert!(est < fast, "{est} vs {fast}");
     }
-}
-
-/// Whether `scene` (closed loop) stays stable when simulated at tick `h`: no
-/// divergence, and the max error over its steady window below A.
-pub fn simulated_stable(scene: &Scene, h: f64) -> Result<bool, JobError> {
-    let mut s = scene.clone();
-    s.run.tick = h;
-    s.validate()?;
-    let mut errors = crate::control::metrics::PeriodErrors::new(s.load.period(), s.whole_periods());
-    let report = crate::simulate::observe(&s, &mut errors)?;
-    let [first, last] = s.steady_periods();
-    Ok(report.outcome.error.is_none() && errors.steady_max(first, last).is_some_and(|e| e < s.control.amplitude))
-}
-
-/// The largest stable tick by simulation, bisected to 2 % between `lo`
-/// (stable) and `hi` (not); `None` if the bracket does not hold.
-pub fn simulated_limit(scene: &Scene, mut lo: f64, mut hi: f64) -> Result<Option<f64>, JobError> {
-    if !simulated_stable(scene, lo)? || simulated_stable(scene, hi)? {
-        return Ok(None);
-    }
-    while hi / lo > 1.02 {
-        let mid = (lo * hi).sqrt();
-        if simulated_stable(scene, mid)? {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    Ok(Some(lo))
 }
