@@ -40,9 +40,27 @@ fn step_through_trait<M: Dynamics>(c: &mut Criterion, name: &str, model: M, x0: 
     });
 }
 
-/// The same coupled step as plain arithmetic on two floats, no traits, no vectors.
-fn plain_coupled_step(t: f64, l: f64, v: f64) -> (f64, f64) {
-    let (g, m_a, rho_a, p, inv_j) = (8.0_f64, 1.1, 10.0, 2.5, 1.0 / 120.0);
+/// The coupled model's parameters, as the plain loop reads them.
+#[derive(Clone, Copy)]
+struct Params {
+    g: f64,
+    m_a: f64,
+    rho_a: f64,
+    p: f64,
+    inv_j: f64,
+}
+
+/// The same coupled step as plain arithmetic on two floats, no traits, no
+/// vectors. The parameters come through `black_box`, as the model's do in
+/// the trait bench, so neither side folds them into constants.
+fn plain_coupled_step(prm: &Params, t: f64, l: f64, v: f64) -> (f64, f64) {
+    let Params {
+        g,
+        m_a,
+        rho_a,
+        p,
+        inv_j,
+    } = *prm;
     let g3m1 = g * g * g - 1.0;
     let f = |t: f64, l: f64, v: f64| -> (f64, f64) {
         let phi = 0.1 + 0.05 * (std::f64::consts::TAU / 50.0 * t).sin();
@@ -97,8 +115,15 @@ fn benches(c: &mut Criterion) {
     );
     c.bench_function("rk4 step, coupled, plain arithmetic", |b| {
         let (mut t, mut l, mut v) = (0.0, x0[0], 0.0);
+        let params = Params {
+            g: 8.0,
+            m_a: 1.1,
+            rho_a: 10.0,
+            p: 2.5,
+            inv_j: 1.0 / 120.0,
+        };
         b.iter(|| {
-            (l, v) = plain_coupled_step(black_box(t), l, v);
+            (l, v) = plain_coupled_step(black_box(&params), black_box(t), l, v);
             t += TICK;
             if t > 1000.0 {
                 (t, l, v) = (0.0, x0[0], 0.0);
