@@ -113,6 +113,20 @@ fn benches(c: &mut Criterion) {
         gent_bare,
         State::new(1.1, 0.0),
     );
+    c.bench_function("rk4 step, coupled, the step function without the trait", |b| {
+        let model = coupled();
+        let (mut t, mut x) = (0.0, x0);
+        b.iter(|| {
+            let m = black_box(&model);
+            let mut f = |s: f64, y: &State| m.deriv(y, EXCITATION.at(s));
+            x = balloon::integrate::rk4_step(&mut f, t, &x, TICK);
+            t += TICK;
+            if t > 1000.0 {
+                (t, x) = (0.0, x0);
+            }
+            black_box(x)
+        })
+    });
     c.bench_function("rk4 step, coupled, plain arithmetic", |b| {
         let (mut t, mut l, mut v) = (0.0, x0[0], 0.0);
         let params = Params {

@@ -9,7 +9,7 @@ mod dopri5;
 mod rk4;
 
 pub use dopri5::Dopri5;
-pub use rk4::Rk4;
+pub use rk4::{rk4_step, Rk4};
 
 use crate::model::State;
 use serde::Serialize;
