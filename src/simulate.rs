@@ -252,6 +252,7 @@ where
         steps: 0,
         rejected_steps: 0,
         rhs_evals: 0,
+        stiff_steps: 0,
         t_end: outcome.t,
         lambda1_min: recorder.lambda_range.0,
         lambda1_max: recorder.lambda_range.1,

@@ -163,3 +163,25 @@ fn sampled_loop_at_and_beyond_its_stability_limit() {
     assert_eq!(with(&["run.tick=2"]), End::Diverged);
     assert_eq!(with(&["run.tick=2", "control.derivative=estimated"]), End::Diverged);
 }
+
+#[test]
+fn the_adaptive_integrator_detects_stiffness_against_the_lock_up() {
+    let stiff_steps = |sets: &[&str]| {
+        let scene = Scene::builtin(&sets.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap();
+        let report = observe(&scene, &mut common::Last::default()).unwrap();
+        assert!(report.outcome.error.is_none());
+        (report.counts.stiff, report.counts.accepted)
+    };
+    // Pressed against the Gent lock-up, many steps sit at the stability edge.
+    let (stiff, steps) = stiff_steps(&[
+        "run.duration=100",
+        "load.v_dc=2",
+        "load.pressure=0",
+        "passive.enabled=false",
+        "run.integrator=dopri5",
+    ]);
+    assert!(stiff > 1000 && stiff < steps, "{stiff} of {steps}");
+    // The Fig. 2 scene at G = 8 is not stiff.
+    let (stiff, _) = stiff_steps(&["passive.g=8", "run.integrator=dopri5", "run.tick=50"]);
+    assert_eq!(stiff, 0);
+}

@@ -4,7 +4,9 @@
 //! Written here rather than taken from a crate: the run loop needs to advance
 //! exactly one tick at a time (the voltage may jump at every tick in closed
 //! loop), keep the step size it learned across ticks, stay allocation-free, and
-//! report a typed error where the Gent limit makes the problem singular. The
+//! report a typed error where the Gent limit makes the problem singular. It
+//! detects stiffness as Hairer's DOPRI5 does (an accepted step whose h·|λ|,
+//! estimated from the last two stages, exceeds 3.25) and counts such steps. The
 //! method is seven stages with the classical coefficients (Dormand & Prince
 //! 1980; Hairer, Nørsett & Wanner, *Solving ODEs I*, Table 5.2).
 
@@ -73,7 +75,7 @@ impl Dopri5 {
 
     /// One trial step: the fifth-order solution and the scaled error norm.
     #[inline(always)]
-    fn trial<F>(&self, f: &mut F, t: f64, x: &State, k1: &State, h: f64) -> (State, State, f64)
+    fn trial<F>(&self, f: &mut F, t: f64, x: &State, k1: &State, h: f64) -> Trial
     where
         F: FnMut(f64, &State) -> State,
     {
@@ -81,7 +83,8 @@ impl Dopri5 {
         let k3 = f(t + C3 * h, &(x + (k1 * A31 + k2 * A32) * h));
         let k4 = f(t + C4 * h, &(x + (k1 * A41 + k2 * A42 + k3 * A43) * h));
         let k5 = f(t + C5 * h, &(x + (k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54) * h));
-        let k6 = f(t + h, &(x + (k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65) * h));
+        let y6 = x + (k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65) * h;
+        let k6 = f(t + h, &y6);
         let x_new = x + (k1 * B1 + k3 * B3 + k4 * B4 + k5 * B5 + k6 * B6) * h;
         let k7 = f(t + h, &x_new);
         let err = (k1 * E1 + k3 * E3 + k4 * E4 + k5 * E5 + k6 * E6 + k7 * E7) * h;
@@ -90,9 +93,30 @@ impl Dopri5 {
             let scale = self.atol + self.rtol * x[i].abs().max(x_new[i].abs());
             sum += (err[i] / scale).powi(2);
         }
-        (x_new, k7, (0.5 * sum).sqrt())
+        // Hairer's stiffness estimate: h·|λ| from the last two stages, both at t + h.
+        let h_lambda = h * (k7 - k6).norm() / (x_new - y6).norm();
+        Trial {
+            x_new,
+            k7,
+            err: (0.5 * sum).sqrt(),
+            h_lambda,
+        }
     }
 }
+
+/// One trial step's result.
+struct Trial {
+    x_new: State,
+    k7: State,
+    /// Scaled error norm (accept at ≤ 1).
+    err: f64,
+    /// Estimate of h·|λ| for the dominant eigenvalue λ of the Jacobian.
+    h_lambda: f64,
+}
+
+/// Beyond this h·|λ| the step sits at the edge of Dormand–Prince's stability
+/// region: stability, not accuracy, limits it (Hairer, Nørsett & Wanner).
+const STIFF_H_LAMBDA: f64 = 3.25;
 
 impl Integrator for Dopri5 {
     fn advance<F>(&mut self, mut f: F, t0: f64, mut x: State, span: f64) -> Result<State, IntegrationError>
@@ -111,7 +135,12 @@ impl Integrator for Dopri5 {
             let remaining = t_end - t;
             let last = h >= remaining;
             let h_try = if last { remaining } else { h };
-            let (x_new, k7, err) = self.trial(&mut f, t, &x, &k1, h_try);
+            let Trial {
+                x_new,
+                k7,
+                err,
+                h_lambda,
+            } = self.trial(&mut f, t, &x, &k1, h_try);
             self.counts.rhs_evals += 6;
             steps += 1;
             if steps > MAX_STEPS_PER_TICK {
@@ -122,6 +151,9 @@ impl Integrator for Dopri5 {
             }
             if err <= 1.0 && x_new.iter().all(|v| v.is_finite()) {
                 self.counts.accepted += 1;
+                if h_lambda > STIFF_H_LAMBDA {
+                    self.counts.stiff += 1;
+                }
                 t = if last { t_end } else { t + h_try };
                 x = x_new;
                 k1 = k7;

@@ -23,6 +23,9 @@ pub struct StepCounts {
     pub rejected: u64,
     /// Evaluations of the right-hand side.
     pub rhs_evals: u64,
+    /// Accepted steps limited by stability rather than accuracy (the problem
+    /// is stiff there; adaptive methods only).
+    pub stiff: u64,
 }
 
 /// Why an integrator could not advance.

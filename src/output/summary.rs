@@ -21,6 +21,8 @@ pub struct Summary {
     pub steps: u64,
     pub rejected_steps: u64,
     pub rhs_evals: u64,
+    /// Accepted adaptive steps that stability, not accuracy, limited.
+    pub stiff_steps: u64,
     /// The time reached.
     pub t_end: f64,
     pub lambda1_min: f64,
@@ -128,6 +130,7 @@ impl Summary {
         self.steps = c.accepted;
         self.rejected_steps = c.rejected;
         self.rhs_evals = c.rhs_evals;
+        self.stiff_steps = c.stiff;
         self
     }
 }
