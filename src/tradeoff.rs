@@ -263,3 +263,66 @@ pub fn stability(base: &Scene) -> Result<Vec<StabilityRow>, JobError> {
     }
     Ok(rows)
 }
+
+/// One realtime launch of the rate table.
+#[derive(Debug, Clone, Serialize)]
+pub struct RealtimeRow {
+    pub rate_hz: f64,
+    pub wait: crate::scene::WaitStrategy,
+    pub ticks: u64,
+    pub late: u64,
+    pub missing: u64,
+    pub lateness_p50_us: f64,
+    pub lateness_p99_us: f64,
+    pub round_trip_p50_us: f64,
+    pub plant_cpu: f64,
+}
+
+/// Rates of the realtime table.
+pub const RATES_HZ: [f64; 2] = [1000.0, 10_000.0];
+
+/// Realtime launches of `base` (5 s of ticks each) at each rate and wait
+/// strategy, with the daemons found in `bin_dir`.
+pub fn realtime(base: &Scene, bin_dir: &std::path::Path, out: &std::path::Path) -> Result<Vec<RealtimeRow>, String> {
+    use crate::scene::{LoopMode, WaitStrategy};
+    let mut rows = Vec::new();
+    for rate in RATES_HZ {
+        for wait in [WaitStrategy::Spin, WaitStrategy::Hybrid, WaitStrategy::Block] {
+            let mut s = base.clone();
+            s.passive.g = 5.0;
+            s.control.kind = ControlKind::Pd;
+            (s.control.kp, s.control.kd) = (2.0, 8.0);
+            s.run.mode = LoopMode::Realtime;
+            s.run.tick = 0.01;
+            s.run.duration = 5.0 * rate * s.run.tick;
+            s.metrics.steady_periods = Some([1, 1]);
+            s.realtime.wait = wait;
+            s.realtime.time_scale = 1.0 / (rate * s.run.tick * s.time_unit_seconds());
+            let dir = out.join(format!("realtime-{rate}-{wait:?}").to_lowercase());
+            let instance = format!("tradeoff-{}-{rate}-{wait:?}", std::process::id());
+            let job = crate::launch::Launch {
+                scene: s,
+                instance,
+                out: dir.clone(),
+                bin_dir: bin_dir.to_path_buf(),
+            };
+            crate::launch::launch(&job).map_err(|e| e.to_string())?;
+            let text = std::fs::read_to_string(dir.join("summary.json")).map_err(|e| e.to_string())?;
+            let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
+            let (rt, ipc) = (&v["realtime"], &v["ipc"]);
+            let us = |x: &serde_json::Value| x.as_f64().unwrap_or(f64::NAN) / 1000.0;
+            rows.push(RealtimeRow {
+                rate_hz: rate,
+                wait,
+                ticks: rt["ticks"].as_u64().unwrap_or(0),
+                late: rt["late_commands"].as_u64().unwrap_or(0),
+                missing: rt["missing_commands"].as_u64().unwrap_or(0),
+                lateness_p50_us: us(&rt["lateness_ns"]["p50"]),
+                lateness_p99_us: us(&rt["lateness_ns"]["p99"]),
+                round_trip_p50_us: us(&ipc["round_trip_ns"]["p50"]),
+                plant_cpu: rt["cpu_share"].as_f64().unwrap_or(f64::NAN),
+            });
+        }
+    }
+    Ok(rows)
+}

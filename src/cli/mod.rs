@@ -67,6 +67,10 @@ pub struct TradeoffArgs {
     /// Output folder (created if missing).
     #[arg(long, value_name = "DIR", default_value = "out/tradeoff")]
     pub out: PathBuf,
+    /// Also run the realtime table: the two daemons at 1 kHz and 10 kHz for
+    /// each wait strategy, 5 s each (about 30 s more).
+    #[arg(long)]
+    pub realtime: bool,
 }
 
 #[derive(Debug, Clone, Args)]

@@ -100,6 +100,54 @@ pub fn run(args: &TradeoffArgs) -> u8 {
         return fail(e, exit::OUTPUT);
     }
     print!("{markdown}");
+    if args.realtime {
+        let bin_dir = std::env::current_exe()
+            .ok()
+            .and_then(|e| e.parent().map(|p| p.to_path_buf()))
+            .unwrap_or_default();
+        let rows = match tradeoff::realtime(&scene, &bin_dir, &args.out) {
+            Ok(rows) => rows,
+            Err(e) => return fail(format!("realtime table: {e}"), exit::LOOP),
+        };
+        let mut md = String::from("\n### Realtime: PD, G = 5, 5 s per row\n\n| rate | wait | ticks | late | missing | lateness p50 µs | p99 µs | RTT p50 µs | plant CPU |\n|---|---|---|---|---|---|---|---|---|\n");
+        let mut csv = String::from(
+            "rate_hz,wait,ticks,late,missing,lateness_p50_us,lateness_p99_us,round_trip_p50_us,plant_cpu\n",
+        );
+        for r in &rows {
+            let wait = format!("{:?}", r.wait).to_lowercase();
+            let _ = writeln!(
+                md,
+                "| {} Hz | {wait} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.2} |",
+                r.rate_hz,
+                r.ticks,
+                r.late,
+                r.missing,
+                r.lateness_p50_us,
+                r.lateness_p99_us,
+                r.round_trip_p50_us,
+                r.plant_cpu
+            );
+            let _ = writeln!(
+                csv,
+                "{},{wait},{},{},{},{},{},{},{}",
+                r.rate_hz,
+                r.ticks,
+                r.late,
+                r.missing,
+                r.lateness_p50_us,
+                r.lateness_p99_us,
+                r.round_trip_p50_us,
+                r.plant_cpu
+            );
+        }
+        for (name, text) in [("realtime.csv", &csv), ("realtime.md", &md)] {
+            let path = args.out.join(name);
+            if let Err(e) = std::fs::write(&path, text) {
+                return fail(format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
+            }
+        }
+        print!("{md}");
+    }
     exit::OK
 }
 
