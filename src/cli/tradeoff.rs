@@ -114,31 +114,24 @@ pub fn run(args: &TradeoffArgs) -> u8 {
             "rate_hz,wait,ticks,late,missing,lateness_p50_us,lateness_p99_us,round_trip_p50_us,plant_cpu\n",
         );
         for r in &rows {
-            let wait = format!("{:?}", r.wait).to_lowercase();
-            let _ = writeln!(
-                md,
-                "| {} Hz | {wait} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.2} |",
-                r.rate_hz,
-                r.ticks,
-                r.late,
-                r.missing,
-                r.lateness_p50_us,
-                r.lateness_p99_us,
-                r.round_trip_p50_us,
-                r.plant_cpu
-            );
-            let _ = writeln!(
-                csv,
-                "{},{wait},{},{},{},{},{},{},{}",
-                r.rate_hz,
-                r.ticks,
-                r.late,
-                r.missing,
-                r.lateness_p50_us,
-                r.lateness_p99_us,
-                r.round_trip_p50_us,
-                r.plant_cpu
-            );
+            // One row, shown rounded in the table and in full in the CSV.
+            let cols = [
+                (r.rate_hz.to_string(), format!("{} Hz", r.rate_hz)),
+                (
+                    format!("{:?}", r.wait).to_lowercase(),
+                    format!("{:?}", r.wait).to_lowercase(),
+                ),
+                (r.ticks.to_string(), r.ticks.to_string()),
+                (r.late.to_string(), r.late.to_string()),
+                (r.missing.to_string(), r.missing.to_string()),
+                (r.lateness_p50_us.to_string(), format!("{:.1}", r.lateness_p50_us)),
+                (r.lateness_p99_us.to_string(), format!("{:.1}", r.lateness_p99_us)),
+                (r.round_trip_p50_us.to_string(), format!("{:.1}", r.round_trip_p50_us)),
+                (r.plant_cpu.to_string(), format!("{:.2}", r.plant_cpu)),
+            ];
+            let (full, shown): (Vec<String>, Vec<String>) = cols.into_iter().unzip();
+            let _ = writeln!(csv, "{}", full.join(","));
+            let _ = writeln!(md, "| {} |", shown.join(" | "));
         }
         for (name, text) in [("realtime.csv", &csv), ("realtime.md", &md)] {
             let path = args.out.join(name);
