@@ -142,20 +142,24 @@ pub fn run_drive<D: Drive, O: Observer>(
 
 /// Run `scene` in this process, open or closed loop as it says.
 pub fn observe<O: Observer>(scene: &Scene, observer: &mut O) -> Result<Report<O::Error>, JobError> {
-    let start = start(scene)?;
+    observe_from(scene, &start(scene)?, observer)
+}
+
+/// [`observe`] from a start already found.
+fn observe_from<O: Observer>(scene: &Scene, start: &Start, observer: &mut O) -> Result<Report<O::Error>, JobError> {
     if scene.control.kind == ControlKind::None {
         let excitation = Excitation {
             dc: scene.load.v_dc,
             ac: scene.load.v_ac,
             omega: scene.load.omega,
         };
-        return Ok(run_drive(scene, &start, &mut OpenLoop(excitation), observer));
+        return Ok(run_drive(scene, start, &mut OpenLoop(excitation), observer));
     }
     let controller = control::from_scene(scene, start.require_lambda_eq(scene)?);
     let measured_rate = scene.control.derivative == DerivativeSource::Measured;
     Ok(run_drive(
         scene,
-        &start,
+        start,
         &mut ClosedLoop {
             controller,
             measured_rate,
@@ -203,7 +207,9 @@ pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
     if scene.control.kind != ControlKind::None {
         start.require_lambda_eq(scene)?;
     }
-    record(scene, dir, |recorder| Ok((observe(scene, recorder)?, None)))
+    record(scene, dir, |recorder| {
+        Ok((observe_from(scene, &start, recorder)?, None))
+    })
 }
 
 /// Create `dir`, run `run` with a [`Recorder`] streaming into it, then write

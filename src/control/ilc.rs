@@ -7,7 +7,7 @@
 //! The memory holds one value per tick of the period, so the period must be a
 //! whole number of ticks (checked when the scene is read).
 
-use super::{Clamp, ControlTerms, Controller, Pd, StretchSample};
+use super::{ControlTerms, Controller, Pd, StretchSample};
 
 /// When learning switches on, and how gently.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,18 +36,15 @@ pub struct IlcPd {
     schedule: LearningSchedule,
     /// `Φ_ILC + Φ_PD` one period ago, by tick within the period.
     memory: Vec<f64>,
-    clamp: Clamp,
 }
 
 impl IlcPd {
     /// `ticks_per_period` = P / tick, a whole number.
     pub fn new(pd: Pd, schedule: LearningSchedule, ticks_per_period: usize) -> Self {
-        let clamp = pd.clamp;
         Self {
             pd,
             schedule,
             memory: vec![0.0; ticks_per_period],
-            clamp,
         }
     }
 }
@@ -73,7 +70,7 @@ impl Controller for IlcPd {
             self.memory[slot] = phi_ilc + p.phi_pd;
         }
         ControlTerms {
-            voltage: self.clamp.apply(p.phi_e + p.phi_pd + phi_ilc),
+            voltage: self.pd.clamp.apply(p.phi_e + p.phi_pd + phi_ilc),
             lambda_d: p.lambda_d,
             error: p.error,
             phi_pd: p.phi_pd,
