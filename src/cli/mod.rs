@@ -2,6 +2,7 @@
 
 mod equilibrium;
 mod launch;
+mod scene;
 mod simulate;
 mod sweep;
 mod tradeoff;
@@ -39,6 +40,9 @@ pub enum Command {
     /// Run a grid of PD / ILC-PD gains in parallel and map the steady error
     /// (paper Fig. 5).
     Sweep(SweepArgs),
+    /// Print the scene as it will run (file, defaults and overrides
+    /// resolved) as TOML, every key spelled out.
+    Scene(SceneArgs),
 }
 
 #[derive(Debug, Clone, Args)]
@@ -177,6 +181,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Sweep(args) => sweep::run(&args),
         Command::Launch(args) => launch::run(&args),
         Command::Tradeoff(args) => tradeoff::run(&args),
+        Command::Scene(args) => scene::run(&args),
     }
 }
 
