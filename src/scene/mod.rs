@@ -34,6 +34,7 @@ pub struct Scene {
     pub supervise: Supervise,
     pub output: Output,
     pub units: Units,
+    pub plant: Plant,
 }
 
 /// The membrane's hyperelastic law.
@@ -176,6 +177,12 @@ pub struct Control {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub v_max: Option<f64>,
     pub derivative: DerivativeSource,
+    /// ILC-PD's learning gain γ: the memory learns `Φ_ILC + γ·Φ_PD` each period.
+    pub learning_gain: f64,
+    /// ILC-PD's robustness filter Q: cut-off of a zero-phase low-pass over the
+    /// period memory, in harmonics of Ω; absent: no filter.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_filter: Option<f64>,
 }
 
 impl Default for Control {
@@ -189,6 +196,8 @@ impl Default for Control {
             ilc_ramp: 50.0,
             v_max: None,
             derivative: DerivativeSource::Measured,
+            learning_gain: 1.0,
+            q_filter: None,
         }
     }
 }
@@ -474,5 +483,61 @@ impl Scene {
     /// Volts per unit of dimensionless voltage, `Φ0 = H1·sqrt(μ1/ε)`.
     pub fn voltage_unit_volts(&self) -> f64 {
         self.h1() * (self.units.shear_modulus / self.units.permittivity).sqrt()
+    }
+}
+
+/// What the plant daemon drives: the model, the model seen through a
+/// realistic rig, or a recorded run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DriverKind {
+    /// The balloon model, integrated tick by tick.
+    Sim,
+    /// The model behind a sensor and an amplifier with the imperfections below.
+    MockRig,
+    /// The `lambda1`, `lambda1_dot` columns of a recorded `trace.csv`.
+    Replay,
+}
+
+/// The plant daemon's driver (`balloon-plant`; `balloon simulate` always runs the model).
+/// The imperfections are `mock-rig`'s; each is off by default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Plant {
+    pub driver: DriverKind,
+    /// Standard deviation of the stretch sensor's Gaussian noise (stretch).
+    pub noise: f64,
+    /// The stretch sensor's resolution: readings are whole multiples of it (0: none).
+    pub quantisation: f64,
+    /// Ticks between the stretch a sensor sees and the reading it delivers.
+    pub delay_ticks: f64,
+    /// Probability that a reading is dropped (the last good one is sent again, flagged).
+    pub dropout: f64,
+    /// The amplifier's largest output, kV; absent: none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub saturation_kv: Option<f64>,
+    /// The amplifier's slew-rate limit, kV/s; absent: none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub slew_kv_per_s: Option<f64>,
+    /// Seed of the rig's noise and dropouts: the same seed, the same run.
+    pub seed: u64,
+    /// The recorded `trace.csv` that `replay` plays.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<std::path::PathBuf>,
+}
+
+impl Default for Plant {
+    fn default() -> Self {
+        Self {
+            driver: DriverKind::Sim,
+            noise: 0.0,
+            quantisation: 0.0,
+            delay_ticks: 0.0,
+            dropout: 0.0,
+            saturation_kv: None,
+            slew_kv_per_s: None,
+            seed: 1,
+            replay: None,
+        }
     }
 }

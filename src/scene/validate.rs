@@ -1,6 +1,6 @@
 //! Range checks on every numeric key of a scene.
 
-use super::{ControlKind, Law, Scene, SceneError};
+use super::{ControlKind, DerivativeSource, DriverKind, Law, Scene, SceneError};
 use crate::model::law::gent_limit_stretch;
 
 /// The most ticks a run may ask for (about 30 minutes of RK4 at full speed).
@@ -81,6 +81,7 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
     }
     positive("run.atol", s.run.atol)?;
     validate_control(s)?;
+    validate_plant(s)?;
     positive("realtime.time_scale", s.realtime.time_scale)?;
     if !(s.realtime.deadline > 0.0 && s.realtime.deadline <= 1.0) {
         return Err(SceneError::range(
@@ -126,6 +127,101 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
     Ok(())
 }
 
+fn validate_plant(s: &Scene) -> Result<(), SceneError> {
+    let p = &s.plant;
+    at_least(
+        "plant.noise",
+        p.noise,
+        0.0,
+        "must be ≥ 0 (a standard deviation of stretch)",
+    )?;
+    at_least(
+        "plant.quantisation",
+        p.quantisation,
+        0.0,
+        "must be ≥ 0 (the sensor's resolution in stretch; 0: none)",
+    )?;
+    at_least(
+        "plant.delay_ticks",
+        p.delay_ticks,
+        0.0,
+        "must be a whole number of ticks ≥ 0",
+    )?;
+    if p.delay_ticks.fract() != 0.0 || p.delay_ticks > 1e6 {
+        return Err(SceneError::range(
+            "plant.delay_ticks",
+            p.delay_ticks,
+            "must be a whole number of ticks in [0, 1e6]",
+        ));
+    }
+    if !(p.dropout >= 0.0 && p.dropout < 1.0) {
+        return Err(SceneError::range(
+            "plant.dropout",
+            p.dropout,
+            "must lie in [0, 1) (the probability a reading is lost)",
+        ));
+    }
+    if let Some(v) = p.saturation_kv {
+        positive("plant.saturation_kv", v)?;
+    }
+    if let Some(v) = p.slew_kv_per_s {
+        positive("plant.slew_kv_per_s", v)?;
+    }
+    let rig_keys = [
+        ("plant.noise", p.noise != 0.0),
+        ("plant.quantisation", p.quantisation != 0.0),
+        ("plant.delay_ticks", p.delay_ticks != 0.0),
+        ("plant.dropout", p.dropout != 0.0),
+        ("plant.saturation_kv", p.saturation_kv.is_some()),
+        ("plant.slew_kv_per_s", p.slew_kv_per_s.is_some()),
+    ];
+    if p.driver != DriverKind::MockRig {
+        if let Some((key, _)) = rig_keys.iter().find(|(_, set)| *set) {
+            return Err(SceneError::range(
+                "plant.driver",
+                driver_name(p.driver),
+                format!("{key} is an imperfection of the mock rig: set plant.driver = \"mock-rig\" or leave {key} out"),
+            ));
+        }
+    }
+    match (p.driver, &p.replay) {
+        (DriverKind::Replay, None) => Err(SceneError::range(
+            "plant.replay",
+            "(absent)",
+            "plant.driver = \"replay\" needs plant.replay, the path of a recorded trace.csv",
+        )),
+        (DriverKind::Sim | DriverKind::MockRig, Some(path)) => Err(SceneError::range(
+            "plant.replay",
+            path.display(),
+            "is played only by plant.driver = \"replay\"",
+        )),
+        _ => Ok(()),
+    }?;
+    if p.driver != DriverKind::Sim && s.control.kind == ControlKind::None {
+        return Err(SceneError::range(
+            "plant.driver",
+            driver_name(p.driver),
+            "drives a closed loop: set control.kind = \"pd\" or \"ilc-pd\"",
+        ));
+    }
+    if p.driver == DriverKind::MockRig && s.control.derivative == DerivativeSource::Measured {
+        return Err(SceneError::range(
+            "control.derivative",
+            "measured",
+            "the mock rig's sensor reads λ1 only: set control.derivative = \"estimated\"",
+        ));
+    }
+    Ok(())
+}
+
+fn driver_name(d: DriverKind) -> &'static str {
+    match d {
+        DriverKind::Sim => "sim",
+        DriverKind::MockRig => "mock-rig",
+        DriverKind::Replay => "replay",
+    }
+}
+
 fn validate_control(s: &Scene) -> Result<(), SceneError> {
     let c = &s.control;
     at_least(
@@ -148,6 +244,36 @@ fn validate_control(s: &Scene) -> Result<(), SceneError> {
         "must be ≥ 0 (the time learning starts)",
     )?;
     positive("control.ilc_ramp", c.ilc_ramp)?;
+    if !(c.learning_gain > 0.0 && c.learning_gain <= 2.0) {
+        return Err(SceneError::range(
+            "control.learning_gain",
+            c.learning_gain,
+            "must lie in (0, 2] (beyond 2 the learning update overshoots even on a perfect model)",
+        ));
+    }
+    if c.kind != ControlKind::IlcPd {
+        let learning = [
+            ("control.q_filter", c.q_filter.is_some()),
+            ("control.learning_gain", c.learning_gain != 1.0),
+        ];
+        if let Some((key, _)) = learning.iter().find(|(_, set)| *set) {
+            return Err(SceneError::range(
+                "control.kind",
+                format!("{:?}", c.kind).to_lowercase(),
+                format!("{key} shapes the learning of ilc-pd only: set control.kind = \"ilc-pd\" or leave it out"),
+            ));
+        }
+    }
+    if let Some(q) = c.q_filter {
+        let nyquist = s.ticks_per_period().map_or(f64::INFINITY, |n| n as f64 / 2.0);
+        if !(1.0..=nyquist).contains(&q) {
+            return Err(SceneError::range(
+                "control.q_filter",
+                q,
+                format!("must lie in [1, {nyquist}]: a cut-off in harmonics of Ω, from the fundamental to the tick's Nyquist limit"),
+            ));
+        }
+    }
     if let Some(v) = c.v_max {
         at_least("control.v_max", v, 0.0, "must be ≥ 0 (the amplifier's upper limit)")?;
     }
