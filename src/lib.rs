@@ -13,6 +13,7 @@
 //! - [`tradeoff`]: the speed-against-accuracy tables.
 //! - [`launch`]: the supervisor of the two daemons.
 //! - [`cli`]: the `balloon` command line.
+//! - [`units`]: the one crossing between the core's units and SI.
 //!
 //! Everything here is dimensionless (time in `t0 = R1·sqrt(ρ1/μ1)`, voltage in
 //! `Φ0 = H1·sqrt(μ1/ε)`); physical units appear only at the edges.
@@ -31,4 +32,5 @@ pub mod simulate;
 pub mod stability;
 pub mod sweep;
 pub mod tradeoff;
+pub mod units;
 pub mod wire;

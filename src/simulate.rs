@@ -9,6 +9,7 @@ use crate::output::plot::{self, Frame, Series, Style};
 use crate::output::{write_json_atomic, LoopStats, PlotData, Recorder, Summary};
 use crate::scene::{dispatch, ControlKind, DerivativeSource, Scene, SceneError, SceneVisitor};
 use crate::sim::{self, ClosedLoop, Drive, DriveStop, Excitation, Observer, OpenLoop, Schedule};
+use crate::units::Scales;
 use plotters::style::{BLUE, RED};
 use std::path::Path;
 use std::time::Instant;
@@ -163,6 +164,7 @@ fn observe_from<O: Observer>(scene: &Scene, start: &Start, observer: &mut O) -> 
         &mut ClosedLoop {
             controller,
             measured_rate,
+            scales: Scales::of(scene),
         },
         observer,
     ))

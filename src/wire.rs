@@ -16,6 +16,9 @@ pub const SAMPLE_END: u32 = 1;
 /// Sample flag: the plant is in an outage and applies the safe voltage, not
 /// the controller's command: do not learn from it.
 pub const SAMPLE_OUTAGE: u32 = 2;
+/// [`StretchMsg::flags`] bit: the sensor dropped this tick's reading and
+/// `lambda1` is the last good one again; answer it, but learn nothing from it.
+pub const SAMPLE_STALE: u32 = 4;
 
 /// Command flag: the voltage is the safe voltage, not a control law's output.
 pub const COMMAND_SAFE: u32 = 1;
@@ -38,7 +41,7 @@ pub struct StretchMsg {
     pub lambda1: f64,
     /// dλ1/dT, or NaN where the source cannot measure it.
     pub lambda1_dot: f64,
-    /// [`SAMPLE_END`], [`SAMPLE_OUTAGE`]; unknown bits are ignored.
+    /// [`SAMPLE_END`], [`SAMPLE_OUTAGE`], [`SAMPLE_STALE`]; unknown bits are ignored.
     pub flags: u32,
     /// Zero; keeps the size a multiple of 8.
     pub reserved: u32,

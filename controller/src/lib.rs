@@ -16,7 +16,7 @@ use balloon::control::{self, ControlTerms, Controller, StretchSample};
 use balloon::ipc::{self, Link, LinkError, Received};
 use balloon::scene::{DerivativeSource, Scene, WaitStrategy};
 use balloon::simulate::{self, JobError};
-use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE};
+use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -135,7 +135,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
         if msg.flags & SAMPLE_OUTAGE != 0 || joined_mid_run || plant_was_silent {
             freeze_until = Some(msg.seq + period_ticks.unwrap_or(0) as u64);
         }
-        let learn = freeze_until.is_none_or(|f| msg.seq >= f);
+        let learn = freeze_until.is_none_or(|f| msg.seq >= f) && msg.flags & SAMPLE_STALE == 0;
         let terms = answer(law.as_mut(), &msg, use_rate, learn, &safe);
         if terms.safe {
             served.safe += 1;

@@ -1,11 +1,11 @@
 //! One exchange per tick: publish the sample, collect the answer.
 
+use crate::cycle::Measured;
 use balloon::control::ControlTerms;
 use balloon::ipc::{Link, LinkError, Received};
-use balloon::model::State;
 use balloon::scene::{Scene, WaitStrategy};
 use balloon::sim::DriveStop;
-use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE};
+use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE};
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 
@@ -40,13 +40,13 @@ impl<'n> Exchange<'n> {
         self.link.wait_for_peer(self.node, timeout)
     }
 
-    /// Publish the sample of tick `n` (flagged [`SAMPLE_OUTAGE`] during an
-    /// outage). The simulated plant measures λ1'.
-    pub fn publish(&mut self, n: u64, t: f64, x: &State, outage: bool) -> Result<(), DriveStop> {
+    /// Publish the sample of tick `n`, flagged [`SAMPLE_OUTAGE`] during an
+    /// outage and [`SAMPLE_STALE`] when the driver dropped the reading.
+    pub fn publish(&mut self, n: u64, t: f64, m: &Measured, outage: bool) -> Result<(), DriveStop> {
         self.sent_at = Instant::now();
-        let flags = if outage { SAMPLE_OUTAGE } else { 0 };
+        let flags = if outage { SAMPLE_OUTAGE } else { 0 } | if m.stale { SAMPLE_STALE } else { 0 };
         self.link
-            .send(StretchMsg::new(n, t, x[0], Some(x[1]), flags))
+            .send(StretchMsg::new(n, t, m.lambda1, m.lambda1_dot, flags))
             .map_err(lost)
     }
 

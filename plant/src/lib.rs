@@ -2,20 +2,27 @@
 //! sensor tomorrow) in a tick loop, publishing each stretch sample over
 //! iceoryx2 and applying the controller's voltage.
 //!
-//! It runs the same tick loop as `balloon simulate` (`balloon::sim::run`) with
-//! a drive that asks the controller across the wire, so a lockstep run
-//! reproduces the single-process run bit for bit.
+//! Each tick it reads its [`driver`] (`plant.driver`: the model, a mock rig or
+//! a replay; a real amplifier and sensor tomorrow), exchanges the reading for
+//! a command with the controller, and writes the command to the driver
+//! ([`cycle`]). With the `sim` driver a lockstep run reproduces the
+//! single-process `balloon simulate` bit for bit.
 
+pub mod cycle;
+pub mod driver;
+mod driver_log;
 mod exchange;
 mod lockstep;
 mod realtime;
+mod select;
 mod watchdog;
 
 use balloon::ipc::{self, LinkError, Received};
 use balloon::output::{IpcStats, LoopStats, Summary};
-use balloon::scene::{LoopMode, Scene};
+use balloon::scene::{DriverKind, LoopMode, Scene};
 use balloon::simulate::{self, JobError};
 use balloon::wire::ServiceNames;
+use driver_log::DriverLog;
 use exchange::Exchange;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -37,6 +44,8 @@ pub enum PlantError {
     Job(#[from] JobError),
     #[error(transparent)]
     Link(#[from] LinkError),
+    #[error(transparent)]
+    Replay(#[from] driver::replay::ReplayError),
     #[error("interrupted before the controller connected")]
     Interrupted,
 }
@@ -47,6 +56,7 @@ impl PlantError {
         match self {
             Self::Job(e) => e.exit_code(),
             Self::Link(_) => balloon::exit::LOOP,
+            Self::Replay(_) => balloon::exit::BAD_INPUT,
             Self::Interrupted => balloon::exit::OK,
         }
     }
@@ -57,6 +67,7 @@ impl PlantError {
 pub fn run(options: &Options) -> Result<Summary, PlantError> {
     let scene = &options.scene;
     let start = simulate::start(scene)?;
+    let prepared = select::prepare(scene)?;
     let node = ipc::node(&format!("{}-plant", options.instance.replace('/', "-")))?;
     let names = ServiceNames::new(&options.instance);
     let exchange = Exchange::open(&node, &names, scene)?;
@@ -66,18 +77,31 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
     }
     tracing::info!(instance = %options.instance, mode = ?scene.run.mode, "controller connected");
     let summary = simulate::record(scene, &options.out, |recorder| {
-        let (report, stats) = match scene.run.mode {
+        let mut log = match scene.plant.driver {
+            DriverKind::Sim => None,
+            _ => Some(DriverLog::create(&options.out).map_err(|e| JobError::Output {
+                path: options.out.join("driver.csv").display().to_string(),
+                message: e.to_string(),
+            })?),
+        };
+        let (report, driver, stats) = match scene.run.mode {
             LoopMode::Lockstep => {
-                let mut drive = lockstep::Lockstep::new(exchange, scene);
-                let report = simulate::run_drive(scene, &start, &mut drive, recorder);
-                (report, drive.finish())
+                let mut link = lockstep::Lockstep::new(exchange, scene);
+                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, log.as_mut());
+                (report, driver, link.finish())
             }
             LoopMode::Realtime => {
-                let mut drive = realtime::Realtime::new(exchange, scene);
-                let report = simulate::run_drive(scene, &start, &mut drive, recorder);
-                (report, drive.finish())
+                let mut link = realtime::Realtime::new(exchange, scene);
+                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, log.as_mut());
+                (report, driver, link.finish())
             }
         };
+        if let Some(log) = log {
+            log.finish().map_err(|e| JobError::Output {
+                path: options.out.join("driver.csv").display().to_string(),
+                message: e.to_string(),
+            })?;
+        }
         let (ipc, realtime, faults) = stats;
         let ipc = IpcStats {
             ticks_per_second: report.outcome.ticks as f64 / report.wall_seconds,
@@ -89,6 +113,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             ipc,
             realtime,
             faults,
+            driver,
         };
         Ok((report, Some(loop_stats)))
     })?;

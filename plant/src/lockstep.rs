@@ -7,12 +7,13 @@
 //! on at a useful pace, and any answer (even to an older sample) brings the
 //! full wait back.
 
+use crate::cycle::{Exchanger, Measured};
 use crate::exchange::Exchange;
 use crate::watchdog::Watchdog;
-use balloon::model::State;
+use balloon::control::ControlTerms;
 use balloon::output::{Fault, IpcStats, Percentiles, RealtimeStats};
 use balloon::scene::Scene;
-use balloon::sim::{Command, Drive, DriveStop, Held};
+use balloon::sim::DriveStop;
 use std::time::{Duration, Instant};
 
 /// How long a lockstep plant waits for each answer during an outage.
@@ -50,12 +51,14 @@ impl<'n> Lockstep<'n> {
     }
 }
 
-impl Drive for Lockstep<'_> {
-    type Law = Held;
+impl Exchanger for Lockstep<'_> {
+    fn await_tick(&mut self, _n: u64) -> Result<(), DriveStop> {
+        Ok(())
+    }
 
-    fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Held>, DriveStop> {
+    fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<ControlTerms, DriveStop> {
         self.last = (n, t);
-        self.exchange.publish(n, t, x, self.watchdog.safe_applied())?;
+        self.exchange.publish(n, t, m, self.watchdog.safe_applied())?;
         let wait = if self.watchdog.in_outage() && !self.resync {
             OUTAGE_POLL
         } else {
@@ -64,13 +67,9 @@ impl Drive for Lockstep<'_> {
         let mut alive = false;
         let answer = self.exchange.answer(n, Instant::now() + wait, |_| alive = true)?;
         self.resync = alive;
-        let terms = match answer {
+        Ok(match answer {
             Some(terms) => self.watchdog.fresh(t, terms),
             None => self.watchdog.silent(t),
-        };
-        Ok(Command {
-            law: Held(terms.voltage),
-            control: Some(terms),
         })
     }
 }

@@ -7,14 +7,14 @@
 //! A plant that fell behind its schedule (the machine stalled it) runs the
 //! missed ticks back to back until it has caught up; their lateness is recorded.
 
+use crate::cycle::{Exchanger, Measured};
 use crate::exchange::Exchange;
 use crate::watchdog::Watchdog;
 use balloon::control::ControlTerms;
 use balloon::ipc::{self, Received};
-use balloon::model::State;
 use balloon::output::{Fault, IpcStats, Percentiles, RealtimeStats};
 use balloon::scene::Scene;
-use balloon::sim::{Command, Drive, DriveStop, Held};
+use balloon::sim::DriveStop;
 use nix::sys::resource::{getrusage, UsageWho};
 use std::time::{Duration, Instant};
 
@@ -92,21 +92,32 @@ impl<'n> Realtime<'n> {
     }
 }
 
-impl Drive for Realtime<'_> {
-    type Law = Held;
-
-    fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Held>, DriveStop> {
-        self.last = (n, t);
+impl Realtime<'_> {
+    /// When tick `n` is due.
+    fn scheduled(&mut self, n: u64) -> Instant {
         let (origin, _) = *self.started.get_or_insert_with(|| (Instant::now(), cpu_time()));
-        let scheduled = origin + self.period.mul_f64(n as f64);
+        origin + self.period.mul_f64(n as f64)
+    }
+}
+
+impl Exchanger for Realtime<'_> {
+    /// The driver is read at the tick's instant, not before.
+    fn await_tick(&mut self, n: u64) -> Result<(), DriveStop> {
+        let scheduled = self.scheduled(n);
         if ipc::wait_until(self.exchange.node, scheduled, self.exchange.wait) == Received::Interrupted {
             return Err(DriveStop::Interrupted);
         }
         self.lateness.push(scheduled.elapsed().as_nanos() as u64);
+        Ok(())
+    }
+
+    fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<ControlTerms, DriveStop> {
+        self.last = (n, t);
+        let scheduled = self.scheduled(n);
         if n > 0 && !self.received[n as usize - 1] {
             self.missing += 1;
         }
-        self.exchange.publish(n, t, x, self.watchdog.safe_applied())?;
+        self.exchange.publish(n, t, m, self.watchdog.safe_applied())?;
         // The controller has `deadline` of a tick from the moment the sample
         // goes out, also when the plant itself is behind its schedule.
         let published = Instant::now().max(scheduled);
@@ -133,16 +144,12 @@ impl Drive for Realtime<'_> {
                 newest_late.filter(|(seq, _)| self.applied.is_none_or(|a| *seq > a))
             }
         };
-        let terms = match command {
+        Ok(match command {
             Some((seq, terms)) => {
                 self.applied = Some(seq);
                 self.watchdog.fresh(t, terms)
             }
             None => self.watchdog.silent(t),
-        };
-        Ok(Command {
-            law: Held(terms.voltage),
-            control: Some(terms),
         })
     }
 }

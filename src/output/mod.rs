@@ -7,4 +7,4 @@ mod recorder;
 mod summary;
 
 pub use recorder::{PlotData, Recorder};
-pub use summary::{write_json_atomic, Fault, IpcStats, LoopStats, Percentiles, RealtimeStats, Summary};
+pub use summary::{write_json_atomic, DriverStats, Fault, IpcStats, LoopStats, Percentiles, RealtimeStats, Summary};

@@ -122,6 +122,18 @@ pub struct LoopStats {
     pub realtime: Option<RealtimeStats>,
     /// Outages and other faults the plant saw (the supervisor adds its restarts).
     pub faults: Vec<Fault>,
+    pub driver: DriverStats,
+}
+
+/// What the plant's driver did.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct DriverStats {
+    pub kind: crate::scene::DriverKind,
+    /// Readings the driver dropped (sent again as the last good one, flagged).
+    pub dropped_readings: u64,
+    /// The voltage left applied when the driver was deactivated, V; null if
+    /// its deactivation failed.
+    pub volts_after_stop: Option<f64>,
 }
 
 impl Summary {

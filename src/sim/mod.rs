@@ -13,6 +13,7 @@ pub use voltage::{Excitation, Held, VoltageLaw};
 use crate::control::{ControlTerms, Controller, StretchSample};
 use crate::integrate::{IntegrationError, Integrator};
 use crate::model::{Dynamics, State};
+use crate::units::Scales;
 
 /// The voltage for one tick, and the controller's terms when there is one.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,6 +31,9 @@ pub enum DriveStop {
     /// The peer across the link went silent or refused the exchange.
     #[error("{0}")]
     PeerLost(String),
+    /// The plant's device (its driver) failed.
+    #[error("the plant's driver failed: {0}")]
+    Device(String),
 }
 
 /// What supplies the voltage: the open-loop excitation or a controller.
@@ -57,10 +61,15 @@ impl Drive for OpenLoop {
 
 /// The closed loop: a controller answers each sample, its command is held
 /// over the tick (zero-order hold, as an amplifier holds its input).
+///
+/// λ1' and the voltage cross the unit boundary as they do between the plant
+/// daemon's loop and its `sim` driver (to SI and back), so this loop and the
+/// daemons compute the same numbers bit for bit.
 pub struct ClosedLoop<C> {
     pub controller: C,
     /// Whether the controller is given the plant's λ1' (`measured`) or only λ1.
     pub measured_rate: bool,
+    pub scales: Scales,
 }
 
 impl<C: Controller> Drive for ClosedLoop<C> {
@@ -70,12 +79,12 @@ impl<C: Controller> Drive for ClosedLoop<C> {
             n,
             t,
             lambda1: x[0],
-            lambda1_dot: self.measured_rate.then_some(x[1]),
+            lambda1_dot: self.measured_rate.then(|| self.scales.rate_round_trip(x[1])),
             learn: true,
         };
         let terms = self.controller.command(&sample);
         Ok(Command {
-            law: Held(terms.voltage),
+            law: Held(self.scales.voltage_round_trip(terms.voltage)),
             control: Some(terms),
         })
     }
@@ -122,6 +131,62 @@ pub enum DivergenceKind {
     NonFinite,
     /// λ1 fell to zero or below.
     Collapsed,
+}
+
+/// Why the model could not be advanced across a tick.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelStop {
+    #[error("diverged between T = {t_from} and T = {t_to}: {}", describe(*.kind, *.limit))]
+    Diverged {
+        kind: DivergenceKind,
+        t_from: f64,
+        t_to: f64,
+        limit: f64,
+    },
+    #[error(transparent)]
+    Integration(IntegrationError),
+}
+
+impl<E> From<ModelStop> for RunError<E> {
+    fn from(stop: ModelStop) -> Self {
+        match stop {
+            ModelStop::Diverged {
+                kind,
+                t_from,
+                t_to,
+                limit,
+            } => Self::Diverged {
+                kind,
+                t_from,
+                t_to,
+                limit,
+            },
+            ModelStop::Integration(e) => Self::Integration(e),
+        }
+    }
+}
+
+/// Advance `x` from `t` across one tick under `law`; the new state lies in
+/// the model's domain, or the error says how it left it.
+pub fn advance<M: Dynamics, I: Integrator, L: VoltageLaw>(
+    model: &M,
+    integrator: &mut I,
+    law: L,
+    t: f64,
+    x: State,
+    tick: f64,
+) -> Result<State, ModelStop> {
+    let f = |s: f64, y: &State| model.deriv(y, law.at(s));
+    let next = integrator.advance(f, t, x, tick).map_err(ModelStop::Integration)?;
+    match check_domain(model, &next) {
+        None => Ok(next),
+        Some(kind) => Err(ModelStop::Diverged {
+            kind,
+            t_from: t,
+            t_to: t + tick,
+            limit: model.stretch_limit(),
+        }),
+    }
 }
 
 /// How a run ended early.
@@ -255,20 +320,10 @@ where
         if last {
             return stop(n, t, x, None);
         }
-        let next = match integrator.advance(f, t, x, tick) {
+        x = match advance(model, integrator, law, t, x, tick) {
             Ok(next) => next,
-            Err(e) => return stop(n, t, x, Some(RunError::Integration(e))),
+            Err(e) => return stop(n, t, x, Some(e.into())),
         };
-        if let Some(kind) = check_domain(model, &next) {
-            let error = RunError::Diverged {
-                kind,
-                t_from: t,
-                t_to: t + tick,
-                limit: model.stretch_limit(),
-            };
-            return stop(n, t, x, Some(error));
-        }
-        x = next;
         n += 1;
     }
 }

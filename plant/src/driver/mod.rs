@@ -1,0 +1,74 @@
+//! The hardware interface of the plant daemon, in the shape of ros2_control's
+//! `SystemInterface`: the loop activates a driver, then each tick reads a
+//! measurement and writes a voltage, each returning a result, and at the end
+//! (or on any failure) deactivates it, which always leaves the safe voltage
+//! applied.
+//!
+//! Units at this boundary are SI — volts, seconds, 1/s — as a real amplifier
+//! and stretch sensor speak them; the loop converts with the scene's
+//! [`Scales`](balloon::units::Scales) and stays dimensionless. Drivers:
+//! [`sim`] (the model), [`mock_rig`] (the model behind an imperfect sensor
+//! and amplifier), [`replay`] (a recorded trace). `docs/drivers.md` tells how
+//! to write one for a real rig.
+
+pub mod mock_rig;
+pub mod replay;
+pub mod sim;
+
+use balloon::model::State;
+use balloon::sim::ModelStop;
+
+/// Whether a reading is new.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReadStatus {
+    /// A fresh measurement.
+    Fresh,
+    /// The sensor delivered nothing this tick: the values are the last good
+    /// reading again (a controller should not learn from it).
+    Dropped,
+}
+
+/// One measurement, in SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reading {
+    /// Stretch λ1 (no unit).
+    pub stretch: f64,
+    /// dλ1/dt in 1/s, when the device measures it.
+    pub stretch_rate: Option<f64>,
+    /// When the measured stretch was there, s since activation (a sensor's
+    /// delay shows as a timestamp older than the tick).
+    pub time: f64,
+    pub status: ReadStatus,
+}
+
+/// Why a driver could not go on.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DriverError {
+    /// A simulated balloon left the model's domain.
+    #[error(transparent)]
+    Model(#[from] ModelStop),
+    /// The device failed (lost the sensor, the amplifier tripped, ...).
+    #[error("{0}")]
+    Device(String),
+}
+
+/// A plant the loop can drive: a model or a real rig.
+pub trait Driver {
+    /// Bring the device up with the safe voltage applied.
+    fn activate(&mut self) -> Result<(), DriverError>;
+    /// The measurement at the start of the tick. Time moves on between reads
+    /// by one tick (a simulated device advances itself; a real one is read
+    /// when the loop's clock says so).
+    fn read(&mut self) -> Result<Reading, DriverError>;
+    /// Apply `volts` until the next write; returns the voltage the device
+    /// applies, as far as it knows (after saturation and slew limits).
+    fn write(&mut self, volts: f64) -> Result<f64, DriverError>;
+    /// Apply the safe voltage and stop; returns the voltage left applied.
+    /// Called once at the end of every run, also after a failure.
+    fn deactivate(&mut self) -> Result<f64, DriverError>;
+    /// The exact state of a simulated device, in the core's units, for the
+    /// trace; `None` for a real one (it only has its readings).
+    fn truth(&self) -> Option<State> {
+        None
+    }
+}

@@ -1,0 +1,51 @@
+//! `driver.csv`: what crossed the driver boundary each tick, in SI units —
+//! the reading as the sensor gave it and the voltage commanded and applied —
+//! written for every driver but `sim` (whose readings are the trace itself).
+//! This is where a rig's imperfections show: compare `stretch` with the
+//! trace's `lambda1`, `volts_applied` with `volts_commanded`.
+
+use crate::driver::{ReadStatus, Reading};
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::Path;
+
+pub struct DriverLog {
+    out: BufWriter<File>,
+    /// The first write error; the run goes on, the log reports it at the end.
+    error: Option<io::Error>,
+}
+
+impl DriverLog {
+    pub fn create(dir: &Path) -> io::Result<Self> {
+        let mut out = BufWriter::new(File::create(dir.join("driver.csv"))?);
+        writeln!(
+            out,
+            "read_time_s,stretch,stretch_rate_per_s,dropped,volts_commanded,volts_applied"
+        )?;
+        Ok(Self { out, error: None })
+    }
+
+    pub fn row(&mut self, r: &Reading, commanded: f64, applied: f64) {
+        if self.error.is_some() {
+            return;
+        }
+        let rate = r.stretch_rate.map_or(String::new(), |v| v.to_string());
+        let dropped = u8::from(r.status == ReadStatus::Dropped);
+        let result = writeln!(
+            self.out,
+            "{},{},{rate},{dropped},{commanded},{applied}",
+            r.time, r.stretch
+        );
+        if let Err(e) = result {
+            self.error = Some(e);
+        }
+    }
+
+    /// Flush what was written; the first error, if any.
+    pub fn finish(mut self) -> io::Result<()> {
+        match self.error.take() {
+            Some(e) => Err(e),
+            None => self.out.flush(),
+        }
+    }
+}

@@ -1,0 +1,112 @@
+//! `plant.driver` → the driver the scene asks for, run through the [`cycle`](crate::cycle).
+
+use crate::cycle::{self, Exchanger, Finished};
+use crate::driver::mock_rig::{Imperfections, MockRig};
+use crate::driver::replay::Replay;
+use crate::driver::sim::SimDriver;
+use crate::driver_log::DriverLog;
+use balloon::integrate::{Integrator, StepCounts};
+use balloon::model::Dynamics;
+use balloon::output::{DriverStats, Recorder};
+use balloon::scene::{dispatch, DriverKind, Scene, SceneVisitor};
+use balloon::simulate::{self, Report, Start};
+use balloon::units::Scales;
+use std::time::Instant;
+
+/// A driver that must be opened before the loop connects (its input is
+/// checked first, so that bad input starts nothing).
+pub enum Prepared {
+    /// The model is built when the run starts.
+    Model,
+    Replay(Replay),
+}
+
+/// Open what `scene.plant` needs; a replay file is read and checked here.
+pub fn prepare(scene: &Scene) -> Result<Prepared, crate::driver::replay::ReplayError> {
+    match (&scene.plant.driver, &scene.plant.replay) {
+        (DriverKind::Replay, Some(path)) => {
+            let scales = Scales::of(scene);
+            let safe = scales.to_volts(scene.safety.safe_voltage);
+            Replay::open(path, scene.run.tick, scene.run.ticks(), scales, safe).map(Prepared::Replay)
+        }
+        _ => Ok(Prepared::Model),
+    }
+}
+
+/// Run `scene` from `start` through its driver, exchanging with the
+/// controller over `link`.
+pub fn run<X: Exchanger>(
+    scene: &Scene,
+    start: &Start,
+    prepared: Prepared,
+    link: &mut X,
+    recorder: &mut Recorder,
+    log: Option<&mut DriverLog>,
+) -> (Report<std::io::Error>, DriverStats) {
+    let started = Instant::now();
+    let context = Context {
+        scene,
+        start,
+        link,
+        recorder,
+        log,
+    };
+    let (finished, counts, stretch_limit) = match prepared {
+        Prepared::Replay(mut replay) => (context.cycle(&mut replay), StepCounts::default(), f64::INFINITY),
+        Prepared::Model => dispatch(scene, context),
+    };
+    let stats = DriverStats {
+        kind: scene.plant.driver,
+        dropped_readings: finished.dropped,
+        volts_after_stop: finished.left_volts,
+    };
+    let report = Report {
+        equilibria: start.equilibria.clone(),
+        outcome: finished.outcome,
+        counts,
+        stretch_limit,
+        wall_seconds: started.elapsed().as_secs_f64(),
+    };
+    (report, stats)
+}
+
+struct Context<'a, X> {
+    scene: &'a Scene,
+    start: &'a Start,
+    link: &'a mut X,
+    recorder: &'a mut Recorder,
+    log: Option<&'a mut DriverLog>,
+}
+
+impl<X: Exchanger> Context<'_, X> {
+    fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> Finished<std::io::Error> {
+        let schedule = simulate::schedule(self.scene);
+        let scales = Scales::of(self.scene);
+        cycle::run(driver, self.link, self.recorder, self.log, &schedule, &scales)
+    }
+}
+
+impl<X: Exchanger> SceneVisitor for Context<'_, X> {
+    type Output = (Finished<std::io::Error>, StepCounts, f64);
+
+    fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, integrator: I) -> Self::Output {
+        let scene = self.scene;
+        let scales = Scales::of(scene);
+        let safe = scales.to_volts(scene.safety.safe_voltage);
+        let sim = SimDriver::new(model, integrator, self.start.x0, scene.run.tick, scales, safe);
+        let limit = sim.stretch_limit();
+        match scene.plant.driver {
+            DriverKind::MockRig => {
+                let tick_seconds = scales.to_seconds(scene.run.tick);
+                let mut rig = MockRig::new(sim, Imperfections::of(scene), tick_seconds, safe);
+                let finished = self.cycle(&mut rig);
+                (finished, rig.inner().counts(), limit)
+            }
+            _ => {
+                let mut sim = sim;
+                let finished = self.cycle(&mut sim);
+                (finished, sim.counts(), limit)
+            }
+        }
+    }
+}
