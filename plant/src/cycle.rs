@@ -130,7 +130,7 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
             t,
             state,
             voltage: scales.from_volts(applied),
-            control: Some(terms),
+            control: Some(tracking(terms, &state)),
         };
         let recorded = observer.sample(&sample).and_then(|()| {
             // A closed loop's period is whole ticks, so each stroboscopic
@@ -156,4 +156,14 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         state,
         error: None,
     }
+}
+
+/// The terms as the trace records them: the error is the balloon's own,
+/// `λ1d − λ1` of the recorded state, not the controller's view through a
+/// noisy or late sensor (for an exact reading the two are the same number).
+fn tracking(mut terms: ControlTerms, state: &State) -> ControlTerms {
+    if !terms.safe {
+        terms.error = terms.lambda_d - state[0];
+    }
+    terms
 }

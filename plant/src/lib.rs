@@ -62,6 +62,14 @@ impl PlantError {
     }
 }
 
+/// Check that `scene` can start — its equilibrium, its driver's inputs (a
+/// replay file is read and checked) — without connecting to anything.
+pub fn check(scene: &Scene) -> Result<(), PlantError> {
+    simulate::start(scene)?;
+    select::prepare(scene)?;
+    Ok(())
+}
+
 /// Run the scene against the controller of `options.instance`; the outputs
 /// are written as the run goes.
 pub fn run(options: &Options) -> Result<Summary, PlantError> {

@@ -15,6 +15,10 @@ struct Args {
     /// Output folder for trace.csv, summary.json and the plots.
     #[arg(long, value_name = "DIR", default_value = "out/launch")]
     out: PathBuf,
+    /// Only check the scene and the driver's inputs (a replay file), then
+    /// exit: 0 if the plant could start, 2 with the reason if not.
+    #[arg(long)]
+    check: bool,
 }
 
 fn main() -> ExitCode {
@@ -24,6 +28,15 @@ fn main() -> ExitCode {
         Ok(s) => s,
         Err(e) => return balloon::cli::report_failure(e, balloon::exit::BAD_INPUT),
     };
+    if args.check {
+        return match balloon_plant::check(&scene) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                let code = e.exit_code();
+                balloon::cli::report_failure(e, code)
+            }
+        };
+    }
     let options = balloon_plant::Options {
         scene,
         instance: args.daemon.instance,

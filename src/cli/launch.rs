@@ -11,6 +11,46 @@ use serde_json::Value;
 /// The main job's built-in scene: ILC-PD at G = 5 with Table 1's gains, lockstep.
 pub const DEFAULT_SCENE: [&str; 3] = ["control.kind=ilc-pd", "control.kp=2", "control.kd=8"];
 
+/// Ask the plant whether it could start (`balloon-plant --check`): its
+/// driver may have inputs of its own to refuse, such as a replay file.
+fn preflight(bin_dir: &std::path::Path, args: &LaunchArgs) -> Result<(), u8> {
+    let path = bin_dir.join("balloon-plant");
+    let mut command = std::process::Command::new(&path);
+    command.arg("--check");
+    match &args.scene.scene {
+        Some(scene) => {
+            command.arg("--scene").arg(scene);
+        }
+        None => {
+            for set in DEFAULT_SCENE {
+                command.args(["--set", set]);
+            }
+        }
+    }
+    for set in &args.scene.overrides {
+        command.args(["--set", set]);
+    }
+    let out = command.output().map_err(|e| {
+        fail(
+            format!(
+                "cannot start {}: {e} (build the workspace: cargo build --release --workspace)",
+                path.display()
+            ),
+            exit::INTERNAL,
+        )
+    })?;
+    if out.status.success() {
+        return Ok(());
+    }
+    // The plant's one-line error, as it printed it.
+    eprint!("{}", String::from_utf8_lossy(&out.stderr));
+    Err(out
+        .status
+        .code()
+        .and_then(|c| u8::try_from(c).ok())
+        .unwrap_or(exit::INTERNAL))
+}
+
 pub fn run(args: &LaunchArgs) -> u8 {
     let loaded = match &args.scene.scene {
         Some(path) => Scene::load(path, &args.scene.overrides),
@@ -39,6 +79,9 @@ pub fn run(args: &LaunchArgs) -> u8 {
         Ok(exe) => exe.parent().map(|p| p.to_path_buf()).unwrap_or_default(),
         Err(e) => return fail(format!("cannot locate the daemons: {e}"), exit::INTERNAL),
     };
+    if let Err(code) = preflight(&bin_dir, args) {
+        return code;
+    }
     let job = Launch {
         scene,
         instance: args.instance.clone(),
