@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+pub mod bins;
+
 use balloon::model::State;
 use balloon::scene::Scene;
 use balloon::sim::{Observer, Sample};

@@ -1,0 +1,62 @@
+//! The workspace's binaries as the tests run them, and their output files.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// A binary of the workspace (`balloon`, `balloon-plant`, `balloon-controller`).
+pub fn bin(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_BIN_EXE_balloon")).with_file_name(name)
+}
+
+/// Run `name` with `args` from the repository root, to the end.
+pub fn run(name: &str, args: &[&str]) -> Output {
+    Command::new(bin(name))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap()
+}
+
+/// A service-name prefix no other test (or run) uses.
+pub fn instance(test: &str) -> String {
+    format!("balloon-test-{test}-{}", std::process::id())
+}
+
+pub fn summary(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// A CSV file with a header row, as text fields.
+pub struct Csv {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    pub fn read(path: &Path) -> Self {
+        let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let mut lines = text.lines();
+        let split = |l: &str| l.split(',').map(str::to_string).collect::<Vec<_>>();
+        let header = split(lines.next().unwrap());
+        Self {
+            header,
+            rows: lines.map(split).collect(),
+        }
+    }
+
+    /// One column, as written.
+    pub fn text(&self, name: &str) -> Vec<&str> {
+        let i = self
+            .header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no column {name}"));
+        self.rows.iter().map(|r| r[i].as_str()).collect()
+    }
+
+    /// One column, as numbers.
+    pub fn column(&self, name: &str) -> Vec<f64> {
+        self.text(name).iter().map(|v| v.parse().unwrap()).collect()
+    }
+}

@@ -1,0 +1,251 @@
+//! The plant's drivers under `balloon launch` (lockstep): each imperfection
+//! of `mock-rig` alone shows in `driver.csv` as set and the driver is left at
+//! the safe voltage; `replay` of a recorded run draws the same commands from
+//! the controller bit for bit; bad replay files are refused before anything
+//! starts.
+
+mod common;
+
+use common::bins::{instance, run, summary, Csv};
+use common::scratch;
+use serde_json::Value;
+use std::path::PathBuf;
+
+/// ILC-PD at G = 5 over four periods, λ1' estimated (the rig's sensor reads
+/// λ1 only), a safe voltage of 0.05 (2 kV) so that "left at the safe
+/// voltage" is not just "left at zero".
+const RIG: [&str; 6] = [
+    "run.duration=200",
+    "metrics.steady_periods=[3, 4]",
+    "control.derivative=estimated",
+    "plant.driver=mock-rig",
+    "safety.safe_voltage=0.05",
+    "plant.seed=7",
+];
+
+/// `balloon launch` of `config/fig4-ilc-g5.toml` in lockstep with `sets`.
+fn launch(test: &str, sets: &[&str]) -> (PathBuf, Value) {
+    let dir = scratch(&format!("drivers-{test}"));
+    let instance = instance(test);
+    let mut args = vec![
+        "launch",
+        "--scene",
+        "config/fig4-ilc-g5.toml",
+        "--mode",
+        "lockstep",
+        "--instance",
+        &instance,
+    ];
+    for set in sets {
+        args.extend(["--set", set]);
+    }
+    let out_dir = dir.to_str().unwrap().to_string();
+    args.extend(["--out", &out_dir]);
+    let out = run("balloon", &args);
+    assert!(out.status.success(), "{test}: {}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&dir);
+    assert!(s["error"].is_null(), "{test}: {}", s["error"]);
+    (dir, s)
+}
+
+/// A mock-rig run with `extra` on top of [`RIG`]: the trace, the driver log,
+/// the summary. The driver must have been left at the safe voltage.
+fn rig(test: &str, extra: &[&str]) -> (Csv, Csv, Value) {
+    let mut sets = RIG.to_vec();
+    sets.extend(extra);
+    let (dir, s) = launch(test, &sets);
+    let safe_volts = 0.05 * s["voltage_unit_volts"].as_f64().unwrap();
+    let left = s["driver"]["volts_after_stop"].as_f64().unwrap();
+    assert!(
+        (left - safe_volts).abs() < 1e-9 * safe_volts,
+        "{test}: left at {left} V"
+    );
+    let trace = Csv::read(&dir.join("trace.csv"));
+    let log = Csv::read(&dir.join("driver.csv"));
+    assert_eq!(trace.rows.len(), 20_001, "{test}: every tick recorded");
+    assert_eq!(log.rows.len(), 20_001);
+    (trace, log, s)
+}
+
+#[test]
+fn sensor_noise_has_the_standard_deviation_set() {
+    let sigma = 1e-5;
+    let (trace, log, _) = rig("noise", &["plant.noise=1e-5"]);
+    let residuals: Vec<f64> = log
+        .column("stretch")
+        .iter()
+        .zip(trace.column("lambda1"))
+        .map(|(m, l)| m - l)
+        .collect();
+    let n = residuals.len() as f64;
+    let mean = residuals.iter().sum::<f64>() / n;
+    let sd = (residuals.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    println!("noise: σ set {sigma:e}, measured {sd:e}, mean {mean:e} over {n} readings");
+    // The sample standard deviation of N Gaussian draws is within 3/√(2N)
+    // (≈ 1.5 % here) of σ with probability > 99.7 %; the mean within 4σ/√N.
+    assert!((sd / sigma - 1.0).abs() < 3.0 / (2.0 * n).sqrt(), "σ {sd}");
+    assert!(mean.abs() < 4.0 * sigma / n.sqrt(), "mean {mean}");
+}
+
+#[test]
+fn quantised_readings_are_whole_steps_within_half_a_step() {
+    let q = 1e-4;
+    let (trace, log, _) = rig("quantisation", &["plant.quantisation=1e-4"]);
+    let mut levels = std::collections::BTreeSet::new();
+    for (m, l) in log.column("stretch").iter().zip(trace.column("lambda1")) {
+        let steps = m / q;
+        assert!((steps - steps.round()).abs() < 1e-6, "{m} is not a multiple of {q}");
+        assert!((m - l).abs() <= 0.5 * q * (1.0 + 1e-9), "{m} vs λ1 = {l}");
+        levels.insert(steps.round() as i64);
+    }
+    // The reference swings ±0.05: some hundreds of distinct levels.
+    assert!(levels.len() > 500, "{} levels", levels.len());
+}
+
+#[test]
+fn delayed_readings_are_the_stretch_of_ticks_before() {
+    let d = 7;
+    let (trace, log, s) = rig("delay", &["plant.delay_ticks=7"]);
+    let (stretch, lambda1) = (log.text("stretch"), trace.text("lambda1"));
+    for n in 0..stretch.len() {
+        assert_eq!(stretch[n], lambda1[n.saturating_sub(d)], "tick {n}");
+    }
+    // The timestamp tells when the stretch was seen.
+    let t0 = s["time_unit_seconds"].as_f64().unwrap();
+    let read_time = log.column("read_time_s");
+    let t = trace.column("t");
+    assert!((read_time[1000] - t[1000 - d] * t0).abs() < 1e-15);
+}
+
+#[test]
+fn a_saturated_amplifier_applies_at_most_its_limit() {
+    let limit = 5000.0;
+    let (trace, log, s) = rig("saturation", &["plant.saturation_kv=5"]);
+    let (commanded, applied) = (log.column("volts_commanded"), log.column("volts_applied"));
+    let mut saturated = 0;
+    for (c, a) in commanded.iter().zip(&applied) {
+        assert_eq!(*a, c.min(limit));
+        saturated += usize::from(*c > limit);
+    }
+    assert!(saturated > 100, "the limit was hit {saturated} times");
+    // The trace records the applied voltage, in the core's units.
+    let unit = s["voltage_unit_volts"].as_f64().unwrap();
+    let max = trace.column("voltage").iter().fold(0.0f64, |m, v| m.max(*v));
+    assert!((max * unit - limit).abs() < 1e-9 * limit, "{}", max * unit);
+}
+
+#[test]
+fn a_slew_limited_amplifier_never_moves_faster_than_its_rate() {
+    let (_, log, s) = rig("slew", &["plant.slew_kv_per_s=100"]);
+    let tick_seconds = 0.01 * s["time_unit_seconds"].as_f64().unwrap();
+    let step = 100e3 * tick_seconds;
+    let applied = log.column("volts_applied");
+    let mut limited = 0;
+    for w in applied.windows(2) {
+        let change = (w[1] - w[0]).abs();
+        assert!(change <= step * (1.0 + 1e-9), "{change} V in one tick, limit {step}");
+        limited += usize::from(change > 0.999 * step);
+    }
+    assert!(limited > 100, "the limit was hit {limited} times");
+}
+
+#[test]
+fn dropped_readings_come_at_the_rate_set_and_repeat_the_last_good_one() {
+    let p = 0.2;
+    let (_, log, s) = rig("dropout", &["plant.dropout=0.2"]);
+    let (stretch, dropped) = (log.text("stretch"), log.column("dropped"));
+    let mut count = 0;
+    for n in 1..stretch.len() {
+        if dropped[n] == 1.0 {
+            assert_eq!(stretch[n], stretch[n - 1], "a dropped reading repeats the last one");
+            count += 1;
+        }
+    }
+    let n = (stretch.len() - 1) as f64;
+    let rate = count as f64 / n;
+    println!("dropout: {count} of {n} readings ({rate:.4}, set {p})");
+    assert!((rate - p).abs() < 4.0 * (p * (1.0 - p) / n).sqrt(), "rate {rate}");
+    assert_eq!(s["driver"]["dropped_readings"].as_u64().unwrap(), count as u64);
+}
+
+#[test]
+fn a_replayed_run_draws_the_same_commands_bit_for_bit() {
+    // ILC-PD learning from T = 100 on, λ1' measured: the replay must hand the
+    // controller exactly the λ1 and λ1' the model gave it.
+    let scene = ["run.duration=300", "metrics.steady_periods=[5, 6]"];
+    let (original, _) = launch("replay-original", &scene);
+    let file = original.join("trace.csv");
+    let replay_set = format!("plant.replay={}", file.display());
+    let mut sets = scene.to_vec();
+    sets.extend(["plant.driver=replay", &replay_set]);
+    let (replayed, s) = launch("replay", &sets);
+    assert_eq!(s["driver"]["kind"], "replay");
+    let (a, b) = (Csv::read(&file), Csv::read(&replayed.join("trace.csv")));
+    assert_eq!(a.rows.len(), 30_001);
+    for column in [
+        "t", "lambda1", "voltage", "lambda_d", "error", "phi_pd", "phi_ilc", "safe",
+    ] {
+        assert!(a.text(column) == b.text(column), "column {column} differs");
+    }
+    assert!(a.column("phi_ilc").iter().any(|v| *v != 0.0), "learning was on");
+}
+
+#[test]
+fn bad_replay_files_are_refused_with_file_and_line_and_start_nothing() {
+    let files = scratch("drivers-bad-replay");
+    std::fs::create_dir_all(&files).unwrap();
+    let cases = [
+        (
+            "no-rate.csv",
+            "t,lambda1\n0,1.8\n",
+            "no-rate.csv:1: no column `lambda1_dot`",
+        ),
+        (
+            "nan.csv",
+            "t,lambda1,lambda1_dot\n0,1.8,0\n0.01,NaN,0\n",
+            "nan.csv:3: `lambda1` = `NaN` is not a finite number",
+        ),
+        (
+            "empty-field.csv",
+            "t,lambda1,lambda1_dot\n0,1.8,\n",
+            "empty-field.csv:2: `lambda1_dot` = `` is not a finite number",
+        ),
+        (
+            "decimated.csv",
+            "t,lambda1,lambda1_dot\n0,1.8,0\n0.02,1.8,0\n",
+            "decimated.csv:3: t = 0.02 where tick 1",
+        ),
+        (
+            "short.csv",
+            "t,lambda1,lambda1_dot\n0,1.8,0\n",
+            "short.csv: 1 ticks recorded, the scene runs 20001",
+        ),
+    ];
+    let out_dir = scratch("drivers-bad-replay-out");
+    for (name, text, expected) in cases {
+        let path = files.join(name);
+        std::fs::write(&path, text).unwrap();
+        let replay = format!("plant.replay={}", path.display());
+        let args = [
+            "launch",
+            "--scene",
+            "config/fig4-ilc-g5.toml",
+            "--set",
+            "run.duration=200",
+            "--set",
+            "metrics.steady_periods=[3, 4]",
+            "--set",
+            "plant.driver=replay",
+            "--set",
+            &replay,
+            "--out",
+            out_dir.to_str().unwrap(),
+        ];
+        let out = run("balloon", &args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{name}: one line: {err}");
+        assert!(err.contains(expected), "{name}: {err}");
+        assert!(!out_dir.exists(), "{name}: wrote {}", out_dir.display());
+    }
+}
