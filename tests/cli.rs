@@ -167,6 +167,22 @@ fn bad_input_is_refused_with_exit_code_2_and_writes_nothing() {
         (&["realtime.wait=sometimes"], "realtime.wait"),
         (&["run.mode=fast"], "run.mode"),
         (&["ipc.timeout=0"], "ipc.timeout"),
+        (&["plant.driver=amplifier"], "plant.driver"),
+        (&["plant.driver=mock-rig", "plant.noise=-1e-4"], "plant.noise"),
+        (&["plant.driver=mock-rig", "plant.delay_ticks=1.5"], "plant.delay_ticks"),
+        (&["plant.driver=mock-rig", "plant.dropout=1"], "plant.dropout"),
+        (&["plant.driver=mock-rig", "plant.quantisation=-1"], "plant.quantisation"),
+        (&["plant.driver=mock-rig", "plant.saturation_kv=0"], "plant.saturation_kv"),
+        (&["plant.driver=mock-rig", "plant.slew_kv_per_s=-5"], "plant.slew_kv_per_s"),
+        (&["plant.noise=1e-4"], "plant.noise"),
+        (&["plant.driver=replay", "control.kind=ilc-pd"], "plant.replay"),
+        (
+            &["plant.driver=mock-rig", "control.kind=ilc-pd", "control.derivative=measured"],
+            "control.derivative",
+        ),
+        (&["control.kind=ilc-pd", "control.q_filter=0.5"], "control.q_filter"),
+        (&["control.kind=ilc-pd", "control.learning_gain=3"], "control.learning_gain"),
+        (&["control.kind=pd", "control.q_filter=10"], "control.q_filter"),
     ];
     for (sets, key) in cases {
         let mut args = vec!["simulate", "--out", dir.to_str().unwrap()];
