@@ -9,10 +9,12 @@ mod derivative;
 mod ilc;
 pub mod metrics;
 mod pd;
+mod q_filter;
 
 pub use derivative::RateEstimator;
 pub use ilc::{IlcPd, LearningSchedule};
 pub use pd::{Pd, Reference};
+pub use q_filter::QFilter;
 
 use crate::scene::{ControlKind, Scene};
 use crate::sim::{Excitation, VoltageLaw};
@@ -172,7 +174,12 @@ pub fn from_scene(scene: &Scene, lambda_eq: f64) -> Box<dyn Controller> {
                 ramp: c.ilc_ramp,
             };
             let ticks = scene.ticks_per_period().unwrap_or(1);
-            Box::new(IlcPd::new(pd, schedule, ticks))
+            let law = IlcPd::new(pd, schedule, ticks).with_learning_gain(c.learning_gain);
+            // Harmonic k of Ω is bin k of the period's FFT: the cut-off carries over as is.
+            match c.q_filter {
+                Some(cutoff) => Box::new(law.with_q_filter(cutoff)),
+                None => Box::new(law),
+            }
         }
     }
 }
