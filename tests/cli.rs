@@ -171,18 +171,50 @@ fn bad_input_is_refused_with_exit_code_2_and_writes_nothing() {
         (&["plant.driver=mock-rig", "plant.noise=-1e-4"], "plant.noise"),
         (&["plant.driver=mock-rig", "plant.delay_ticks=1.5"], "plant.delay_ticks"),
         (&["plant.driver=mock-rig", "plant.dropout=1"], "plant.dropout"),
-        (&["plant.driver=mock-rig", "plant.quantisation=-1"], "plant.quantisation"),
-        (&["plant.driver=mock-rig", "plant.saturation_kv=0"], "plant.saturation_kv"),
-        (&["plant.driver=mock-rig", "plant.slew_kv_per_s=-5"], "plant.slew_kv_per_s"),
+        (
+            &["plant.driver=mock-rig", "plant.quantisation=-1"],
+            "plant.quantisation",
+        ),
+        (
+            &["plant.driver=mock-rig", "plant.saturation_kv=0"],
+            "plant.saturation_kv",
+        ),
+        (
+            &["plant.driver=mock-rig", "plant.slew_kv_per_s=-5"],
+            "plant.slew_kv_per_s",
+        ),
         (&["plant.noise=1e-4"], "plant.noise"),
         (&["plant.driver=replay", "control.kind=ilc-pd"], "plant.replay"),
         (
-            &["plant.driver=mock-rig", "control.kind=ilc-pd", "control.derivative=measured"],
+            &[
+                "plant.driver=mock-rig",
+                "control.kind=ilc-pd",
+                "control.derivative=measured",
+            ],
             "control.derivative",
         ),
         (&["control.kind=ilc-pd", "control.q_filter=0.5"], "control.q_filter"),
-        (&["control.kind=ilc-pd", "control.learning_gain=3"], "control.learning_gain"),
+        (
+            &["control.kind=ilc-pd", "control.learning_gain=3"],
+            "control.learning_gain",
+        ),
         (&["control.kind=pd", "control.q_filter=10"], "control.q_filter"),
+        (
+            &[
+                "control.kind=pd",
+                "control.derivative=measured",
+                "control.rate_filter=10",
+            ],
+            "control.rate_filter",
+        ),
+        (
+            &[
+                "control.kind=pd",
+                "control.derivative=estimated",
+                "control.rate_filter=0",
+            ],
+            "control.rate_filter",
+        ),
     ];
     for (sets, key) in cases {
         let mut args = vec!["simulate", "--out", dir.to_str().unwrap()];

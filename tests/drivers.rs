@@ -249,3 +249,44 @@ fn bad_replay_files_are_refused_with_file_and_line_and_start_nothing() {
         assert!(!out_dir.exists(), "{name}: wrote {}", out_dir.display());
     }
 }
+
+#[test]
+fn under_sensor_noise_the_q_filter_keeps_the_learning_bounded() {
+    // σ = 1e-5 of stretch, λ1' estimated, 50 periods. The paper's law adds
+    // the noise its PD term sees into the memory every period and never
+    // forgets it: the error creeps up period after period. With Q (cut-off
+    // at the 10th harmonic) the noise above it is forgotten each period and
+    // the error settles (docs/noise.md has the whole table).
+    let common = [
+        "run.duration=2500",
+        "metrics.steady_periods=[10, 50]",
+        "control.derivative=estimated",
+        "plant.driver=mock-rig",
+        "plant.noise=1e-5",
+    ];
+    let errors = |test: &str, extra: &[&str]| {
+        let mut sets = common.to_vec();
+        sets.extend(extra);
+        let (_, s) = launch(test, &sets);
+        let e: Vec<f64> = s["period_max_error"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert_eq!(e.len(), 50);
+        let mean = |r: std::ops::Range<usize>| e[r.clone()].iter().sum::<f64>() / r.len() as f64;
+        (mean(10..30), mean(30..50))
+    };
+    let (plain_early, plain_late) = errors("noise-unfiltered", &[]);
+    let (q_early, q_late) = errors("noise-filtered", &["control.q_filter=10"]);
+    println!(
+        "mean of periods 11–30 → 31–50: unfiltered {plain_early:.3e} → {plain_late:.3e}, Q = 10: {q_early:.3e} → {q_late:.3e}"
+    );
+    // Measured: unfiltered 2.7e-3 → 6.1e-3 (and still growing); Q: 2.2e-4 →
+    // 2.6e-4, and 2.2e-4 to 2.8e-4 in every 20 periods up to period 200.
+    assert!(plain_late > 1.8 * plain_early, "the unfiltered error grows");
+    assert!(q_late < 1.4 * q_early, "the filtered error is bounded");
+    assert!(q_late < 5e-4, "and small: {q_late} (1 % of A)");
+    assert!(q_late < plain_late / 10.0);
+}

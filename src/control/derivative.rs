@@ -6,17 +6,26 @@
 //! difference `(λn − λn−1)/h` whose O(h) error is a delay of half a tick —
 //! phase lag inside the loop that the derivative gain then amplifies. The price
 //! is noise: white sensor noise of deviation σ reaches the estimate as
-//! `σ·sqrt(26)/(2h)` instead of `σ·sqrt(2)/h` (a 1.8× larger gain), which the
-//! learning filter of a later issue addresses. The first sample assumes rest
-//! (every scene starts at rest unless `initial.lambda1_dot` says otherwise);
-//! the second uses the first-order difference.
+//! `σ·sqrt(26)/(2h)` instead of `σ·sqrt(2)/h` (a 1.8× larger gain): at
+//! `h = 0.01` a sensor noise of 1e-4 becomes a rate noise of 0.025, which the
+//! derivative gain turns into voltage noise. `control.rate_filter` puts a
+//! first-order low-pass after the difference, `y ← y + α·(r − y)` with
+//! `α = 1 − exp(−ω_c·h)`: it divides white noise's deviation by about
+//! `sqrt(2/(ω_c·h))` at the price of a lag `atan(Ω/ω_c)` at the excitation's
+//! frequency (5.7° for `ω_c = 10·Ω`), which the learning then compensates.
+//! The first sample assumes rest (every scene starts at rest unless
+//! `initial.lambda1_dot` says otherwise); the second uses the first-order
+//! difference.
 
-/// Rate from the last three stretch samples, one tick apart.
+/// Rate from the last three stretch samples, one tick apart, low-passed
+/// when a cut-off is set.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RateEstimator {
     tick: f64,
     history: [f64; 2],
     seen: u8,
+    /// `(α, filtered rate)` of the low-pass, if any.
+    low_pass: Option<(f64, f64)>,
 }
 
 impl RateEstimator {
@@ -25,7 +34,14 @@ impl RateEstimator {
             tick,
             history: [0.0; 2],
             seen: 0,
+            low_pass: None,
         }
+    }
+
+    /// Low-pass the estimate with cut-off `omega_c` (rad per unit time).
+    pub fn with_low_pass(mut self, omega_c: f64) -> Self {
+        self.low_pass = Some((1.0 - (-omega_c * self.tick).exp(), 0.0));
+        self
     }
 
     /// Take the newest sample and return the rate estimate at its instant.
@@ -38,7 +54,13 @@ impl RateEstimator {
         };
         self.history = [lambda, prev];
         self.seen = self.seen.saturating_add(1).min(2);
-        rate
+        match &mut self.low_pass {
+            None => rate,
+            Some((alpha, filtered)) => {
+                *filtered += *alpha * (rate - *filtered);
+                *filtered
+            }
+        }
     }
 }
 
@@ -57,6 +79,36 @@ mod tests {
         }
         let t = 9.0 * h;
         assert!((last - (2.0 - 6.0 * t)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_low_pass_lags_a_sine_by_its_phase_and_divides_white_noise() {
+        let (h, omega, omega_c) = (0.01, 0.5, 5.0);
+        let mut est = RateEstimator::new(h).with_low_pass(omega_c);
+        // Past the transient, the filtered rate of sin(ωt) is
+        // ω·|H|·cos(ωt − φ) with |H| = 1/sqrt(1 + (ω/ω_c)²), φ = atan(ω/ω_c).
+        let (gain, phase) = (1.0 / (1.0 + (omega / omega_c).powi(2)).sqrt(), (omega / omega_c).atan());
+        let mut worst: f64 = 0.0;
+        for n in 0..20_000 {
+            let t = n as f64 * h;
+            let r = est.update((omega * t).sin());
+            if t > 20.0 {
+                worst = worst.max((r - omega * gain * (omega * t - phase).cos()).abs());
+            }
+        }
+        // The discrete filter and the backward difference deviate from the
+        // continuous response by O(ω_c·h) of the amplitude.
+        assert!(worst < 0.03 * omega, "worst {worst}");
+        // Alternating ±σ (the highest frequency) is attenuated to α·σ·4/(2 − α)/h order.
+        let mut est = RateEstimator::new(h).with_low_pass(omega_c);
+        let mut raw = RateEstimator::new(h);
+        let (mut a, mut b): (f64, f64) = (0.0, 0.0);
+        for n in 0..1000 {
+            let x = if n % 2 == 0 { 1e-4 } else { -1e-4 };
+            a = a.max(est.update(x).abs());
+            b = b.max(raw.update(x).abs());
+        }
+        assert!(a < 0.05 * b, "filtered {a}, raw {b}");
     }
 
     #[test]

@@ -161,6 +161,10 @@ pub fn from_scene(scene: &Scene, lambda_eq: f64) -> Box<dyn Controller> {
         Clamp { v_max: c.v_max },
         scene.run.tick,
     );
+    let pd = match c.rate_filter {
+        Some(harmonic) => pd.with_rate_filter(harmonic * load.omega),
+        None => pd,
+    };
     match c.kind {
         ControlKind::None => Box::new(HeldExcitation {
             excitation,

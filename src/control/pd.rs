@@ -55,6 +55,12 @@ impl Pd {
         }
     }
 
+    /// Low-pass the estimated rate (not a measured one) with cut-off `omega_c`.
+    pub fn with_rate_filter(mut self, omega_c: f64) -> Self {
+        self.rate = self.rate.with_low_pass(omega_c);
+        self
+    }
+
     /// Error, excitation and feedback for this sample.
     pub fn terms(&mut self, s: &StretchSample) -> PdTerms {
         let (lambda_d, lambda_d_dot) = self.reference.at(s.t);

@@ -183,6 +183,10 @@ pub struct Control {
     /// period memory, in harmonics of Ω; absent: no filter.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub q_filter: Option<f64>,
+    /// Cut-off of a first-order low-pass on the estimated λ1', in harmonics
+    /// of Ω; absent: none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rate_filter: Option<f64>,
 }
 
 impl Default for Control {
@@ -198,6 +202,7 @@ impl Default for Control {
             derivative: DerivativeSource::Measured,
             learning_gain: 1.0,
             q_filter: None,
+            rate_filter: None,
         }
     }
 }

@@ -251,6 +251,23 @@ fn validate_control(s: &Scene) -> Result<(), SceneError> {
             "must lie in (0, 2] (beyond 2 the learning update overshoots even on a perfect model)",
         ));
     }
+    if let Some(r) = c.rate_filter {
+        let nyquist = std::f64::consts::PI / (s.run.tick * s.load.omega);
+        if !(r > 0.0 && r <= nyquist) {
+            return Err(SceneError::range(
+                "control.rate_filter",
+                r,
+                format!("must lie in (0, {nyquist}]: a cut-off in harmonics of Ω, below the tick's Nyquist limit"),
+            ));
+        }
+        if c.derivative != DerivativeSource::Estimated || c.kind == ControlKind::None {
+            return Err(SceneError::range(
+                "control.rate_filter",
+                r,
+                "smooths the estimated λ1' of pd and ilc-pd: set control.derivative = \"estimated\"",
+            ));
+        }
+    }
     if c.kind != ControlKind::IlcPd {
         let learning = [
             ("control.q_filter", c.q_filter.is_some()),
