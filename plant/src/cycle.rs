@@ -77,10 +77,13 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
     let tick = schedule.tick;
     let eps = 1e-9 * tick;
     let mut last: Option<(u64, f64, State)> = None;
-    let stop = |last: Option<(u64, f64, State)>, error: RunError<O::Error>| {
-        let (n, t, state) = last.unwrap_or_default();
+    // `ticks`: those fully integrated, as `sim::run` counts them — n for a
+    // stop at tick n, n − 1 when the model failed integrating towards n. The
+    // time and state are the last recorded sample's.
+    let stop = |ticks: u64, last: Option<(u64, f64, State)>, error: RunError<O::Error>| {
+        let (_, t, state) = last.unwrap_or_default();
         Outcome {
-            ticks: n,
+            ticks,
             t,
             state,
             error: Some(error),
@@ -94,17 +97,18 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         },
     };
     if let Err(e) = driver.activate() {
-        return stop(None, device(0.0, e));
+        return stop(0, None, device(0.0, e));
     }
     let mut next_strobe = 0u64;
     for n in 0..=schedule.ticks {
         let t = n as f64 * tick;
         if let Err(reason) = link.await_tick(n) {
-            return stop(last, RunError::Drive { t, reason });
+            return stop(n, last, RunError::Drive { t, reason });
         }
         let reading = match driver.read() {
             Ok(r) => r,
-            Err(e) => return stop(last, device(t, e)),
+            Err(DriverError::Model(e)) => return stop(n.saturating_sub(1), last, e.into()),
+            Err(e) => return stop(n, last, device(t, e)),
         };
         let measured = Measured {
             lambda1: reading.stretch,
@@ -114,12 +118,12 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         *dropped += u64::from(measured.stale);
         let terms = match link.exchange(n, t, &measured) {
             Ok(terms) => terms,
-            Err(reason) => return stop(last, RunError::Drive { t, reason }),
+            Err(reason) => return stop(n, last, RunError::Drive { t, reason }),
         };
         let commanded = scales.to_volts(terms.voltage);
         let applied = match driver.write(commanded) {
             Ok(v) => v,
-            Err(e) => return stop(last, device(t, e)),
+            Err(e) => return stop(n, last, device(t, e)),
         };
         // A real device knows only its readings; a driver without λ1' records 0.
         let state = driver
@@ -142,7 +146,7 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
             Ok(())
         });
         if let Err(error) = recorded {
-            return stop(Some((n, t, state)), RunError::Observer { t, error });
+            return stop(n, Some((n, t, state)), RunError::Observer { t, error });
         }
         if let Some(log) = log.as_deref_mut() {
             log.row(&reading, commanded, applied);

@@ -17,7 +17,7 @@ pub struct Exchange<'n> {
     /// Sample published → its answer received, ns, one per answered sample.
     pub round_trips: Vec<u64>,
     sent_at: Instant,
-    /// Commands that could not be applied (non-finite or negative voltage).
+    /// Commands that could not be applied (non-finite voltage).
     pub refused: u64,
 }
 
@@ -55,6 +55,16 @@ impl<'n> Exchange<'n> {
         if let Err(e) = self.link.send(StretchMsg::new(n, t, f64::NAN, None, SAMPLE_END)) {
             tracing::warn!("could not tell the controller the run ended: {e}");
         }
+    }
+
+    /// Hand every command already waiting to `stale`: none of them can answer
+    /// a sample not sent yet (a controller that timed out publishes the safe
+    /// voltage under the next sample's number before it has seen it).
+    pub fn drain(&mut self, mut stale: impl FnMut(&CommandMsg)) -> Result<(), DriveStop> {
+        while let Some(cmd) = self.link.try_recv().map_err(lost)? {
+            stale(&cmd);
+        }
+        Ok(())
     }
 
     /// Wait until `deadline` for the answer to sample `n`; older answers

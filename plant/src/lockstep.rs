@@ -58,13 +58,14 @@ impl Exchanger for Lockstep<'_> {
 
     fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<ControlTerms, DriveStop> {
         self.last = (n, t);
+        let mut alive = false;
+        self.exchange.drain(|_| alive = true)?;
         self.exchange.publish(n, t, m, self.watchdog.safe_applied())?;
         let wait = if self.watchdog.in_outage() && !self.resync {
             OUTAGE_POLL
         } else {
             self.wait
         };
-        let mut alive = false;
         let answer = self.exchange.answer(n, Instant::now() + wait, |_| alive = true)?;
         self.resync = alive;
         Ok(match answer {
