@@ -7,7 +7,7 @@ use crate::model::equilibrium::{equilibria, Equilibrium};
 use crate::model::{Dynamics, State};
 use crate::output::plot::{self, Frame, Series, Style};
 use crate::output::{write_json_atomic, LoopStats, PlotData, Recorder, Summary};
-use crate::scene::{dispatch, ControlKind, DerivativeSource, Scene, SceneError, SceneVisitor};
+use crate::scene::{dispatch, ControlKind, DerivativeSource, DriverKind, Scene, SceneError, SceneVisitor};
 use crate::sim::{self, ClosedLoop, Drive, DriveStop, Excitation, Observer, OpenLoop, Schedule};
 use crate::units::Scales;
 use plotters::style::{BLUE, RED};
@@ -143,7 +143,21 @@ pub fn run_drive<D: Drive, O: Observer>(
 
 /// Run `scene` in this process, open or closed loop as it says.
 pub fn observe<O: Observer>(scene: &Scene, observer: &mut O) -> Result<Report<O::Error>, JobError> {
+    in_process(scene)?;
     observe_from(scene, &start(scene)?, observer)
+}
+
+/// This process runs the model only: a scene asking for another driver of
+/// the plant daemon is refused rather than run without it.
+fn in_process(scene: &Scene) -> Result<(), JobError> {
+    match scene.plant.driver {
+        DriverKind::Sim => Ok(()),
+        other => Err(JobError::Scene(SceneError::range(
+            "plant.driver",
+            other.name(),
+            "is the plant daemon's: run it with `balloon launch` (this command runs the model only, plant.driver = \"sim\")",
+        ))),
+    }
 }
 
 /// [`observe`] from a start already found.
@@ -205,6 +219,7 @@ impl<D: Drive, O: Observer> SceneVisitor for Job<'_, D, O> {
 /// plots into `dir` (open loop: Fig. 2's three panels; closed loop: the
 /// response against λ1d and the error, as in Figs. 3–4).
 pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
+    in_process(scene)?;
     let start = start(scene)?;
     if scene.control.kind != ControlKind::None {
         start.require_lambda_eq(scene)?;
@@ -239,10 +254,7 @@ where
     let [first, last] = scene.steady_periods();
     let steady = recorder.errors.as_ref().and_then(|e| e.steady_max(first, last));
     let amplitude = closed_loop.then_some(scene.control.amplitude);
-    let diverged = matches!(
-        outcome.error,
-        Some(sim::RunError::Diverged { .. } | sim::RunError::Integration(_))
-    );
+    let diverged = matches!(outcome.error, Some(sim::RunError::Model(_)));
     let exit_code = match &outcome.error {
         None
         | Some(sim::RunError::Drive {

@@ -201,6 +201,14 @@ fn bad_input_is_refused_with_exit_code_2_and_writes_nothing() {
         (&["control.kind=pd", "control.q_filter=10"], "control.q_filter"),
         (
             &[
+                "control.kind=ilc-pd",
+                "control.derivative=estimated",
+                "plant.driver=mock-rig",
+            ],
+            "balloon launch",
+        ),
+        (
+            &[
                 "control.kind=pd",
                 "control.derivative=measured",
                 "control.rate_filter=10",

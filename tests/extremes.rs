@@ -45,7 +45,7 @@ fn run(sets: &[&str]) -> End {
     }
     match &report.outcome.error {
         None => End::Finished,
-        Some(e @ (RunError::Diverged { .. } | RunError::Integration(_))) => {
+        Some(e @ RunError::Model(_)) => {
             assert!(
                 e.to_string().contains("T = "),
                 "{sets:?}: the error names the time: {e}"

@@ -504,6 +504,17 @@ pub enum DriverKind {
     Replay,
 }
 
+impl DriverKind {
+    /// The name a scene gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::MockRig => "mock-rig",
+            Self::Replay => "replay",
+        }
+    }
+}
+
 /// The plant daemon's driver (`balloon-plant`; `balloon simulate` always runs the model).
 /// The imperfections are `mock-rig`'s; each is off by default.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -179,7 +179,7 @@ fn validate_plant(s: &Scene) -> Result<(), SceneError> {
         if let Some((key, _)) = rig_keys.iter().find(|(_, set)| *set) {
             return Err(SceneError::range(
                 "plant.driver",
-                driver_name(p.driver),
+                p.driver.name(),
                 format!("{key} is an imperfection of the mock rig: set plant.driver = \"mock-rig\" or leave {key} out"),
             ));
         }
@@ -200,7 +200,7 @@ fn validate_plant(s: &Scene) -> Result<(), SceneError> {
     if p.driver != DriverKind::Sim && s.control.kind == ControlKind::None {
         return Err(SceneError::range(
             "plant.driver",
-            driver_name(p.driver),
+            p.driver.name(),
             "drives a closed loop: set control.kind = \"pd\" or \"ilc-pd\"",
         ));
     }
@@ -212,14 +212,6 @@ fn validate_plant(s: &Scene) -> Result<(), SceneError> {
         ));
     }
     Ok(())
-}
-
-fn driver_name(d: DriverKind) -> &'static str {
-    match d {
-        DriverKind::Sim => "sim",
-        DriverKind::MockRig => "mock-rig",
-        DriverKind::Replay => "replay",
-    }
 }
 
 fn validate_control(s: &Scene) -> Result<(), SceneError> {

@@ -147,25 +147,6 @@ pub enum ModelStop {
     Integration(IntegrationError),
 }
 
-impl<E> From<ModelStop> for RunError<E> {
-    fn from(stop: ModelStop) -> Self {
-        match stop {
-            ModelStop::Diverged {
-                kind,
-                t_from,
-                t_to,
-                limit,
-            } => Self::Diverged {
-                kind,
-                t_from,
-                t_to,
-                limit,
-            },
-            ModelStop::Integration(e) => Self::Integration(e),
-        }
-    }
-}
-
 /// Advance `x` from `t` across one tick under `law`; the new state lies in
 /// the model's domain, or the error says how it left it.
 pub fn advance<M: Dynamics, I: Integrator, L: VoltageLaw>(
@@ -192,15 +173,9 @@ pub fn advance<M: Dynamics, I: Integrator, L: VoltageLaw>(
 /// How a run ended early.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RunError<E> {
-    #[error("diverged between T = {t_from} and T = {t_to}: {}", describe(*.kind, *.limit))]
-    Diverged {
-        kind: DivergenceKind,
-        t_from: f64,
-        t_to: f64,
-        limit: f64,
-    },
+    /// The model diverged or its integrator failed.
     #[error(transparent)]
-    Integration(IntegrationError),
+    Model(#[from] ModelStop),
     #[error("stopped at T = {t}: {reason}")]
     Drive { t: f64, reason: DriveStop },
     #[error("recording failed at T = {t}: {error}")]
