@@ -171,3 +171,175 @@ fn tracking(mut terms: ControlTerms, state: &State) -> ControlTerms {
     }
     terms
 }
+
+#[cfg(test)]
+mod tests {
+    //! The cycle against a fault-injecting device and link (ros2_control's
+    //! mock hardware, in spirit): whatever fails, the driver is deactivated
+    //! once and left at the safe voltage, and what was recorded is kept.
+
+    use super::*;
+    use crate::driver::mock_rig::{Imperfections, MockRig};
+    use crate::driver::Reading;
+    use std::convert::Infallible;
+
+    const SAFE_VOLTS: f64 = 1500.0;
+
+    /// A device that reads a fixed stretch, fails its read at `fail_at`, and
+    /// remembers what it was told.
+    struct FakeDevice {
+        reads: u64,
+        fail_at: Option<u64>,
+        applied: f64,
+        deactivations: u32,
+    }
+
+    impl FakeDevice {
+        fn new(fail_at: Option<u64>) -> Self {
+            Self {
+                reads: 0,
+                fail_at,
+                applied: f64::NAN,
+                deactivations: 0,
+            }
+        }
+    }
+
+    impl Driver for FakeDevice {
+        fn activate(&mut self) -> Result<(), DriverError> {
+            self.applied = SAFE_VOLTS;
+            Ok(())
+        }
+        fn read(&mut self) -> Result<Reading, DriverError> {
+            if Some(self.reads) == self.fail_at {
+                return Err(DriverError::Device("sensor unplugged".into()));
+            }
+            self.reads += 1;
+            Ok(Reading {
+                stretch: 1.8,
+                stretch_rate: None,
+                time: 0.0,
+                status: ReadStatus::Fresh,
+            })
+        }
+        fn write(&mut self, volts: f64) -> Result<f64, DriverError> {
+            self.applied = volts;
+            Ok(volts)
+        }
+        fn deactivate(&mut self) -> Result<f64, DriverError> {
+            self.deactivations += 1;
+            self.write(SAFE_VOLTS)
+        }
+    }
+
+    /// A controller that answers 0.2 (8 kV) until `lost_at`.
+    struct FakeLink {
+        lost_at: Option<u64>,
+    }
+
+    impl Exchanger for FakeLink {
+        fn await_tick(&mut self, _: u64) -> Result<(), DriveStop> {
+            Ok(())
+        }
+        fn exchange(&mut self, n: u64, _: f64, _: &Measured) -> Result<ControlTerms, DriveStop> {
+            if Some(n) == self.lost_at {
+                return Err(DriveStop::PeerLost("controller gone".into()));
+            }
+            Ok(ControlTerms {
+                voltage: 0.2,
+                ..ControlTerms::safe(0.0)
+            })
+        }
+    }
+
+    #[derive(Default)]
+    struct Count(u64);
+
+    impl Observer for Count {
+        type Error = Infallible;
+        fn sample(&mut self, _: &Sample) -> Result<(), Infallible> {
+            self.0 += 1;
+            Ok(())
+        }
+        fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
+            Ok(())
+        }
+    }
+
+    const SCHEDULE: Schedule = Schedule {
+        tick: 0.01,
+        ticks: 1000,
+        period: 50.0,
+    };
+    const SCALES: Scales = Scales {
+        seconds: 1e-3,
+        volts: 40e3,
+    };
+
+    fn cycle<D: Driver>(driver: &mut D, link: &mut FakeLink) -> (Finished<Infallible>, u64) {
+        let mut count = Count::default();
+        let finished = run(driver, link, &mut count, None, &SCHEDULE, &SCALES);
+        (finished, count.0)
+    }
+
+    #[test]
+    fn a_complete_run_ends_at_the_safe_voltage() {
+        let mut device = FakeDevice::new(None);
+        let (finished, recorded) = cycle(&mut device, &mut FakeLink { lost_at: None });
+        assert!(finished.outcome.error.is_none());
+        assert_eq!((finished.outcome.ticks, recorded), (1000, 1001));
+        assert_eq!((device.deactivations, device.applied), (1, SAFE_VOLTS));
+        assert_eq!(finished.left_volts, Some(SAFE_VOLTS));
+    }
+
+    #[test]
+    fn a_failed_read_stops_the_run_keeps_the_record_and_deactivates() {
+        let mut device = FakeDevice::new(Some(300));
+        let (finished, recorded) = cycle(&mut device, &mut FakeLink { lost_at: None });
+        let error = finished.outcome.error.expect("stopped");
+        assert!(
+            matches!(&error, RunError::Drive { reason: DriveStop::Device(m), .. } if m == "sensor unplugged"),
+            "{error}"
+        );
+        assert_eq!((finished.outcome.ticks, recorded), (300, 300));
+        assert_eq!((device.deactivations, device.applied), (1, SAFE_VOLTS));
+    }
+
+    #[test]
+    fn a_lost_controller_stops_the_run_and_deactivates() {
+        let mut device = FakeDevice::new(None);
+        let (finished, recorded) = cycle(&mut device, &mut FakeLink { lost_at: Some(42) });
+        assert!(matches!(
+            finished.outcome.error,
+            Some(RunError::Drive {
+                reason: DriveStop::PeerLost(_),
+                ..
+            })
+        ));
+        assert_eq!((finished.outcome.ticks, recorded), (42, 42));
+        assert_eq!((device.deactivations, device.applied), (1, SAFE_VOLTS));
+    }
+
+    #[test]
+    fn a_slew_limited_rig_still_drops_to_the_safe_voltage_at_once() {
+        // 8 kV commanded through a 1 kV/s amplifier at 10 µs ticks: when the
+        // sensor fails at tick 500 the output has crept 5 V above the safe
+        // voltage; deactivation goes straight back, it does not creep.
+        let rig = Imperfections {
+            noise: 0.0,
+            quantisation: 0.0,
+            delay_ticks: 0,
+            dropout: 0.0,
+            saturation_volts: None,
+            slew_volts_per_second: Some(1e3),
+            seed: 1,
+        };
+        let tick_seconds = SCALES.to_seconds(SCHEDULE.tick);
+        let mut mock = MockRig::new(FakeDevice::new(Some(500)), rig, tick_seconds, SAFE_VOLTS);
+        let (finished, _) = cycle(&mut mock, &mut FakeLink { lost_at: None });
+        assert!(finished.outcome.error.is_some());
+        assert_eq!(finished.left_volts, Some(SAFE_VOLTS));
+        assert_eq!(mock.inner().applied, SAFE_VOLTS);
+        assert_eq!(mock.inner().deactivations, 1);
+    }
+}
