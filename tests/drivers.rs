@@ -290,3 +290,34 @@ fn under_sensor_noise_the_q_filter_keeps_the_learning_bounded() {
     assert!(q_late < 5e-4, "and small: {q_late} (1 % of A)");
     assert!(q_late < plain_late / 10.0);
 }
+
+#[test]
+fn the_laser_rig_scene_tracks_within_its_bound() {
+    // config/rig-laser-g5.toml: every imperfection at once (σ = 1e-4, 1e-5
+    // resolution, a tick of delay, 0.1 % dropped, 8 kV, 2000 kV/s) with
+    // docs/noise.md's filters. Measured 1.52 % of A over periods 50–60; the
+    // paper's law on the same rig is lost (> 1000 %).
+    let dir = scratch("drivers-laser-rig");
+    let instance = instance("laser-rig");
+    let out = run(
+        "balloon",
+        &[
+            "launch",
+            "--scene",
+            "config/rig-laser-g5.toml",
+            "--instance",
+            &instance,
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&dir);
+    let pct = s["steady_max_error_pct"].as_f64().unwrap();
+    println!(
+        "laser rig: {pct:.4} % of A, {} readings dropped",
+        s["driver"]["dropped_readings"]
+    );
+    assert!(pct < 2.5, "{pct} % of A");
+    assert_eq!(s["driver"]["volts_after_stop"].as_f64(), Some(0.0));
+}
