@@ -184,6 +184,19 @@ fn bad_input_is_refused_with_exit_code_2_and_writes_nothing() {
             "plant.slew_kv_per_s",
         ),
         (&["plant.noise=1e-4"], "plant.noise"),
+        (&["plant.driver=mock-rig", "plant.noise=2"], "plant.noise"),
+        (
+            &["plant.driver=mock-rig", "plant.quantisation=1e-310"],
+            "plant.quantisation",
+        ),
+        (
+            &[
+                "plant.driver=mock-rig",
+                "safety.safe_voltage=0.1",
+                "plant.saturation_kv=1",
+            ],
+            "plant.saturation_kv",
+        ),
         (&["plant.driver=replay", "control.kind=ilc-pd"], "plant.replay"),
         (
             &[

@@ -25,12 +25,17 @@ const RIG: [&str; 6] = [
 
 /// `balloon launch` of `config/fig4-ilc-g5.toml` in lockstep with `sets`.
 fn launch(test: &str, sets: &[&str]) -> (PathBuf, Value) {
+    launch_scene(test, "config/fig4-ilc-g5.toml", sets)
+}
+
+/// `balloon launch` of `scene` in lockstep with `sets`.
+fn launch_scene(test: &str, scene: &str, sets: &[&str]) -> (PathBuf, Value) {
     let dir = scratch(&format!("drivers-{test}"));
     let instance = instance(test);
     let mut args = vec![
         "launch",
         "--scene",
-        "config/fig4-ilc-g5.toml",
+        scene,
         "--mode",
         "lockstep",
         "--instance",
@@ -217,8 +222,8 @@ fn bad_replay_files_are_refused_with_file_and_line_and_start_nothing() {
         ),
         (
             "short.csv",
-            "t,lambda1,lambda1_dot\n0,1.8,0\n",
-            "short.csv: 1 ticks recorded, the scene runs 20001",
+            "t,lambda1,lambda1_dot\n0,1.8,0\n\n",
+            "short.csv: 1 rows (ticks 0 to 0), the scene needs 20001",
         ),
     ];
     let out_dir = scratch("drivers-bad-replay-out");
@@ -320,4 +325,52 @@ fn the_laser_rig_scene_tracks_within_its_bound() {
     );
     assert!(pct < 2.5, "{pct} % of A");
     assert_eq!(s["driver"]["volts_after_stop"].as_f64(), Some(0.0));
+}
+
+#[test]
+fn the_sim_driver_takes_poincare_points_between_ticks_as_simulate_does() {
+    // PD with Ω = 0.12345: the period 50.897… is no whole number of ticks,
+    // so each stroboscopic instant lies between two; the sim driver
+    // integrates a copy to it, as `balloon simulate` does.
+    let sets = [
+        "load.omega=0.12345",
+        "run.duration=300",
+        "metrics.steady_periods=[1, 5]",
+    ];
+    let (dir, _) = launch_scene("strobe", "config/fig3-pd-g5.toml", &sets);
+    let single = scratch("drivers-strobe-simulate");
+    let mut args = vec!["simulate", "--scene", "config/fig3-pd-g5.toml"];
+    for set in &sets {
+        args.extend(["--set", set]);
+    }
+    let single_dir = single.to_str().unwrap().to_string();
+    args.extend(["--out", &single_dir]);
+    assert!(run("balloon", &args).status.success());
+    let read = |d: &PathBuf, f: &str| std::fs::read(d.join(f)).unwrap();
+    assert!(read(&dir, "trace.csv") == read(&single, "trace.csv"));
+    assert!(read(&dir, "poincare.csv") == read(&single, "poincare.csv"));
+    let strobes = Csv::read(&dir.join("poincare.csv"));
+    assert!(
+        strobes.column("t")[1] > 50.89 && strobes.column("t")[1] < 50.9,
+        "between ticks"
+    );
+}
+
+#[test]
+fn dropped_readings_cost_the_learning_almost_nothing() {
+    // 1 % of the readings dropped, no noise: the controller carries its rate
+    // estimate over each gap and learns nothing from the stale samples.
+    // Measured 0.0111 % of A (0.0115 % with none dropped); a repeated
+    // stretch fed to the rate estimate instead cost 1.98 %.
+    let (_, s) = launch(
+        "dropout-learning",
+        &[
+            "control.derivative=estimated",
+            "plant.driver=mock-rig",
+            "plant.dropout=0.01",
+        ],
+    );
+    let pct = s["steady_max_error_pct"].as_f64().unwrap();
+    assert!(pct < 0.02, "{pct} % of A");
+    assert!(s["driver"]["dropped_readings"].as_u64().unwrap() > 800);
 }

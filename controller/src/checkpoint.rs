@@ -227,6 +227,7 @@ mod tests {
                 lambda1: 1.8 + 0.01 * (t * 0.3).sin(),
                 lambda1_dot: Some(0.0),
                 learn: true,
+                stale: false,
             });
         }
     }

@@ -178,6 +178,7 @@ pub fn answer(
         lambda1: msg.lambda1,
         lambda1_dot: if use_rate { msg.rate() } else { None },
         learn,
+        stale: msg.flags & SAMPLE_STALE != 0,
     };
 
     law.command(&sample)

@@ -4,7 +4,7 @@
 //! real device; it records what it saw and always deactivates the driver,
 //! whatever stopped the run.
 
-use crate::driver::{Driver, DriverError, ReadStatus};
+use crate::driver::{Driver, DriverError, ReadStatus, Reading};
 use crate::driver_log::DriverLog;
 use balloon::control::ControlTerms;
 use balloon::model::State;
@@ -39,8 +39,14 @@ pub struct Finished<E> {
     pub dropped: u64,
 }
 
+/// How far from the safe voltage a deactivated driver may say it is (a
+/// monitor output's reading error), V.
+pub const SAFE_TOLERANCE_VOLTS: f64 = 1.0;
+
 /// Run `schedule.ticks` ticks through `driver`; every sample goes to
-/// `observer`, and to `log` if there is one.
+/// `observer`, and to `log` if there is one. The driver is deactivated at
+/// the end whatever happened; if that fails or leaves another voltage than
+/// `safe_volts`, a run that had not failed yet fails with it.
 pub fn run<D: Driver, X: Exchanger, O: Observer>(
     driver: &mut D,
     link: &mut X,
@@ -48,16 +54,26 @@ pub fn run<D: Driver, X: Exchanger, O: Observer>(
     mut log: Option<&mut DriverLog>,
     schedule: &Schedule,
     scales: &Scales,
+    safe_volts: f64,
 ) -> Finished<O::Error> {
     let mut dropped = 0;
-    let outcome = ticks(driver, link, observer, &mut log, &mut dropped, schedule, scales);
-    let left_volts = match driver.deactivate() {
-        Ok(v) => Some(v),
-        Err(e) => {
-            tracing::error!("the driver could not be deactivated: {e}");
-            None
-        }
+    let mut outcome = ticks(driver, link, observer, &mut log, &mut dropped, schedule, scales);
+    let deactivated = driver.deactivate();
+    let left_volts = deactivated.as_ref().ok().copied();
+    let fault = match deactivated {
+        Ok(v) if (v - safe_volts).abs() <= SAFE_TOLERANCE_VOLTS => None,
+        Ok(v) => Some(format!("deactivated at {v} V, not at the safe voltage {safe_volts} V")),
+        Err(e) => Some(format!("could not be deactivated: {e}")),
     };
+    if let Some(fault) = fault {
+        tracing::error!("the driver {fault}");
+        if outcome.error.is_none() {
+            outcome.error = Some(RunError::Drive {
+                t: outcome.t,
+                reason: DriveStop::Device(fault),
+            });
+        }
+    }
     Finished {
         outcome,
         left_volts,
@@ -105,7 +121,7 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         if let Err(reason) = link.await_tick(n) {
             return stop(n, last, RunError::Drive { t, reason });
         }
-        let reading = match driver.read() {
+        let reading = match driver.read().and_then(finite) {
             Ok(r) => r,
             Err(DriverError::Model(e)) => return stop(n.saturating_sub(1), last, e.into()),
             Err(e) => return stop(n, last, device(t, e)),
@@ -136,11 +152,23 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
             voltage: scales.from_volts(applied),
             control: Some(tracking(terms, &state)),
         };
+        // The stroboscopic instants k·P in [t, t + tick) (at t itself on the
+        // last tick), as `sim::run` takes them: on this tick, or in between
+        // where the driver can tell (a simulated one), else on the next tick.
+        let window_end = if n == schedule.ticks { t + eps } else { t + tick - eps };
         let recorded = observer.sample(&sample).and_then(|()| {
-            // A closed loop's period is whole ticks, so each stroboscopic
-            // instant k·P falls on a tick (the first at or after it otherwise).
-            while next_strobe as f64 * schedule.period <= t + eps {
-                observer.strobe(next_strobe, t, &state)?;
+            loop {
+                let ts = next_strobe as f64 * schedule.period;
+                if ts >= window_end {
+                    break;
+                }
+                let strobe = if ts <= t + eps {
+                    Some((t, state))
+                } else {
+                    driver.truth_ahead(ts - t).map(|x| (ts, x))
+                };
+                let Some((ts, x)) = strobe else { break };
+                observer.strobe(next_strobe, ts, &x)?;
                 next_strobe += 1;
             }
             Ok(())
@@ -159,6 +187,20 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         t,
         state,
         error: None,
+    }
+}
+
+/// A reading that is not a number stops the run as a device fault: it must
+/// reach neither the controller nor a file.
+fn finite(r: Reading) -> Result<Reading, DriverError> {
+    let rate_ok = r.stretch_rate.is_none_or(f64::is_finite);
+    if r.stretch.is_finite() && r.stretch > 0.0 && rate_ok && r.time.is_finite() {
+        Ok(r)
+    } else {
+        Err(DriverError::Device(format!(
+            "unusable reading: stretch {}, rate {:?} 1/s, time {} s",
+            r.stretch, r.stretch_rate, r.time
+        )))
     }
 }
 
@@ -278,7 +320,7 @@ mod tests {
 
     fn cycle<D: Driver>(driver: &mut D, link: &mut FakeLink) -> (Finished<Infallible>, u64) {
         let mut count = Count::default();
-        let finished = run(driver, link, &mut count, None, &SCHEDULE, &SCALES);
+        let finished = run(driver, link, &mut count, None, &SCHEDULE, &SCALES, SAFE_VOLTS);
         (finished, count.0)
     }
 
@@ -318,6 +360,64 @@ mod tests {
         ));
         assert_eq!((finished.outcome.ticks, recorded), (42, 42));
         assert_eq!((device.deactivations, device.applied), (1, SAFE_VOLTS));
+    }
+
+    #[test]
+    fn a_driver_that_cannot_reach_the_safe_voltage_fails_the_run() {
+        struct Stuck(FakeDevice);
+        impl Driver for Stuck {
+            fn activate(&mut self) -> Result<(), DriverError> {
+                self.0.activate()
+            }
+            fn read(&mut self) -> Result<Reading, DriverError> {
+                self.0.read()
+            }
+            fn write(&mut self, volts: f64) -> Result<f64, DriverError> {
+                self.0.write(volts)
+            }
+            fn deactivate(&mut self) -> Result<f64, DriverError> {
+                Ok(self.0.applied)
+            }
+        }
+        let mut stuck = Stuck(FakeDevice::new(None));
+        let (finished, _) = cycle(&mut stuck, &mut FakeLink { lost_at: None });
+        assert_eq!(finished.left_volts, Some(8000.0));
+        let error = finished.outcome.error.expect("the run fails").to_string();
+        assert!(
+            error.contains("deactivated at 8000 V, not at the safe voltage 1500 V"),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn a_non_finite_reading_stops_the_run_before_it_reaches_anything() {
+        struct Broken(FakeDevice);
+        impl Driver for Broken {
+            fn activate(&mut self) -> Result<(), DriverError> {
+                self.0.activate()
+            }
+            fn read(&mut self) -> Result<Reading, DriverError> {
+                let r = self.0.read()?;
+                let stretch = if self.0.reads == 7 { f64::INFINITY } else { r.stretch };
+                Ok(Reading { stretch, ..r })
+            }
+            fn write(&mut self, volts: f64) -> Result<f64, DriverError> {
+                self.0.write(volts)
+            }
+            fn deactivate(&mut self) -> Result<f64, DriverError> {
+                self.0.deactivate()
+            }
+        }
+        let mut broken = Broken(FakeDevice::new(None));
+        let (finished, recorded) = cycle(&mut broken, &mut FakeLink { lost_at: None });
+        assert_eq!(recorded, 6);
+        assert!(finished
+            .outcome
+            .error
+            .unwrap()
+            .to_string()
+            .contains("unusable reading: stretch inf"));
+        assert_eq!(broken.0.applied, SAFE_VOLTS);
     }
 
     #[test]

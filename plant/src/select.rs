@@ -82,7 +82,8 @@ impl<X: Exchanger> Context<'_, X> {
     fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> Finished<std::io::Error> {
         let schedule = simulate::schedule(self.scene);
         let scales = Scales::of(self.scene);
-        cycle::run(driver, self.link, self.recorder, self.log, &schedule, &scales)
+        let safe = scales.to_volts(self.scene.safety.safe_voltage);
+        cycle::run(driver, self.link, self.recorder, self.log, &schedule, &scales, safe)
     }
 }
 

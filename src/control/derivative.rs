@@ -24,6 +24,8 @@ pub struct RateEstimator {
     tick: f64,
     history: [f64; 2],
     seen: u8,
+    /// The last estimate returned.
+    last: f64,
     /// `(α, filtered rate)` of the low-pass, if any.
     low_pass: Option<(f64, f64)>,
 }
@@ -34,6 +36,7 @@ impl RateEstimator {
             tick,
             history: [0.0; 2],
             seen: 0,
+            last: 0.0,
             low_pass: None,
         }
     }
@@ -54,13 +57,27 @@ impl RateEstimator {
         };
         self.history = [lambda, prev];
         self.seen = self.seen.saturating_add(1).min(2);
-        match &mut self.low_pass {
+        self.last = match &mut self.low_pass {
             None => rate,
             Some((alpha, filtered)) => {
                 *filtered += *alpha * (rate - *filtered);
                 *filtered
             }
+        };
+        self.last
+    }
+
+    /// A tick without a new stretch (the sensor dropped it): the rate is
+    /// carried on, and the history takes the stretch it predicts, so the
+    /// difference at the next real sample spans one tick as it should (a
+    /// repeated stretch would read as a stop, then a jump: a kick of
+    /// `Kd·λ1'` in the voltage).
+    pub fn hold(&mut self) -> f64 {
+        let [prev, _] = self.history;
+        if self.seen > 0 {
+            self.history = [prev + self.last * self.tick, prev];
         }
+        self.last
     }
 }
 
@@ -109,6 +126,24 @@ mod tests {
             b = b.max(raw.update(x).abs());
         }
         assert!(a < 0.05 * b, "filtered {a}, raw {b}");
+    }
+
+    #[test]
+    fn a_held_tick_carries_the_rate_of_a_line_exactly() {
+        let h = 0.1;
+        let (mut est, mut gapped) = (RateEstimator::new(h), RateEstimator::new(h));
+        let f = |n: usize| 2.0 + 0.5 * n as f64 * h;
+        for n in 0..20 {
+            let exact = est.update(f(n));
+            let held = if n == 10 || n == 11 {
+                gapped.hold()
+            } else {
+                gapped.update(f(n))
+            };
+            if n > 2 {
+                assert!((held - exact).abs() < 1e-12, "tick {n}: {held} vs {exact}");
+            }
+        }
     }
 
     #[test]

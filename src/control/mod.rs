@@ -33,6 +33,9 @@ pub struct StretchSample {
     /// Whether a learning law may learn from this sample (false around an
     /// outage: what the loop did then was not the law's doing).
     pub learn: bool,
+    /// The sensor dropped this reading: `lambda1` is the last good one again,
+    /// so it says nothing about the rate (the estimate is carried on).
+    pub stale: bool,
 }
 
 /// A controller's answer, with the terms that made it (for the trace).

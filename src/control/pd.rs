@@ -64,7 +64,11 @@ impl Pd {
     /// Error, excitation and feedback for this sample.
     pub fn terms(&mut self, s: &StretchSample) -> PdTerms {
         let (lambda_d, lambda_d_dot) = self.reference.at(s.t);
-        let rate = s.lambda1_dot.unwrap_or_else(|| self.rate.update(s.lambda1));
+        let rate = match s.lambda1_dot {
+            Some(rate) => rate,
+            None if s.stale => self.rate.hold(),
+            None => self.rate.update(s.lambda1),
+        };
         let error = lambda_d - s.lambda1;
         let error_dot = lambda_d_dot - rate;
         PdTerms {

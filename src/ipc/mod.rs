@@ -29,7 +29,9 @@ const LISTENER_MIN_WAIT: Duration = Duration::from_millis(4);
 /// The step of such a sleep.
 const SHORT_SLEEP: Duration = Duration::from_micros(50);
 
-/// How often a spinning wait checks for SIGINT / SIGTERM, in polls.
+/// How often a spinning wait checks for SIGINT / SIGTERM, in polls. The count
+/// runs on across waits: a peer that answers at once (lockstep at full
+/// speed) takes one poll per wait, and must not keep the check from coming.
 const SIGNAL_CHECK_POLLS: u32 = 1 << 14;
 
 /// What went wrong on the link.
@@ -92,6 +94,8 @@ pub struct Link<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend + '
     /// The event services of what this side sends, and of what it receives.
     events: [EventFactory<ipc::Service>; 2],
     notify: bool,
+    /// Polls of the spinning waits so far (see [`SIGNAL_CHECK_POLLS`]).
+    polls: std::cell::Cell<u32>,
 }
 
 fn pubsub<T: Debug + ZeroCopySend>(
@@ -165,6 +169,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             rx_service,
             events: [tx_event, rx_event],
             notify,
+            polls: std::cell::Cell::new(0),
         })
     }
 
@@ -225,20 +230,16 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
     }
 
     fn spin_until(&self, node: &Node<ipc::Service>, deadline: Instant) -> Result<Received<Rx>, LinkError> {
-        let mut polls: u32 = 0;
         loop {
+            let polls = self.polls.get().wrapping_add(1);
+            self.polls.set(polls);
+            if polls.is_multiple_of(SIGNAL_CHECK_POLLS) && node.wait(Duration::ZERO).is_err() {
+                return Ok(Received::Interrupted);
+            }
             if let Some(msg) = self.try_recv()? {
                 return Ok(Received::Message(msg));
             }
-            polls = polls.wrapping_add(1);
-            if polls.is_multiple_of(SIGNAL_CHECK_POLLS) {
-                if node.wait(Duration::ZERO).is_err() {
-                    return Ok(Received::Interrupted);
-                }
-                if Instant::now() >= deadline {
-                    return Ok(Received::TimedOut);
-                }
-            } else if polls.is_multiple_of(64) && Instant::now() >= deadline {
+            if polls.is_multiple_of(64) && Instant::now() >= deadline {
                 return Ok(Received::TimedOut);
             }
             std::hint::spin_loop();

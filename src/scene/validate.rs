@@ -81,7 +81,6 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
     }
     positive("run.atol", s.run.atol)?;
     validate_control(s)?;
-    validate_plant(s)?;
     positive("realtime.time_scale", s.realtime.time_scale)?;
     if !(s.realtime.deadline > 0.0 && s.realtime.deadline <= 1.0) {
         return Err(SceneError::range(
@@ -124,23 +123,26 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
             ));
         }
     }
-    Ok(())
+    // Last: it reads the units and the safety section.
+    validate_plant(s)
 }
 
 fn validate_plant(s: &Scene) -> Result<(), SceneError> {
     let p = &s.plant;
-    at_least(
-        "plant.noise",
-        p.noise,
-        0.0,
-        "must be ≥ 0 (a standard deviation of stretch)",
-    )?;
-    at_least(
-        "plant.quantisation",
-        p.quantisation,
-        0.0,
-        "must be ≥ 0 (the sensor's resolution in stretch; 0: none)",
-    )?;
+    if !(0.0..=1.0).contains(&p.noise) {
+        return Err(SceneError::range(
+            "plant.noise",
+            p.noise,
+            "must lie in [0, 1] (a standard deviation of stretch)",
+        ));
+    }
+    if !(p.quantisation == 0.0 || (1e-12..=1.0).contains(&p.quantisation)) {
+        return Err(SceneError::range(
+            "plant.quantisation",
+            p.quantisation,
+            "must be 0 (none) or lie in [1e-12, 1] (the sensor's resolution in stretch)",
+        ));
+    }
     at_least(
         "plant.delay_ticks",
         p.delay_ticks,
@@ -163,6 +165,17 @@ fn validate_plant(s: &Scene) -> Result<(), SceneError> {
     }
     if let Some(v) = p.saturation_kv {
         positive("plant.saturation_kv", v)?;
+        let safe_kv = s.safety.safe_voltage * s.voltage_unit_volts() / 1e3;
+        if safe_kv > v {
+            return Err(SceneError::range(
+                "plant.saturation_kv",
+                v,
+                format!(
+                    "must be at least the safe voltage, safety.safe_voltage = {} ({safe_kv} kV)",
+                    s.safety.safe_voltage
+                ),
+            ));
+        }
     }
     if let Some(v) = p.slew_kv_per_s {
         positive("plant.slew_kv_per_s", v)?;

@@ -81,6 +81,7 @@ impl<C: Controller> Drive for ClosedLoop<C> {
             lambda1: x[0],
             lambda1_dot: self.measured_rate.then(|| self.scales.rate_round_trip(x[1])),
             learn: true,
+            stale: false,
         };
         let terms = self.controller.command(&sample);
         Ok(Command {

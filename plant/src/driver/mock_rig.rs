@@ -149,4 +149,8 @@ impl<D: Driver> Driver for MockRig<D> {
     fn truth(&self) -> Option<State> {
         self.inner.truth()
     }
+
+    fn truth_ahead(&self, dt: f64) -> Option<State> {
+        self.inner.truth_ahead(dt)
+    }
 }

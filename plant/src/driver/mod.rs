@@ -71,4 +71,11 @@ pub trait Driver {
     fn truth(&self) -> Option<State> {
         None
     }
+    /// A simulated device's exact state `dt` after the last read under the
+    /// voltage written since, without advancing it: the Poincaré section at
+    /// instants between ticks. `None` for a real one (the plant then takes
+    /// the next tick's sample).
+    fn truth_ahead(&self, _dt: f64) -> Option<State> {
+        None
+    }
 }

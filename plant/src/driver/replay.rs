@@ -30,11 +30,12 @@ const COLUMNS: [&str; 3] = ["t", "lambda1", "lambda1_dot"];
 impl Replay {
     /// Read and check `path` for a run of `ticks` ticks of `tick`: the
     /// columns are there, every value is a finite number, row n is at
-    /// `T = n·tick`, and there are at least `ticks + 1` rows.
+    /// `T = n·tick`, and there are at least `ticks + 1` rows (rows after
+    /// those are not read; blank lines and a byte-order mark are skipped).
     pub fn open(path: &Path, tick: f64, ticks: u64, scales: Scales, safe_volts: f64) -> Result<Self, ReplayError> {
         let name = path.display();
         let text = std::fs::read_to_string(path).map_err(|e| ReplayError(format!("cannot read {name}: {e}")))?;
-        let mut lines = text.lines();
+        let mut lines = text.strip_prefix('\u{feff}').unwrap_or(&text).lines();
         let header: Vec<&str> = lines.next().unwrap_or("").split(',').map(str::trim).collect();
         let mut index = [0; 3];
         for (slot, column) in index.iter_mut().zip(COLUMNS) {
@@ -46,9 +47,16 @@ impl Replay {
                 ))
             })?;
         }
-        let mut rows = Vec::with_capacity(ticks as usize + 1);
+        let needed = ticks as usize + 1;
+        let mut rows = Vec::with_capacity(needed);
         for (i, line) in lines.enumerate() {
             let line_no = i + 2;
+            if rows.len() == needed {
+                break;
+            }
+            if line.trim().is_empty() {
+                continue;
+            }
             let fields: Vec<&str> = line.split(',').map(str::trim).collect();
             let mut row = [0.0; 3];
             for ((value, &at), column) in row.iter_mut().zip(&index).zip(COLUMNS) {
@@ -69,11 +77,11 @@ impl Replay {
             }
             rows.push(row);
         }
-        if (rows.len() as u64) < ticks + 1 {
+        if rows.len() < needed {
             return Err(ReplayError(format!(
-                "{name}: {} ticks recorded, the scene runs {} (run.duration / run.tick + 1): shorten run.duration or record a longer run",
+                "{name}: {} rows (ticks 0 to {}), the scene needs {needed} (run.duration / run.tick + 1): shorten run.duration or record a longer run",
                 rows.len(),
-                ticks + 1
+                rows.len().saturating_sub(1),
             )));
         }
         Ok(Self {

@@ -49,7 +49,7 @@ impl<M: Dynamics, I: Integrator> SimDriver<M, I> {
     }
 }
 
-impl<M: Dynamics, I: Integrator> Driver for SimDriver<M, I> {
+impl<M: Dynamics, I: Integrator + Clone> Driver for SimDriver<M, I> {
     fn activate(&mut self) -> Result<(), DriverError> {
         self.write(self.safe_volts).map(|_| ())
     }
@@ -81,5 +81,11 @@ impl<M: Dynamics, I: Integrator> Driver for SimDriver<M, I> {
 
     fn truth(&self) -> Option<State> {
         Some(self.x)
+    }
+
+    fn truth_ahead(&self, dt: f64) -> Option<State> {
+        let t = self.n as f64 * self.tick;
+        let mut copy = self.integrator.clone();
+        sim::advance(&self.model, &mut copy, Held(self.applied), t, self.x, dt).ok()
     }
 }
