@@ -300,7 +300,7 @@ fn under_sensor_noise_the_q_filter_keeps_the_learning_bounded() {
 fn the_laser_rig_scene_tracks_within_its_bound() {
     // config/rig-laser-g5.toml: every imperfection at once (σ = 1e-4, 1e-5
     // resolution, a tick of delay, 0.1 % dropped, 8 kV, 2000 kV/s) with
-    // docs/noise.md's filters. Measured 1.52 % of A over periods 50–60; the
+    // docs/noise.md's filters. Measured 1.54 % of A over periods 50–60; the
     // paper's law on the same rig is lost (> 1000 %).
     let dir = scratch("drivers-laser-rig");
     let instance = instance("laser-rig");
