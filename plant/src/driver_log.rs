@@ -5,23 +5,20 @@
 //! trace's `lambda1`, `volts_applied` with `volts_commanded`.
 
 use crate::driver::{ReadStatus, Reading};
-use std::fs::File;
-use std::io::{self, BufWriter, Write};
+use balloon::output::CsvFile;
+use std::io;
 use std::path::Path;
 
 pub struct DriverLog {
-    out: BufWriter<File>,
+    out: CsvFile,
     /// The first write error; the run goes on, the log reports it at the end.
     error: Option<io::Error>,
 }
 
 impl DriverLog {
     pub fn create(dir: &Path) -> io::Result<Self> {
-        let mut out = BufWriter::new(File::create(dir.join("driver.csv"))?);
-        writeln!(
-            out,
-            "read_time_s,stretch,stretch_rate_per_s,dropped,volts_commanded,volts_applied"
-        )?;
+        let header = "read_time_s,stretch,stretch_rate_per_s,dropped,volts_commanded,volts_applied";
+        let out = CsvFile::create(&dir.join("driver.csv"), header)?;
         Ok(Self { out, error: None })
     }
 
@@ -31,12 +28,11 @@ impl DriverLog {
         }
         let rate = r.stretch_rate.map_or(String::new(), |v| v.to_string());
         let dropped = u8::from(r.status == ReadStatus::Dropped);
-        let result = writeln!(
-            self.out,
+        self.out.push(format_args!(
             "{},{},{rate},{dropped},{commanded},{applied}",
             r.time, r.stretch
-        );
-        if let Err(e) = result {
+        ));
+        if let Err(e) = self.out.end_row() {
             self.error = Some(e);
         }
     }

@@ -2,9 +2,11 @@
 //! the plots. Files are written as the run goes, so a run that stops early
 //! keeps every tick it recorded.
 
+mod csv;
 pub mod plot;
 mod recorder;
 mod summary;
 
+pub use csv::CsvFile;
 pub use recorder::{PlotData, Recorder};
 pub use summary::{write_json_atomic, DriverStats, Fault, IpcStats, LoopStats, Percentiles, RealtimeStats, Summary};

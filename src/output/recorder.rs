@@ -1,10 +1,10 @@
 //! The observer that streams a run to CSV and keeps a thinned copy for plots.
 
+use super::CsvFile;
 use crate::control::metrics::PeriodErrors;
 use crate::model::State;
 use crate::sim::{Observer, Sample};
-use std::fs::File;
-use std::io::{self, BufWriter, Write};
+use std::io;
 use std::path::Path;
 
 /// Ticks between flushes of the CSV buffers to the kernel.
@@ -26,8 +26,8 @@ pub struct PlotData {
 
 /// Streams `trace.csv` (every `decimate`-th tick and the last) and `poincare.csv`.
 pub struct Recorder {
-    trace: BufWriter<File>,
-    poincare: BufWriter<File>,
+    trace: CsvFile,
+    poincare: CsvFile,
     decimate: u64,
     last_tick: u64,
     plot_stride: u64,
@@ -42,15 +42,14 @@ impl Recorder {
     /// Create both CSV files in `dir` with their header rows. With `errors`
     /// (closed loop) the trace gains the controller's columns.
     pub fn create(dir: &Path, decimate: u64, last_tick: u64, errors: Option<PeriodErrors>) -> io::Result<Self> {
-        let mut trace = BufWriter::new(File::create(dir.join("trace.csv"))?);
         let control_columns = if errors.is_some() {
             ",lambda_d,error,phi_pd,phi_ilc,safe"
         } else {
             ""
         };
-        writeln!(trace, "t,lambda1,lambda1_dot,voltage{control_columns}")?;
-        let mut poincare = BufWriter::new(File::create(dir.join("poincare.csv"))?);
-        writeln!(poincare, "k,t,lambda1,lambda1_dot")?;
+        let header = format!("t,lambda1,lambda1_dot,voltage{control_columns}");
+        let trace = CsvFile::create(&dir.join("trace.csv"), &header)?;
+        let poincare = CsvFile::create(&dir.join("poincare.csv"), "k,t,lambda1,lambda1_dot")?;
         Ok(Self {
             trace,
             poincare,
@@ -78,7 +77,7 @@ impl Observer for Recorder {
         self.lambda_range = (self.lambda_range.0.min(l), self.lambda_range.1.max(l));
         let written = s.n.is_multiple_of(self.decimate) || s.n == self.last_tick;
         if written {
-            write!(self.trace, "{},{},{},{}", s.t, l, v, s.voltage)?;
+            self.trace.push(format_args!("{},{},{},{}", s.t, l, v, s.voltage));
         }
         let plotted = s.n.is_multiple_of(self.plot_stride);
         if plotted {
@@ -87,22 +86,21 @@ impl Observer for Recorder {
         if let (Some(c), Some(errors)) = (&s.control, &mut self.errors) {
             errors.record(s.t, c.error);
             if written {
-                write!(
-                    self.trace,
+                self.trace.push(format_args!(
                     ",{},{},{},{},{}",
                     c.lambda_d,
                     c.error,
                     c.phi_pd,
                     c.phi_ilc,
                     u8::from(c.safe)
-                )?;
+                ));
             }
             if plotted {
                 self.plots.control.push([c.lambda_d, c.error]);
             }
         }
         if written {
-            writeln!(self.trace)?;
+            self.trace.end_row()?;
         }
         // Hand the buffer to the kernel now and then: a process killed
         // outright (SIGKILL) loses at most the last FLUSH_TICKS ticks.
@@ -114,7 +112,8 @@ impl Observer for Recorder {
     }
 
     fn strobe(&mut self, k: u64, t: f64, x: &State) -> io::Result<()> {
-        writeln!(self.poincare, "{k},{t},{},{}", x[0], x[1])?;
+        self.poincare.push(format_args!("{k},{t},{},{}", x[0], x[1]));
+        self.poincare.end_row()?;
         self.plots.strobes.push([t, x[0], x[1]]);
         Ok(())
     }
