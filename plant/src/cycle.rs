@@ -8,7 +8,7 @@ use crate::driver::{Driver, DriverError, ReadStatus, Reading};
 use crate::driver_log::DriverLog;
 use balloon::control::ControlTerms;
 use balloon::model::State;
-use balloon::sim::{DriveStop, Observer, Outcome, RunError, Sample, Schedule};
+use balloon::sim::{self, Between, DriveStop, Observer, Outcome, RunError, Sample, Schedule};
 use balloon::units::Scales;
 
 /// A measurement as the controller gets it, dimensionless.
@@ -91,7 +91,6 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
     scales: &Scales,
 ) -> Outcome<O::Error> {
     let tick = schedule.tick;
-    let eps = 1e-9 * tick;
     let mut last: Option<(u64, f64, State)> = None;
     // `ticks`: those fully integrated, as `sim::run` counts them — n for a
     // stop at tick n, n − 1 when the model failed integrating towards n. The
@@ -152,26 +151,19 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
             voltage: scales.from_volts(applied),
             control: Some(tracking(terms, &state)),
         };
-        // The stroboscopic instants k·P in [t, t + tick) (at t itself on the
-        // last tick), as `sim::run` takes them: on this tick, or in between
-        // where the driver can tell (a simulated one), else on the next tick.
-        let window_end = if n == schedule.ticks { t + eps } else { t + tick - eps };
+        // Stroboscopic instants between ticks: where the driver can tell (a
+        // simulated one), else at the next tick.
+        let between = |dt| driver.truth_ahead(dt).map_or(Between::NextTick, Between::At);
         let recorded = observer.sample(&sample).and_then(|()| {
-            loop {
-                let ts = next_strobe as f64 * schedule.period;
-                if ts >= window_end {
-                    break;
-                }
-                let strobe = if ts <= t + eps {
-                    Some((t, state))
-                } else {
-                    driver.truth_ahead(ts - t).map(|x| (ts, x))
-                };
-                let Some((ts, x)) = strobe else { break };
-                observer.strobe(next_strobe, ts, &x)?;
-                next_strobe += 1;
-            }
-            Ok(())
+            sim::strobe_tick(
+                observer,
+                &mut next_strobe,
+                schedule,
+                t,
+                &state,
+                n == schedule.ticks,
+                between,
+            )
         });
         if let Err(error) = recorded {
             return stop(n, Some((n, t, state)), RunError::Observer { t, error });
@@ -227,11 +219,14 @@ mod tests {
 
     const SAFE_VOLTS: f64 = 1500.0;
 
-    /// A device that reads a fixed stretch, fails its read at `fail_at`, and
-    /// remembers what it was told.
+    /// A device that reads a fixed stretch, fails its read at `fail_at`,
+    /// reads an infinite stretch at `inf_at`, ignores its deactivation if
+    /// `stuck`, and remembers what it was told.
     struct FakeDevice {
         reads: u64,
         fail_at: Option<u64>,
+        inf_at: Option<u64>,
+        stuck: bool,
         applied: f64,
         deactivations: u32,
     }
@@ -241,6 +236,8 @@ mod tests {
             Self {
                 reads: 0,
                 fail_at,
+                inf_at: None,
+                stuck: false,
                 applied: f64::NAN,
                 deactivations: 0,
             }
@@ -258,7 +255,11 @@ mod tests {
             }
             self.reads += 1;
             Ok(Reading {
-                stretch: 1.8,
+                stretch: if Some(self.reads) == self.inf_at {
+                    f64::INFINITY
+                } else {
+                    1.8
+                },
                 stretch_rate: None,
                 time: 0.0,
                 status: ReadStatus::Fresh,
@@ -270,7 +271,11 @@ mod tests {
         }
         fn deactivate(&mut self) -> Result<f64, DriverError> {
             self.deactivations += 1;
-            self.write(SAFE_VOLTS)
+            if self.stuck {
+                Ok(self.applied)
+            } else {
+                self.write(SAFE_VOLTS)
+            }
         }
     }
 
@@ -364,22 +369,10 @@ mod tests {
 
     #[test]
     fn a_driver_that_cannot_reach_the_safe_voltage_fails_the_run() {
-        struct Stuck(FakeDevice);
-        impl Driver for Stuck {
-            fn activate(&mut self) -> Result<(), DriverError> {
-                self.0.activate()
-            }
-            fn read(&mut self) -> Result<Reading, DriverError> {
-                self.0.read()
-            }
-            fn write(&mut self, volts: f64) -> Result<f64, DriverError> {
-                self.0.write(volts)
-            }
-            fn deactivate(&mut self) -> Result<f64, DriverError> {
-                Ok(self.0.applied)
-            }
-        }
-        let mut stuck = Stuck(FakeDevice::new(None));
+        let mut stuck = FakeDevice {
+            stuck: true,
+            ..FakeDevice::new(None)
+        };
         let (finished, _) = cycle(&mut stuck, &mut FakeLink { lost_at: None });
         assert_eq!(finished.left_volts, Some(8000.0));
         let error = finished.outcome.error.expect("the run fails").to_string();
@@ -391,24 +384,10 @@ mod tests {
 
     #[test]
     fn a_non_finite_reading_stops_the_run_before_it_reaches_anything() {
-        struct Broken(FakeDevice);
-        impl Driver for Broken {
-            fn activate(&mut self) -> Result<(), DriverError> {
-                self.0.activate()
-            }
-            fn read(&mut self) -> Result<Reading, DriverError> {
-                let r = self.0.read()?;
-                let stretch = if self.0.reads == 7 { f64::INFINITY } else { r.stretch };
-                Ok(Reading { stretch, ..r })
-            }
-            fn write(&mut self, volts: f64) -> Result<f64, DriverError> {
-                self.0.write(volts)
-            }
-            fn deactivate(&mut self) -> Result<f64, DriverError> {
-                self.0.deactivate()
-            }
-        }
-        let mut broken = Broken(FakeDevice::new(None));
+        let mut broken = FakeDevice {
+            inf_at: Some(7),
+            ..FakeDevice::new(None)
+        };
         let (finished, recorded) = cycle(&mut broken, &mut FakeLink { lost_at: None });
         assert_eq!(recorded, 6);
         assert!(finished
@@ -417,7 +396,7 @@ mod tests {
             .unwrap()
             .to_string()
             .contains("unusable reading: stretch inf"));
-        assert_eq!(broken.0.applied, SAFE_VOLTS);
+        assert_eq!(broken.applied, SAFE_VOLTS);
     }
 
     #[test]

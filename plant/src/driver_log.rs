@@ -26,12 +26,12 @@ impl DriverLog {
         if self.error.is_some() {
             return;
         }
-        let rate = r.stretch_rate.map_or(String::new(), |v| v.to_string());
         let dropped = u8::from(r.status == ReadStatus::Dropped);
-        self.out.push(format_args!(
-            "{},{},{rate},{dropped},{commanded},{applied}",
-            r.time, r.stretch
-        ));
+        self.out.push(format_args!("{},{},", r.time, r.stretch));
+        if let Some(rate) = r.stretch_rate {
+            self.out.push(format_args!("{rate}"));
+        }
+        self.out.push(format_args!(",{dropped},{commanded},{applied}"));
         if let Err(e) = self.out.end_row() {
             self.error = Some(e);
         }

@@ -21,12 +21,18 @@ pub enum Prepared {
     Replay(Replay),
 }
 
+/// The scene's unit scales and its safe voltage in volts: what every driver
+/// is built with.
+fn boundary(scene: &Scene) -> (Scales, f64) {
+    let scales = Scales::of(scene);
+    (scales, scales.to_volts(scene.safety.safe_voltage))
+}
+
 /// Open what `scene.plant` needs; a replay file is read and checked here.
 pub fn prepare(scene: &Scene) -> Result<Prepared, crate::driver::replay::ReplayError> {
     match (&scene.plant.driver, &scene.plant.replay) {
         (DriverKind::Replay, Some(path)) => {
-            let scales = Scales::of(scene);
-            let safe = scales.to_volts(scene.safety.safe_voltage);
+            let (scales, safe) = boundary(scene);
             Replay::open(path, scene.run.tick, scene.run.ticks(), scales, safe).map(Prepared::Replay)
         }
         _ => Ok(Prepared::Model),
@@ -44,12 +50,15 @@ pub fn run<X: Exchanger>(
     log: Option<&mut DriverLog>,
 ) -> (Report<std::io::Error>, DriverStats) {
     let started = Instant::now();
+    let (scales, safe) = boundary(scene);
     let context = Context {
         scene,
         start,
         link,
         recorder,
         log,
+        scales,
+        safe,
     };
     let (finished, counts, stretch_limit) = match prepared {
         Prepared::Replay(mut replay) => (context.cycle(&mut replay), StepCounts::default(), f64::INFINITY),
@@ -76,14 +85,23 @@ struct Context<'a, X> {
     link: &'a mut X,
     recorder: &'a mut Recorder,
     log: Option<&'a mut DriverLog>,
+    scales: Scales,
+    /// The safe voltage, V.
+    safe: f64,
 }
 
 impl<X: Exchanger> Context<'_, X> {
     fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> Finished<std::io::Error> {
         let schedule = simulate::schedule(self.scene);
-        let scales = Scales::of(self.scene);
-        let safe = scales.to_volts(self.scene.safety.safe_voltage);
-        cycle::run(driver, self.link, self.recorder, self.log, &schedule, &scales, safe)
+        cycle::run(
+            driver,
+            self.link,
+            self.recorder,
+            self.log,
+            &schedule,
+            &self.scales,
+            self.safe,
+        )
     }
 }
 
@@ -91,9 +109,7 @@ impl<X: Exchanger> SceneVisitor for Context<'_, X> {
     type Output = (Finished<std::io::Error>, StepCounts, f64);
 
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, integrator: I) -> Self::Output {
-        let scene = self.scene;
-        let scales = Scales::of(scene);
-        let safe = scales.to_volts(scene.safety.safe_voltage);
+        let (scene, scales, safe) = (self.scene, self.scales, self.safe);
         let sim = SimDriver::new(model, integrator, self.start.x0, scene.run.tick, scales, safe);
         let limit = sim.stretch_limit();
         match scene.plant.driver {

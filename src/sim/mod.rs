@@ -218,6 +218,49 @@ pub fn check_domain<M: Dynamics>(model: &M, x: &State) -> Option<DivergenceKind>
     }
 }
 
+/// What a stroboscopic instant between two ticks is.
+pub enum Between {
+    /// The state at the instant.
+    At(State),
+    /// None to be had (the model failed on the way): leave the instant out.
+    Skip,
+    /// Not known here (a real device): take the next tick's sample.
+    NextTick,
+}
+
+/// Hand `observer` the stroboscopic instants `k·period` from `*next` on that
+/// fall in the tick starting at `t` with sample `x` (only `t` itself on the
+/// `last` tick). An instant on the tick is the sample; one between ticks is
+/// what `between(dt)` says, `dt` after `t`.
+pub fn strobe_tick<O: Observer>(
+    observer: &mut O,
+    next: &mut u64,
+    schedule: &Schedule,
+    t: f64,
+    x: &State,
+    last: bool,
+    mut between: impl FnMut(f64) -> Between,
+) -> Result<(), O::Error> {
+    let eps = 1e-9 * schedule.tick;
+    let window_end = if last { t + eps } else { t + schedule.tick - eps };
+    loop {
+        let ts = *next as f64 * schedule.period;
+        if ts >= window_end {
+            return Ok(());
+        }
+        if ts <= t + eps {
+            observer.strobe(*next, t, x)?;
+        } else {
+            match between(ts - t) {
+                Between::At(xs) => observer.strobe(*next, ts, &xs)?,
+                Between::Skip => {}
+                Between::NextTick => return Ok(()),
+            }
+        }
+        *next += 1;
+    }
+}
+
 /// Run `schedule.ticks` ticks from `x0`. Every sample handed to the observer
 /// lies inside the model's domain (finite, below the Gent limit).
 pub fn run<M, I, D, O>(
@@ -235,7 +278,6 @@ where
     O: Observer,
 {
     let tick = schedule.tick;
-    let eps = 1e-9 * tick;
     let mut x = x0;
     let mut next_strobe = 0u64;
     let mut n = 0u64;
@@ -258,7 +300,6 @@ where
                 return stop(n, t_last, x_last, Some(RunError::Drive { t, reason }));
             }
         };
-        let f = |s: f64, y: &State| model.deriv(y, law.at(s));
         let sample = Sample {
             n,
             t,
@@ -270,28 +311,15 @@ where
             return stop(n, t, x, Some(RunError::Observer { t, error }));
         }
         last_recorded = (t, x);
-        // Stroboscopic instants in [t, t + tick), or at t itself on the last tick.
-        let window_end = if last { t + eps } else { t + tick - eps };
-        loop {
-            let ts = next_strobe as f64 * schedule.period;
-            if ts >= window_end {
-                break;
-            }
-            let strobe = if ts <= t + eps {
-                Some((t, x))
-            } else {
-                // Integrate a copy up to the instant; the trajectory is untouched.
-                match integrator.clone().advance(f, t, x, ts - t) {
-                    Ok(xs) if check_domain(model, &xs).is_none() => Some((ts, xs)),
-                    _ => None, // the tick's own step below reports the failure
-                }
-            };
-            if let Some((ts, xs)) = strobe {
-                if let Err(error) = observer.strobe(next_strobe, ts, &xs) {
-                    return stop(n, t, x, Some(RunError::Observer { t, error }));
-                }
-            }
-            next_strobe += 1;
+        // Integrate a copy up to an instant between ticks; the trajectory is
+        // untouched. A copy that fails is skipped: the tick's own step below
+        // reports the failure.
+        let between = |dt| match advance(model, &mut integrator.clone(), law, t, x, dt) {
+            Ok(xs) => Between::At(xs),
+            Err(_) => Between::Skip,
+        };
+        if let Err(error) = strobe_tick(observer, &mut next_strobe, schedule, t, &x, last, between) {
+            return stop(n, t, x, Some(RunError::Observer { t, error }));
         }
         if last {
             return stop(n, t, x, None);
