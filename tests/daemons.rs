@@ -5,51 +5,10 @@
 
 mod common;
 
+use common::bins::{assert_nothing_left, instance, run, summary};
 use common::scratch;
-use serde_json::Value;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn bin(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_BIN_EXE_balloon")).with_file_name(name)
-}
-
-fn run(name: &str, args: &[&str]) -> Output {
-    Command::new(bin(name))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap()
-}
-
-/// A service-name prefix no other test (or run) uses.
-fn instance(test: &str) -> String {
-    format!("balloon-test-{test}-{}", std::process::id())
-}
-
-fn summary(dir: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
-/// Processes whose command line mentions `instance`.
-fn processes_of(instance: &str) -> Vec<String> {
-    let mut found = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        if let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) {
-            let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
-            if cmdline.contains(instance) && !cmdline.contains("daemons-") {
-                found.push(cmdline);
-            }
-        }
-    }
-    found
-}
-
-fn assert_nothing_left(instance: &str) {
-    assert_eq!(processes_of(instance), Vec::<String>::new(), "daemon processes left");
-    let services = balloon::ipc::services_with_prefix(instance).unwrap();
-    assert!(services.is_empty(), "services left: {services:?}");
-}
+use std::path::PathBuf;
+use std::process::Output;
 
 fn launch(test: &str, scene: &str, extra: &[&str]) -> (String, PathBuf, Output) {
     let instance = instance(test);

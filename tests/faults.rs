@@ -10,11 +10,12 @@ mod common;
 use balloon::ipc::{self, Link, Received};
 use balloon::scene::WaitStrategy;
 use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, COMMAND_SAFE};
+use common::bins::{bin, instance, summary};
 use common::scratch;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Output};
 use std::time::{Duration, Instant};
 
@@ -24,14 +25,6 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn bin(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_BIN_EXE_balloon")).with_file_name(name)
-}
-
-fn instance(test: &str) -> String {
-    format!("balloon-fault-{test}-{}", std::process::id())
 }
 
 /// Realtime at tick 0.05 and 2 kHz: 20 periods take 10 s of wall clock.
@@ -101,10 +94,6 @@ fn signal_all(program: &str, instance: &str, sig: Signal) -> usize {
 
 fn finish(child: Child) -> Output {
     child.wait_with_output().unwrap()
-}
-
-fn summary(dir: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
 fn trace(dir: &Path) -> Vec<Vec<f64>> {

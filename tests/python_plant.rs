@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::bins::{bin, instance, run, summary, Csv};
+use common::bins::{assert_nothing_left, bin, instance, run, summary, Csv};
 use common::scratch;
 use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
@@ -78,26 +78,6 @@ fn await_ready(stderr: &mut BufReader<ChildStderr>) -> String {
             return seen;
         }
     }
-}
-
-/// Processes whose command line mentions `instance` (this test binary aside).
-fn processes_of(instance: &str) -> Vec<String> {
-    let mut found = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        if let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) {
-            let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
-            if cmdline.contains(instance) && !cmdline.contains("python_plant-") {
-                found.push(cmdline);
-            }
-        }
-    }
-    found
-}
-
-fn assert_nothing_left(instance: &str) {
-    assert_eq!(processes_of(instance), Vec::<String>::new(), "processes left");
-    let services = balloon::ipc::services_with_prefix(instance).unwrap();
-    assert!(services.is_empty(), "services left: {services:?}");
 }
 
 fn require_iceoryx2() {

@@ -23,6 +23,31 @@ pub fn instance(test: &str) -> String {
     format!("balloon-test-{test}-{}", std::process::id())
 }
 
+/// Processes whose command line mentions `instance` (this test process aside).
+pub fn processes_of(instance: &str) -> Vec<String> {
+    let me = std::process::id().to_string();
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        if entry.file_name().to_str() == Some(me.as_str()) {
+            continue;
+        }
+        if let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) {
+            let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+            if cmdline.contains(instance) {
+                found.push(cmdline);
+            }
+        }
+    }
+    found
+}
+
+/// No process and no iceoryx2 service of `instance` is left.
+pub fn assert_nothing_left(instance: &str) {
+    assert_eq!(processes_of(instance), Vec::<String>::new(), "processes left");
+    let services = balloon::ipc::services_with_prefix(instance).unwrap();
+    assert!(services.is_empty(), "services left: {services:?}");
+}
+
 pub fn summary(dir: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
