@@ -21,6 +21,10 @@ use tokio::signal::unix::{signal, SignalKind};
 /// asked to (SIGTERM), and again before it is killed.
 const GRACE: Duration = Duration::from_secs(2);
 
+/// Where the controller leaves what it did (its CPU share among it), in the
+/// launch's folder; `summary.json` takes it in under `daemons.controller`.
+pub const CONTROLLER_STATS: &str = "controller.json";
+
 /// What to launch.
 #[derive(Debug, Clone)]
 pub struct Launch {
@@ -198,9 +202,12 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
     // A fresh launch learns afresh; only restarts within it reload.
     let _ = std::fs::remove_file(&checkpoint);
     let checkpoint_arg = checkpoint.to_string_lossy().into_owned();
+    let stats = launch.out.join(CONTROLLER_STATS);
+    let _ = std::fs::remove_file(&stats);
+    let stats_arg = stats.to_string_lossy().into_owned();
     let common = ["--scene", scene_arg.as_str(), "--instance", launch.instance.as_str()];
     let mut controller_args = common.to_vec();
-    controller_args.extend(["--checkpoint", checkpoint_arg.as_str()]);
+    controller_args.extend(["--checkpoint", checkpoint_arg.as_str(), "--stats", stats_arg.as_str()]);
     let mut plant_args = common.to_vec();
     plant_args.extend(["--out", out_arg.as_str()]);
     let mut sigint = signal(SignalKind::interrupt()).map_err(|e| LaunchError::Runtime(e.to_string()))?;

@@ -1,12 +1,12 @@
 //! `balloon simulate`: one scene, in this process, written to a folder.
 
-use crate::control::{self, metrics::PeriodErrors};
+use crate::control::{self, Reference};
 use crate::exit;
 use crate::integrate::{Integrator, StepCounts};
 use crate::model::equilibrium::{equilibria, Equilibrium};
 use crate::model::{Dynamics, State};
 use crate::output::plot::{self, Frame, Series, Style};
-use crate::output::{write_json_atomic, LoopStats, PlotData, Recorder, Summary};
+use crate::output::{write_json_atomic, LoopStats, PlotData, Recorder, Summary, Tracking};
 use crate::scene::{dispatch, ControlKind, DerivativeSource, DriverKind, Scene, SceneError, SceneVisitor};
 use crate::sim::{self, ClosedLoop, Drive, DriveStop, Excitation, Observer, OpenLoop, Schedule};
 use crate::units::Scales;
@@ -224,23 +224,31 @@ pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
     if scene.control.kind != ControlKind::None {
         start.require_lambda_eq(scene)?;
     }
-    record(scene, dir, |recorder| {
+    record(scene, &start, dir, |recorder| {
         Ok((observe_from(scene, &start, recorder)?, None))
     })
 }
 
 /// Create `dir`, run `run` with a [`Recorder`] streaming into it, then write
 /// `summary.json` (with the loop's own figures, if any) and the plots. The
-/// caller checks the scene can start before calling, so that bad input
-/// writes nothing.
-pub fn record<F>(scene: &Scene, dir: &Path, run: F) -> Result<Summary, JobError>
+/// caller checks the scene can start from `start` before calling, so that
+/// bad input writes nothing.
+pub fn record<F>(scene: &Scene, start: &Start, dir: &Path, run: F) -> Result<Summary, JobError>
 where
     F: FnOnce(&mut Recorder) -> Result<(Report<std::io::Error>, Option<LoopStats>), JobError>,
 {
     std::fs::create_dir_all(dir).map_err(|e| JobError::output(dir, e))?;
     let closed_loop = scene.control.kind != ControlKind::None;
-    let errors = closed_loop.then(|| PeriodErrors::new(scene.load.period(), scene.whole_periods()));
-    let mut recorder = Recorder::create(dir, scene.output.decimate, scene.run.ticks(), errors)
+    let tracking = match (closed_loop, start.lambda_eq()) {
+        (true, Some(lambda_eq)) => Some(Tracking::new(
+            Reference::of(scene, lambda_eq),
+            scene.load.period(),
+            scene.whole_periods(),
+            scene.steady_periods(),
+        )),
+        _ => None,
+    };
+    let mut recorder = Recorder::create(dir, scene.output.decimate, scene.run.ticks(), tracking)
         .map_err(|e| JobError::output(dir, e))?;
     let result = run(&mut recorder);
     // Whatever happened, what was recorded reaches the disk.
@@ -252,7 +260,8 @@ where
     }
     let limit = report.stretch_limit;
     let [first, last] = scene.steady_periods();
-    let steady = recorder.errors.as_ref().and_then(|e| e.steady_max(first, last));
+    let tracking = recorder.tracking.as_ref();
+    let steady = tracking.and_then(|t| t.errors.steady_max(first, last));
     let amplitude = closed_loop.then_some(scene.control.amplitude);
     let diverged = matches!(outcome.error, Some(sim::RunError::Model(_)));
     let exit_code = match &outcome.error {
@@ -277,10 +286,12 @@ where
         lambda1_min: recorder.lambda_range.0,
         lambda1_max: recorder.lambda_range.1,
         amplitude,
-        period_max_error: recorder.errors.as_ref().map(|e| e.max_error.clone()),
+        period_max_error: tracking.map(|t| t.errors.max_error.clone()),
         steady_periods: closed_loop.then_some([first, last]),
         steady_max_error: steady,
         steady_max_error_pct: steady.zip(amplitude).map(|(e, a)| 100.0 * e / a),
+        steady_unserved_ticks: tracking.map(|t| t.steady_unserved),
+        served: tracking.map(|t| t.served),
         diverged,
         error: outcome.error.as_ref().map(|e| e.to_string()),
         exit_code: i32::from(exit_code),

@@ -10,6 +10,15 @@
 use crate::control::ControlTerms;
 use iceoryx2::prelude::ZeroCopySend;
 
+/// The version of this wire format (docs/wire.md), carried by every sample.
+/// 2 added what the plant applied over the previous tick; a version-1 peer's
+/// 40-byte sample is refused by iceoryx2 itself (another payload size).
+pub const WIRE_VERSION: u32 = 2;
+
+/// [`StretchMsg::applied_seq`] when the previous tick's voltage answered no
+/// sample: the safe voltage (or, at tick 0, the driver's start-up voltage).
+pub const APPLIED_NONE: u64 = u64::MAX;
+
 /// Sample flag: the run is over; no command is expected for this sample.
 pub const SAMPLE_END: u32 = 1;
 
@@ -43,8 +52,23 @@ pub struct StretchMsg {
     pub lambda1_dot: f64,
     /// [`SAMPLE_END`], [`SAMPLE_OUTAGE`], [`SAMPLE_STALE`]; unknown bits are ignored.
     pub flags: u32,
-    /// Zero; keeps the size a multiple of 8.
-    pub reserved: u32,
+    /// [`WIRE_VERSION`].
+    pub version: u32,
+    /// The `seq` of the command whose voltage the plant applied over the
+    /// previous tick (n − 1), or [`APPLIED_NONE`]. Anything but n − 1 means the
+    /// plant held an older command or applied the safe voltage: a learning
+    /// controller then learns from `applied_voltage`, not from its own answer.
+    pub applied_seq: u64,
+    /// The voltage applied over the previous tick, as the driver reported it.
+    pub applied_voltage: f64,
+}
+
+/// What the plant applied over a tick: the command's `seq` (`None`: the safe
+/// voltage) and the voltage the driver reported.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Applied {
+    pub seq: Option<u64>,
+    pub voltage: f64,
 }
 
 /// Controller → plant, answering one sample.
@@ -81,21 +105,32 @@ pub enum WireError {
 }
 
 impl StretchMsg {
-    /// A sample of tick `seq`; `lambda1_dot` `None` goes out as NaN.
-    pub fn new(seq: u64, t: f64, lambda1: f64, lambda1_dot: Option<f64>, flags: u32) -> Self {
+    /// A sample of tick `seq`, after `applied` over the tick before;
+    /// `lambda1_dot` `None` goes out as NaN.
+    pub fn new(seq: u64, t: f64, lambda1: f64, lambda1_dot: Option<f64>, flags: u32, applied: Applied) -> Self {
         Self {
             seq,
             t,
             lambda1,
             lambda1_dot: lambda1_dot.unwrap_or(f64::NAN),
             flags,
-            reserved: 0,
+            version: WIRE_VERSION,
+            applied_seq: applied.seq.unwrap_or(APPLIED_NONE),
+            applied_voltage: applied.voltage,
         }
     }
 
     /// The measured rate, if the source measured one.
     pub fn rate(&self) -> Option<f64> {
         self.lambda1_dot.is_finite().then_some(self.lambda1_dot)
+    }
+
+    /// The voltage applied over tick `seq − 1` if it was not the answer to
+    /// sample `seq − 1` (a held command or the safe voltage); `None` when it
+    /// was, at tick 0, or when the voltage is not a number.
+    pub fn replaced_input(&self) -> Option<f64> {
+        let replaced = self.seq > 0 && self.applied_seq != self.seq - 1;
+        (replaced && self.applied_voltage.is_finite()).then_some(self.applied_voltage)
     }
 }
 
@@ -163,7 +198,7 @@ mod tests {
     /// The layout documented in docs/wire.md.
     #[test]
     fn layout_is_as_documented() {
-        assert_eq!(size_of::<StretchMsg>(), 40);
+        assert_eq!(size_of::<StretchMsg>(), 56);
         assert_eq!(
             [
                 offset_of!(StretchMsg, seq),
@@ -173,8 +208,14 @@ mod tests {
             [0, 8, 16]
         );
         assert_eq!(
-            [offset_of!(StretchMsg, lambda1_dot), offset_of!(StretchMsg, flags)],
-            [24, 32]
+            [
+                offset_of!(StretchMsg, lambda1_dot),
+                offset_of!(StretchMsg, flags),
+                offset_of!(StretchMsg, version),
+                offset_of!(StretchMsg, applied_seq),
+                offset_of!(StretchMsg, applied_voltage)
+            ],
+            [24, 32, 36, 40, 48]
         );
         assert_eq!(size_of::<CommandMsg>(), 64);
         assert_eq!(
@@ -195,6 +236,25 @@ mod tests {
             ],
             [24, 32, 40, 48, 56]
         );
+    }
+
+    #[test]
+    fn a_replaced_input_is_told_apart_from_the_own_answer() {
+        let own = Applied {
+            seq: Some(6),
+            voltage: 0.1,
+        };
+        let at = |seq, applied| StretchMsg::new(seq, 0.0, 1.5, None, 0, applied);
+        assert_eq!(at(7, own).replaced_input(), None);
+        assert_eq!(at(8, own).replaced_input(), Some(0.1));
+        let safe = Applied {
+            seq: None,
+            voltage: 0.0,
+        };
+        assert_eq!(at(8, safe).applied_seq, APPLIED_NONE);
+        assert_eq!(at(8, safe).replaced_input(), Some(0.0));
+        assert_eq!(at(0, safe).replaced_input(), None);
+        assert_eq!(at(0, safe).version, WIRE_VERSION);
     }
 
     #[test]

@@ -8,17 +8,19 @@
 //! restarted plant. A signal publishes the safe voltage and ends the loop.
 //! ILC-PD's learned feed-forward is checkpointed at each completed period.
 
+mod arrivals;
 mod checkpoint;
 
+pub use arrivals::Arrivals;
 pub use checkpoint::{Checkpoint, CheckpointError, CheckpointWriter};
 
 use balloon::control::{self, ControlTerms, Controller, StretchSample};
-use balloon::ipc::{self, Link, LinkError, Received};
-use balloon::scene::{DerivativeSource, Scene, WaitStrategy};
+use balloon::ipc::{self, Link, LinkError, Pacer, Received, HYBRID_SPIN};
+use balloon::scene::{DerivativeSource, LoopMode, Scene, WaitStrategy};
 use balloon::simulate::{self, JobError};
 use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE};
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// What the controller is asked to do.
 #[derive(Debug, Clone)]
@@ -30,16 +32,21 @@ pub struct Options {
 }
 
 /// What the controller did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct Served {
     /// Samples answered by the control law.
     pub answered: u64,
     /// Safe-voltage commands published (unusable samples, silent plant, stop).
     pub safe: u64,
+    /// Samples whose previous tick the plant served with another input than
+    /// this controller's answer (held, late or safe): learned as applied.
+    pub replaced_inputs: u64,
     /// Whether a signal ended the loop (rather than the plant's end of run).
     pub interrupted: bool,
     /// The period the learned feed-forward was restored from, if any.
     pub restored_period: Option<u64>,
+    /// CPU time over wall time from the first sample to the end (1 = a core).
+    pub cpu_share: f64,
 }
 
 /// Why the controller stopped in error.
@@ -88,8 +95,14 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
     let node = ipc::node(&format!("{}-controller", options.instance.replace('/', "-")))?;
     let names = ServiceNames::new(&options.instance);
     let wait = scene.realtime.wait;
-    let link: Link<CommandMsg, StretchMsg> =
-        Link::open(&node, &names.command, &names.stretch, wait != WaitStrategy::Spin)?;
+    let link: Link<CommandMsg, StretchMsg> = Link::open(&node, &names.command, &names.stretch, wait.notifies())?;
+    // Paced: sleep until shortly before the next sample is due, then poll.
+    // Only realtime samples come on a schedule; lockstep's come back to back.
+    let mut pacing = (wait == WaitStrategy::Paced && scene.run.mode == LoopMode::Realtime).then(|| {
+        let period = Duration::from_secs_f64(scene.realtime_period_seconds());
+        (Arrivals::new(period), Pacer::new(wait))
+    });
+    let mut started: Option<(Instant, Duration)> = None;
     let safe = ControlTerms::safe(scene.safety.safe_voltage);
     let sample_timeout = Duration::from_secs_f64(scene.safety.sample_timeout);
     let use_rate = scene.control.derivative == DerivativeSource::Measured;
@@ -97,8 +110,23 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
     let mut last: Option<StretchMsg> = None;
     let mut plant_silent = false;
     let mut freeze_until: Option<u64> = None;
+    let finish = |mut served: Served, started: Option<(Instant, Duration)>| {
+        if let Some((wall, cpu)) = started {
+            let wall = wall.elapsed().as_secs_f64();
+            served.cpu_share = if wall > 0.0 {
+                (cpu_time() - cpu).as_secs_f64() / wall
+            } else {
+                0.0
+            };
+        }
+        served
+    };
     loop {
-        let msg = match link.recv(&node, wait, sample_timeout)? {
+        let received = match &mut pacing {
+            Some((arrivals, pacer)) => paced_recv(&link, &node, arrivals, pacer, sample_timeout)?,
+            None => link.recv(&node, wait, sample_timeout)?,
+        };
+        let msg = match received {
             Received::Message(msg) => msg,
             Received::TimedOut => {
                 if !plant_silent {
@@ -117,11 +145,15 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
                 link.send(CommandMsg::from_terms(seq, t, &safe))?;
                 served.safe += 1;
                 served.interrupted = true;
-                return Ok(served);
+                return Ok(finish(served, started));
             }
         };
         if msg.flags & SAMPLE_END != 0 {
-            return Ok(served);
+            return Ok(finish(served, started));
+        }
+        started.get_or_insert_with(|| (Instant::now(), cpu_time()));
+        if let Some((arrivals, _)) = &mut pacing {
+            arrivals.saw(msg.seq, Instant::now());
         }
         let plant_was_silent = plant_silent;
         if plant_silent {
@@ -136,6 +168,12 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
             freeze_until = Some(msg.seq + period_ticks.unwrap_or(0) as u64);
         }
         let learn = freeze_until.is_none_or(|f| msg.seq >= f) && msg.flags & SAMPLE_STALE == 0;
+        // The plant held or replaced the command over the tick before: learn
+        // from what it applied (the law ignores it if it did not learn then).
+        if let Some(voltage) = msg.replaced_input() {
+            law.replaced(msg.seq - 1, voltage);
+            served.replaced_inputs += 1;
+        }
         let terms = answer(law.as_mut(), &msg, use_rate, learn, &safe);
         if terms.safe {
             served.safe += 1;
@@ -151,6 +189,40 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
         }
         last = Some(msg);
     }
+}
+
+/// User plus system CPU time of this process.
+fn cpu_time() -> Duration {
+    use nix::sys::resource::{getrusage, UsageWho};
+    getrusage(UsageWho::RUSAGE_SELF).map_or(Duration::ZERO, |u| {
+        let tv = |t: nix::sys::time::TimeVal| Duration::new(t.tv_sec() as u64, t.tv_usec() as u32 * 1000);
+        tv(u.user_time()) + tv(u.system_time())
+    })
+}
+
+/// The paced wait for the next sample: sleep until the pacer's margin before
+/// it is due, then poll (for the margin and [`HYBRID_SPIN`] more), then block.
+/// A sample already waiting, or one whose time is not known yet, is taken as
+/// the hybrid wait would.
+fn paced_recv(
+    link: &Link<CommandMsg, StretchMsg>,
+    node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    arrivals: &Arrivals,
+    pacer: &mut Pacer,
+    timeout: Duration,
+) -> Result<Received<StretchMsg>, LinkError> {
+    if let Some(msg) = link.try_recv()? {
+        return Ok(Received::Message(msg));
+    }
+    let Some(due) = arrivals.next_due() else {
+        return link.recv(node, WaitStrategy::Hybrid, timeout);
+    };
+    let slept_from = Instant::now();
+    if pacer.sleep_before(node, due) == Received::Interrupted {
+        return Ok(Received::Interrupted);
+    }
+    let left = timeout.saturating_sub(slept_from.elapsed());
+    link.spin_then_block(node, pacer.margin() + HYBRID_SPIN, left)
 }
 
 /// The law's answer to `msg`, or the safe voltage for a sample that cannot

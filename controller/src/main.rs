@@ -16,6 +16,10 @@ struct Args {
     /// completed period, read at start).
     #[arg(long, value_name = "FILE")]
     checkpoint: Option<PathBuf>,
+    /// Write what the controller did (samples answered, inputs learned as
+    /// applied, CPU share) to this JSON file when it stops.
+    #[arg(long, value_name = "FILE")]
+    stats: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -35,9 +39,16 @@ fn main() -> ExitCode {
             tracing::info!(
                 answered = served.answered,
                 safe = served.safe,
+                replaced_inputs = served.replaced_inputs,
+                cpu_share = served.cpu_share,
                 interrupted = served.interrupted,
                 "controller done"
             );
+            if let Some(path) = &args.stats {
+                if let Err(e) = balloon::output::write_json_atomic(path, &served) {
+                    tracing::warn!("cannot write {}: {e}", path.display());
+                }
+            }
             ExitCode::SUCCESS
         }
         Err(e) => {

@@ -8,10 +8,12 @@ use crate::driver::{Driver, DriverError, ReadStatus, Reading};
 use crate::driver_log::DriverLog;
 use balloon::control::ControlTerms;
 use balloon::model::State;
-use balloon::sim::{self, Between, DriveStop, Observer, Outcome, RunError, Sample, Schedule};
+use balloon::sim::{self, Between, DriveStop, Observer, Outcome, RunError, Sample, Schedule, Served};
 use balloon::units::Scales;
+use balloon::wire::Applied;
 
-/// A measurement as the controller gets it, dimensionless.
+/// A measurement as the controller gets it, dimensionless, with what the
+/// plant applied over the tick before it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Measured {
     pub lambda1: f64,
@@ -19,14 +21,27 @@ pub struct Measured {
     pub lambda1_dot: Option<f64>,
     /// The driver dropped the reading: this is the last good one again.
     pub stale: bool,
+    /// The command applied over the previous tick, and the voltage the
+    /// driver reported for it (dimensionless).
+    pub applied: Applied,
+}
+
+/// What the plant applies over a tick, and how it came by it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickCommand {
+    /// The command's terms (clamped by the watchdog).
+    pub terms: ControlTerms,
+    pub served: Served,
+    /// The sample the command answered (`None`: the safe voltage).
+    pub seq: Option<u64>,
 }
 
 /// The plant's side of the exchange with the controller (lockstep or realtime).
 pub trait Exchanger {
     /// Wait for tick `n`'s instant (realtime); lockstep goes on at once.
     fn await_tick(&mut self, n: u64) -> Result<(), DriveStop>;
-    /// Send tick `n`'s measurement; the terms to apply over the tick.
-    fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<ControlTerms, DriveStop>;
+    /// Send tick `n`'s measurement; what to apply over the tick.
+    fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<TickCommand, DriveStop>;
 }
 
 /// How a run through a driver ended.
@@ -43,21 +58,29 @@ pub struct Finished<E> {
 /// monitor output's reading error), V.
 pub const SAFE_TOLERANCE_VOLTS: f64 = 1.0;
 
-/// Run `schedule.ticks` ticks through `driver`; every sample goes to
+/// What a cycle runs: its ticks, and the crossing to the driver's SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plan {
+    pub schedule: Schedule,
+    pub scales: Scales,
+    /// The safe voltage, V: where activation and deactivation leave the driver.
+    pub safe_volts: f64,
+}
+
+/// Run `plan.schedule.ticks` ticks through `driver`; every sample goes to
 /// `observer`, and to `log` if there is one. The driver is deactivated at
 /// the end whatever happened; if that fails or leaves another voltage than
-/// `safe_volts`, a run that had not failed yet fails with it.
+/// the safe voltage, a run that had not failed yet fails with it.
 pub fn run<D: Driver, X: Exchanger, O: Observer>(
     driver: &mut D,
     link: &mut X,
     observer: &mut O,
     mut log: Option<&mut DriverLog>,
-    schedule: &Schedule,
-    scales: &Scales,
-    safe_volts: f64,
+    plan: &Plan,
 ) -> Finished<O::Error> {
     let mut dropped = 0;
-    let mut outcome = ticks(driver, link, observer, &mut log, &mut dropped, schedule, scales);
+    let mut outcome = ticks(driver, link, observer, &mut log, &mut dropped, plan);
+    let safe_volts = plan.safe_volts;
     let deactivated = driver.deactivate();
     let left_volts = deactivated.as_ref().ok().copied();
     let fault = match deactivated {
@@ -87,9 +110,9 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
     observer: &mut O,
     log: &mut Option<&mut DriverLog>,
     dropped: &mut u64,
-    schedule: &Schedule,
-    scales: &Scales,
+    plan: &Plan,
 ) -> Outcome<O::Error> {
+    let (schedule, scales) = (&plan.schedule, &plan.scales);
     let tick = schedule.tick;
     let mut last: Option<(u64, f64, State)> = None;
     // `ticks`: those fully integrated, as `sim::run` counts them — n for a
@@ -115,6 +138,11 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         return stop(0, None, device(0.0, e));
     }
     let mut next_strobe = 0u64;
+    // Before tick 0 the driver holds what activation left: the safe voltage.
+    let mut applied = Applied {
+        seq: None,
+        voltage: scales.from_volts(plan.safe_volts),
+    };
     for n in 0..=schedule.ticks {
         let t = n as f64 * tick;
         if let Err(reason) = link.await_tick(n) {
@@ -129,16 +157,21 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
             lambda1: reading.stretch,
             lambda1_dot: reading.stretch_rate.map(|r| scales.rate_from_si(r)),
             stale: reading.status == ReadStatus::Dropped,
+            applied,
         };
         *dropped += u64::from(measured.stale);
-        let terms = match link.exchange(n, t, &measured) {
-            Ok(terms) => terms,
+        let command = match link.exchange(n, t, &measured) {
+            Ok(command) => command,
             Err(reason) => return stop(n, last, RunError::Drive { t, reason }),
         };
-        let commanded = scales.to_volts(terms.voltage);
-        let applied = match driver.write(commanded) {
+        let commanded = scales.to_volts(command.terms.voltage);
+        let volts = match driver.write(commanded) {
             Ok(v) => v,
             Err(e) => return stop(n, last, device(t, e)),
+        };
+        applied = Applied {
+            seq: command.seq,
+            voltage: scales.from_volts(volts),
         };
         // A real device knows only its readings; a driver without λ1' records 0.
         let state = driver
@@ -148,8 +181,9 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
             n,
             t,
             state,
-            voltage: scales.from_volts(applied),
-            control: Some(tracking(terms, &state)),
+            voltage: applied.voltage,
+            control: Some(command.terms),
+            served: command.served,
         };
         // Stroboscopic instants between ticks: where the driver can tell (a
         // simulated one), else at the next tick.
@@ -169,7 +203,7 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
             return stop(n, Some((n, t, state)), RunError::Observer { t, error });
         }
         if let Some(log) = log.as_deref_mut() {
-            log.row(&reading, commanded, applied);
+            log.row(&reading, commanded, volts);
         }
         last = Some((n, t, state));
     }
@@ -194,16 +228,6 @@ fn finite(r: Reading) -> Result<Reading, DriverError> {
             r.stretch, r.stretch_rate, r.time
         )))
     }
-}
-
-/// The terms as the trace records them: the error is the balloon's own,
-/// `λ1d − λ1` of the recorded state, not the controller's view through a
-/// noisy or late sensor (for an exact reading the two are the same number).
-fn tracking(mut terms: ControlTerms, state: &State) -> ControlTerms {
-    if !terms.safe {
-        terms.error = terms.lambda_d - state[0];
-    }
-    terms
 }
 
 #[cfg(test)]
@@ -288,13 +312,17 @@ mod tests {
         fn await_tick(&mut self, _: u64) -> Result<(), DriveStop> {
             Ok(())
         }
-        fn exchange(&mut self, n: u64, _: f64, _: &Measured) -> Result<ControlTerms, DriveStop> {
+        fn exchange(&mut self, n: u64, _: f64, _: &Measured) -> Result<TickCommand, DriveStop> {
             if Some(n) == self.lost_at {
                 return Err(DriveStop::PeerLost("controller gone".into()));
             }
-            Ok(ControlTerms {
-                voltage: 0.2,
-                ..ControlTerms::safe(0.0)
+            Ok(TickCommand {
+                terms: ControlTerms {
+                    voltage: 0.2,
+                    ..ControlTerms::safe(0.0)
+                },
+                served: Served::Fresh,
+                seq: Some(n),
             })
         }
     }
@@ -313,19 +341,23 @@ mod tests {
         }
     }
 
-    const SCHEDULE: Schedule = Schedule {
-        tick: 0.01,
-        ticks: 1000,
-        period: 50.0,
-    };
     const SCALES: Scales = Scales {
         seconds: 1e-3,
         volts: 40e3,
     };
+    const PLAN: Plan = Plan {
+        schedule: Schedule {
+            tick: 0.01,
+            ticks: 1000,
+            period: 50.0,
+        },
+        scales: SCALES,
+        safe_volts: SAFE_VOLTS,
+    };
 
     fn cycle<D: Driver>(driver: &mut D, link: &mut FakeLink) -> (Finished<Infallible>, u64) {
         let mut count = Count::default();
-        let finished = run(driver, link, &mut count, None, &SCHEDULE, &SCALES, SAFE_VOLTS);
+        let finished = run(driver, link, &mut count, None, &PLAN);
         (finished, count.0)
     }
 
@@ -413,7 +445,7 @@ mod tests {
             slew_volts_per_second: Some(1e3),
             seed: 1,
         };
-        let tick_seconds = SCALES.to_seconds(SCHEDULE.tick);
+        let tick_seconds = SCALES.to_seconds(PLAN.schedule.tick);
         let mut mock = MockRig::new(FakeDevice::new(Some(500)), rig, tick_seconds, SAFE_VOLTS);
         let (finished, _) = cycle(&mut mock, &mut FakeLink { lost_at: None });
         assert!(finished.outcome.error.is_some());

@@ -1,104 +1,285 @@
 //! One exchange per tick: publish the sample, collect the answer.
+//!
+//! The pacing and the accounting above this ([`Lockstep`](crate::lockstep),
+//! [`Realtime`](crate::realtime)) see the link and the clock only through a
+//! [`Port`], so that they run in unit tests against a fake clock and a
+//! scripted controller, with no process and no sleep.
 
 use crate::cycle::Measured;
 use balloon::control::ControlTerms;
-use balloon::ipc::{Link, LinkError, Received};
+use balloon::ipc::{Link, LinkError, Pacer, Received};
+use balloon::output::Latency;
 use balloon::scene::{Scene, WaitStrategy};
 use balloon::sim::DriveStop;
 use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE};
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 
-/// The plant's side of the link, with the round trips it measured.
+/// The plant's view of the link and of the clock.
+pub trait Port {
+    /// Now, on the clock the loop is paced by.
+    fn now(&self) -> Instant;
+    /// Wait until `t` (a tick's instant); an error stops the run (a signal).
+    fn sleep_until(&mut self, t: Instant) -> Result<(), DriveStop>;
+    /// Publish a sample.
+    fn publish(&mut self, sample: StretchMsg) -> Result<(), DriveStop>;
+    /// The next command to arrive before `deadline` (the oldest waiting
+    /// first); `None` once the deadline has passed without one. A deadline
+    /// already past only looks at what is waiting.
+    fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, DriveStop>;
+}
+
+/// The real port: the plant's iceoryx2 link and the wall clock.
 pub struct Exchange<'n> {
     pub node: &'n Node<ipc::Service>,
     link: Link<StretchMsg, CommandMsg>,
-    pub wait: WaitStrategy,
-    /// Sample published → its answer received, ns, one per answered sample.
-    pub round_trips: Vec<u64>,
-    sent_at: Instant,
-    /// Commands that could not be applied (non-finite voltage).
-    pub refused: u64,
+    wait: WaitStrategy,
+    pacer: Pacer,
 }
 
 impl<'n> Exchange<'n> {
     pub fn open(node: &'n Node<ipc::Service>, names: &ServiceNames, scene: &Scene) -> Result<Self, LinkError> {
         let wait = scene.realtime.wait;
-        let link = Link::open(node, &names.stretch, &names.command, wait != WaitStrategy::Spin)?;
-        let ticks = scene.run.ticks() as usize + 1;
+        let link = Link::open(node, &names.stretch, &names.command, wait.notifies())?;
         Ok(Self {
             node,
             link,
             wait,
-            round_trips: Vec::with_capacity(ticks),
-            sent_at: Instant::now(),
-            refused: 0,
+            pacer: Pacer::new(wait),
         })
     }
 
     pub fn wait_for_peer(&self, timeout: Duration) -> Result<Received<()>, LinkError> {
         self.link.wait_for_peer(self.node, timeout)
     }
+}
 
-    /// Publish the sample of tick `n`, flagged [`SAMPLE_OUTAGE`] during an
-    /// outage and [`SAMPLE_STALE`] when the driver dropped the reading.
-    pub fn publish(&mut self, n: u64, t: f64, m: &Measured, outage: bool) -> Result<(), DriveStop> {
-        self.sent_at = Instant::now();
-        let flags = if outage { SAMPLE_OUTAGE } else { 0 } | if m.stale { SAMPLE_STALE } else { 0 };
-        self.link
-            .send(StretchMsg::new(n, t, m.lambda1, m.lambda1_dot, flags))
-            .map_err(lost)
+impl Port for Exchange<'_> {
+    fn now(&self) -> Instant {
+        Instant::now()
     }
 
-    /// Tell the controller the run is over.
-    pub fn end(&self, n: u64, t: f64) {
-        if let Err(e) = self.link.send(StretchMsg::new(n, t, f64::NAN, None, SAMPLE_END)) {
-            tracing::warn!("could not tell the controller the run ended: {e}");
+    fn sleep_until(&mut self, t: Instant) -> Result<(), DriveStop> {
+        match self.pacer.wait_until(self.node, t) {
+            Received::Interrupted => Err(DriveStop::Interrupted),
+            _ => Ok(()),
         }
     }
 
-    /// Hand every command already waiting to `stale`: none of them can answer
-    /// a sample not sent yet (a controller that timed out publishes the safe
-    /// voltage under the next sample's number before it has seen it).
-    pub fn drain(&mut self, mut stale: impl FnMut(&CommandMsg)) -> Result<(), DriveStop> {
-        while let Some(cmd) = self.link.try_recv().map_err(lost)? {
-            stale(&cmd);
+    fn publish(&mut self, sample: StretchMsg) -> Result<(), DriveStop> {
+        self.link.send(sample).map_err(lost)
+    }
+
+    fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, DriveStop> {
+        let left = deadline.saturating_duration_since(Instant::now());
+        // The plant waits for an answer it expects within microseconds: the
+        // paced strategy's answer wait is the hybrid one.
+        match self.link.recv(self.node, self.wait.answer_wait(), left).map_err(lost)? {
+            Received::Message(cmd) => Ok(Some(cmd)),
+            Received::TimedOut => Ok(None),
+            Received::Interrupted => Err(DriveStop::Interrupted),
+        }
+    }
+}
+
+/// What came back for a sample by its deadline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Answer {
+    /// Its command, usable.
+    Command(ControlTerms),
+    /// Its command, with a voltage that cannot be applied (not a number).
+    Refused,
+    /// Nothing in time.
+    None,
+}
+
+/// Publishes samples and collects their answers, measuring round trips in
+/// fixed memory.
+pub struct Answers {
+    /// Sample published → its answer received, one per answered sample.
+    pub round_trips: Latency,
+    /// Commands that could not be applied (non-finite voltage).
+    pub refused: u64,
+    published_at: Option<Instant>,
+}
+
+impl Answers {
+    pub fn new() -> Self {
+        Self {
+            round_trips: Latency::new(),
+            refused: 0,
+            published_at: None,
+        }
+    }
+
+    /// Publish the sample of tick `n`, flagged [`SAMPLE_OUTAGE`] during an
+    /// outage and [`SAMPLE_STALE`] when the driver dropped the reading.
+    pub fn publish<P: Port>(
+        &mut self,
+        port: &mut P,
+        n: u64,
+        t: f64,
+        m: &Measured,
+        outage: bool,
+    ) -> Result<(), DriveStop> {
+        let flags = if outage { SAMPLE_OUTAGE } else { 0 } | if m.stale { SAMPLE_STALE } else { 0 };
+        self.published_at = Some(port.now());
+        port.publish(StretchMsg::new(n, t, m.lambda1, m.lambda1_dot, flags, m.applied))
+    }
+
+    /// Hand every command already waiting to `older`: none of them can
+    /// answer a sample not sent yet (a controller that timed out publishes
+    /// the safe voltage under the next sample's number before it has seen it).
+    pub fn drain<P: Port>(&mut self, port: &mut P, mut older: impl FnMut(&CommandMsg)) -> Result<(), DriveStop> {
+        let now = port.now();
+        while let Some(cmd) = port.recv_until(now)? {
+            older(&cmd);
         }
         Ok(())
     }
 
     /// Wait until `deadline` for the answer to sample `n`; older answers
-    /// that arrive meanwhile are passed to `stale`. `Ok(None)`: no answer in time.
-    pub fn answer(
+    /// that arrive meanwhile are passed to `older`.
+    pub fn await_answer<P: Port>(
         &mut self,
+        port: &mut P,
         n: u64,
         deadline: Instant,
-        mut stale: impl FnMut(&CommandMsg),
-    ) -> Result<Option<ControlTerms>, DriveStop> {
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.link.recv(self.node, self.wait, left).map_err(lost)? {
-                Received::Message(cmd) if cmd.seq == n => {
-                    self.round_trips.push(self.sent_at.elapsed().as_nanos() as u64);
-                    match cmd.terms() {
-                        Ok(terms) => return Ok(Some(terms)),
-                        Err(e) => {
-                            self.refused += 1;
-                            if self.refused == 1 {
-                                tracing::warn!("refused command for sample {n}: {e}");
-                            }
-                            return Ok(None);
-                        }
-                    }
-                }
-                Received::Message(cmd) => stale(&cmd),
-                Received::TimedOut => return Ok(None),
-                Received::Interrupted => return Err(DriveStop::Interrupted),
+        mut older: impl FnMut(&CommandMsg),
+    ) -> Result<Answer, DriveStop> {
+        while let Some(cmd) = port.recv_until(deadline)? {
+            if cmd.seq != n {
+                older(&cmd);
+                continue;
             }
+            if let Some(at) = self.published_at {
+                self.round_trips.record(port.now().duration_since(at).as_nanos() as u64);
+            }
+            return Ok(match cmd.terms() {
+                Ok(terms) => Answer::Command(terms),
+                Err(e) => {
+                    self.refused += 1;
+                    if self.refused == 1 {
+                        tracing::warn!("refused command for sample {n}: {e} (logged once)");
+                    }
+                    Answer::Refused
+                }
+            });
+        }
+        Ok(Answer::None)
+    }
+
+    /// Tell the controller the run is over (after sample `n − 1`).
+    pub fn end<P: Port>(&mut self, port: &mut P, n: u64, t: f64, m: &Measured) {
+        let end = StretchMsg::new(n, t, f64::NAN, None, SAMPLE_END, m.applied);
+        if let Err(e) = port.publish(end) {
+            tracing::warn!("could not tell the controller the run ended: {e}");
         }
     }
 }
 
 fn lost(e: LinkError) -> DriveStop {
     DriveStop::PeerLost(e.to_string())
+}
+
+#[cfg(test)]
+pub mod fake {
+    //! A fake clock and a scripted controller behind the [`Port`] trait.
+
+    use super::*;
+    use balloon::wire::CommandMsg;
+    use std::cell::RefCell;
+    use std::collections::VecDeque;
+    use std::rc::Rc;
+
+    /// How the scripted controller answers a sample.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub enum Reply {
+        /// This long after the sample is published.
+        After(Duration),
+        /// Not at all.
+        Never,
+    }
+
+    /// A port whose clock moves only when the loop waits, and whose
+    /// controller answers each sample `n` as `script(n)` says, with the
+    /// voltage `0.01·n` (so a test can tell which answer was applied).
+    pub struct FakePort<S> {
+        origin: Instant,
+        clock: Duration,
+        script: S,
+        /// Commands on their way: (arrival, command), in arrival order.
+        inbox: VecDeque<(Duration, CommandMsg)>,
+        /// Every sample published, shared with the test.
+        pub published: Rc<RefCell<Vec<StretchMsg>>>,
+    }
+
+    impl<S: FnMut(u64) -> Reply> FakePort<S> {
+        pub fn new(script: S) -> Self {
+            Self {
+                origin: Instant::now(),
+                clock: Duration::ZERO,
+                script,
+                inbox: VecDeque::new(),
+                published: Rc::default(),
+            }
+        }
+
+        /// Move the clock on (the plant's own work, or a stall).
+        pub fn advance(&mut self, by: Duration) {
+            self.clock += by;
+        }
+
+        fn at(&self, t: Instant) -> Duration {
+            t.saturating_duration_since(self.origin)
+        }
+    }
+
+    /// The command the fake controller sends for sample `n`.
+    pub fn command(n: u64, t: f64) -> CommandMsg {
+        let terms = ControlTerms {
+            voltage: 0.01 * n as f64,
+            safe: false,
+            ..ControlTerms::safe(0.0)
+        };
+        CommandMsg::from_terms(n, t, &terms)
+    }
+
+    impl<S: FnMut(u64) -> Reply> Port for FakePort<S> {
+        fn now(&self) -> Instant {
+            self.origin + self.clock
+        }
+
+        fn sleep_until(&mut self, t: Instant) -> Result<(), DriveStop> {
+            self.clock = self.clock.max(self.at(t));
+            Ok(())
+        }
+
+        fn publish(&mut self, sample: StretchMsg) -> Result<(), DriveStop> {
+            self.published.borrow_mut().push(sample);
+            if sample.flags & SAMPLE_END == 0 {
+                if let Reply::After(delay) = (self.script)(sample.seq) {
+                    let arrival = self.clock + delay;
+                    let at = self.inbox.partition_point(|(a, _)| *a <= arrival);
+                    self.inbox.insert(at, (arrival, command(sample.seq, sample.t)));
+                }
+            }
+            Ok(())
+        }
+
+        fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, DriveStop> {
+            let deadline = self.at(deadline).max(self.clock);
+            match self.inbox.front() {
+                Some(&(arrival, cmd)) if arrival <= deadline => {
+                    self.inbox.pop_front();
+                    self.clock = self.clock.max(arrival);
+                    Ok(Some(cmd))
+                }
+                _ => {
+                    self.clock = deadline;
+                    Ok(None)
+                }
+            }
+        }
+    }
 }

@@ -12,6 +12,7 @@ pub mod cycle;
 pub mod driver;
 mod driver_log;
 mod exchange;
+mod ledger;
 mod lockstep;
 mod realtime;
 mod select;
@@ -84,7 +85,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
         return Err(PlantError::Interrupted);
     }
     tracing::info!(instance = %options.instance, mode = ?scene.run.mode, "controller connected");
-    let summary = simulate::record(scene, &options.out, |recorder| {
+    let summary = simulate::record(scene, &start, &options.out, |recorder| {
         let mut log = match scene.plant.driver {
             DriverKind::Sim => None,
             _ => Some(DriverLog::create(&options.out).map_err(|e| JobError::Output {

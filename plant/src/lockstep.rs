@@ -7,70 +7,86 @@
 //! on at a useful pace, and any answer (even to an older sample) brings the
 //! full wait back.
 
-use crate::cycle::{Exchanger, Measured};
-use crate::exchange::Exchange;
+use crate::cycle::{Exchanger, Measured, TickCommand};
+use crate::exchange::{Answer, Answers, Port};
 use crate::watchdog::Watchdog;
-use balloon::control::ControlTerms;
-use balloon::output::{Fault, IpcStats, Percentiles, RealtimeStats};
+use balloon::output::{Fault, IpcStats, RealtimeStats};
 use balloon::scene::Scene;
-use balloon::sim::DriveStop;
-use std::time::{Duration, Instant};
+use balloon::sim::{DriveStop, Served};
+use std::time::Duration;
 
 /// How long a lockstep plant waits for each answer during an outage.
 pub const OUTAGE_POLL: Duration = Duration::from_micros(200);
 
-pub struct Lockstep<'n> {
-    exchange: Exchange<'n>,
+pub struct Lockstep<P> {
+    port: P,
+    answers: Answers,
     wait: Duration,
     watchdog: Watchdog,
     /// An answer to an older sample came in: the controller is back.
     resync: bool,
-    last: (u64, f64),
+    /// The sample answered by the command applied last.
+    applied: Option<u64>,
+    last: Option<(u64, f64, Measured)>,
 }
 
-impl<'n> Lockstep<'n> {
-    pub fn new(exchange: Exchange<'n>, scene: &Scene) -> Self {
+impl<P: Port> Lockstep<P> {
+    pub fn new(port: P, scene: &Scene) -> Self {
         Self {
-            exchange,
+            port,
+            answers: Answers::new(),
             wait: Duration::from_secs_f64(scene.safety.lockstep_wait),
             watchdog: Watchdog::new(scene),
             resync: false,
-            last: (0, 0.0),
+            applied: None,
+            last: None,
         }
     }
 
     /// Tell the controller the run is over; the link's figures and the faults.
     pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>, Vec<Fault>) {
-        self.exchange.end(self.last.0 + 1, self.last.1);
-        let round_trips = std::mem::take(&mut self.exchange.round_trips);
+        if let Some((n, t, m)) = self.last {
+            self.answers.end(&mut self.port, n + 1, t, &m);
+        }
         let ipc = IpcStats {
-            round_trip_ns: Percentiles::of(round_trips),
+            round_trip_ns: self.answers.round_trips.percentiles(),
             ticks_per_second: 0.0,
         };
         (ipc, None, self.watchdog.finish())
     }
 }
 
-impl Exchanger for Lockstep<'_> {
+impl<P: Port> Exchanger for Lockstep<P> {
     fn await_tick(&mut self, _n: u64) -> Result<(), DriveStop> {
         Ok(())
     }
 
-    fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<ControlTerms, DriveStop> {
-        self.last = (n, t);
+    fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<TickCommand, DriveStop> {
+        self.last = Some((n, t, *m));
         let mut alive = false;
-        self.exchange.drain(|_| alive = true)?;
-        self.exchange.publish(n, t, m, self.watchdog.safe_applied())?;
+        self.answers.drain(&mut self.port, |_| alive = true)?;
+        self.answers
+            .publish(&mut self.port, n, t, m, self.watchdog.safe_applied())?;
         let wait = if self.watchdog.in_outage() && !self.resync {
             OUTAGE_POLL
         } else {
             self.wait
         };
-        let answer = self.exchange.answer(n, Instant::now() + wait, |_| alive = true)?;
+        let deadline = self.port.now() + wait;
+        let answer = self
+            .answers
+            .await_answer(&mut self.port, n, deadline, |_| alive = true)?;
         self.resync = alive;
         Ok(match answer {
-            Some(terms) => self.watchdog.fresh(t, terms),
-            None => self.watchdog.silent(t),
+            Answer::Command(terms) => {
+                self.applied = Some(n);
+                TickCommand {
+                    terms: self.watchdog.fresh(t, terms),
+                    served: Served::Fresh,
+                    seq: Some(n),
+                }
+            }
+            Answer::Refused | Answer::None => self.watchdog.silent(t, self.applied),
         })
     }
 }

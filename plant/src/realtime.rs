@@ -2,80 +2,113 @@
 //! seconds apart. Each tick the plant publishes its sample, waits up to
 //! `realtime.deadline` of a tick from then for the answer, and integrates the
 //! tick with the newest command it has (held, as an amplifier holds its last
-//! input), counting the commands that came late or never; the [`Watchdog`]
-//! applies the safe voltage when none came for `safety.command_timeout` ticks.
-//! A plant that fell behind its schedule (the machine stalled it) runs the
-//! missed ticks back to back until it has caught up; their lateness is recorded.
+//! input); the [`Ledger`] counts each answer on time, late or missing, and
+//! the [`Watchdog`] applies the safe voltage after `safety.command_timeout`
+//! without a fresh command. A plant that fell behind its schedule (the
+//! machine stalled it) runs the missed ticks back to back until it has caught
+//! up; their lateness is recorded.
+//!
+//! Everything here sees the clock and the link through a [`Port`]: the unit
+//! tests below drive it with a fake clock and a scripted controller.
 
-use crate::cycle::{Exchanger, Measured};
-use crate::exchange::Exchange;
+use crate::cycle::{Exchanger, Measured, TickCommand};
+use crate::exchange::{Answer, Answers, Port};
+use crate::ledger::Ledger;
 use crate::watchdog::Watchdog;
 use balloon::control::ControlTerms;
-use balloon::ipc::{self, Received};
-use balloon::output::{Fault, IpcStats, Percentiles, RealtimeStats};
+use balloon::output::{Fault, IpcStats, Latency, RealtimeStats};
 use balloon::scene::Scene;
-use balloon::sim::DriveStop;
+use balloon::sim::{DriveStop, Served};
+use balloon::wire::CommandMsg;
+#[cfg(test)]
+use balloon::wire::StretchMsg;
 use nix::sys::resource::{getrusage, UsageWho};
 use std::time::{Duration, Instant};
 
-pub struct Realtime<'n> {
-    exchange: Exchange<'n>,
+pub struct Realtime<P> {
+    port: P,
+    answers: Answers,
     period: Duration,
     deadline: Duration,
+    /// The instant of tick 0, and the CPU time used by then.
     started: Option<(Instant, Duration)>,
     watchdog: Watchdog,
+    ledger: Ledger,
     /// The sample answered by the command applied last.
     applied: Option<u64>,
-    received: Vec<bool>,
-    late: u64,
-    missing: u64,
-    lateness: Vec<u64>,
-    last: (u64, f64),
+    /// How late each tick started against its schedule.
+    lateness: Latency,
+    /// Ticks in a row without a fresh command, now and at most.
+    gap: (u64, u64),
+    last: Option<(u64, f64, Measured)>,
 }
 
 /// User plus system CPU time of this process.
-fn cpu_time() -> Duration {
+pub fn cpu_time() -> Duration {
     getrusage(UsageWho::RUSAGE_SELF).map_or(Duration::ZERO, |u| {
         let tv = |t: nix::sys::time::TimeVal| Duration::new(t.tv_sec() as u64, t.tv_usec() as u32 * 1000);
         tv(u.user_time()) + tv(u.system_time())
     })
 }
 
-impl<'n> Realtime<'n> {
-    pub fn new(exchange: Exchange<'n>, scene: &Scene) -> Self {
+/// An answer to an older sample: counted by the ledger, and a command to
+/// apply if nothing newer comes.
+fn older(ledger: &mut Ledger, newest: &mut Option<(u64, ControlTerms)>, cmd: &CommandMsg) {
+    ledger.answer(cmd.seq);
+    if let Ok(terms) = cmd.terms() {
+        if newest.is_none_or(|(seq, _)| cmd.seq > seq) {
+            *newest = Some((cmd.seq, terms));
+        }
+    }
+}
+
+impl<P: Port> Realtime<P> {
+    pub fn new(port: P, scene: &Scene) -> Self {
         let period = Duration::from_secs_f64(scene.realtime_period_seconds());
-        let ticks = scene.run.ticks() as usize + 1;
         Self {
-            exchange,
+            port,
+            answers: Answers::new(),
             period,
             deadline: period.mul_f64(scene.realtime.deadline),
             started: None,
             watchdog: Watchdog::new(scene),
+            ledger: Ledger::default(),
             applied: None,
-            received: vec![false; ticks],
-            late: 0,
-            missing: 0,
-            lateness: Vec::with_capacity(ticks),
-            last: (0, 0.0),
+            lateness: Latency::new(),
+            gap: (0, 0),
+            last: None,
         }
     }
 
-    /// Tell the controller the run is over; the link's and the clock's
-    /// figures, and the faults.
+    /// When tick `n` is due.
+    fn scheduled(&mut self, n: u64) -> Instant {
+        let now = self.port.now();
+        let (origin, _) = *self.started.get_or_insert_with(|| (now, cpu_time()));
+        origin + self.period.mul_f64(n as f64)
+    }
+
+    /// Count the answers to the last sample that came after its deadline,
+    /// close the books and tell the controller the run is over; the link's
+    /// and the clock's figures, and the faults.
     pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>, Vec<Fault>) {
-        let (n, t) = self.last;
-        self.exchange.end(n + 1, t);
-        if !self.received.get(n as usize).copied().unwrap_or(true) {
-            self.missing += 1;
+        if let Some((n, t, m)) = self.last {
+            let (ledger, mut newest) = (&mut self.ledger, None);
+            if let Err(e) = self.answers.drain(&mut self.port, |c| older(ledger, &mut newest, c)) {
+                tracing::warn!("the last answers were not counted: {e}");
+            }
+            self.answers.end(&mut self.port, n + 1, t, &m);
         }
-        let (wall, cpu) = self
-            .started
-            .map_or((Duration::ZERO, Duration::ZERO), |(w, c)| (w.elapsed(), cpu_time() - c));
+        self.ledger.finish();
+        let (wall, cpu) = self.started.map_or((Duration::ZERO, Duration::ZERO), |(origin, c)| {
+            (self.port.now().duration_since(origin), cpu_time().saturating_sub(c))
+        });
         let realtime = RealtimeStats {
-            ticks: self.lateness.len() as u64,
-            late_commands: self.late,
-            missing_commands: self.missing,
-            lateness_ns: Percentiles::of(std::mem::take(&mut self.lateness)),
+            ticks: self.lateness.len(),
+            on_time_commands: self.ledger.on_time,
+            late_commands: self.ledger.late,
+            missing_commands: self.ledger.missing,
+            longest_gap_ticks: self.gap.1,
+            lateness_ns: self.lateness.percentiles(),
             period_seconds: self.period.as_secs_f64(),
             cpu_share: if wall.is_zero() {
                 0.0
@@ -83,73 +116,224 @@ impl<'n> Realtime<'n> {
                 cpu.as_secs_f64() / wall.as_secs_f64()
             },
         };
-        let round_trips = std::mem::take(&mut self.exchange.round_trips);
         let ipc = IpcStats {
-            round_trip_ns: Percentiles::of(round_trips),
+            round_trip_ns: self.answers.round_trips.percentiles(),
             ticks_per_second: 0.0,
         };
         (ipc, Some(realtime), self.watchdog.finish())
     }
 }
 
-impl Realtime<'_> {
-    /// When tick `n` is due.
-    fn scheduled(&mut self, n: u64) -> Instant {
-        let (origin, _) = *self.started.get_or_insert_with(|| (Instant::now(), cpu_time()));
-        origin + self.period.mul_f64(n as f64)
-    }
-}
-
-impl Exchanger for Realtime<'_> {
+impl<P: Port> Exchanger for Realtime<P> {
     /// The driver is read at the tick's instant, not before.
     fn await_tick(&mut self, n: u64) -> Result<(), DriveStop> {
         let scheduled = self.scheduled(n);
-        if ipc::wait_until(self.exchange.node, scheduled, self.exchange.wait) == Received::Interrupted {
-            return Err(DriveStop::Interrupted);
-        }
-        self.lateness.push(scheduled.elapsed().as_nanos() as u64);
+        self.port.sleep_until(scheduled)?;
+        let late = self.port.now().saturating_duration_since(scheduled);
+        self.lateness.record(late.as_nanos() as u64);
         Ok(())
     }
 
-    fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<ControlTerms, DriveStop> {
-        self.last = (n, t);
+    fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<TickCommand, DriveStop> {
+        self.last = Some((n, t, *m));
         let scheduled = self.scheduled(n);
-        if n > 0 && !self.received[n as usize - 1] {
-            self.missing += 1;
-        }
-        self.exchange.publish(n, t, m, self.watchdog.safe_applied())?;
+        // Answers that came in since the last deadline, before this tick:
+        // late ones to the last sample, or older.
+        let mut newest = None;
+        let ledger = &mut self.ledger;
+        self.answers.drain(&mut self.port, |c| older(ledger, &mut newest, c))?;
+        self.ledger.publish(n);
+        self.answers
+            .publish(&mut self.port, n, t, m, self.watchdog.safe_applied())?;
         // The controller has `deadline` of a tick from the moment the sample
         // goes out, also when the plant itself is behind its schedule.
-        let published = Instant::now().max(scheduled);
-        // Answers to older samples arriving now: the newest is a command too.
-        let received = &mut self.received;
-        let mut newest_late: Option<(u64, ControlTerms)> = None;
-        let answer = self.exchange.answer(n, published + self.deadline, |late| {
-            if let Some(r) = received.get_mut(late.seq as usize) {
-                *r = true;
-            }
-            if let Ok(terms) = late.terms() {
-                if newest_late.is_none_or(|(s, _)| late.seq > s) {
-                    newest_late = Some((late.seq, terms));
-                }
-            }
-        })?;
+        let deadline = self.port.now().max(scheduled) + self.deadline;
+        let ledger = &mut self.ledger;
+        let answer = self
+            .answers
+            .await_answer(&mut self.port, n, deadline, |c| older(ledger, &mut newest, c))?;
+        if answer != Answer::None {
+            self.ledger.answer(n);
+        }
+        self.ledger.deadline_passed();
         let command = match answer {
-            Some(terms) => {
-                self.received[n as usize] = true;
-                Some((n, terms))
-            }
-            None => {
-                self.late += 1;
-                newest_late.filter(|(seq, _)| self.applied.is_none_or(|a| *seq > a))
-            }
+            Answer::Command(terms) => Some((n, terms)),
+            _ => newest.filter(|(seq, _)| self.applied.is_none_or(|a| *seq > a)),
         };
-        Ok(match command {
+        let chosen = match command {
             Some((seq, terms)) => {
                 self.applied = Some(seq);
-                self.watchdog.fresh(t, terms)
+                TickCommand {
+                    terms: self.watchdog.fresh(t, terms),
+                    served: if seq == n { Served::Fresh } else { Served::Late },
+                    seq: Some(seq),
+                }
             }
-            None => self.watchdog.silent(t),
-        })
+            None => self.watchdog.silent(t, self.applied),
+        };
+        self.gap.0 = if chosen.served == Served::Fresh {
+            0
+        } else {
+            self.gap.0 + 1
+        };
+        self.gap.1 = self.gap.1.max(self.gap.0);
+        Ok(chosen)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The realtime exchange against a fake clock and a scripted controller:
+    //! answers on time, late, after the next tick, or never, counted and
+    //! applied as the loop's contract says.
+
+    use super::*;
+    use crate::exchange::fake::{FakePort, Reply};
+    use balloon::wire::{Applied, APPLIED_NONE, SAMPLE_END};
+
+    /// 1 ms ticks (time_scale chosen for tick 0.01), deadline at half a tick.
+    fn scene() -> Scene {
+        let mut s = Scene::default();
+        s.run.tick = 0.01;
+        s.realtime.time_scale = 1e-3 / (0.01 * s.time_unit_seconds());
+        s.realtime.deadline = 0.5;
+        s.safety.command_timeout = 3.5 * 0.01 * s.time_unit_seconds();
+        s
+    }
+
+    fn measured() -> Measured {
+        Measured {
+            lambda1: 1.5,
+            lambda1_dot: None,
+            stale: false,
+            applied: Applied {
+                seq: None,
+                voltage: 0.0,
+            },
+        }
+    }
+
+    const US: Duration = Duration::from_micros(1);
+
+    /// Run ticks 0..ticks through `script`, the plant's own work taking
+    /// 20 µs a tick and `stall` more at the ticks it names; what each tick
+    /// applied, the figures, and the samples published.
+    fn run(
+        ticks: u64,
+        script: impl FnMut(u64) -> Reply,
+        stall: impl Fn(u64) -> Duration,
+    ) -> (Vec<TickCommand>, RealtimeStats, IpcStats, Vec<StretchMsg>) {
+        let port = FakePort::new(script);
+        let published = port.published.clone();
+        let mut rt = Realtime::new(port, &scene());
+        let mut applied = Vec::new();
+        for n in 0..ticks {
+            rt.await_tick(n).unwrap();
+            applied.push(rt.exchange(n, n as f64 * 0.01, &measured()).unwrap());
+            rt.port.advance(20 * US + stall(n));
+        }
+        let (ipc, stats, _) = rt.finish();
+        let published = published.borrow().clone();
+        (applied, stats.unwrap(), ipc, published)
+    }
+
+    /// The histograms' resolution: three significant digits.
+    fn within_resolution(got: u64, exact: u64) -> bool {
+        (got as f64 - exact as f64).abs() <= 1e-3 * exact as f64
+    }
+
+    fn no_stall(_: u64) -> Duration {
+        Duration::ZERO
+    }
+
+    #[test]
+    fn prompt_answers_are_all_on_time_and_fresh() {
+        let (applied, stats, ipc, published) = run(100, |_| Reply::After(5 * US), no_stall);
+        assert_eq!(
+            (stats.on_time_commands, stats.late_commands, stats.missing_commands),
+            (100, 0, 0)
+        );
+        assert!(applied.iter().all(|c| c.served == Served::Fresh));
+        assert_eq!(applied[42].seq, Some(42));
+        assert_eq!(stats.longest_gap_ticks, 0);
+        assert!(within_resolution(ipc.round_trip_ns.p50, 5000) && within_resolution(ipc.round_trip_ns.max, 5000));
+        assert_eq!(stats.lateness_ns.max, 0);
+        assert_eq!(stats.ticks, 100);
+        // 100 samples and the end of the run, in order.
+        assert_eq!(published.len(), 101);
+        assert_eq!(published[100].flags & SAMPLE_END, SAMPLE_END);
+        assert_eq!(published[100].seq, 100);
+    }
+
+    #[test]
+    fn late_missing_and_never_are_counted_apart_and_applied_as_they_come() {
+        // n % 4: 0 on time; 1 after the deadline, before the next tick (late);
+        // 2 never (missing); 3 after the next tick's answer (missing, and too
+        // old to apply when it comes).
+        let script = |n: u64| match n % 4 {
+            0 => Reply::After(5 * US),
+            1 => Reply::After(700 * US),
+            2 => Reply::Never,
+            _ => Reply::After(1200 * US),
+        };
+        let (applied, stats, _, _) = run(40, script, no_stall);
+        assert_eq!(
+            (stats.on_time_commands, stats.late_commands, stats.missing_commands),
+            (10, 10, 20)
+        );
+        for (n, c) in applied.iter().enumerate() {
+            let n = n as u64;
+            let expected = match n % 4 {
+                0 => (Served::Fresh, Some(n)),
+                // Nothing new by the deadline: the last command held.
+                1 => (Served::Held, Some(n - 1)),
+                // Its own answer never comes; the late answer to n − 1 is newer
+                // than the one applied: applied now.
+                2 => (Served::Late, Some(n - 1)),
+                _ => (Served::Held, Some(n - 2)),
+            };
+            assert_eq!((c.served, c.seq), expected, "tick {n}");
+            let voltage = c.seq.map_or(0.0, |s| 0.01 * s as f64);
+            assert_eq!(c.terms.voltage, voltage, "tick {n}");
+        }
+        assert_eq!(stats.longest_gap_ticks, 3);
+    }
+
+    #[test]
+    fn a_silent_controller_is_held_over_then_gets_the_safe_voltage() {
+        // command_timeout = 3.5 ticks: 4 silent ticks; 3 held, then safe.
+        let script = |n: u64| if n < 10 { Reply::After(5 * US) } else { Reply::Never };
+        let (applied, stats, _, published) = run(20, script, no_stall);
+        let served: Vec<Served> = applied[9..15].iter().map(|c| c.served).collect();
+        use Served::*;
+        assert_eq!(served, [Fresh, Held, Held, Held, Safe, Safe]);
+        assert_eq!(applied[12].seq, Some(9));
+        assert_eq!(applied[13].seq, None);
+        assert!(applied[13].terms.safe);
+        assert_eq!((stats.on_time_commands, stats.missing_commands), (10, 10));
+        assert_eq!(stats.longest_gap_ticks, 10);
+        // The samples after the first safe tick are flagged, the ones before not.
+        let outage = |n: usize| published[n].flags & balloon::wire::SAMPLE_OUTAGE != 0;
+        assert!(!outage(13) && outage(14) && outage(19));
+        assert_eq!(published[0].applied_seq, APPLIED_NONE);
+    }
+
+    #[test]
+    fn a_stalled_plant_catches_up_and_its_lateness_is_recorded() {
+        // A 3.2 ms stall after tick 5: ticks 6..=8 start late, back to back,
+        // and their answers (5 µs) are still on time from their publication.
+        let stall = |n: u64| if n == 5 { 3200 * US } else { Duration::ZERO };
+        let (applied, stats, _, _) = run(20, |_| Reply::After(5 * US), stall);
+        assert_eq!(
+            (stats.on_time_commands, stats.late_commands, stats.missing_commands),
+            (20, 0, 0)
+        );
+        assert!(applied.iter().all(|c| c.served == Served::Fresh));
+        // Tick 6 was due at 6 ms and starts at 5 ms + 5 + 20 + 3200 µs.
+        assert!(
+            within_resolution(stats.lateness_ns.max, 2_225_000),
+            "{:?}",
+            stats.lateness_ns
+        );
     }
 }

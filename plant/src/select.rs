@@ -92,16 +92,12 @@ struct Context<'a, X> {
 
 impl<X: Exchanger> Context<'_, X> {
     fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> Finished<std::io::Error> {
-        let schedule = simulate::schedule(self.scene);
-        cycle::run(
-            driver,
-            self.link,
-            self.recorder,
-            self.log,
-            &schedule,
-            &self.scales,
-            self.safe,
-        )
+        let plan = cycle::Plan {
+            schedule: simulate::schedule(self.scene),
+            scales: self.scales,
+            safe_volts: self.safe,
+        };
+        cycle::run(driver, self.link, self.recorder, self.log, &plan)
     }
 }
 

@@ -1,12 +1,14 @@
 //! The plant's last line of defence: every command is clamped to
 //! `[0, v_max]`, a tick without a usable command holds the last one, and
-//! after `safety.command_timeout` such ticks in a row the safe voltage is
+//! after `safety.command_timeout` (in ticks) of such ticks in a row the safe voltage is
 //! applied until a controller answers again. Each outage is logged once when
 //! it starts and once when it ends, and recorded as a [`Fault`].
 
+use crate::cycle::TickCommand;
 use balloon::control::{Clamp, ControlTerms};
 use balloon::output::Fault;
 use balloon::scene::Scene;
+use balloon::sim::Served;
 
 /// A single tick without a command is a late command (counted by the
 /// realtime figures), not yet an outage to log and record.
@@ -28,7 +30,7 @@ pub struct Watchdog {
 impl Watchdog {
     pub fn new(scene: &Scene) -> Self {
         Self {
-            timeout_ticks: scene.safety.command_timeout,
+            timeout_ticks: scene.command_timeout_ticks(),
             safe_voltage: scene.safety.safe_voltage,
             clamp: Clamp {
                 v_max: scene.control.v_max,
@@ -90,8 +92,9 @@ impl Watchdog {
         terms
     }
 
-    /// No usable command for the tick at `t`: what to apply.
-    pub fn silent(&mut self, t: f64) -> ControlTerms {
+    /// No usable command for the tick at `t`: the last one, answering
+    /// `held_seq`, held, or the safe voltage.
+    pub fn silent(&mut self, t: f64, held_seq: Option<u64>) -> TickCommand {
         self.silent_ticks += 1;
         let silent_ticks = self.silent_ticks;
         let outage = self.outage.get_or_insert((t, false));
@@ -99,7 +102,11 @@ impl Watchdog {
             tracing::warn!(t = outage.0, "no command from the controller: holding the last one");
         }
         match self.held {
-            Some(held) if self.silent_ticks < self.timeout_ticks => held,
+            Some(held) if self.silent_ticks < self.timeout_ticks => TickCommand {
+                terms: held,
+                served: Served::Held,
+                seq: held_seq,
+            },
             _ => {
                 if !outage.1 {
                     outage.1 = true;
@@ -110,7 +117,11 @@ impl Watchdog {
                         self.silent_ticks
                     );
                 }
-                ControlTerms::safe(self.safe_voltage)
+                TickCommand {
+                    terms: ControlTerms::safe(self.safe_voltage),
+                    served: Served::Safe,
+                    seq: None,
+                }
             }
         }
     }

@@ -99,10 +99,14 @@ pub fn run(args: &LaunchArgs) -> u8 {
     {
         Some(mut summary) => {
             add_restarts(&mut summary, &ended);
+            let controller = std::fs::read_to_string(job.out.join(crate::launch::CONTROLLER_STATS))
+                .ok()
+                .and_then(|t| serde_json::from_str::<Value>(&t).ok());
             summary["daemons"] = serde_json::json!({
                 "plant_exit_code": ended.plant,
                 "controller_exit_code": ended.controller,
                 "signal": ended.signal.map(|s| s.as_str()),
+                "controller": controller,
             });
             if let Err(e) = write_json_atomic(&path, &summary) {
                 return fail(format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
@@ -197,13 +201,18 @@ fn print_table(scene: &Scene, s: &Value, ended: &Ended) {
     }
     if let Some(rt) = s.get("realtime") {
         println!(
-            "  realtime: period {:.1} µs, late {} / missing {} of {} ticks, CPU share {:.2}",
+            "  realtime: period {:.1} µs, late {} / missing {} of {} ticks, longest gap {} ticks, CPU plant {:.2} controller {:.2}",
             f(&rt["period_seconds"]) * 1e6,
             rt["late_commands"],
             rt["missing_commands"],
             rt["ticks"],
-            f(&rt["cpu_share"])
+            rt["longest_gap_ticks"],
+            f(&rt["cpu_share"]),
+            f(&s["daemons"]["controller"]["cpu_share"])
         );
+        if let Some(n) = s["steady_unserved_ticks"].as_u64().filter(|n| *n > 0) {
+            println!("  steady window: {n} ticks served by a late, held or safe command");
+        }
         if let Ok(l) = serde_json::from_value::<Percentiles>(rt["lateness_ns"].clone()) {
             println!("  tick lateness: {}", us(&l));
         }

@@ -47,6 +47,16 @@ pub struct IlcPd {
     /// one period ago (through Q, when it is set).
     memory: Vec<f64>,
     q: Option<Filtered>,
+    /// The last tick learned from, to correct if the plant replaced its command.
+    learned_last: Option<Learned>,
+}
+
+/// What the law learned at one tick, and the terms it learned it from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Learned {
+    n: u64,
+    phi_e: f64,
+    phi_ilc: f64,
 }
 
 /// The state of the Q-filtered update: the period being written apart from
@@ -86,6 +96,7 @@ impl IlcPd {
             learning_gain: 1.0,
             memory: vec![0.0; ticks_per_period],
             q: None,
+            learned_last: None,
         }
     }
 
@@ -108,7 +119,41 @@ impl IlcPd {
     }
 }
 
+impl IlcPd {
+    /// Write what tick slot `slot` learned: into the memory (the paper's
+    /// law), or into the period being written (with Q).
+    fn write(&mut self, slot: usize, learned: f64) {
+        match &mut self.q {
+            None => self.memory[slot] = learned,
+            Some(q) => {
+                q.written[slot] = learned;
+                q.learned = true;
+            }
+        }
+    }
+}
+
 impl Controller for IlcPd {
+    /// The feedback actually applied at tick `n` is `voltage − Φ_E − Φ_ILC`
+    /// (the feed-forward is what the law added there): the memory learns
+    /// `Φ_ILC + γ·(that)` instead of its own answer's `Φ_ILC + γ·Φ_PD`.
+    /// With Q, a correction to the period's last tick, already filtered into
+    /// the memory, filters it again.
+    fn replaced(&mut self, n: u64, voltage: f64) {
+        let Some(l) = self.learned_last.filter(|l| l.n == n) else {
+            return;
+        };
+        let slot = (n % self.memory.len() as u64) as usize;
+        self.write(slot, l.phi_ilc + self.learning_gain * (voltage - l.phi_e - l.phi_ilc));
+        if let Some(q) = &mut self.q {
+            if slot + 1 == self.memory.len() {
+                q.filter.apply(&q.written, &mut self.memory);
+                q.learned = false;
+            }
+        }
+        self.learned_last = None;
+    }
+
     /// What the next period reads: read at the sample closing a period (as
     /// the checkpoints are), it is already filtered by Q.
     fn learned(&self) -> Option<&[f64]> {
@@ -146,15 +191,14 @@ impl Controller for IlcPd {
             q.open = Some(period);
         }
         let phi_ilc = self.schedule.gain(s.t) * self.memory[slot];
+        self.learned_last = None;
         if s.learn {
-            let learned = phi_ilc + self.learning_gain * p.phi_pd;
-            match &mut self.q {
-                None => self.memory[slot] = learned,
-                Some(q) => {
-                    q.written[slot] = learned;
-                    q.learned = true;
-                }
-            }
+            self.write(slot, phi_ilc + self.learning_gain * p.phi_pd);
+            self.learned_last = Some(Learned {
+                n: s.n,
+                phi_e: p.phi_e,
+                phi_ilc,
+            });
         }
         if let Some(q) = &mut self.q {
             if slot + 1 == self.memory.len() {
@@ -169,5 +213,72 @@ impl Controller for IlcPd {
             phi_ilc,
             safe: false,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{Clamp, Reference};
+    use crate::sim::Excitation;
+
+    /// ILC-PD with Kp = 2, Kd = 0, learning from T = 0, four ticks a period.
+    fn law(gamma: f64) -> IlcPd {
+        let reference = Reference {
+            lambda_eq: 2.0,
+            amplitude: 0.0,
+            omega: 1.0,
+        };
+        let excitation = Excitation {
+            dc: 0.1,
+            ac: 0.0,
+            omega: 1.0,
+        };
+        let pd = Pd::new(2.0, 0.0, reference, excitation, Clamp { v_max: None }, 0.25);
+        let schedule = LearningSchedule { start: 0.0, ramp: 1e-9 };
+        IlcPd::new(pd, schedule, 4).with_learning_gain(gamma)
+    }
+
+    fn sample(n: u64, lambda1: f64) -> StretchSample {
+        StretchSample {
+            n,
+            t: n as f64 * 0.25,
+            lambda1,
+            lambda1_dot: Some(0.0),
+            learn: true,
+            stale: false,
+        }
+    }
+
+    #[test]
+    fn a_replaced_command_is_learned_as_applied() {
+        let mut ilc = law(0.5);
+        // Tick 1: e = 0.1, Φ_PD = 0.2, Φ_ILC = 0: the memory learns γ·Φ_PD = 0.1.
+        let own = ilc.command(&sample(1, 1.9));
+        assert!((ilc.learned().unwrap()[1] - 0.1).abs() < 1e-15);
+        assert!((own.voltage - 0.3).abs() < 1e-15);
+        // A correction for another tick changes nothing.
+        ilc.replaced(0, 0.0);
+        assert!((ilc.learned().unwrap()[1] - 0.1).abs() < 1e-15);
+        // The plant held 0.25 V over tick 1 instead: the feedback that reached
+        // the balloon is 0.25 − Φ_E = 0.15, and the memory learns γ·0.15.
+        ilc.replaced(1, 0.25);
+        assert!((ilc.learned().unwrap()[1] - 0.075).abs() < 1e-15);
+        // Had the plant applied the law's own answer, nothing would change.
+        let mut same = law(0.5);
+        same.command(&sample(1, 1.9));
+        same.replaced(1, own.voltage);
+        assert!((same.learned().unwrap()[1] - 0.1).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_tick_not_learned_is_not_corrected() {
+        let mut ilc = law(1.0);
+        ilc.command(&StretchSample {
+            learn: false,
+            ..sample(2, 1.9)
+        });
+        ilc.replaced(2, 5.0);
+        assert_eq!(ilc.learned().unwrap()[2], 0.0);
     }
 }

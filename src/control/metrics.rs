@@ -26,6 +26,11 @@ impl PeriodErrors {
         }
     }
 
+    /// The period's length.
+    pub fn period(&self) -> f64 {
+        self.period
+    }
+
     /// Take the error `e` of the sample at `t`.
     pub fn record(&mut self, t: f64, e: f64) {
         let x = t / self.period;

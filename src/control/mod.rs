@@ -84,6 +84,12 @@ pub trait Controller: Send {
     fn restore_learned(&mut self, _memory: &[f64]) -> bool {
         false
     }
+
+    /// Over tick `n` the plant applied `voltage`, not this law's answer to
+    /// sample `n` (it held an older command or applied the safe voltage): a
+    /// learning law learns from what the balloon received. Called before the
+    /// sample after `n` is answered.
+    fn replaced(&mut self, _n: u64, _voltage: f64) {}
 }
 
 /// The input limits every controller applies: `max(0, ·)`, and `v_max` when set.
@@ -114,6 +120,9 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     }
     fn restore_learned(&mut self, memory: &[f64]) -> bool {
         (**self).restore_learned(memory)
+    }
+    fn replaced(&mut self, n: u64, voltage: f64) {
+        (**self).replaced(n, voltage)
     }
 }
 
@@ -146,11 +155,7 @@ impl Controller for HeldExcitation {
 pub fn from_scene(scene: &Scene, lambda_eq: f64) -> Box<dyn Controller> {
     let c = &scene.control;
     let load = &scene.load;
-    let reference = Reference {
-        lambda_eq,
-        amplitude: c.amplitude,
-        omega: load.omega,
-    };
+    let reference = Reference::of(scene, lambda_eq);
     let excitation = Excitation {
         dc: load.v_dc,
         ac: load.v_ac,

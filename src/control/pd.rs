@@ -12,6 +12,16 @@ pub struct Reference {
 }
 
 impl Reference {
+    /// The scene's reference about the equilibrium `lambda_eq`: what the
+    /// controller tracks and what the recorded error is measured against.
+    pub fn of(scene: &crate::scene::Scene, lambda_eq: f64) -> Self {
+        Self {
+            lambda_eq,
+            amplitude: scene.control.amplitude,
+            omega: scene.load.omega,
+        }
+    }
+
     /// `(λ1d, dλ1d/dT)` at `t`.
     #[inline]
     pub fn at(&self, t: f64) -> (f64, f64) {

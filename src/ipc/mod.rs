@@ -67,8 +67,10 @@ pub fn config() -> Config {
     config
 }
 
-/// A node named `name` that turns SIGINT/SIGTERM into interruptions of its waits.
+/// A node named `name` that turns SIGINT/SIGTERM into interruptions of its
+/// waits. The calling thread (a daemon's tick loop) gets [`precise_timers`].
 pub fn node(name: &str) -> Result<Node<ipc::Service>, LinkError> {
+    precise_timers();
     NodeBuilder::new()
         .name(&NodeName::new(name).map_err(iox)?)
         .config(&config())
@@ -218,14 +220,25 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         strategy: WaitStrategy,
         timeout: Duration,
     ) -> Result<Received<Rx>, LinkError> {
-        let deadline = Instant::now() + timeout;
         match strategy {
-            WaitStrategy::Spin => self.spin_until(node, deadline),
-            WaitStrategy::Block => self.block_until(node, deadline),
-            WaitStrategy::Hybrid => match self.spin_until(node, deadline.min(Instant::now() + HYBRID_SPIN))? {
-                Received::TimedOut => self.block_until(node, deadline),
-                other => Ok(other),
-            },
+            WaitStrategy::Spin => self.spin_until(node, Instant::now() + timeout),
+            WaitStrategy::Block => self.block_until(node, Instant::now() + timeout),
+            WaitStrategy::Hybrid | WaitStrategy::Paced => self.spin_then_block(node, HYBRID_SPIN, timeout),
+        }
+    }
+
+    /// Poll for up to `spin`, then block, `timeout` in all.
+    pub fn spin_then_block(
+        &self,
+        node: &Node<ipc::Service>,
+        spin: Duration,
+        timeout: Duration,
+    ) -> Result<Received<Rx>, LinkError> {
+        let now = Instant::now();
+        let deadline = now + timeout;
+        match self.spin_until(node, deadline.min(now + spin))? {
+            Received::TimedOut => self.block_until(node, deadline),
+            other => Ok(other),
         }
     }
 
@@ -297,37 +310,115 @@ pub fn services_with_prefix(prefix: &str) -> Result<Vec<String>, LinkError> {
     Ok(names)
 }
 
-/// Wait until `target` on the wall clock, the way `strategy` says: block
-/// sleeps (waking tens of µs late), spin polls the clock, hybrid sleeps until
-/// [`HYBRID_SLEEP_MARGIN`] before and spins the rest.
-pub fn wait_until(node: &Node<ipc::Service>, target: Instant, strategy: WaitStrategy) -> Received<()> {
-    let sleep_until = match strategy {
-        WaitStrategy::Block => Some(target),
-        WaitStrategy::Hybrid => target.checked_sub(HYBRID_SLEEP_MARGIN),
-        WaitStrategy::Spin => None,
-    };
-    if let Some(wake) = sleep_until {
-        // A plain timed sleep (node.wait sleeps in coarse steps); a signal
-        // arriving meanwhile is seen by the check below.
-        let now = Instant::now();
-        if wake > now {
-            std::thread::sleep(wake - now);
+impl WaitStrategy {
+    /// Whether a message must also wake the peer (it may be asleep in the
+    /// kernel; a spinning pair saves the system call).
+    pub fn notifies(self) -> bool {
+        self != WaitStrategy::Spin
+    }
+
+    /// How to wait for an answer expected within microseconds of a message
+    /// sent: paced waits for it as hybrid does.
+    pub fn answer_wait(self) -> WaitStrategy {
+        match self {
+            WaitStrategy::Paced => WaitStrategy::Hybrid,
+            other => other,
+        }
+    }
+}
+
+/// How long before a tick a hybrid wait stops sleeping and starts to spin:
+/// about the oversleep of a timed sleep on these machines (50 µs of default
+/// timer slack and the VM's wake-up).
+pub const HYBRID_SLEEP_MARGIN: Duration = Duration::from_micros(150);
+
+/// The paced margin never falls below this, nor rises above [`PACED_MAX_MARGIN`].
+const PACED_MIN_MARGIN: Duration = Duration::from_micros(15);
+const PACED_MAX_MARGIN: Duration = Duration::from_millis(1);
+
+/// Each wake-up without a larger oversleep lets the margin decay by this
+/// fraction towards the newest oversleep: a stall of 500 µs stops
+/// costing spin time within a few hundred ticks.
+const PACED_DECAY: f64 = 1.0 / 128.0;
+
+/// Waits to an instant the way a [`WaitStrategy`] says: block sleeps (waking
+/// tens of µs late), spin polls the clock, hybrid sleeps until
+/// [`HYBRID_SLEEP_MARGIN`] before and spins the rest, paced does the same
+/// with a margin that follows the oversleep it measures (the largest recent
+/// one plus [`PACED_MIN_MARGIN`], decaying): awake in time at little CPU.
+#[derive(Debug, Clone)]
+pub struct Pacer {
+    strategy: WaitStrategy,
+    margin: Duration,
+}
+
+impl Pacer {
+    pub fn new(strategy: WaitStrategy) -> Self {
+        Self {
+            strategy,
+            margin: HYBRID_SLEEP_MARGIN,
+        }
+    }
+
+    /// How long before an instant the pacer wakes now.
+    pub fn margin(&self) -> Duration {
+        match self.strategy {
+            WaitStrategy::Block => Duration::ZERO,
+            WaitStrategy::Spin => Duration::MAX,
+            WaitStrategy::Hybrid => HYBRID_SLEEP_MARGIN,
+            WaitStrategy::Paced => self.margin,
+        }
+    }
+
+    /// Sleep until [`Pacer::margin`] before `target` (not at all when that
+    /// has passed); `Interrupted` if SIGINT or SIGTERM came meanwhile.
+    pub fn sleep_before(&mut self, node: &Node<ipc::Service>, target: Instant) -> Received<()> {
+        if let Some(wake) = target.checked_sub(self.margin()) {
+            // A plain timed sleep (node.wait sleeps in coarse steps); a
+            // signal arriving meanwhile is seen by the check below.
+            let now = Instant::now();
+            if wake > now {
+                std::thread::sleep(wake - now);
+                self.learn(Instant::now().saturating_duration_since(wake));
+            }
         }
         if node.wait(Duration::ZERO).is_err() {
             return Received::Interrupted;
         }
+        Received::Message(())
     }
-    let mut polls: u32 = 0;
-    while Instant::now() < target {
-        polls = polls.wrapping_add(1);
-        if polls.is_multiple_of(SIGNAL_CHECK_POLLS) && node.wait(Duration::ZERO).is_err() {
+
+    /// Wait until `target`: sleep before it, spin the rest.
+    pub fn wait_until(&mut self, node: &Node<ipc::Service>, target: Instant) -> Received<()> {
+        if self.strategy != WaitStrategy::Spin && self.sleep_before(node, target) == Received::Interrupted {
             return Received::Interrupted;
         }
-        std::hint::spin_loop();
+        let mut polls: u32 = 0;
+        while Instant::now() < target {
+            polls = polls.wrapping_add(1);
+            if polls.is_multiple_of(SIGNAL_CHECK_POLLS) && node.wait(Duration::ZERO).is_err() {
+                return Received::Interrupted;
+            }
+            std::hint::spin_loop();
+        }
+        Received::Message(())
     }
-    Received::Message(())
+
+    fn learn(&mut self, oversleep: Duration) {
+        let wanted = (oversleep + PACED_MIN_MARGIN).min(PACED_MAX_MARGIN);
+        self.margin = if wanted >= self.margin {
+            wanted
+        } else {
+            self.margin - (self.margin - wanted).mul_f64(PACED_DECAY)
+        };
+    }
 }
 
-/// How long before a tick a hybrid wait stops sleeping and starts to spin:
-/// about the oversleep of a timed sleep on these machines.
-pub const HYBRID_SLEEP_MARGIN: Duration = Duration::from_micros(150);
+/// Ask the kernel to wake this thread's timed sleeps on time: the default
+/// timer slack lets a sleep overrun by 50 µs, a twelfth of a 1.6 kHz tick.
+/// Best effort: a kernel that refuses leaves the default.
+pub fn precise_timers() {
+    if let Err(e) = nix::sys::prctl::set_timerslack(1) {
+        tracing::debug!("timer slack left at its default: {e}");
+    }
+}

@@ -8,5 +8,7 @@ mod recorder;
 mod summary;
 
 pub use csv::CsvFile;
-pub use recorder::{PlotData, Recorder};
-pub use summary::{write_json_atomic, DriverStats, Fault, IpcStats, LoopStats, Percentiles, RealtimeStats, Summary};
+pub use recorder::{PlotData, Recorder, ServedCounts, Tracking};
+pub use summary::{
+    write_json_atomic, DriverStats, Fault, IpcStats, Latency, LoopStats, Percentiles, RealtimeStats, Summary,
+};

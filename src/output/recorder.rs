@@ -2,15 +2,18 @@
 
 use super::CsvFile;
 use crate::control::metrics::PeriodErrors;
+use crate::control::Reference;
 use crate::model::State;
-use crate::sim::{Observer, Sample};
+use crate::sim::{Observer, Sample, Served};
+use serde::Serialize;
 use std::io;
 use std::path::Path;
 
 /// Ticks between flushes of the CSV buffers to the kernel.
 const FLUSH_TICKS: u64 = 4096;
 
-/// At most this many trace points are kept in memory for the plots.
+/// At most this many trace points (and as many stroboscopic points) are
+/// kept in memory for the plots, however long the run.
 const PLOT_POINTS: u64 = 20_000;
 
 /// The series the plots are drawn from.
@@ -20,8 +23,94 @@ pub struct PlotData {
     pub trace: Vec<[f64; 4]>,
     /// `(λ1d, e)` beside each `trace` point, in closed loop.
     pub control: Vec<[f64; 2]>,
-    /// `(T, λ1, λ1')` at every stroboscopic instant.
+    /// `(T, λ1, λ1')` at the stroboscopic instants: every one up to
+    /// [`PLOT_POINTS`], then thinned evenly (every 2nd, 4th, ...).
     pub strobes: Vec<[f64; 3]>,
+    strobe_stride: u64,
+    strobes_seen: u64,
+}
+
+impl PlotData {
+    fn strobe(&mut self, point: [f64; 3]) {
+        let stride = self.strobe_stride.max(1);
+        if self.strobes_seen.is_multiple_of(stride) {
+            if self.strobes.len() as u64 >= PLOT_POINTS {
+                // Keep every other point and take half as many from now on.
+                let mut i = 0;
+                self.strobes.retain(|_| {
+                    i += 1;
+                    i % 2 == 1
+                });
+                self.strobe_stride = 2 * stride;
+            }
+            if self.strobes_seen.is_multiple_of(self.strobe_stride.max(1)) {
+                self.strobes.push(point);
+            }
+        }
+        self.strobes_seen += 1;
+    }
+}
+
+/// Closed loop: what the recorded error is measured against, and where it
+/// is summed up.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tracking {
+    /// The scene's λ1d: evaluated at every recorded tick, so the error is the
+    /// balloon's whatever command was applied (fresh, late, held or safe).
+    pub reference: Reference,
+    pub errors: PeriodErrors,
+    /// The steady window `[T_first, T_last]` (its periods' bounds).
+    pub steady: (f64, f64),
+    /// Ticks in the steady window not served by a fresh command.
+    pub steady_unserved: u64,
+    /// Every recorded tick, by how its command was served.
+    pub served: ServedCounts,
+}
+
+/// Recorded ticks by how their command reached the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+pub struct ServedCounts {
+    /// By the answer to the tick's own sample, in time.
+    pub fresh: u64,
+    /// By an older sample's answer that came late.
+    pub late: u64,
+    /// By the last command, held.
+    pub held: u64,
+    /// By the safe voltage.
+    pub safe: u64,
+}
+
+impl Tracking {
+    /// Tracking of `reference` with per-period metrics over `periods` whole
+    /// periods of length `period`, steady over periods `first..=last`.
+    pub fn new(reference: Reference, period: f64, periods: usize, [first, last]: [u32; 2]) -> Self {
+        Self {
+            reference,
+            errors: PeriodErrors::new(period, periods),
+            steady: (f64::from(first - 1) * period, f64::from(last) * period),
+            steady_unserved: 0,
+            served: ServedCounts::default(),
+        }
+    }
+
+    /// `(λ1d, λ1d − λ1)` of the sample, counted in the metrics.
+    fn track(&mut self, s: &Sample) -> (f64, f64) {
+        let (lambda_d, _) = self.reference.at(s.t);
+        let error = lambda_d - s.state[0];
+        self.errors.record(s.t, error);
+        let counter = match s.served {
+            Served::Fresh => &mut self.served.fresh,
+            Served::Late => &mut self.served.late,
+            Served::Held => &mut self.served.held,
+            Served::Safe => &mut self.served.safe,
+        };
+        *counter += 1;
+        let eps = 1e-9 * self.errors.period();
+        if s.served != Served::Fresh && s.t >= self.steady.0 - eps && s.t <= self.steady.1 + eps {
+            self.steady_unserved += 1;
+        }
+        (lambda_d, error)
+    }
 }
 
 /// Streams `trace.csv` (every `decimate`-th tick and the last) and `poincare.csv`.
@@ -34,15 +123,15 @@ pub struct Recorder {
     pub plots: PlotData,
     /// λ1's range over the recorded samples.
     pub lambda_range: (f64, f64),
-    /// Tracking error per period, in closed loop.
-    pub errors: Option<PeriodErrors>,
+    /// Closed loop: the tracking error per period and how ticks were served.
+    pub tracking: Option<Tracking>,
 }
 
 impl Recorder {
-    /// Create both CSV files in `dir` with their header rows. With `errors`
+    /// Create both CSV files in `dir` with their header rows. With `tracking`
     /// (closed loop) the trace gains the controller's columns.
-    pub fn create(dir: &Path, decimate: u64, last_tick: u64, errors: Option<PeriodErrors>) -> io::Result<Self> {
-        let control_columns = if errors.is_some() {
+    pub fn create(dir: &Path, decimate: u64, last_tick: u64, tracking: Option<Tracking>) -> io::Result<Self> {
+        let control_columns = if tracking.is_some() {
             ",lambda_d,error,phi_pd,phi_ilc,safe"
         } else {
             ""
@@ -58,7 +147,7 @@ impl Recorder {
             plot_stride: (last_tick / PLOT_POINTS).max(1),
             plots: PlotData::default(),
             lambda_range: (f64::INFINITY, f64::NEG_INFINITY),
-            errors,
+            tracking,
         })
     }
 
@@ -83,20 +172,20 @@ impl Observer for Recorder {
         if plotted {
             self.plots.trace.push([s.t, l, v, s.voltage]);
         }
-        if let (Some(c), Some(errors)) = (&s.control, &mut self.errors) {
-            errors.record(s.t, c.error);
+        if let (Some(c), Some(tracking)) = (&s.control, &mut self.tracking) {
+            let (lambda_d, error) = tracking.track(s);
             if written {
                 self.trace.push(format_args!(
                     ",{},{},{},{},{}",
-                    c.lambda_d,
-                    c.error,
+                    lambda_d,
+                    error,
                     c.phi_pd,
                     c.phi_ilc,
                     u8::from(c.safe)
                 ));
             }
             if plotted {
-                self.plots.control.push([c.lambda_d, c.error]);
+                self.plots.control.push([lambda_d, error]);
             }
         }
         if written {
@@ -114,7 +203,26 @@ impl Observer for Recorder {
     fn strobe(&mut self, k: u64, t: f64, x: &State) -> io::Result<()> {
         self.poincare.push(format_args!("{k},{t},{},{}", x[0], x[1]));
         self.poincare.end_row()?;
-        self.plots.strobes.push([t, x[0], x[1]]);
+        self.plots.strobe([t, x[0], x[1]]);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stroboscopic_plot_points_stay_bounded_and_even() {
+        let mut plots = PlotData::default();
+        let n = 5 * PLOT_POINTS + 3;
+        for k in 0..n {
+            plots.strobe([k as f64, 0.0, 0.0]);
+        }
+        let len = plots.strobes.len() as u64;
+        assert!(len <= PLOT_POINTS && len > PLOT_POINTS / 2, "{len}");
+        // Evenly thinned: every 8th instant from the first.
+        assert_eq!(plots.strobe_stride, 8);
+        assert!(plots.strobes.iter().enumerate().all(|(i, p)| p[0] == (8 * i) as f64));
     }
 }

@@ -37,6 +37,11 @@ pub struct Summary {
     pub steady_max_error: Option<f64>,
     /// `100 · steady_max_error / amplitude`.
     pub steady_max_error_pct: Option<f64>,
+    /// Closed loop: ticks of the steady window whose command was not a fresh
+    /// answer (late, held or safe): 0 is a clean window.
+    pub steady_unserved_ticks: Option<u64>,
+    /// Closed loop: every recorded tick by how its command was served.
+    pub served: Option<super::ServedCounts>,
     pub diverged: bool,
     pub error: Option<String>,
     pub exit_code: i32,
@@ -60,19 +65,50 @@ pub struct Percentiles {
     pub max: u64,
 }
 
-impl Percentiles {
-    /// From raw samples (sorted here); all zero for none.
-    pub fn of(mut samples: Vec<u64>) -> Self {
-        if samples.is_empty() {
-            return Self::default();
+/// A latency distribution in fixed memory, however long the run: an HDR
+/// histogram from 1 ns to [`Latency::HIGHEST_NS`] at three significant digits
+/// (each percentile within 0.1 % of the exact sample's value; about 200 kB).
+#[derive(Debug, Clone)]
+pub struct Latency(hdrhistogram::Histogram<u64>);
+
+impl Default for Latency {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Latency {
+    /// Larger latencies are recorded as this (a minute).
+    pub const HIGHEST_NS: u64 = 60_000_000_000;
+
+    pub fn new() -> Self {
+        Self(hdrhistogram::Histogram::new_with_bounds(1, Self::HIGHEST_NS, 3).expect("valid histogram bounds"))
+    }
+
+    /// Take one sample, ns.
+    pub fn record(&mut self, ns: u64) {
+        self.0.saturating_record(ns);
+    }
+
+    /// Samples taken.
+    pub fn len(&self) -> u64 {
+        self.0.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// p50, p99, p99.9 and max; all zero for no samples.
+    pub fn percentiles(&self) -> Percentiles {
+        if self.0.is_empty() {
+            return Percentiles::default();
         }
-        samples.sort_unstable();
-        let at = |q: f64| samples[((samples.len() - 1) as f64 * q).round() as usize];
-        Self {
-            p50: at(0.5),
-            p99: at(0.99),
-            p999: at(0.999),
-            max: samples[samples.len() - 1],
+        Percentiles {
+            p50: self.0.value_at_quantile(0.5),
+            p99: self.0.value_at_quantile(0.99),
+            p999: self.0.value_at_quantile(0.999),
+            max: self.0.max(),
         }
     }
 }
@@ -89,10 +125,16 @@ pub struct IpcStats {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, serde::Deserialize)]
 pub struct RealtimeStats {
     pub ticks: u64,
-    /// Commands that arrived after the tick's deadline (the previous one was held).
+    /// Samples answered before their deadline.
+    pub on_time_commands: u64,
+    /// Samples answered after their deadline but before the next tick (the
+    /// tick was integrated with an older command).
     pub late_commands: u64,
-    /// Samples never answered before the next tick.
+    /// Samples not answered before the next tick (each sample is on time,
+    /// late or missing: the three add up to `ticks`).
     pub missing_commands: u64,
+    /// The longest run of consecutive ticks without a fresh command.
+    pub longest_gap_ticks: u64,
     /// How late each tick started against its wall-clock schedule.
     pub lateness_ns: Percentiles,
     /// The tick period on the wall clock, seconds.
@@ -161,4 +203,32 @@ pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> io::Result<()>
     // of milliseconds here (a power cut may lose the newest file, never
     // leave half of one).
     std::fs::rename(&tmp, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_percentiles_are_within_the_stated_resolution() {
+        // 1..=100 000 ns, once each: p50 is 50 000, p99 99 000, p99.9 99 900.
+        let mut l = Latency::new();
+        for ns in 1..=100_000 {
+            l.record(ns);
+        }
+        let p = l.percentiles();
+        for (got, exact) in [
+            (p.p50, 50_000.0),
+            (p.p99, 99_000.0),
+            (p.p999, 99_900.0),
+            (p.max, 100_000.0),
+        ] {
+            assert!((got as f64 - exact).abs() <= 1e-3 * exact, "{got} vs {exact}");
+        }
+        assert_eq!(l.len(), 100_000);
+        assert_eq!(Latency::new().percentiles(), Percentiles::default());
+        // Out of range: kept as the highest value, never lost.
+        l.record(u64::MAX);
+        assert_eq!(l.len(), 100_001);
+    }
 }

@@ -258,6 +258,10 @@ pub enum WaitStrategy {
     Spin,
     /// Poll briefly, then block: fast when the peer answers at once.
     Hybrid,
+    /// Sleep until shortly before the message or tick is due, then poll: the
+    /// controller learns when samples come (one tick apart) and is polling
+    /// when the next one lands; the margin follows the measured oversleep.
+    Paced,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -276,7 +280,7 @@ impl Default for Realtime {
     fn default() -> Self {
         Self {
             time_scale: 100.0,
-            wait: WaitStrategy::Hybrid,
+            wait: WaitStrategy::Paced,
             deadline: 0.5,
         }
     }
@@ -299,9 +303,12 @@ impl Default for Ipc {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Safety {
-    /// Ticks without a fresh command after which the plant applies the safe
-    /// voltage (it holds the last command until then).
-    pub command_timeout: u64,
+    /// Seconds of the balloon's time (`T·t0`; the wall clock on a rig, at
+    /// `time_scale = 1`) without a fresh command after which the plant
+    /// applies the safe voltage (it holds the last command until then).
+    /// Counted in ticks, `ceil(command_timeout / (tick·t0))`, so lockstep
+    /// runs stay deterministic.
+    pub command_timeout: f64,
     /// The voltage applied when the controller is silent, or at a stop.
     pub safe_voltage: f64,
     /// Seconds the controller waits for a fresh sample before it publishes
@@ -315,7 +322,7 @@ pub struct Safety {
 impl Default for Safety {
     fn default() -> Self {
         Self {
-            command_timeout: 10,
+            command_timeout: 0.005,
             safe_voltage: 0.0,
             sample_timeout: 0.5,
             lockstep_wait: 0.2,
@@ -478,6 +485,14 @@ impl Scene {
     /// Seconds per unit of dimensionless time, `t0 = R1·sqrt(ρ1/μ1)`.
     pub fn time_unit_seconds(&self) -> f64 {
         self.units.r1 * (self.units.density / self.units.shear_modulus).sqrt()
+    }
+
+    /// `safety.command_timeout` in ticks (at least one).
+    pub fn command_timeout_ticks(&self) -> u64 {
+        let tick_seconds = self.run.tick * self.time_unit_seconds();
+        ((self.safety.command_timeout / tick_seconds) * (1.0 - 1e-12))
+            .ceil()
+            .max(1.0) as u64
     }
 
     /// Wall-clock period of a realtime tick, seconds.

@@ -329,11 +329,12 @@ fn validate_control(s: &Scene) -> Result<(), SceneError> {
 
 fn validate_safety(s: &Scene) -> Result<(), SceneError> {
     let safety = &s.safety;
-    if safety.command_timeout == 0 {
+    let timeout = safety.command_timeout;
+    if !(timeout > 0.0 && timeout <= 1.0) {
         return Err(SceneError::range(
             "safety.command_timeout",
-            0,
-            "must be a whole number of ticks ≥ 1",
+            timeout,
+            "must be in (0, 1] seconds of the balloon's time (it was a number of ticks before wire version 2: 10 ticks at tick 0.01 are 0.0012)",
         ));
     }
     at_least(

@@ -91,6 +91,21 @@ impl<C: Controller> Drive for ClosedLoop<C> {
     }
 }
 
+/// How the command applied over a tick reached the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Served {
+    /// The answer to this tick's own sample, in time (every tick, in one process).
+    #[default]
+    Fresh,
+    /// No answer in time; the answer to an older sample, come late since.
+    Late,
+    /// No new command: the last one held.
+    Held,
+    /// The safe voltage, for want of a command.
+    Safe,
+}
+
 /// One recorded instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
@@ -100,8 +115,11 @@ pub struct Sample {
     pub state: State,
     /// The voltage applied at `t`.
     pub voltage: f64,
-    /// The controller's terms (closed loop only).
+    /// The controller's terms (closed loop only): what it computed for the
+    /// command applied, which need not answer this tick's sample.
     pub control: Option<ControlTerms>,
+    /// How that command reached the plant.
+    pub served: Served,
 }
 
 /// Receives the samples of a run; an error stops the run.
@@ -306,6 +324,7 @@ where
             state: x,
             voltage: law.at(t),
             control,
+            served: Served::Fresh,
         };
         if let Err(error) = observer.sample(&sample) {
             return stop(n, t, x, Some(RunError::Observer { t, error }));

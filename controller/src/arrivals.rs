@@ -1,0 +1,75 @@
+//! When the plant's next sample will come, for the paced wait: in realtime
+//! the samples are one tick period apart from the plant's tick 0, so the
+//! controller can sleep until shortly before the next one and be polling
+//! when it lands.
+//!
+//! The plant's tick 0 is learned as the earliest `arrival − seq·period` seen:
+//! a sample can come later than its tick (a late plant, a late wake-up) but
+//! never before it, so the minimum converges on the schedule and a late
+//! sample never moves it.
+
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone)]
+pub struct Arrivals {
+    period: Duration,
+    /// The plant's tick 0 as seen from here (plus the link's latency).
+    origin: Option<Instant>,
+    last_seq: Option<u64>,
+}
+
+impl Arrivals {
+    pub fn new(period: Duration) -> Self {
+        Self {
+            period,
+            origin: None,
+            last_seq: None,
+        }
+    }
+
+    /// Sample `seq` arrived at `at`. A sequence that starts again (a new
+    /// plant) forgets the old schedule.
+    pub fn saw(&mut self, seq: u64, at: Instant) {
+        if self.last_seq.is_some_and(|last| seq <= last) {
+            self.origin = None;
+        }
+        self.last_seq = Some(seq);
+        let Some(origin) = at.checked_sub(self.period.mul_f64(seq as f64)) else {
+            return;
+        };
+        self.origin = Some(self.origin.map_or(origin, |o| o.min(origin)));
+    }
+
+    /// When the sample after the last one seen is due, if known.
+    pub fn next_due(&self) -> Option<Instant> {
+        let next = self.last_seq? + 1;
+        Some(self.origin? + self.period.mul_f64(next as f64))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: Duration = Duration::from_millis(1);
+    const US: Duration = Duration::from_micros(1);
+
+    #[test]
+    fn the_schedule_is_the_earliest_arrival_and_a_late_sample_does_not_move_it() {
+        let t0 = Instant::now();
+        let mut a = Arrivals::new(MS);
+        assert_eq!(a.next_due(), None);
+        a.saw(0, t0 + 3 * US);
+        assert_eq!(a.next_due(), Some(t0 + MS + 3 * US));
+        // Sample 1 came 400 µs late: sample 2 is still due on schedule.
+        a.saw(1, t0 + MS + 400 * US);
+        assert_eq!(a.next_due(), Some(t0 + 2 * MS + 3 * US));
+        // An earlier arrival refines the schedule.
+        a.saw(2, t0 + 2 * MS + US);
+        assert_eq!(a.next_due(), Some(t0 + 3 * MS + US));
+        // A plant that starts again from 0, later: a new schedule.
+        let t1 = t0 + 50 * MS;
+        a.saw(0, t1);
+        assert_eq!(a.next_due(), Some(t1 + MS));
+    }
+}
