@@ -72,12 +72,14 @@ class Failure(Exception):
 # alignment when a port opens a service another process created.
 # --------------------------------------------------------------------------
 
+WIRE_VERSION = 2  # StretchSample.version
 SAMPLE_END = 1  # StretchSample.flags bit 0: the run is over, answer nothing
 SAMPLE_OUTAGE = 2  # bit 1: the plant applies the safe voltage, do not learn
+APPLIED_NONE = 2**64 - 1  # applied_seq: the previous tick's voltage answered no sample
 
 
 class StretchSample(ctypes.Structure):
-    """Plant -> controller, 40 bytes."""
+    """Plant -> controller, 56 bytes (wire version 2)."""
 
     _fields_ = [
         ("seq", ctypes.c_uint64),
@@ -85,7 +87,11 @@ class StretchSample(ctypes.Structure):
         ("lambda1", ctypes.c_double),
         ("lambda1_dot", ctypes.c_double),
         ("flags", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("version", ctypes.c_uint32),
+        # The command applied over the previous tick, and its voltage: a learning
+        # controller learns from what the balloon received, not from its own answer.
+        ("applied_seq", ctypes.c_uint64),
+        ("applied_voltage", ctypes.c_double),
     ]
 
     @staticmethod
@@ -113,7 +119,7 @@ class VoltageCommand(ctypes.Structure):
         return "balloon::VoltageCommand"
 
 
-assert ctypes.sizeof(StretchSample) == 40 and ctypes.sizeof(VoltageCommand) == 64
+assert ctypes.sizeof(StretchSample) == 56 and ctypes.sizeof(VoltageCommand) == 64
 
 
 # --------------------------------------------------------------------------
@@ -538,9 +544,14 @@ class Link:
             time.sleep(0.001)
         return True
 
-    def send(self, seq, t, lambda1, lambda1_dot, flags=0):
+    def send(self, seq, t, lambda1, lambda1_dot, flags, applied):
+        """Sample `seq`; `applied` is (seq of the command applied over the tick before, or
+        None for the safe voltage; its voltage)."""
+        applied_seq, applied_voltage = applied
+        seq_field = APPLIED_NONE if applied_seq is None else applied_seq
+        payload = StretchSample(seq, t, lambda1, lambda1_dot, flags, WIRE_VERSION, seq_field, applied_voltage)
         sample = self.publisher.loan_uninit()
-        sample.write_payload(StretchSample(seq, t, lambda1, lambda1_dot, flags, 0)).send()
+        sample.write_payload(payload).send()
         if self.notify:
             self.notifier.notify()
 
@@ -551,7 +562,7 @@ class Link:
         if sample is None:
             return None
         c = sample.payload().contents
-        command = (c.seq, c.voltage, c.lambda_d, c.error)
+        command = (c.seq, c.voltage)
         sample.delete()
         return command
 
@@ -564,7 +575,8 @@ class Link:
 
     def receive(self, deadline_ns, wait):
         """The next command before `deadline_ns` (perf_counter_ns), waiting as `realtime.wait`
-        says; None when the deadline passed or a stop was requested."""
+        says (lockstep: "paced" waits as "hybrid"); None when the deadline passed or a stop
+        was requested."""
         if wait != "block":
             # Poll: the fastest answer, at the price of a core while waiting.
             spin_until = deadline_ns if wait == "spin" else min(deadline_ns, time.perf_counter_ns() + HYBRID_SPIN_NS)
@@ -605,23 +617,26 @@ class Link:
 
 class Hold:
     """What to apply for a command that cannot be used (as `plant/src/watchdog.rs`): a
-    non-finite voltage is refused and the last usable command held, for at most
-    `safety.command_timeout` ticks in a row, then the safe voltage; a negative one (or one
+    non-finite voltage is refused and the last usable command held, for less than
+    `safety.command_timeout` (seconds of the balloon's time, counted in ticks), then the safe voltage; a negative one (or one
     above `control.v_max`) is clamped. Each kind is logged once. While the safe voltage is
     on, the samples carry the OUTAGE flag so that the controller learns nothing from them."""
 
     def __init__(self, scene):
         self.v_max = scene["control"].get("v_max")
-        self.timeout_ticks = scene["safety"]["command_timeout"]
-        self.safe = (scene["safety"]["safe_voltage"], 0.0, 0.0)
-        self.held = None
+        t0, _ = units(scene)
+        tick_seconds = scene["run"]["tick"] * t0
+        self.timeout_ticks = max(1, math.ceil(scene["safety"]["command_timeout"] / tick_seconds * (1.0 - 1e-12)))
+        self.safe = scene["safety"]["safe_voltage"]
+        self.held = None  # (voltage, seq) of the last usable command
         self.silent_ticks = 0
         self.safe_applied = False
         self.refused = 0
         self.clamped = 0
 
-    def apply(self, seq, voltage, lambda_d, error):
-        """(voltage, λ1d, e) to apply and record for the command answering sample `seq`."""
+    def apply(self, seq, voltage):
+        """(voltage, the seq of the command it came from or None) to apply for the command
+        answering sample `seq`."""
         if not math.isfinite(voltage):
             self.refused += 1
             if self.refused == 1:
@@ -630,7 +645,7 @@ class Hold:
             if self.held is not None and self.silent_ticks < self.timeout_ticks:
                 return self.held
             self.safe_applied = True
-            return self.safe
+            return (self.safe, None)
         clamped = 0.0 if voltage < 0.0 else voltage
         if self.v_max is not None:
             clamped = min(clamped, self.v_max)
@@ -638,12 +653,10 @@ class Hold:
             self.clamped += 1
             if self.clamped == 1:
                 log(f"command voltage {voltage} out of [0, v_max]: {clamped} applied (logged once)")
-        # Diagnostics that are NaN are recorded as 0 (docs/wire.md).
-        terms = (clamped, lambda_d if math.isfinite(lambda_d) else 0.0, error if math.isfinite(error) else 0.0)
         self.silent_ticks = 0
         self.safe_applied = False
-        self.held = terms
-        return terms
+        self.held = (clamped, seq)
+        return self.held
 
 
 class Trace:
@@ -678,16 +691,16 @@ class Stop(Exception):
         self.code = code
 
 
-def exchange(link, n, t, l, v, flags, timeout_s, wait):
-    """Publish sample n; the command answering it, (seq, voltage, λ1d, e), and how many
-    stale commands were dropped on the way."""
+def exchange(link, n, t, l, v, flags, applied, timeout_s, wait):
+    """Publish sample n; the command answering it, (seq, voltage), and how many stale
+    commands were dropped on the way."""
     try:
         # Whatever waits before sample n is out cannot answer it: older answers, or the
         # safe voltage a controller publishes, numbered n, when it has heard nothing for
         # safety.sample_timeout. Taken as the answer to n, it would apply the safe
         # voltage for a tick and make n's real answer look stale.
         stale = link.discard_waiting()
-        link.send(n, t, l, v, flags)
+        link.send(n, t, l, v, flags, applied)
         deadline_ns = time.perf_counter_ns() + int(timeout_s * 1e9)
         while True:
             command = link.receive(deadline_ns, wait)
@@ -712,8 +725,10 @@ def advance(model, l, v, voltage, t, tick, substeps):
     return nl, nv
 
 
-def run(scene, link, model, x0, out):
-    """Ticks 0..=N in lockstep; the figures for the summary."""
+def run(scene, link, model, x0, eq, out):
+    """Ticks 0..=N in lockstep; the figures for the summary. The recorded error is the
+    balloon's, λ1d(t) − λ1 with λ1d = λ_eq + A·sin(Ωt) (src/control/pd.rs), whatever
+    command was applied."""
     tick, substeps = scene["run"]["tick"], scene["run"]["substeps"]
     last = tick_count(scene)
     wait = scene["realtime"]["wait"]
@@ -722,7 +737,10 @@ def run(scene, link, model, x0, out):
     errors = PeriodErrors(period(scene), whole_periods(scene))
     trace = Trace(out, scene["output"]["decimate"], last)
     round_trips, stale = [], 0
+    amplitude, omega = scene["control"]["amplitude"], scene["load"]["omega"]
     l, v = x0
+    # Before tick 0 the balloon is at the safe voltage.
+    applied = (None, scene["safety"]["safe_voltage"])
     l_min, l_max = math.inf, -math.inf
     n, t, t_recorded = 0, 0.0, 0.0
     stopped = None
@@ -732,10 +750,13 @@ def run(scene, link, model, x0, out):
             t = n * tick
             sent = time.perf_counter_ns()
             flags = SAMPLE_OUTAGE if hold.safe_applied else 0
-            command, dropped = exchange(link, n, t, l, v, flags, timeout, wait)
+            command, dropped = exchange(link, n, t, l, v, flags, applied, timeout, wait)
             round_trips.append(time.perf_counter_ns() - sent)
             stale += dropped
-            voltage, lambda_d, e = hold.apply(*command)
+            voltage, seq = hold.apply(*command)
+            applied = (seq, voltage)
+            lambda_d = eq + amplitude * math.sin(omega * t) if eq is not None else 0.0
+            e = lambda_d - l
             trace.row(n, t, l, v, voltage, lambda_d, e)
             errors.record(t, e)
             l_min, l_max, t_recorded = min(l_min, l), max(l_max, l), t
@@ -748,7 +769,7 @@ def run(scene, link, model, x0, out):
         wall = time.perf_counter() - started
         # The run is over (or stopped): tell the controller, keep what was recorded.
         try:
-            link.send(n + 1, t, math.nan, math.nan, SAMPLE_END)
+            link.send(n + 1, t, math.nan, math.nan, SAMPLE_END, applied)
         except LINK_ERRORS as e:
             log(f"could not tell the controller the run ended: {e!r}")
         trace.close()
@@ -833,7 +854,7 @@ def plant(args):
             os.makedirs(args.out, exist_ok=True)
         except OSError as e:
             raise Failure(f"cannot write {args.out}: {e}", EXIT_OUTPUT) from e
-        figures = run(scene, link, model, x0, args.out)
+        figures = run(scene, link, model, x0, eq, args.out)
     finally:
         link.close()
         del link, node

@@ -33,4 +33,5 @@ pub mod stability;
 pub mod sweep;
 pub mod tradeoff;
 pub mod units;
+pub mod usage;
 pub mod wire;

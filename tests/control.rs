@@ -9,8 +9,12 @@
 mod common;
 
 use balloon::control::metrics::PeriodErrors;
+use balloon::control::{ControlTerms, Reference};
+use balloon::model::State;
 use balloon::scene::Scene;
+use balloon::sim::{ClosedLoop, Observer, Sample};
 use balloon::simulate::observe;
+use balloon::units::Scales;
 use common::{scene, Keep};
 
 /// The steady max error in % of A for a scene.
@@ -334,4 +338,107 @@ fn q_filtered_memory_checkpoints_at_period_ends() {
     let before = restored.learned().unwrap().to_vec();
     feed(restored.as_mut(), 4 * N as u64 + 1234, N as u64, false);
     assert_eq!(restored.learned().unwrap(), &before[..]);
+}
+
+/// ILC-PD whose command is now and then not applied: every `every`-th tick
+/// the balloon keeps the previous voltage (as a plant holds a late command),
+/// and with `tell` the law is told what was applied, as the plant's next
+/// sample tells the controller daemon.
+struct Holding<C> {
+    law: C,
+    every: u64,
+    burst: u64,
+    tell: bool,
+    applied: Option<ControlTerms>,
+    replaced: Option<(u64, f64)>,
+}
+
+impl<C: Controller> Controller for Holding<C> {
+    fn command(&mut self, s: &StretchSample) -> ControlTerms {
+        if let Some((n, v)) = self.replaced.take().filter(|_| self.tell) {
+            self.law.replaced(n, v);
+        }
+        let own = self.law.command(s);
+        match self.applied {
+            Some(held) if s.n % self.every < self.burst => {
+                self.replaced = Some((s.n, held.voltage));
+                held
+            }
+            _ => {
+                self.applied = Some(own);
+                own
+            }
+        }
+    }
+}
+
+/// Max |λ1d − λ1| over a window, λ1d from the scene's reference: the
+/// balloon's own error, whatever the controller says.
+struct TrueError {
+    reference: Reference,
+    window: (f64, f64),
+    max: f64,
+}
+
+impl Observer for TrueError {
+    type Error = std::convert::Infallible;
+    fn sample(&mut self, s: &Sample) -> Result<(), Self::Error> {
+        if s.t >= self.window.0 && s.t <= self.window.1 {
+            self.max = self.max.max((self.reference.at(s.t).0 - s.state[0]).abs());
+        }
+        Ok(())
+    }
+    fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Self::Error> {
+        Ok(())
+    }
+}
+
+/// Steady error in % of A of ILC-PD G = 5 at tick 0.1 when every `every`-th
+/// tick's command is replaced by the one before (0: never).
+fn held_now_and_then(every: u64, burst: u64, tell: bool) -> f64 {
+    let s = scene("fig4-ilc-g5.toml", &["run.tick=0.1", "run.substeps=2"]);
+    let start = balloon::simulate::start(&s).unwrap();
+    let lambda_eq = start.lambda_eq().unwrap();
+    let law = Holding {
+        law: balloon::control::from_scene(&s, lambda_eq),
+        every: if every == 0 { u64::MAX } else { every },
+        burst,
+        tell,
+        applied: None,
+        replaced: None,
+    };
+    let mut drive = ClosedLoop {
+        controller: law,
+        measured_rate: true,
+        scales: Scales::of(&s),
+    };
+    let [first, last] = s.steady_periods();
+    let mut error = TrueError {
+        reference: Reference::of(&s, lambda_eq),
+        window: (
+            f64::from(first - 1) * s.load.period(),
+            f64::from(last) * s.load.period(),
+        ),
+        max: 0.0,
+    };
+    let report = balloon::simulate::run_drive(&s, &start, &mut drive, &mut error);
+    assert!(report.outcome.error.is_none());
+    100.0 * error.max / s.control.amplitude
+}
+
+#[test]
+fn learning_from_the_applied_input_stays_converged_under_held_ticks() {
+    // Held ticks as a realtime loop loses them: singly (1 % of ticks, as at
+    // 8 kHz here) and in bursts of 4–8 (scheduler stalls of 0.5–1 ms). Told
+    // what was applied, the law learns the balloon's actual input and stays
+    // within 1.2× of the clean loop's error (measured: 0.96–1.05×). A wrong
+    // correction (its sign, its slot, its time) would let the holds pile up.
+    // docs/loop-bench.md has the table against the law left untold.
+    let clean = held_now_and_then(0, 0, true);
+    for (every, burst) in [(97, 1), (811, 4), (1999, 5), (1499, 8)] {
+        let told = held_now_and_then(every, burst, true);
+        let untold = held_now_and_then(every, burst, false);
+        eprintln!("{burst} held every {every}: clean {clean:.5}, told {told:.5}, untold {untold:.5} % of A");
+        assert!(told < 1.2 * clean, "{burst} every {every}: {told} vs clean {clean}");
+    }
 }

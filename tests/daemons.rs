@@ -105,7 +105,12 @@ fn realtime_completes_within_a_factor_of_lockstep() {
     for key in ["p50", "p99", "p999", "max"] {
         assert!(r["lateness_ns"][key].is_u64(), "{key}");
     }
-    assert!(r["late_commands"].as_u64().unwrap() >= r["missing_commands"].as_u64().unwrap());
+    // Each sample's answer is on time, late or missing, exactly one of them.
+    let count = |k: &str| r[k].as_u64().unwrap();
+    assert_eq!(
+        count("on_time_commands") + count("late_commands") + count("missing_commands"),
+        2001
+    );
     // Late commands are held over a tick at most now and then: the error stays
     // within a factor 1.5 of lockstep's.
     assert!(

@@ -9,7 +9,7 @@ mod common;
 
 use balloon::ipc::{self, Link, Received};
 use balloon::scene::WaitStrategy;
-use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, COMMAND_SAFE};
+use balloon::wire::{Applied, CommandMsg, ServiceNames, StretchMsg, COMMAND_SAFE};
 use common::bins::{bin, instance, summary};
 use common::scratch;
 use nix::sys::signal::{kill, Signal};
@@ -210,7 +210,8 @@ fn killed_controller_without_restart_leaves_the_safe_voltage_within_the_timeout(
         "supervise.restart=never",
         "run.duration=300",
         "metrics.steady_periods=[1, 6]",
-        "safety.command_timeout=10",
+        // 10 ticks of 0.05 t0 (the value is in seconds of the balloon's time).
+        "safety.command_timeout=0.0006",
     ];
     let launch = start_launch(&instance, &dir, &REALTIME, &sets);
     await_start("balloon-controller", &instance);
@@ -253,6 +254,28 @@ fn killed_controller_without_restart_leaves_the_safe_voltage_within_the_timeout(
             assert_eq!((r[3], r[8]), (0.0, 1.0), "tick {i} of the outage: the safe voltage");
         }
     }
+    // The error recorded at every tick of the outage is the balloon's own,
+    // λ1d(t) − λ1 with λ1d from the scene (not the 0 of a safe command), and
+    // the steady error over a window holding the outage is that large.
+    let (eq, a, omega) = (
+        s["lambda_eq"].as_f64().unwrap(),
+        s["amplitude"].as_f64().unwrap(),
+        s["scene"]["load"]["omega"].as_f64().unwrap(),
+    );
+    let mut worst: f64 = 0.0;
+    for r in &rows[first_silent..] {
+        let own = eq + a * (omega * r[0]).sin() - r[1];
+        assert!((r[5] - own).abs() < 1e-9, "T = {}: error {} vs {own}", r[0], r[5]);
+        worst = worst.max(own.abs());
+    }
+    let steady = s["steady_max_error"].as_f64().unwrap();
+    eprintln!(
+        "dead controller: steady error {steady} ({} % of A)",
+        s["steady_max_error_pct"]
+    );
+    assert!(worst > a, "at 0 V the balloon is far from λ1d: {worst}");
+    assert!(steady >= worst, "{steady} vs {worst}");
+    assert!(s["steady_unserved_ticks"].as_u64().unwrap() > 0);
     assert_nothing_left(&instance);
 }
 
@@ -284,7 +307,11 @@ fn killed_plant_gets_the_safe_voltage_and_a_new_plant_is_served() {
             (0.0, COMMAND_SAFE),
             "{safe:?}"
         );
-        link.send(StretchMsg::new(0, 0.0, 1.8172245977215, Some(0.0), 0))
+        let start = Applied {
+            seq: None,
+            voltage: 0.0,
+        };
+        link.send(StretchMsg::new(0, 0.0, 1.8172245977215, Some(0.0), 0, start))
             .unwrap();
         let answer = loop {
             match link.recv(&node, WaitStrategy::Block, Duration::from_secs(2)).unwrap() {

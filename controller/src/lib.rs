@@ -18,6 +18,7 @@ use balloon::control::{self, ControlTerms, Controller, StretchSample};
 use balloon::ipc::{self, Link, LinkError, Pacer, Received, HYBRID_SPIN};
 use balloon::scene::{DerivativeSource, LoopMode, Scene, WaitStrategy};
 use balloon::simulate::{self, JobError};
+use balloon::usage::{cpu_time, max_rss_kib};
 use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -47,6 +48,10 @@ pub struct Served {
     pub restored_period: Option<u64>,
     /// CPU time over wall time from the first sample to the end (1 = a core).
     pub cpu_share: f64,
+    /// Paced waits: how late the timed sleeps before each sample woke.
+    pub oversleep_ns: Option<balloon::output::Percentiles>,
+    /// The controller's peak resident memory, KiB.
+    pub max_rss_kib: u64,
 }
 
 /// Why the controller stopped in error.
@@ -100,7 +105,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
     // Only realtime samples come on a schedule; lockstep's come back to back.
     let mut pacing = (wait == WaitStrategy::Paced && scene.run.mode == LoopMode::Realtime).then(|| {
         let period = Duration::from_secs_f64(scene.realtime_period_seconds());
-        (Arrivals::new(period), Pacer::new(wait))
+        (Arrivals::new(period), Pacer::new(wait, period))
     });
     let mut started: Option<(Instant, Duration)> = None;
     let safe = ControlTerms::safe(scene.safety.safe_voltage);
@@ -110,7 +115,12 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
     let mut last: Option<StretchMsg> = None;
     let mut plant_silent = false;
     let mut freeze_until: Option<u64> = None;
-    let finish = |mut served: Served, started: Option<(Instant, Duration)>| {
+    let finish = |mut served: Served, started: Option<(Instant, Duration)>, pacing: &Option<(Arrivals, Pacer)>| {
+        served.max_rss_kib = max_rss_kib();
+        if let Some((_, pacer)) = pacing {
+            served.oversleep_ns = Some(pacer.oversleep());
+            tracing::debug!(margin = ?pacer.margin(), "paced wait's margin at the end");
+        }
         if let Some((wall, cpu)) = started {
             let wall = wall.elapsed().as_secs_f64();
             served.cpu_share = if wall > 0.0 {
@@ -145,11 +155,11 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
                 link.send(CommandMsg::from_terms(seq, t, &safe))?;
                 served.safe += 1;
                 served.interrupted = true;
-                return Ok(finish(served, started));
+                return Ok(finish(served, started, &pacing));
             }
         };
         if msg.flags & SAMPLE_END != 0 {
-            return Ok(finish(served, started));
+            return Ok(finish(served, started, &pacing));
         }
         started.get_or_insert_with(|| (Instant::now(), cpu_time()));
         if let Some((arrivals, _)) = &mut pacing {
@@ -168,12 +178,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
             freeze_until = Some(msg.seq + period_ticks.unwrap_or(0) as u64);
         }
         let learn = freeze_until.is_none_or(|f| msg.seq >= f) && msg.flags & SAMPLE_STALE == 0;
-        // The plant held or replaced the command over the tick before: learn
-        // from what it applied (the law ignores it if it did not learn then).
-        if let Some(voltage) = msg.replaced_input() {
-            law.replaced(msg.seq - 1, voltage);
-            served.replaced_inputs += 1;
-        }
+        served.replaced_inputs += u64::from(msg.replaced_input().is_some());
         let terms = answer(law.as_mut(), &msg, use_rate, learn, &safe);
         if terms.safe {
             served.safe += 1;
@@ -191,17 +196,9 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
     }
 }
 
-/// User plus system CPU time of this process.
-fn cpu_time() -> Duration {
-    use nix::sys::resource::{getrusage, UsageWho};
-    getrusage(UsageWho::RUSAGE_SELF).map_or(Duration::ZERO, |u| {
-        let tv = |t: nix::sys::time::TimeVal| Duration::new(t.tv_sec() as u64, t.tv_usec() as u32 * 1000);
-        tv(u.user_time()) + tv(u.system_time())
-    })
-}
-
 /// The paced wait for the next sample: sleep until the pacer's margin before
-/// it is due, then poll (for the margin and [`HYBRID_SPIN`] more), then block.
+/// it is due (when that is worth a sleep), then poll until the margin and
+/// [`HYBRID_SPIN`] past it, then block.
 /// A sample already waiting, or one whose time is not known yet, is taken as
 /// the hybrid wait would.
 fn paced_recv(
@@ -222,12 +219,15 @@ fn paced_recv(
         return Ok(Received::Interrupted);
     }
     let left = timeout.saturating_sub(slept_from.elapsed());
-    link.spin_then_block(node, pacer.margin() + HYBRID_SPIN, left)
+    let spin = due.saturating_duration_since(Instant::now()) + pacer.margin() + HYBRID_SPIN;
+    link.spin_then_block(node, spin, left)
 }
 
 /// The law's answer to `msg`, or the safe voltage for a sample that cannot
 /// be used (a non-finite stretch or time): a bad sample never reaches the law.
-/// With `learn` false a learning law applies what it learned but learns nothing.
+/// With `learn` false a learning law applies what it learned but learns
+/// nothing; what the plant applied over the tick before, if it was not this
+/// law's answer, is learned first ([`Controller::replaced`]).
 pub fn answer(
     law: &mut dyn Controller,
     msg: &StretchMsg,
@@ -243,6 +243,11 @@ pub fn answer(
             msg.t
         );
         return *safe;
+    }
+    // The plant held or replaced the command over the tick before: learn
+    // from what it applied (the law ignores it if it did not learn then).
+    if let Some(voltage) = msg.replaced_input() {
+        law.replaced(msg.seq - 1, voltage);
     }
     let sample = StretchSample {
         n: msg.seq,

@@ -45,7 +45,7 @@ impl<'n> Exchange<'n> {
             node,
             link,
             wait,
-            pacer: Pacer::new(wait),
+            pacer: Pacer::new(wait, Duration::from_secs_f64(scene.realtime_period_seconds())),
         })
     }
 
@@ -72,9 +72,7 @@ impl Port for Exchange<'_> {
 
     fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, DriveStop> {
         let left = deadline.saturating_duration_since(Instant::now());
-        // The plant waits for an answer it expects within microseconds: the
-        // paced strategy's answer wait is the hybrid one.
-        match self.link.recv(self.node, self.wait.answer_wait(), left).map_err(lost)? {
+        match self.link.recv(self.node, self.wait, left).map_err(lost)? {
             Received::Message(cmd) => Ok(Some(cmd)),
             Received::TimedOut => Ok(None),
             Received::Interrupted => Err(DriveStop::Interrupted),

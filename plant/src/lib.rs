@@ -123,6 +123,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             realtime,
             faults,
             driver,
+            plant_max_rss_kib: balloon::usage::max_rss_kib(),
         };
         Ok((report, Some(loop_stats)))
     })?;

@@ -19,10 +19,10 @@ use balloon::control::ControlTerms;
 use balloon::output::{Fault, IpcStats, Latency, RealtimeStats};
 use balloon::scene::Scene;
 use balloon::sim::{DriveStop, Served};
+use balloon::usage::cpu_time;
 use balloon::wire::CommandMsg;
 #[cfg(test)]
 use balloon::wire::StretchMsg;
-use nix::sys::resource::{getrusage, UsageWho};
 use std::time::{Duration, Instant};
 
 pub struct Realtime<P> {
@@ -41,14 +41,6 @@ pub struct Realtime<P> {
     /// Ticks in a row without a fresh command, now and at most.
     gap: (u64, u64),
     last: Option<(u64, f64, Measured)>,
-}
-
-/// User plus system CPU time of this process.
-pub fn cpu_time() -> Duration {
-    getrusage(UsageWho::RUSAGE_SELF).map_or(Duration::ZERO, |u| {
-        let tv = |t: nix::sys::time::TimeVal| Duration::new(t.tv_sec() as u64, t.tv_usec() as u32 * 1000);
-        tv(u.user_time()) + tv(u.system_time())
-    })
 }
 
 /// An answer to an older sample: counted by the ledger, and a command to

@@ -6,6 +6,7 @@
 //! an event service of the same name whose notifications wake a reader that
 //! blocks. How a side waits is a [`WaitStrategy`].
 
+use crate::output::{Latency, Percentiles};
 use crate::scene::WaitStrategy;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -223,7 +224,10 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         match strategy {
             WaitStrategy::Spin => self.spin_until(node, Instant::now() + timeout),
             WaitStrategy::Block => self.block_until(node, Instant::now() + timeout),
-            WaitStrategy::Hybrid | WaitStrategy::Paced => self.spin_then_block(node, HYBRID_SPIN, timeout),
+            WaitStrategy::Hybrid => self.spin_then_block(node, HYBRID_SPIN, timeout),
+            // An answer due within a tick fraction: a sleep would overrun it.
+            WaitStrategy::Paced if timeout <= PACED_SPIN_LIMIT => self.spin_until(node, Instant::now() + timeout),
+            WaitStrategy::Paced => self.spin_then_block(node, HYBRID_SPIN, timeout),
         }
     }
 
@@ -316,16 +320,12 @@ impl WaitStrategy {
     pub fn notifies(self) -> bool {
         self != WaitStrategy::Spin
     }
-
-    /// How to wait for an answer expected within microseconds of a message
-    /// sent: paced waits for it as hybrid does.
-    pub fn answer_wait(self) -> WaitStrategy {
-        match self {
-            WaitStrategy::Paced => WaitStrategy::Hybrid,
-            other => other,
-        }
-    }
 }
+
+/// A paced wait for a message due within this long polls all the way: a
+/// timed sleep here wakes tens of µs late, which would overrun a realtime
+/// deadline of a fraction of a tick.
+pub const PACED_SPIN_LIMIT: Duration = Duration::from_micros(500);
 
 /// How long before a tick a hybrid wait stops sleeping and starts to spin:
 /// about the oversleep of a timed sleep on these machines (50 µs of default
@@ -333,31 +333,53 @@ impl WaitStrategy {
 pub const HYBRID_SLEEP_MARGIN: Duration = Duration::from_micros(150);
 
 /// The paced margin never falls below this, nor rises above [`PACED_MAX_MARGIN`].
-const PACED_MIN_MARGIN: Duration = Duration::from_micros(15);
+const PACED_MIN_MARGIN: Duration = Duration::from_micros(10);
 const PACED_MAX_MARGIN: Duration = Duration::from_millis(1);
 
-/// Each wake-up without a larger oversleep lets the margin decay by this
-/// fraction towards the newest oversleep: a stall of 500 µs stops
-/// costing spin time within a few hundred ticks.
-const PACED_DECAY: f64 = 1.0 / 128.0;
+/// A paced wait sleeps only when it can sleep this long: a timed sleep on
+/// these VMs now and then wakes milliseconds late (p99.9 of the oversleep
+/// about 1 ms), and at 8 kHz one such wake-up costs a dozen ticks without a
+/// command; shorter waits poll (a core, as `spin`).
+pub const PACED_MIN_SLEEP: Duration = Duration::from_micros(200);
+
+/// The paced margin tracks the 99th percentile of the oversleep: it falls by
+/// [`PACED_STEP_DOWN`] at each wake-up that came within it and rises by 99
+/// times that at each one that did not (a stochastic quantile estimate in
+/// constant memory; from the start value it settles within about a second).
+const PACED_STEP_DOWN: Duration = Duration::from_nanos(200);
+const PACED_QUANTILE_RATIO: u32 = 99;
 
 /// Waits to an instant the way a [`WaitStrategy`] says: block sleeps (waking
 /// tens of µs late), spin polls the clock, hybrid sleeps until
 /// [`HYBRID_SLEEP_MARGIN`] before and spins the rest, paced does the same
-/// with a margin that follows the oversleep it measures (the largest recent
-/// one plus [`PACED_MIN_MARGIN`], decaying): awake in time at little CPU.
+/// with a margin that follows the oversleep it measures (its 99th
+/// percentile): awake in time at little CPU.
 #[derive(Debug, Clone)]
 pub struct Pacer {
     strategy: WaitStrategy,
     margin: Duration,
+    /// The paced margin stays below half the period it paces: it has to
+    /// sleep to learn, and a margin above the period would never sleep.
+    max_margin: Duration,
+    /// How late each timed sleep woke, ns.
+    oversleep: Latency,
 }
 
 impl Pacer {
-    pub fn new(strategy: WaitStrategy) -> Self {
+    /// A pacer for instants `period` apart.
+    pub fn new(strategy: WaitStrategy, period: Duration) -> Self {
+        let max_margin = (period / 2).clamp(PACED_MIN_MARGIN, PACED_MAX_MARGIN);
         Self {
             strategy,
-            margin: HYBRID_SLEEP_MARGIN,
+            margin: HYBRID_SLEEP_MARGIN.min(max_margin),
+            max_margin,
+            oversleep: Latency::new(),
         }
+    }
+
+    /// How late the timed sleeps woke (what the margin has to cover).
+    pub fn oversleep(&self) -> Percentiles {
+        self.oversleep.percentiles()
     }
 
     /// How long before an instant the pacer wakes now.
@@ -371,13 +393,18 @@ impl Pacer {
     }
 
     /// Sleep until [`Pacer::margin`] before `target` (not at all when that
-    /// has passed); `Interrupted` if SIGINT or SIGTERM came meanwhile.
+    /// has passed, nor, paced, when it is less than [`PACED_MIN_SLEEP`] away);
+    /// `Interrupted` if SIGINT or SIGTERM came meanwhile.
     pub fn sleep_before(&mut self, node: &Node<ipc::Service>, target: Instant) -> Received<()> {
+        let min_sleep = match self.strategy {
+            WaitStrategy::Paced => PACED_MIN_SLEEP,
+            _ => Duration::ZERO,
+        };
         if let Some(wake) = target.checked_sub(self.margin()) {
             // A plain timed sleep (node.wait sleeps in coarse steps); a
             // signal arriving meanwhile is seen by the check below.
             let now = Instant::now();
-            if wake > now {
+            if wake > now + min_sleep {
                 std::thread::sleep(wake - now);
                 self.learn(Instant::now().saturating_duration_since(wake));
             }
@@ -405,12 +432,13 @@ impl Pacer {
     }
 
     fn learn(&mut self, oversleep: Duration) {
-        let wanted = (oversleep + PACED_MIN_MARGIN).min(PACED_MAX_MARGIN);
-        self.margin = if wanted >= self.margin {
-            wanted
+        self.oversleep.record(oversleep.as_nanos() as u64);
+        let margin = if oversleep >= self.margin {
+            self.margin + PACED_STEP_DOWN * PACED_QUANTILE_RATIO
         } else {
-            self.margin - (self.margin - wanted).mul_f64(PACED_DECAY)
+            self.margin.saturating_sub(PACED_STEP_DOWN)
         };
+        self.margin = margin.clamp(PACED_MIN_MARGIN, self.max_margin);
     }
 }
 

@@ -165,6 +165,8 @@ pub struct LoopStats {
     /// Outages and other faults the plant saw (the supervisor adds its restarts).
     pub faults: Vec<Fault>,
     pub driver: DriverStats,
+    /// The plant's peak resident memory, KiB (flat in the run's length).
+    pub plant_max_rss_kib: u64,
 }
 
 /// What the plant's driver did.
