@@ -287,7 +287,12 @@ pub fn realtime(base: &Scene, bin_dir: &std::path::Path, out: &std::path::Path) 
     use crate::scene::{LoopMode, WaitStrategy};
     let mut rows = Vec::new();
     for rate in RATES_HZ {
-        for wait in [WaitStrategy::Spin, WaitStrategy::Hybrid, WaitStrategy::Block] {
+        for wait in [
+            WaitStrategy::Spin,
+            WaitStrategy::Hybrid,
+            WaitStrategy::Block,
+            WaitStrategy::Paced,
+        ] {
             let mut s = base.clone();
             s.passive.g = 5.0;
             s.control.kind = ControlKind::Pd;

@@ -24,9 +24,10 @@ pub trait Port {
     /// Publish a sample.
     fn publish(&mut self, sample: StretchMsg) -> Result<(), DriveStop>;
     /// The next command to arrive before `deadline` (the oldest waiting
-    /// first); `None` once the deadline has passed without one. A deadline
-    /// already past only looks at what is waiting.
+    /// first); `None` once the deadline has passed without one.
     fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, DriveStop>;
+    /// The oldest command waiting, without waiting.
+    fn try_recv(&mut self) -> Result<Option<CommandMsg>, DriveStop>;
 }
 
 /// The real port: the plant's iceoryx2 link and the wall clock.
@@ -77,6 +78,10 @@ impl Port for Exchange<'_> {
             Received::TimedOut => Ok(None),
             Received::Interrupted => Err(DriveStop::Interrupted),
         }
+    }
+
+    fn try_recv(&mut self) -> Result<Option<CommandMsg>, DriveStop> {
+        self.link.try_recv().map_err(lost)
     }
 }
 
@@ -129,8 +134,7 @@ impl Answers {
     /// answer a sample not sent yet (a controller that timed out publishes
     /// the safe voltage under the next sample's number before it has seen it).
     pub fn drain<P: Port>(&mut self, port: &mut P, mut older: impl FnMut(&CommandMsg)) -> Result<(), DriveStop> {
-        let now = port.now();
-        while let Some(cmd) = port.recv_until(now)? {
+        while let Some(cmd) = port.try_recv()? {
             older(&cmd);
         }
         Ok(())
@@ -263,6 +267,11 @@ pub mod fake {
                 }
             }
             Ok(())
+        }
+
+        fn try_recv(&mut self) -> Result<Option<CommandMsg>, DriveStop> {
+            let now = self.now();
+            self.recv_until(now)
         }
 
         fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, DriveStop> {
