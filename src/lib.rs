@@ -11,6 +11,7 @@
 //! - [`sweep`]: grids of gains run in parallel (Fig. 5).
 //! - [`stability`]: the sampled PD loop's stability limit, linearised.
 //! - [`tradeoff`]: the speed-against-accuracy tables.
+//! - [`analysis`]: Lyapunov exponents, the 0-1 test, classification, bifurcation diagrams.
 //! - [`launch`]: the supervisor of the two daemons.
 //! - [`cli`]: the `balloon` command line.
 //! - [`units`]: the one crossing between the core's units and SI.
@@ -34,3 +35,4 @@ pub mod sweep;
 pub mod tradeoff;
 pub mod units;
 pub mod wire;
+pub mod analysis;

@@ -35,7 +35,8 @@ impl JobError {
         }
     }
 
-    fn output(path: &Path, e: impl std::fmt::Display) -> Self {
+    /// An output file or folder that could not be written.
+    pub fn output(path: &Path, e: impl std::fmt::Display) -> Self {
         Self::Output {
             path: path.display().to_string(),
             message: e.to_string(),

@@ -45,25 +45,41 @@ impl Grid {
 
 /// An inclusive range `start:stop:step` (or one value) of gains.
 pub fn parse_range(flag: &str, text: &str) -> Result<Vec<f64>, SceneError> {
+    let values = parse_values(flag, text)?;
+    if values[0] < 0.0 {
+        return Err(SceneError::range(flag, text, "gains must be ≥ 0"));
+    }
+    Ok(values)
+}
+
+/// An inclusive range `start:stop:step` (or one value) of finite numbers,
+/// `start ≤ stop`, at most 10000 of them. Each value is rounded to 13
+/// significant digits, so `2:9:0.05` gives 9, not 9.000000000000002.
+pub fn parse_values(flag: &str, text: &str) -> Result<Vec<f64>, SceneError> {
     let bad = |allowed: &str| SceneError::range(flag, text, allowed.to_string());
+    let syntax = "expected start:stop:step or a single number, e.g. 0:20:1";
     let parts: Vec<f64> = text
         .split(':')
         .map(|p| p.trim().parse::<f64>())
         .collect::<Result<_, _>>()
-        .map_err(|_| bad("expected start:stop:step or a single number, e.g. 0:20:1"))?;
+        .map_err(|_| bad(syntax))?;
     let (start, stop, step) = match parts[..] {
         [v] => (v, v, 1.0),
         [a, b, s] => (a, b, s),
-        _ => return Err(bad("expected start:stop:step or a single number, e.g. 0:20:1")),
+        _ => return Err(bad(syntax)),
     };
-    if !(start.is_finite() && stop.is_finite() && step.is_finite()) || start < 0.0 || stop < start || step <= 0.0 {
-        return Err(bad("gains must be finite, 0 ≤ start ≤ stop, step > 0"));
+    if !(start.is_finite() && stop.is_finite() && step.is_finite()) || step <= 0.0 {
+        return Err(bad("start, stop and step must be finite, step > 0"));
+    }
+    if stop < start {
+        return Err(bad("the range is empty: stop must be ≥ start"));
     }
     let n = ((stop - start) / step + 1e-9).floor() as usize + 1;
     if n > 10_000 {
         return Err(bad("at most 10000 values"));
     }
-    Ok((0..n).map(|i| start + i as f64 * step).collect())
+    let round = |v: f64| format!("{v:.12e}").parse().unwrap_or(v);
+    Ok((0..n).map(|i| round(start + i as f64 * step)).collect())
 }
 
 /// Run every `(kind, kp, kd)` of `grid` on `scene`; `progress` is called

@@ -1,5 +1,7 @@
 //! The `balloon` command line: parsing, then one function per command.
 
+mod analyze;
+mod bifurcation;
 mod equilibrium;
 mod launch;
 mod scene;
@@ -43,6 +45,12 @@ pub enum Command {
     /// Print the scene as it will run (file, defaults and overrides
     /// resolved) as TOML, every key spelled out.
     Scene(SceneArgs),
+    /// Run a scene open loop and measure its dynamics: largest Lyapunov
+    /// exponent, the 0-1 test's K, a classification, a long Poincaré section.
+    Analyze(AnalyzeArgs),
+    /// Sweep one numeric scene key and analyse every value in parallel: a
+    /// bifurcation diagram of the Poincaré λ1, with exponents and K.
+    Bifurcation(BifurcationArgs),
 }
 
 #[derive(Debug, Clone, Args)]
@@ -182,6 +190,8 @@ pub fn run(cli: Cli) -> u8 {
         Command::Launch(args) => launch::run(&args),
         Command::Tradeoff(args) => tradeoff::run(&args),
         Command::Scene(args) => scene::run(&args),
+        Command::Analyze(args) => analyze::run(&args),
+        Command::Bifurcation(args) => bifurcation::run(&args),
     }
 }
 
@@ -194,4 +204,55 @@ fn fail(message: impl std::fmt::Display, code: u8) -> u8 {
 /// Load a scene or report why not.
 fn load_scene(args: &SceneArgs) -> Result<Scene, u8> {
     args.load().map_err(|e| fail(e, exit::BAD_INPUT))
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct AnalyzeArgs {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "out/analyze")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct BifurcationArgs {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// The numeric scene key to sweep and its inclusive range, e.g.
+    /// `passive.g=2:9:0.05`.
+    #[arg(long, value_name = "KEY=START:STOP:STEP")]
+    pub over: String,
+    /// Worker threads (default: one per core).
+    #[arg(long, value_name = "N")]
+    pub jobs: Option<usize>,
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "out/bifurcation")]
+    pub out: PathBuf,
+}
+
+/// A progress bar of `total` `unit`s on stderr when it is a terminal, else hidden.
+fn progress_bar(total: u64, unit: &str) -> indicatif::ProgressBar {
+    let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        indicatif::ProgressBar::new(total)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let template = format!("{{bar:40}} {{pos}}/{{len}} {unit}, {{elapsed}} elapsed, ETA {{eta}}");
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&template).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// Size rayon's pool to `--jobs`, or report a bad value.
+fn set_jobs(jobs: Option<usize>) -> Result<(), u8> {
+    if let Some(n) = jobs {
+        if n == 0 {
+            return Err(fail(SceneError::range("--jobs", 0, "must be ≥ 1"), exit::BAD_INPUT));
+        }
+        // Only fails if a global pool exists already, which it cannot here.
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+    }
+    Ok(())
 }

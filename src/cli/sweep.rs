@@ -1,11 +1,9 @@
 //! `balloon sweep`: the Fig. 5 gain grid.
 
-use super::{fail, load_scene, SweepArgs};
+use super::{fail, load_scene, progress_bar, set_jobs, SweepArgs};
 use crate::exit;
 use crate::scene::{ControlKind, Scene, SceneError};
 use crate::sweep::{self, kind_name, Grid, Row};
-use indicatif::{ProgressBar, ProgressStyle};
-use std::io::IsTerminal;
 use std::time::Instant;
 
 pub fn run(args: &SweepArgs) -> u8 {
@@ -17,26 +15,13 @@ pub fn run(args: &SweepArgs) -> u8 {
         Ok(v) => v,
         Err(e) => return fail(e, exit::BAD_INPUT),
     };
-    if let Some(n) = args.jobs {
-        if n == 0 {
-            return fail(SceneError::range("--jobs", 0, "must be ≥ 1"), exit::BAD_INPUT);
-        }
-        // Only fails if a global pool exists already, which it cannot here.
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+    if let Err(code) = set_jobs(args.jobs) {
+        return code;
     }
     if let Err(e) = std::fs::create_dir_all(&args.out) {
         return fail(format!("cannot create {}: {e}", args.out.display()), exit::OUTPUT);
     }
-    let total = grid.len() as u64;
-    let bar = if std::io::stderr().is_terminal() {
-        ProgressBar::new(total)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, ETA {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = progress_bar(grid.len() as u64, "runs");
     let started = Instant::now();
     let rows = match sweep::run_grid(&scene, &grid, || bar.inc(1)) {
         Ok(rows) => rows,

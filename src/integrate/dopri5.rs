@@ -11,7 +11,7 @@
 //! 1980; Hairer, Nørsett & Wanner, *Solving ODEs I*, Table 5.2).
 
 use super::{IntegrationError, Integrator, StepCounts};
-use crate::model::State;
+use nalgebra::SMatrix;
 
 const C2: f64 = 1.0 / 5.0;
 const C3: f64 = 3.0 / 10.0;
@@ -75,9 +75,16 @@ impl Dopri5 {
 
     /// One trial step: the fifth-order solution and the scaled error norm.
     #[inline(always)]
-    fn trial<F>(&self, f: &mut F, t: f64, x: &State, k1: &State, h: f64) -> Trial
+    fn trial<const R: usize, const C: usize, F>(
+        &self,
+        f: &mut F,
+        t: f64,
+        x: &SMatrix<f64, R, C>,
+        k1: &SMatrix<f64, R, C>,
+        h: f64,
+    ) -> Trial<R, C>
     where
-        F: FnMut(f64, &State) -> State,
+        F: FnMut(f64, &SMatrix<f64, R, C>) -> SMatrix<f64, R, C>,
     {
         let k2 = f(t + C2 * h, &(x + k1 * (A21 * h)));
         let k3 = f(t + C3 * h, &(x + (k1 * A31 + k2 * A32) * h));
@@ -89,7 +96,7 @@ impl Dopri5 {
         let k7 = f(t + h, &x_new);
         let err = (k1 * E1 + k3 * E3 + k4 * E4 + k5 * E5 + k6 * E6 + k7 * E7) * h;
         let mut sum = 0.0;
-        for i in 0..2 {
+        for i in 0..R * C {
             let scale = self.atol + self.rtol * x[i].abs().max(x_new[i].abs());
             sum += (err[i] / scale).powi(2);
         }
@@ -98,16 +105,16 @@ impl Dopri5 {
         Trial {
             x_new,
             k7,
-            err: (0.5 * sum).sqrt(),
+            err: (sum / (R * C) as f64).sqrt(),
             h_lambda,
         }
     }
 }
 
 /// One trial step's result.
-struct Trial {
-    x_new: State,
-    k7: State,
+struct Trial<const R: usize, const C: usize> {
+    x_new: SMatrix<f64, R, C>,
+    k7: SMatrix<f64, R, C>,
     /// Scaled error norm (accept at ≤ 1).
     err: f64,
     /// Estimate of h·|λ| for the dominant eigenvalue λ of the Jacobian.
@@ -119,9 +126,15 @@ struct Trial {
 const STIFF_H_LAMBDA: f64 = 3.25;
 
 impl Integrator for Dopri5 {
-    fn advance<F>(&mut self, mut f: F, t0: f64, mut x: State, span: f64) -> Result<State, IntegrationError>
+    fn advance<const R: usize, const C: usize, F>(
+        &mut self,
+        mut f: F,
+        t0: f64,
+        mut x: SMatrix<f64, R, C>,
+        span: f64,
+    ) -> Result<SMatrix<f64, R, C>, IntegrationError>
     where
-        F: FnMut(f64, &State) -> State,
+        F: FnMut(f64, &SMatrix<f64, R, C>) -> SMatrix<f64, R, C>,
     {
         let t_end = t0 + span;
         let mut t = t0;
@@ -190,6 +203,7 @@ impl Integrator for Dopri5 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::State;
 
     #[test]
     fn harmonic_oscillator_to_tolerance() {

@@ -11,7 +11,7 @@ mod rk4;
 pub use dopri5::Dopri5;
 pub use rk4::{rk4_step, Rk4};
 
-use crate::model::State;
+use nalgebra::SMatrix;
 use serde::Serialize;
 
 /// Work done by an integrator so far.
@@ -38,12 +38,22 @@ pub enum IntegrationError {
 }
 
 /// One way of advancing `x' = f(T, x)` over an interval.
+///
+/// The state is any fixed-size matrix: the model's `(λ1, λ1')`, or that state
+/// together with tangent vectors (the Lyapunov analysis integrates both in one
+/// system, so an adaptive method controls the error of both).
 pub trait Integrator {
     /// Advance `x` from `t` to `t + h`. A fixed-step method may return a
     /// non-finite state; the caller checks the result against the model.
-    fn advance<F>(&mut self, f: F, t: f64, x: State, h: f64) -> Result<State, IntegrationError>
+    fn advance<const R: usize, const C: usize, F>(
+        &mut self,
+        f: F,
+        t: f64,
+        x: SMatrix<f64, R, C>,
+        h: f64,
+    ) -> Result<SMatrix<f64, R, C>, IntegrationError>
     where
-        F: FnMut(f64, &State) -> State;
+        F: FnMut(f64, &SMatrix<f64, R, C>) -> SMatrix<f64, R, C>;
 
     /// Work done so far.
     fn counts(&self) -> StepCounts;

@@ -1,7 +1,7 @@
 //! The classical fourth-order Runge–Kutta method with a fixed step.
 
 use super::{IntegrationError, Integrator, StepCounts};
-use crate::model::State;
+use nalgebra::SMatrix;
 
 /// Classical RK4, splitting each interval into `substeps` equal steps.
 /// No allocation, four right-hand-side evaluations per step.
@@ -23,9 +23,14 @@ impl Rk4 {
 
 /// One classical RK4 step of size `h`.
 #[inline(always)]
-pub fn rk4_step<F>(f: &mut F, t: f64, x: &State, h: f64) -> State
+pub fn rk4_step<const R: usize, const C: usize, F>(
+    f: &mut F,
+    t: f64,
+    x: &SMatrix<f64, R, C>,
+    h: f64,
+) -> SMatrix<f64, R, C>
 where
-    F: FnMut(f64, &State) -> State,
+    F: FnMut(f64, &SMatrix<f64, R, C>) -> SMatrix<f64, R, C>,
 {
     let half = 0.5 * h;
     let k1 = f(t, x);
@@ -37,9 +42,15 @@ where
 
 impl Integrator for Rk4 {
     #[inline]
-    fn advance<F>(&mut self, mut f: F, t: f64, mut x: State, h: f64) -> Result<State, IntegrationError>
+    fn advance<const R: usize, const C: usize, F>(
+        &mut self,
+        mut f: F,
+        t: f64,
+        mut x: SMatrix<f64, R, C>,
+        h: f64,
+    ) -> Result<SMatrix<f64, R, C>, IntegrationError>
     where
-        F: FnMut(f64, &State) -> State,
+        F: FnMut(f64, &SMatrix<f64, R, C>) -> SMatrix<f64, R, C>,
     {
         let n = self.substeps;
         let hs = h / f64::from(n);

@@ -35,6 +35,7 @@ pub struct Scene {
     pub output: Output,
     pub units: Units,
     pub plant: Plant,
+    pub analysis: Analysis,
 }
 
 /// The membrane's hyperelastic law.
@@ -555,5 +556,48 @@ impl Default for Plant {
             seed: 1,
             replay: None,
         }
+    }
+}
+
+/// The open-loop dynamics analysis (`balloon analyze`, `balloon bifurcation`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Analysis {
+    /// Time run before anything is measured, t0 (whole excitation periods).
+    pub transient: f64,
+    /// Time over which the exponent, K and the section are measured, t0
+    /// (whole excitation periods).
+    pub duration: f64,
+    /// States sampled per excitation period: the tangent is renormalised
+    /// and λ1 checked for compression at each.
+    pub samples_per_period: u32,
+    /// Periods `balloon bifurcation` measures each value over, after the
+    /// transient: its Poincaré points, exponent, K and class.
+    pub section: u64,
+    /// The integrator; `dopri5` at `run.rtol`, `run.atol` by default, `rk4`
+    /// with steps no longer than `run.tick / run.substeps`.
+    pub integrator: IntegratorKind,
+    /// Seed of the 0-1 test's random frequencies.
+    pub seed: u64,
+}
+
+impl Default for Analysis {
+    fn default() -> Self {
+        Self {
+            transient: 10_000.0,
+            duration: 100_000.0,
+            samples_per_period: 50,
+            section: 500,
+            integrator: IntegratorKind::Dopri5,
+            seed: 1,
+        }
+    }
+}
+
+impl Scene {
+    /// Whole excitation periods in `analysis.transient` and `analysis.duration`.
+    pub fn analysis_periods(&self) -> (u64, u64) {
+        let whole = |t: f64| (t / self.load.period() * (1.0 + 1e-12)).floor() as u64;
+        (whole(self.analysis.transient), whole(self.analysis.duration))
     }
 }
