@@ -16,6 +16,11 @@ const PERIODIC_WINDOW: usize = 128;
 const PERIODIC_TOLERANCE: f64 = 1e-6;
 /// An exponent above this, per excitation period (λ·2π/Ω), is growth.
 pub const CHAOTIC_EXPONENT_PER_PERIOD: f64 = 0.01;
+/// ... provided the tangent grew by more than `e^20` over the measured run:
+/// along a regular orbit it grows at most like a power of T, and its
+/// logarithm wanders by a few units, which over a short run is a sizeable
+/// finite-time "exponent".
+pub const CHAOTIC_LOG_GROWTH: f64 = 20.0;
 /// K above this is the 0-1 test's verdict "chaotic" (ChaosTools' threshold).
 pub const CHAOTIC_K: f64 = 0.5;
 /// The per-period amplitude of λ1 must vary by at least this share of its
@@ -70,11 +75,12 @@ impl Classification {
     }
 }
 
-/// Classify a response from its Poincaré section, its exponent per
-/// excitation period, its K and the amplitude `max λ1 − min λ1` of each
-/// measured period.
+/// Classify a response from its Poincaré section (one point per measured
+/// period), its exponent per excitation period, its K and the amplitude
+/// `max λ1 − min λ1` of each measured period.
 pub fn classify(section: &[State], exponent_per_period: f64, k: f64, amplitudes: &[f64]) -> Classification {
-    let grows = exponent_per_period > CHAOTIC_EXPONENT_PER_PERIOD;
+    let grows = exponent_per_period > CHAOTIC_EXPONENT_PER_PERIOD
+        && exponent_per_period * section.len() as f64 > CHAOTIC_LOG_GROWTH;
     let diffuses = k > CHAOTIC_K;
     let indicators_agree = grows == diffuses;
     let regular = |kind, period| Classification {
@@ -156,4 +162,31 @@ pub fn envelope(amplitudes: &[f64]) -> Option<f64> {
     };
     let periods = n as f64 / (peak as f64 + shift);
     periods.is_finite().then_some(periods)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn finds_the_smallest_period() {
+        let cycle = [State::new(1.0, 0.1), State::new(2.0, -0.1), State::new(1.5, 0.0)];
+        let section: Vec<State> = (0..300).map(|k| cycle[k % 3]).collect();
+        assert_eq!(period(&section), Some(3));
+        let drifting: Vec<State> = (0..300).map(|k| State::new((k as f64 * 0.7).sin(), 0.0)).collect();
+        assert_eq!(period(&drifting), None);
+    }
+
+    #[test]
+    fn envelope_of_a_modulated_amplitude() {
+        // Amplitudes 1 + 0.5·cos(2πk/7.5): a beat of 7.5 periods.
+        let beat: Vec<f64> = (0..1000)
+            .map(|k| 1.0 + 0.5 * (2.0 * std::f64::consts::PI * k as f64 / 7.5).cos())
+            .collect();
+        let e = envelope(&beat).unwrap();
+        assert!((e - 7.5).abs() < 0.01, "{e}");
+        // A ripple of 5 % is no beat.
+        let ripple: Vec<f64> = beat.iter().map(|a| 1.0 + 0.1 * (a - 1.0)).collect();
+        assert_eq!(envelope(&ripple), None);
+    }
 }
