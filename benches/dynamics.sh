@@ -25,7 +25,16 @@ row() { # label, then --set arguments
   local label=$1; shift
   local dir="$out/analyze-$(echo "$label" | tr -c 'A-Za-z0-9.=-' '_')"
   "$bin" analyze "$@" --out "$dir" >/dev/null 2>&1 || true
-  jq -r --arg label "$label" '"| \($label) | \(.largest_lyapunov // "-") | \(.lyapunov_per_period // "-") | \(.zero_one_k // "-") | \(.classification.kind)\(if .classification.beating then ", beating \(.classification.envelope_period * 100 | round / 100)" else "" end) | \(.compression_fraction) | \(.steps) | \(.wall_seconds * 100 | round / 100) |"' "$dir/analysis.json"
+  python3 - "$dir/analysis.json" "$label" <<'PY'
+import json, sys
+a = json.load(open(sys.argv[1]))
+g = lambda v, f: "-" if v is None else format(v, f)
+c = a["classification"]
+kind = c["kind"] + (f", period {c['period']}" if c["period"] else "")
+kind += f", beating {c['envelope_period']:.2f}" if c["beating"] else ""
+print(f"| {sys.argv[2]} | {g(a['largest_lyapunov'], '.4g')} | {g(a['lyapunov_per_period'], '.4f')} | "
+      f"{g(a['zero_one_k'], '.4f')} | {kind} | {a['compression_fraction']:.4f} | {a['steps']} | {a['wall_seconds']:.2f} |")
+PY
 }
 header() {
   echo "| scene | λ_max (1/t0) | per period | K | class | λ1 < 1 | steps | wall s |"

@@ -3,7 +3,7 @@
 //! gains. Each value runs `analysis.transient`, then is measured over
 //! `analysis.section` periods: its Poincaré points, exponent, K and class.
 
-use super::classify::{Kind, CHAOTIC_EXPONENT_PER_PERIOD};
+use super::classify::{self, Kind, Sign};
 use super::report::write_csv;
 use super::Analysis;
 use crate::output::plot::{self, Frame, Series, Style};
@@ -83,13 +83,13 @@ pub fn write_points(path: &Path, rows: &[Row]) -> Result<(), JobError> {
 /// `bifurcation-summary.csv`: one row per value; fields without a value
 /// (a diverged run's exponent, a non-periodic run's period) are empty.
 pub fn write_summary(path: &Path, rows: &[Row]) -> Result<(), JobError> {
-    let header = "value,largest_lyapunov,zero_one_k,classification,period,beating,envelope_period,compression_fraction,lambda1_min,lambda1_max";
+    let header = "value,largest_lyapunov,zero_one_k,classification,period,beating,envelope_period,indicators_agree,compression_fraction,lambda1_min,lambda1_max";
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
     write_csv(path, header, rows.iter(), |f, r| {
         let a = &r.analysis;
         let c = &a.classification;
         f.push(format_args!(
-            "{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{}",
             r.value,
             opt(a.largest_lyapunov),
             opt(a.zero_one_k),
@@ -97,6 +97,7 @@ pub fn write_summary(path: &Path, rows: &[Row]) -> Result<(), JobError> {
             c.period.map_or(String::new(), |p| p.to_string()),
             c.beating,
             opt(c.envelope_period),
+            c.indicators_agree,
             a.compression_fraction,
             a.lambda1_min,
             a.lambda1_max
@@ -105,8 +106,8 @@ pub fn write_summary(path: &Path, rows: &[Row]) -> Result<(), JobError> {
 }
 
 /// `bifurcation.png`: the Poincaré λ1 of each value against it, coloured
-/// by the sign of the exponent; "zero" is within ±0.01 per excitation
-/// period, the resolution the classification uses.
+/// by the sign of the exponent at the resolution the classification uses
+/// ([`classify::sign`]).
 pub fn draw(path: &Path, key: &str, rows: &[Row]) -> Result<(), JobError> {
     let colours = [
         ("λ_max > 0", RED),
@@ -123,12 +124,10 @@ pub fn draw(path: &Path, key: &str, rows: &[Row]) -> Result<(), JobError> {
         .collect();
     for r in rows.iter().filter(|r| r.analysis.classification.kind != Kind::Diverged) {
         let per_period = r.analysis.largest_lyapunov.unwrap_or(0.0) * r.analysis.period;
-        let i = if per_period > CHAOTIC_EXPONENT_PER_PERIOD {
-            0
-        } else if per_period >= -CHAOTIC_EXPONENT_PER_PERIOD {
-            1
-        } else {
-            2
+        let i = match classify::sign(per_period, r.analysis.section.len()) {
+            Sign::Positive => 0,
+            Sign::Zero => 1,
+            Sign::Negative => 2,
         };
         series[i]
             .points

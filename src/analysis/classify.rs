@@ -27,6 +27,27 @@ pub const CHAOTIC_K: f64 = 0.5;
 /// mean for its envelope to count as a beat rather than a ripple.
 const BEATING_MIN_DEPTH: f64 = 0.2;
 
+/// The sign of a measured exponent, with its resolution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sign {
+    Positive,
+    /// Within the resolution of zero.
+    Zero,
+    Negative,
+}
+
+/// The sign of an exponent of `per_period` per excitation period measured
+/// over `periods`: it must exceed [`CHAOTIC_EXPONENT_PER_PERIOD`] in size
+/// and its growth (or decay) over the run [`CHAOTIC_LOG_GROWTH`].
+pub fn sign(per_period: f64, periods: usize) -> Sign {
+    let clear = per_period.abs() > CHAOTIC_EXPONENT_PER_PERIOD && (per_period * periods as f64).abs() > CHAOTIC_LOG_GROWTH;
+    match (clear, per_period > 0.0) {
+        (false, _) => Sign::Zero,
+        (true, true) => Sign::Positive,
+        (true, false) => Sign::Negative,
+    }
+}
+
 /// The kind of response.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -79,8 +100,7 @@ impl Classification {
 /// period), its exponent per excitation period, its K and the amplitude
 /// `max λ1 − min λ1` of each measured period.
 pub fn classify(section: &[State], exponent_per_period: f64, k: f64, amplitudes: &[f64]) -> Classification {
-    let grows = exponent_per_period > CHAOTIC_EXPONENT_PER_PERIOD
-        && exponent_per_period * section.len() as f64 > CHAOTIC_LOG_GROWTH;
+    let grows = sign(exponent_per_period, section.len()) == Sign::Positive;
     let diffuses = k > CHAOTIC_K;
     let indicators_agree = grows == diffuses;
     let regular = |kind, period| Classification {

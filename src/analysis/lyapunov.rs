@@ -2,11 +2,14 @@
 //! tangent vector are integrated as one system (the variational equation),
 //! and the tangent is renormalised at every sample (Benettin et al. 1980).
 //!
-//! The tangent's derivative `J(T, x)·v` is a central difference of the
+//! The tangent's derivative `J(T, x)·v` is a forward difference of the
 //! right-hand side along `v`: it needs nothing of a system but its
 //! right-hand side, so the balloon (Gent law, layer, any scene's terms), the
-//! Lorenz system and a map are all served by the same code, and its error
-//! (`O(ε²)`, relative 1e-10 here) is far below what an exponent needs.
+//! Lorenz system and a map are all served by the same code. It costs one
+//! evaluation beyond `f(x)`, which the state needs anyway (a central
+//! difference costs two, a third more work per step for the balloon), and
+//! its error, relative 1e-8, is far below what an exponent needs and below
+//! the integrator's tolerance on the tangent (`h·1e-8` per step).
 //! Integrating state and tangent together lets an adaptive integrator
 //! control the error of both, which two nearby trajectories stepped apart
 //! could not.
@@ -29,15 +32,17 @@ pub trait Map<const N: usize> {
     fn step(&self, x: &SVector<f64, N>) -> SVector<f64, N>;
 }
 
-/// Relative size of the difference step: about the cube root of the machine
-/// epsilon, where a central difference's truncation and rounding errors balance.
-const DIFFERENCE_STEP: f64 = 6e-6;
+/// Relative size of the difference step: the square root of the machine
+/// epsilon, where a forward difference's truncation and rounding errors balance.
+const DIFFERENCE_STEP: f64 = 1.5e-8;
 
-/// `J·v` for the function `f` at `x`, by a central difference along `v`.
+/// `J·v` for the function `f` at `x`, where `f(x) = fx`, by a forward
+/// difference along `v`.
 #[inline(always)]
 fn directional<const N: usize>(
     f: impl Fn(&SVector<f64, N>) -> SVector<f64, N>,
     x: &SVector<f64, N>,
+    fx: &SVector<f64, N>,
     v: &SVector<f64, N>,
 ) -> SVector<f64, N> {
     let size = v.norm();
@@ -45,8 +50,7 @@ fn directional<const N: usize>(
         return SVector::zeros();
     }
     let eps = DIFFERENCE_STEP * (1.0 + x.norm());
-    let u = v * (eps / size);
-    (f(&(x + u)) - f(&(x - u))) * (size / (2.0 * eps))
+    (f(&(x + v * (eps / size))) - fx) * (size / eps)
 }
 
 /// How often a flow is sampled and how long it is followed.
@@ -103,8 +107,9 @@ where
     let rhs = |t: f64, y: &SMatrix<f64, N, 2>| {
         let x: SVector<f64, N> = y.column(0).into();
         let v: SVector<f64, N> = y.column(1).into();
-        let dv = directional(|z| flow.rhs(t, z), &x, &v);
-        SMatrix::<f64, N, 2>::from_columns(&[flow.rhs(t, &x), dv])
+        let fx = flow.rhs(t, &x);
+        let dv = directional(|z| flow.rhs(t, z), &x, &fx, &v);
+        SMatrix::<f64, N, 2>::from_columns(&[fx, dv])
     };
     // Any start direction will do: the transient turns it to the most unstable one.
     let mut y = SMatrix::<f64, N, 2>::from_columns(&[x0, SVector::repeat(1.0 / (N as f64).sqrt())]);
@@ -151,8 +156,9 @@ pub fn map_exponent<const N: usize, M: Map<N>>(
     let mut log_growth = 0.0;
     let mut orbit = Vec::with_capacity(n);
     for i in 0..transient + n {
-        let dv = directional(|z| map.step(z), &x, &v);
-        x = map.step(&x);
+        let next = map.step(&x);
+        let dv = directional(|z| map.step(z), &x, &next, &v);
+        x = next;
         let size = dv.norm();
         // A zero derivative (the logistic map's crest) keeps the old direction
         // and counts as the smallest growth a float holds, not −∞.
