@@ -19,6 +19,7 @@
 //! Everything here is dimensionless (time in `t0 = R1·sqrt(ρ1/μ1)`, voltage in
 //! `Φ0 = H1·sqrt(μ1/ε)`); physical units appear only at the edges.
 
+pub mod analysis;
 pub mod cli;
 pub mod control;
 pub mod exit;
@@ -35,4 +36,3 @@ pub mod sweep;
 pub mod tradeoff;
 pub mod units;
 pub mod wire;
-pub mod analysis;

@@ -73,14 +73,28 @@ fn lorenz_largest_exponent_is_0_906() {
     // Published: 0.9056 (Sprott, *Chaos and Time-Series Analysis*, 2003).
     let mut w = Strobes::default();
     let x0 = Vector3::new(1.0, 1.0, 1.0);
-    let l = flow_exponent(&Lorenz, &mut Dopri5::new(1e-9, 1e-12), x0, &plan(1.0, 10, 20, 5000), &mut w).unwrap();
+    let l = flow_exponent(
+        &Lorenz,
+        &mut Dopri5::new(1e-9, 1e-12),
+        x0,
+        &plan(1.0, 10, 20, 5000),
+        &mut w,
+    )
+    .unwrap();
     println!(
         "Lorenz: λ = {l:.4} (T = 5000), running at T = 500: {:.4}, 2000: {:.4}",
         w.running[499], w.running[1999]
     );
     assert!((l - 0.9056).abs() < 0.015, "λ = {l}");
     // The same with fixed-step RK4 at h = 0.005.
-    let l_rk4 = flow_exponent(&Lorenz, &mut Rk4::new(20), x0, &plan(1.0, 10, 20, 5000), &mut Strobes::default()).unwrap();
+    let l_rk4 = flow_exponent(
+        &Lorenz,
+        &mut Rk4::new(20),
+        x0,
+        &plan(1.0, 10, 20, 5000),
+        &mut Strobes::default(),
+    )
+    .unwrap();
     println!("Lorenz, RK4 h = 0.005: λ = {l_rk4:.4}");
     assert!((l_rk4 - 0.9056).abs() < 0.015, "λ = {l_rk4}");
 }
@@ -88,7 +102,14 @@ fn lorenz_largest_exponent_is_0_906() {
 #[test]
 fn limit_cycle_has_zero_exponent_and_k() {
     let mut w = Strobes::default();
-    let l = flow_exponent(&VanDerPol, &mut Dopri5::new(1e-9, 1e-12), Vector2::new(2.0, 0.0), &plan(1.0, 10, 100, 2000), &mut w).unwrap();
+    let l = flow_exponent(
+        &VanDerPol,
+        &mut Dopri5::new(1e-9, 1e-12),
+        Vector2::new(2.0, 0.0),
+        &plan(1.0, 10, 100, 2000),
+        &mut w,
+    )
+    .unwrap();
     let k = zero_one::k_statistic(&w.first, 1).unwrap();
     println!("Van der Pol: λ = {l:.2e}, K = {k:.4}");
     assert!(l.abs() < 5e-3, "λ = {l}");
@@ -139,7 +160,10 @@ fn constant_voltage_exponent_tends_to_zero() {
         let a = analyze(&scene).unwrap();
         let l = a.largest_lyapunov.unwrap();
         let t = periods as f64 * scene.load.period();
-        println!("v_ac = 0, {periods} periods: λ = {l:.3e}, λ·T/ln T = {:.3}", l * t / t.ln());
+        println!(
+            "v_ac = 0, {periods} periods: λ = {l:.3e}, λ·T/ln T = {:.3}",
+            l * t / t.ln()
+        );
         // The bound 2·ln(T)/T itself falls to 0: 3.4e-3, 1.0e-3, 2.8e-4.
         assert!(l.abs() * t < 2.0 * t.ln(), "λ = {l} over T = {t}");
         assert_ne!(a.classification.kind, Kind::Chaotic);
@@ -194,7 +218,13 @@ fn analyze_writes_its_files_and_warns_of_compression() {
     let dir = common::scratch("analyze-g5");
     let d = dir.to_str().unwrap();
     let (code, stdout, stderr) = balloon(&[
-        "analyze", "--set", "analysis.transient=2500", "--set", "analysis.duration=10000", "--out", d,
+        "analyze",
+        "--set",
+        "analysis.transient=2500",
+        "--set",
+        "analysis.duration=10000",
+        "--out",
+        d,
     ]);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("chaotic"), "{stdout}");
@@ -226,7 +256,13 @@ fn analyze_writes_its_files_and_warns_of_compression() {
 fn analyze_reports_a_diverged_run() {
     let dir = common::scratch("analyze-diverged");
     let (code, _, stderr) = balloon(&[
-        "analyze", "--set", "load.v_ac=1", "--set", "analysis.duration=5000", "--out", dir.to_str().unwrap(),
+        "analyze",
+        "--set",
+        "load.v_ac=1",
+        "--set",
+        "analysis.duration=5000",
+        "--out",
+        dir.to_str().unwrap(),
     ]);
     assert_eq!(code, 3, "{stderr}");
     let text = std::fs::read_to_string(dir.join("analysis.json")).unwrap();
@@ -242,8 +278,17 @@ fn bifurcation_writes_points_summary_and_plot() {
     let dir = common::scratch("bifurcation-vac");
     let d = dir.to_str().unwrap();
     let (code, stdout, stderr) = balloon(&[
-        "bifurcation", "--over", "load.v_ac=0.04:0.06:0.01", "--set", "passive.g=8",
-        "--set", "analysis.transient=2500", "--set", "analysis.section=300", "--out", d,
+        "bifurcation",
+        "--over",
+        "load.v_ac=0.04:0.06:0.01",
+        "--set",
+        "passive.g=8",
+        "--set",
+        "analysis.transient=2500",
+        "--set",
+        "analysis.section=300",
+        "--out",
+        d,
     ]);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("3 values: 0 periodic, 3 quasi-periodic"), "{stdout}");
@@ -255,7 +300,10 @@ fn bifurcation_writes_points_summary_and_plot() {
     let summary = Csv::read(&dir.join("bifurcation-summary.csv"));
     assert_eq!(summary.rows.len(), 3);
     assert_eq!(summary.text("classification"), ["quasi-periodic"; 3]);
-    assert!(summary.column("largest_lyapunov").iter().all(|l| (l * 50.0).abs() < 0.01));
+    assert!(summary
+        .column("largest_lyapunov")
+        .iter()
+        .all(|l| (l * 50.0).abs() < 0.01));
     assert!(dir.join("bifurcation.png").metadata().unwrap().len() > 1000);
 }
 
@@ -274,11 +322,20 @@ fn bad_input_exits_2_with_one_line_naming_it() {
         let (code, _, stderr) = balloon(&["bifurcation", "--over", over, "--out", dir.to_str().unwrap()]);
         assert_eq!(code, 2, "{over}: {stderr}");
         assert_eq!(stderr.lines().count(), 1, "{over}: {stderr}");
-        assert!(stderr.starts_with("error: ") && stderr.contains(named), "{over}: {stderr}");
+        assert!(
+            stderr.starts_with("error: ") && stderr.contains(named),
+            "{over}: {stderr}"
+        );
         assert!(!dir.exists(), "{over}: wrote {}", dir.display());
     }
     let dir = common::scratch("analyze-bad");
-    let (code, _, stderr) = balloon(&["analyze", "--set", "analysis.duration=100", "--out", dir.to_str().unwrap()]);
+    let (code, _, stderr) = balloon(&[
+        "analyze",
+        "--set",
+        "analysis.duration=100",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
     assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains("analysis.duration = 100"), "{stderr}");
     assert!(!dir.exists());

@@ -62,9 +62,12 @@ pub fn run(scenes: &[(f64, Scene)], progress: impl Fn() + Sync) -> Result<Vec<Ro
     scenes
         .par_iter()
         .map(|(value, scene)| {
-            let analysis = super::measure(scene, scene.analysis.section)?;
+            let analysis = super::measure(scene, super::Span::Section)?;
             progress();
-            Ok(Row { value: *value, analysis })
+            Ok(Row {
+                value: *value,
+                analysis,
+            })
         })
         .collect()
 }

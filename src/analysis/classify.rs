@@ -40,7 +40,8 @@ pub enum Sign {
 /// over `periods`: it must exceed [`CHAOTIC_EXPONENT_PER_PERIOD`] in size
 /// and its growth (or decay) over the run [`CHAOTIC_LOG_GROWTH`].
 pub fn sign(per_period: f64, periods: usize) -> Sign {
-    let clear = per_period.abs() > CHAOTIC_EXPONENT_PER_PERIOD && (per_period * periods as f64).abs() > CHAOTIC_LOG_GROWTH;
+    let clear =
+        per_period.abs() > CHAOTIC_EXPONENT_PER_PERIOD && (per_period * periods as f64).abs() > CHAOTIC_LOG_GROWTH;
     match (clear, per_period > 0.0) {
         (false, _) => Sign::Zero,
         (true, true) => Sign::Positive,
@@ -153,7 +154,7 @@ pub fn envelope(amplitudes: &[f64]) -> Option<f64> {
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     let mean = amplitudes.iter().sum::<f64>() / n as f64;
-    if !(hi - lo >= BEATING_MIN_DEPTH * mean) {
+    if hi - lo < BEATING_MIN_DEPTH * mean {
         return None;
     }
     // A Hann window keeps a strong line from leaking into its neighbours.

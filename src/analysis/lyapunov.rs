@@ -119,10 +119,15 @@ where
     for i in 0..total {
         let t = i as f64 * dt;
         let t_next = (i + 1) as f64 * dt;
-        y = integrator.advance(rhs, t, y, t_next - t).map_err(FlowStop::Integration)?;
+        y = integrator
+            .advance(rhs, t, y, t_next - t)
+            .map_err(FlowStop::Integration)?;
         let x: SVector<f64, N> = y.column(0).into();
         let size = y.column(1).norm();
-        if let Some(kind) = flow.leaves_domain(&x).or((!(size.is_finite() && size > 0.0)).then_some(DivergenceKind::NonFinite)) {
+        if let Some(kind) = flow
+            .leaves_domain(&x)
+            .or((!(size.is_finite() && size > 0.0)).then_some(DivergenceKind::NonFinite))
+        {
             return Err(FlowStop::Diverged {
                 kind,
                 t_from: t,
@@ -130,7 +135,7 @@ where
             });
         }
         y.set_column(1, &(y.column(1) / size));
-        if i + 1 <= start {
+        if i < start {
             continue;
         }
         log_growth += size.ln();

@@ -14,7 +14,9 @@ pub mod zero_one;
 
 use crate::integrate::{Integrator, StepCounts};
 use crate::model::{Dynamics, State};
-use crate::scene::{dispatch, IntegratorKind, Scene, SceneVisitor};
+use crate::scene::{
+    dispatch, IntegratorKind, Scene, SceneError, SceneVisitor, MAX_ANALYSIS_PERIODS, MAX_TICKS, MIN_ANALYSIS_PERIODS,
+};
 use crate::sim::{self, DivergenceKind, Excitation, VoltageLaw};
 use crate::simulate::{self, JobError};
 use classify::{Classification, Kind};
@@ -65,15 +67,74 @@ pub struct Analysis {
     pub running: Vec<(f64, f64)>,
 }
 
+/// What an analysis measures over, after `analysis.transient`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Span {
+    /// `analysis.duration` (`balloon analyze`).
+    Duration,
+    /// `analysis.section` periods (each value of `balloon bifurcation`).
+    Section,
+}
+
+impl Span {
+    /// The key that sets it.
+    pub fn key(self) -> &'static str {
+        match self {
+            Self::Duration => "analysis.duration",
+            Self::Section => "analysis.section",
+        }
+    }
+
+    /// Its whole excitation periods in `scene`.
+    pub fn periods(self, scene: &Scene) -> u64 {
+        match self {
+            Self::Duration => scene.analysis_periods().1,
+            Self::Section => scene.analysis.section,
+        }
+    }
+}
+
 /// Run `scene` open loop (whatever `control.kind` says) for
 /// `analysis.transient`, then measure it over `analysis.duration`.
 pub fn analyze(scene: &Scene) -> Result<Analysis, JobError> {
-    measure(scene, scene.analysis_periods().1)
+    measure(scene, Span::Duration)
 }
 
-/// Run `scene` open loop for `analysis.transient`, then measure it over
-/// `periods` excitation periods.
-pub fn measure(scene: &Scene, periods: u64) -> Result<Analysis, JobError> {
+/// Check that `span` of `scene` holds enough periods for the 0-1 test, few
+/// enough to keep in memory, and at most [`MAX_TICKS`] samples with the
+/// transient. (The keys' own ranges are the scene's; the periods depend on
+/// `load.omega`, and a scene with a slow excitation still simulates.)
+pub fn check(scene: &Scene, span: Span) -> Result<(), SceneError> {
+    let periods = span.periods(scene);
+    if !(MIN_ANALYSIS_PERIODS..=MAX_ANALYSIS_PERIODS).contains(&periods) {
+        let value = match span {
+            Span::Duration => scene.analysis.duration.to_string(),
+            Span::Section => periods.to_string(),
+        };
+        return Err(SceneError::range(
+            span.key(),
+            value,
+            format!(
+                "must hold {MIN_ANALYSIS_PERIODS} to {MAX_ANALYSIS_PERIODS:e} excitation periods of 2π/Ω = {} (the 0-1 test needs {MIN_ANALYSIS_PERIODS}; the section is kept in memory)",
+                scene.load.period()
+            ),
+        ));
+    }
+    let samples = (scene.analysis_periods().0 as f64 + periods as f64) * f64::from(scene.analysis.samples_per_period);
+    if samples > MAX_TICKS {
+        return Err(SceneError::range(
+            "analysis.samples_per_period",
+            scene.analysis.samples_per_period,
+            format!("makes {samples:e} samples with the transient; at most {MAX_TICKS:e} are allowed"),
+        ));
+    }
+    Ok(())
+}
+
+/// Run `scene` open loop for `analysis.transient`, then measure it over `span`.
+pub fn measure(scene: &Scene, span: Span) -> Result<Analysis, JobError> {
+    check(scene, span)?;
+    let periods = span.periods(scene);
     let start = simulate::start(scene)?;
     let transient_periods = scene.analysis_periods().0;
     let plan = Plan {
@@ -112,7 +173,9 @@ fn sample_interval(scene: &Scene) -> f64 {
 /// RK4 steps per sample interval: the fewest that keep each no longer than
 /// `run.tick / run.substeps`.
 fn rk4_steps_per_sample(scene: &Scene) -> u32 {
-    let per_tick = (sample_interval(scene) / scene.run.tick * (1.0 - 1e-12)).ceil().max(1.0);
+    let per_tick = (sample_interval(scene) / scene.run.tick * (1.0 - 1e-12))
+        .ceil()
+        .max(1.0);
     (per_tick * f64::from(scene.run.substeps)).min(f64::from(u32::MAX)) as u32
 }
 
@@ -183,17 +246,16 @@ impl SceneVisitor for Job<'_> {
                 let lambda1: Vec<f64> = m.section.iter().map(|s| s.2[0]).collect();
                 let k = zero_one::k_statistic(&lambda1, self.scene.analysis.seed);
                 let states: Vec<State> = m.section.iter().map(|s| s.2).collect();
-                let class = classify::classify(
-                    &states,
-                    exponent * self.plan.period,
-                    k.unwrap_or(0.0),
-                    &m.amplitudes,
-                );
+                let class = classify::classify(&states, exponent * self.plan.period, k.unwrap_or(0.0), &m.amplitudes);
                 (Some(exponent), k, class, None)
             }
             Err(stop) => (None, None, Classification::diverged(), Some(describe(&stop, &flow))),
         };
-        let (lambda1_min, lambda1_max) = if m.samples > 0 { m.range } else { (self.x0[0], self.x0[0]) };
+        let (lambda1_min, lambda1_max) = if m.samples > 0 {
+            m.range
+        } else {
+            (self.x0[0], self.x0[0])
+        };
         Analysis {
             largest_lyapunov,
             zero_one_k,

@@ -98,12 +98,18 @@ pub fn write(dir: &Path, scene: &Scene, a: &Analysis) -> Result<(), JobError> {
     };
     let path = dir.join("analysis.json");
     write_json_atomic(&path, &json).map_err(|e| JobError::output(&path, e))?;
-    write_csv(&dir.join("lyapunov.csv"), "k,t,largest_lyapunov", a.running.iter().enumerate(), |f, (i, &(t, l))| {
-        f.push(format_args!("{},{t},{l}", a.transient_periods + 1 + i as u64))
-    })?;
-    write_csv(&dir.join("poincare.csv"), "k,t,lambda1,lambda1_dot", a.section.iter(), |f, &(k, t, x)| {
-        f.push(format_args!("{k},{t},{},{}", x[0], x[1]))
-    })?;
+    write_csv(
+        &dir.join("lyapunov.csv"),
+        "k,t,largest_lyapunov",
+        a.running.iter().enumerate(),
+        |f, (i, &(t, l))| f.push(format_args!("{},{t},{l}", a.transient_periods + 1 + i as u64)),
+    )?;
+    write_csv(
+        &dir.join("poincare.csv"),
+        "k,t,lambda1,lambda1_dot",
+        a.section.iter(),
+        |f, &(k, t, x)| f.push(format_args!("{k},{t},{},{}", x[0], x[1])),
+    )?;
     let running = Series {
         label: "λ_max",
         points: a.running.clone(),

@@ -49,11 +49,10 @@ fn scenes(args: &BifurcationArgs) -> Result<Vec<(f64, Scene)>, SceneError> {
             with_value.overrides.push(format!("{key}={v}"));
             let scene = with_value.load().map_err(|e| match e {
                 // Name the flag the user typed, not the --set it became.
-                SceneError::Override { message, .. } => {
-                    SceneError::range(&format!("--over {key}"), v, message)
-                }
+                SceneError::Override { message, .. } => SceneError::range(&format!("--over {key}"), v, message),
                 other => other,
             })?;
+            crate::analysis::check(&scene, crate::analysis::Span::Section)?;
             Ok((v, scene))
         })
         .collect()

@@ -11,6 +11,7 @@ mod validate;
 
 pub use assemble::{dispatch, SceneVisitor};
 pub use error::SceneError;
+pub use validate::{MAX_ANALYSIS_PERIODS, MAX_TICKS, MIN_ANALYSIS_PERIODS};
 
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -597,6 +598,7 @@ impl Default for Analysis {
 impl Scene {
     /// Whole excitation periods in `analysis.transient` and `analysis.duration`.
     pub fn analysis_periods(&self) -> (u64, u64) {
+        // `as` saturates: a huge or negative span gives u64::MAX or 0, which validation refuses.
         let whole = |t: f64| (t / self.load.period() * (1.0 + 1e-12)).floor() as u64;
         (whole(self.analysis.transient), whole(self.analysis.duration))
     }

@@ -128,37 +128,30 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
     validate_plant(s)
 }
 
-/// The fewest periods `analysis.duration` may hold: the 0-1 test needs them.
-const MIN_ANALYSIS_PERIODS: u64 = crate::analysis::zero_one::MIN_POINTS as u64;
+/// The fewest periods the analysis measures over: the 0-1 test needs them.
+pub const MIN_ANALYSIS_PERIODS: u64 = crate::analysis::zero_one::MIN_POINTS as u64;
+/// The most periods it measures over: each keeps its Poincaré point in memory.
+pub const MAX_ANALYSIS_PERIODS: u64 = 1_000_000;
 
+/// The analysis keys on their own; how many periods they make depends on
+/// `load.omega` and is checked by the analysis itself, so that a scene with
+/// a slow excitation still simulates.
 fn validate_analysis(s: &Scene) -> Result<(), SceneError> {
     let a = &s.analysis;
     at_least("analysis.transient", a.transient, 0.0, "must be ≥ 0 (time before measuring)")?;
-    finite("analysis.duration", a.duration)?;
-    let (transient, periods) = s.analysis_periods();
-    if periods < MIN_ANALYSIS_PERIODS {
-        return Err(SceneError::range(
-            "analysis.duration",
-            a.duration,
-            format!(
-                "must hold at least {MIN_ANALYSIS_PERIODS} excitation periods of 2π/Ω = {} (the 0-1 test needs them)",
-                s.load.period()
-            ),
-        ));
-    }
-    let samples = (transient + periods.max(a.section)) as f64 * f64::from(a.samples_per_period);
-    if !(1..=100_000).contains(&a.samples_per_period) || samples > MAX_TICKS {
+    positive("analysis.duration", a.duration)?;
+    if !(1..=100_000).contains(&a.samples_per_period) {
         return Err(SceneError::range(
             "analysis.samples_per_period",
             a.samples_per_period,
-            format!("must be a whole number in [1, 100000], and at most {MAX_TICKS:e} samples in all"),
+            "must be a whole number in [1, 100000]",
         ));
     }
-    if !(MIN_ANALYSIS_PERIODS..=1_000_000).contains(&a.section) {
+    if !(MIN_ANALYSIS_PERIODS..=MAX_ANALYSIS_PERIODS).contains(&a.section) {
         return Err(SceneError::range(
             "analysis.section",
             a.section,
-            format!("must be a whole number of periods in [{MIN_ANALYSIS_PERIODS}, 1000000] (the 0-1 test needs {MIN_ANALYSIS_PERIODS})"),
+            format!("must be a whole number of periods in [{MIN_ANALYSIS_PERIODS}, {MAX_ANALYSIS_PERIODS:e}] (the 0-1 test needs {MIN_ANALYSIS_PERIODS})"),
         ));
     }
     Ok(())
