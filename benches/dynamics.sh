@@ -12,9 +12,9 @@ cargo build --release -q
 mkdir -p "$out"
 
 echo "Bifurcation over G (141 values, default transient and section):"
-start=$(date +%s.%N)
-"$bin" bifurcation --over passive.g=2:9:0.05 --out "$out/bifurcation-g"
-echo "wall: $(echo "$(date +%s.%N) - $start" | bc) s on $(nproc) cores, load before: $(cut -d' ' -f1 /proc/loadavg)"
+load=$(cut -d' ' -f1 /proc/loadavg)
+TIMEFORMAT="wall %R s, CPU %U s user + %S s system on $(nproc) cores (load average before: $load)"
+time "$bin" bifurcation --over passive.g=2:9:0.05 --out "$out/bifurcation-g"
 echo
 echo "Bifurcation over the AC amplitude at G = 5, and a zoom on the onset of chaos:"
 "$bin" bifurcation --over load.v_ac=0:0.1:0.0025 --out "$out/bifurcation-vac"
