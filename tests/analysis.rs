@@ -168,6 +168,13 @@ fn constant_voltage_exponent_tends_to_zero() {
         assert!(l.abs() * t < 2.0 * t.ln(), "λ = {l} over T = {t}");
         assert_ne!(a.classification.kind, Kind::Chaotic);
     }
+    // From rest at λ_eq the state stays on the fixed point: period 1.
+    let a = analyze(&short(&["load.v_ac=0"])).unwrap();
+    assert_eq!(
+        (a.classification.kind, a.classification.period),
+        (Kind::Periodic, Some(1))
+    );
+    assert!(a.largest_lyapunov.unwrap().abs() < 1e-3);
 }
 
 #[test]

@@ -138,7 +138,12 @@ pub const MAX_ANALYSIS_PERIODS: u64 = 1_000_000;
 /// a slow excitation still simulates.
 fn validate_analysis(s: &Scene) -> Result<(), SceneError> {
     let a = &s.analysis;
-    at_least("analysis.transient", a.transient, 0.0, "must be ≥ 0 (time before measuring)")?;
+    at_least(
+        "analysis.transient",
+        a.transient,
+        0.0,
+        "must be ≥ 0 (time before measuring)",
+    )?;
     positive("analysis.duration", a.duration)?;
     if !(1..=100_000).contains(&a.samples_per_period) {
         return Err(SceneError::range(
