@@ -335,6 +335,23 @@ fn bad_input_exits_2_with_one_line_naming_it() {
         );
         assert!(!dir.exists(), "{over}: wrote {}", dir.display());
     }
+    // A value with no equilibrium to start from is refused before any runs.
+    let dir = common::scratch("bifurcation-no-equilibrium");
+    let (code, _, stderr) = balloon(&[
+        "bifurcation",
+        "--set",
+        "material.law=neo-hookean",
+        "--over",
+        "load.pressure=1:2.5:1.5",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("no stable equilibrium for load.pressure = 2.5"),
+        "{stderr}"
+    );
+    assert!(!dir.exists());
     let dir = common::scratch("analyze-bad");
     let (code, _, stderr) = balloon(&[
         "analyze",

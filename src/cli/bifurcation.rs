@@ -5,12 +5,13 @@ use crate::analysis::bifurcation::{self, Row};
 use crate::analysis::classify::Kind;
 use crate::exit;
 use crate::scene::{Scene, SceneError};
+use crate::simulate::JobError;
 use std::time::Instant;
 
 pub fn run(args: &BifurcationArgs) -> u8 {
     let scenes = match scenes(args) {
         Ok(s) => s,
-        Err(e) => return fail(e, exit::BAD_INPUT),
+        Err(e) => return fail(&e, e.exit_code()),
     };
     if let Err(code) = set_jobs(args.jobs) {
         return code;
@@ -38,8 +39,9 @@ pub fn run(args: &BifurcationArgs) -> u8 {
     exit::OK
 }
 
-/// The scene of every value, each checked before anything runs.
-fn scenes(args: &BifurcationArgs) -> Result<Vec<(f64, Scene)>, SceneError> {
+/// The scene of every value, each checked before anything runs (its keys,
+/// its analysis span, and that it has an equilibrium to start from).
+fn scenes(args: &BifurcationArgs) -> Result<Vec<(f64, Scene)>, JobError> {
     let (key, values) = bifurcation::parse_over(&args.over)?;
     bifurcation::check_numeric(&args.scene.load()?, &key)?;
     values
@@ -53,6 +55,7 @@ fn scenes(args: &BifurcationArgs) -> Result<Vec<(f64, Scene)>, SceneError> {
                 other => other,
             })?;
             crate::analysis::check(&scene, crate::analysis::Span::Section)?;
+            crate::simulate::start(&scene)?;
             Ok((v, scene))
         })
         .collect()
