@@ -11,6 +11,7 @@
 //! - [`sweep`]: grids of gains run in parallel (Fig. 5).
 //! - [`stability`]: the sampled PD loop's stability limit, linearised.
 //! - [`tradeoff`]: the speed-against-accuracy tables.
+//! - [`analysis`]: Lyapunov exponents, the 0-1 test, classification, bifurcation diagrams.
 //! - [`launch`]: the supervisor of the two daemons.
 //! - [`cli`]: the `balloon` command line.
 //! - [`units`]: the one crossing between the core's units and SI.
@@ -18,6 +19,7 @@
 //! Everything here is dimensionless (time in `t0 = R1·sqrt(ρ1/μ1)`, voltage in
 //! `Φ0 = H1·sqrt(μ1/ε)`); physical units appear only at the edges.
 
+pub mod analysis;
 pub mod cli;
 pub mod control;
 pub mod exit;
