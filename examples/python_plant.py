@@ -99,8 +99,12 @@ class StretchSample(ctypes.Structure):
         return "balloon::StretchSample"
 
 
+PLAN_TICKS = 128  # VoltageCommand.plan: the voltages planned for the ticks after
+
+
 class VoltageCommand(ctypes.Structure):
-    """Controller -> plant, 64 bytes."""
+    """Controller -> plant, 1088 bytes (wire version 2). This lockstep plant applies
+    the command's own voltage; a realtime plant applies `plan` when answers are late."""
 
     _fields_ = [
         ("seq", ctypes.c_uint64),
@@ -111,7 +115,8 @@ class VoltageCommand(ctypes.Structure):
         ("phi_pd", ctypes.c_double),
         ("phi_ilc", ctypes.c_double),
         ("flags", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("plan_len", ctypes.c_uint32),
+        ("plan", ctypes.c_double * PLAN_TICKS),
     ]
 
     @staticmethod
@@ -119,7 +124,7 @@ class VoltageCommand(ctypes.Structure):
         return "balloon::VoltageCommand"
 
 
-assert ctypes.sizeof(StretchSample) == 56 and ctypes.sizeof(VoltageCommand) == 64
+assert ctypes.sizeof(StretchSample) == 56 and ctypes.sizeof(VoltageCommand) == 64 + 8 * PLAN_TICKS
 
 
 # --------------------------------------------------------------------------

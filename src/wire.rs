@@ -29,6 +29,12 @@ pub const SAMPLE_OUTAGE: u32 = 2;
 /// `lambda1` is the last good one again; answer it, but learn nothing from it.
 pub const SAMPLE_STALE: u32 = 4;
 
+/// How many ticks ahead a command plans: the voltages its law would apply
+/// at ticks seq + 1 ..= seq + 128 if no newer sample came (128 ticks: the
+/// default `safety.command_timeout` of 10 ms up to 12.8 kHz; this VM stalls
+/// a process for up to 7 ms now and then).
+pub const PLAN_TICKS: usize = 128;
+
 /// Command flag: the voltage is the safe voltage, not a control law's output.
 pub const COMMAND_SAFE: u32 = 1;
 
@@ -93,8 +99,13 @@ pub struct CommandMsg {
     pub phi_ilc: f64,
     /// [`COMMAND_SAFE`] and future flags; unknown bits are ignored.
     pub flags: u32,
-    /// Zero.
-    pub reserved: u32,
+    /// How many of `plan` are set (0 to [`PLAN_TICKS`]).
+    pub plan_len: u32,
+    /// `plan[k − 1]`: the voltage the law would apply at tick seq + k had it
+    /// no newer sample (its feed-forward there, the feedback held), clamped.
+    /// A plant whose next answer is late applies it instead of holding this
+    /// command's voltage.
+    pub plan: [f64; PLAN_TICKS],
 }
 
 /// Why a received command cannot be applied.
@@ -146,8 +157,26 @@ impl CommandMsg {
             phi_pd: terms.phi_pd,
             phi_ilc: terms.phi_ilc,
             flags: if terms.safe { COMMAND_SAFE } else { 0 },
-            reserved: 0,
+            plan_len: 0,
+            plan: [0.0; PLAN_TICKS],
         }
+    }
+
+    /// With the voltages planned for the ticks after this one (at most
+    /// [`PLAN_TICKS`] of them).
+    pub fn with_plan(mut self, plan: &[f64]) -> Self {
+        let len = plan.len().min(PLAN_TICKS);
+        self.plan[..len].copy_from_slice(&plan[..len]);
+        self.plan_len = len as u32;
+        self
+    }
+
+    /// The voltage planned for tick `n` (after this command's own), if the
+    /// plan reaches it and it is a number.
+    pub fn planned(&self, n: u64) -> Option<f64> {
+        let k = n.checked_sub(self.seq)?;
+        let v = *self.plan.get(usize::try_from(k).ok()?.checked_sub(1)?)?;
+        (k <= u64::from(self.plan_len.min(PLAN_TICKS as u32)) && v.is_finite()).then_some(v)
     }
 
     /// The command as controller terms, refusing a non-finite voltage (the
@@ -217,7 +246,7 @@ mod tests {
             ],
             [24, 32, 36, 40, 48]
         );
-        assert_eq!(size_of::<CommandMsg>(), 64);
+        assert_eq!(size_of::<CommandMsg>(), 64 + 8 * PLAN_TICKS);
         assert_eq!(
             [
                 offset_of!(CommandMsg, seq),
@@ -232,9 +261,11 @@ mod tests {
                 offset_of!(CommandMsg, error),
                 offset_of!(CommandMsg, phi_pd),
                 offset_of!(CommandMsg, phi_ilc),
-                offset_of!(CommandMsg, flags)
+                offset_of!(CommandMsg, flags),
+                offset_of!(CommandMsg, plan_len),
+                offset_of!(CommandMsg, plan)
             ],
-            [24, 32, 40, 48, 56]
+            [24, 32, 40, 48, 56, 60, 64]
         );
     }
 
@@ -255,6 +286,24 @@ mod tests {
         assert_eq!(at(8, safe).replaced_input(), Some(0.0));
         assert_eq!(at(0, safe).replaced_input(), None);
         assert_eq!(at(0, safe).version, WIRE_VERSION);
+    }
+
+    #[test]
+    fn a_plan_covers_the_ticks_after_its_command_and_no_others() {
+        let cmd = CommandMsg::from_terms(10, 0.1, &ControlTerms::safe(0.3)).with_plan(&[0.4, 0.5, f64::NAN]);
+        assert_eq!(cmd.plan_len, 3);
+        assert_eq!([cmd.planned(11), cmd.planned(12)], [Some(0.4), Some(0.5)]);
+        assert_eq!(
+            [cmd.planned(10), cmd.planned(9), cmd.planned(13), cmd.planned(14)],
+            [None; 4]
+        );
+        let long = CommandMsg::from_terms(0, 0.0, &ControlTerms::safe(0.3)).with_plan(&[0.1; 100]);
+        assert_eq!(long.plan_len as usize, PLAN_TICKS);
+        assert_eq!(long.planned(PLAN_TICKS as u64), Some(0.1));
+        assert_eq!(long.planned(PLAN_TICKS as u64 + 1), None);
+        let mut forged = long;
+        forged.plan_len = u32::MAX;
+        assert_eq!(forged.planned(u64::MAX), None);
     }
 
     #[test]

@@ -141,13 +141,15 @@ proptest! {
         flags in any::<u32>(), v_max in prop::option::of(0.0f64..10.0),
     ) {
         let msg = CommandMsg {
-            seq, t, voltage, lambda_d: diag[0], error: diag[1], phi_pd: diag[2], phi_ilc: diag[3], flags, reserved: 0,
+            seq, t, voltage, lambda_d: diag[0], error: diag[1], phi_pd: diag[2], phi_ilc: diag[3], flags, plan_len: flags, plan: [diag[0]; balloon::wire::PLAN_TICKS],
         };
         match msg.terms() {
             Ok(terms) => {
                 let applied = Clamp { v_max }.apply(terms.voltage);
                 prop_assert!(applied.is_finite() && applied >= 0.0 && v_max.is_none_or(|m| applied <= m));
                 prop_assert!([terms.lambda_d, terms.error, terms.phi_pd, terms.phi_ilc].iter().all(|v| v.is_finite()));
+                let planned = msg.planned(seq.wrapping_add(1 + u64::from(flags % 80)));
+                prop_assert!(planned.is_none_or(f64::is_finite));
             }
             Err(_) => prop_assert!(!voltage.is_finite()),
         }

@@ -109,10 +109,7 @@ fn at_1_6_khz_the_true_steady_error_is_within_1_5x_of_lockstep() {
 #[test]
 fn at_8_khz_the_true_steady_error_is_within_2x_of_lockstep() {
     let _serial = serial();
-    let (realtime, lockstep, rt) = physical_time_against_lockstep(
-        "rig-8k",
-        &["run.tick=0.1", "run.substeps=2", "safety.command_timeout=0.005"],
-    );
+    let (realtime, lockstep, rt) = physical_time_against_lockstep("rig-8k", &["run.tick=0.1", "run.substeps=2"]);
     assert_eq!(rt["realtime"]["ticks"], 10001);
     assert!(realtime < 2.0 * lockstep, "{realtime} vs {lockstep}");
 }

@@ -19,7 +19,9 @@ use balloon::ipc::{self, Link, LinkError, Pacer, Received, HYBRID_SPIN};
 use balloon::scene::{DerivativeSource, LoopMode, Scene, WaitStrategy};
 use balloon::simulate::{self, JobError};
 use balloon::usage::{cpu_time, max_rss_kib};
-use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE};
+use balloon::wire::{
+    CommandMsg, ServiceNames, StretchMsg, COMMAND_SAFE, PLAN_TICKS, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE,
+};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -179,13 +181,13 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
         }
         let learn = freeze_until.is_none_or(|f| msg.seq >= f) && msg.flags & SAMPLE_STALE == 0;
         served.replaced_inputs += u64::from(msg.replaced_input().is_some());
-        let terms = answer(law.as_mut(), &msg, use_rate, learn, &safe);
-        if terms.safe {
+        let command = answer(law.as_mut(), &msg, use_rate, learn, &safe);
+        if command.flags & COMMAND_SAFE != 0 {
             served.safe += 1;
         } else {
             served.answered += 1;
         }
-        link.send(CommandMsg::from_terms(msg.seq, msg.t, &terms))?;
+        link.send(command)?;
         // The sample closing a period: save what was learned over it.
         if let (Some(cp), Some(n)) = (&writer, period_ticks) {
             if (msg.seq + 1) % n as u64 == 0 {
@@ -223,18 +225,19 @@ fn paced_recv(
     link.spin_then_block(node, spin, left)
 }
 
-/// The law's answer to `msg`, or the safe voltage for a sample that cannot
-/// be used (a non-finite stretch or time): a bad sample never reaches the law.
-/// With `learn` false a learning law applies what it learned but learns
-/// nothing; what the plant applied over the tick before, if it was not this
-/// law's answer, is learned first ([`Controller::replaced`]).
+/// The command answering `msg`: the law's, with its plan for the ticks
+/// after, or the safe voltage (no plan) for a sample that cannot be used (a
+/// non-finite stretch or time): a bad sample never reaches the law. With
+/// `learn` false a learning law applies what it learned but learns nothing;
+/// what the plant applied over the tick before, if it was not this law's
+/// answer, is learned first ([`Controller::replaced`]).
 pub fn answer(
     law: &mut dyn Controller,
     msg: &StretchMsg,
     use_rate: bool,
     learn: bool,
     safe: &ControlTerms,
-) -> ControlTerms {
+) -> CommandMsg {
     if !(msg.lambda1.is_finite() && msg.lambda1 > 0.0 && msg.t.is_finite()) {
         tracing::warn!(
             seq = msg.seq,
@@ -242,7 +245,7 @@ pub fn answer(
             msg.lambda1,
             msg.t
         );
-        return *safe;
+        return CommandMsg::from_terms(msg.seq, msg.t, safe);
     }
     // The plant held or replaced the command over the tick before: learn
     // from what it applied (the law ignores it if it did not learn then).
@@ -257,6 +260,8 @@ pub fn answer(
         learn,
         stale: msg.flags & SAMPLE_STALE != 0,
     };
-
-    law.command(&sample)
+    let terms = law.command(&sample);
+    let mut plan = [0.0; PLAN_TICKS];
+    law.plan(&sample, &terms, &mut plan);
+    CommandMsg::from_terms(msg.seq, msg.t, &terms).with_plan(&plan)
 }

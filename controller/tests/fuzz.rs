@@ -1,5 +1,6 @@
 //! The controller's answer to arbitrary samples: never a panic, always a
-//! finite, non-negative voltage (20 000 generated samples per law).
+//! finite, non-negative voltage, now and in its plan (20 000 generated
+//! samples per law).
 
 use balloon::control::{from_scene, ControlTerms};
 use balloon::scene::Scene;
@@ -20,8 +21,11 @@ proptest! {
         let msg = StretchMsg { seq, t, lambda1, lambda1_dot: rate, flags, version: 2, applied_seq, applied_voltage };
         // Twice: the second sample learns what the first one's tick was said to apply.
         for msg in [msg, StretchMsg { seq: seq.wrapping_add(1), applied_seq: applied_seq.wrapping_add(7), ..msg }] {
-            let terms = balloon_controller::answer(law.as_mut(), &msg, use_rate, learn, &ControlTerms::safe(0.0));
-            prop_assert!(terms.voltage.is_finite() && terms.voltage >= 0.0, "{terms:?}");
+            let cmd = balloon_controller::answer(law.as_mut(), &msg, use_rate, learn, &ControlTerms::safe(0.0));
+            prop_assert!(cmd.voltage.is_finite() && cmd.voltage >= 0.0, "{cmd:?}");
+            // So is every voltage it plans for the ticks after.
+            let plan = &cmd.plan[..cmd.plan_len as usize];
+            prop_assert!(plan.iter().all(|v| v.is_finite() && *v >= 0.0), "{plan:?}");
         }
     }
 }

@@ -88,8 +88,8 @@ impl Port for Exchange<'_> {
 /// What came back for a sample by its deadline.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Answer {
-    /// Its command, usable.
-    Command(ControlTerms),
+    /// Its command, usable (as terms, and as sent: with its plan).
+    Command(ControlTerms, CommandMsg),
     /// Its command, with a voltage that cannot be applied (not a number).
     Refused,
     /// Nothing in time.
@@ -158,7 +158,7 @@ impl Answers {
                 self.round_trips.record(port.now().duration_since(at).as_nanos() as u64);
             }
             return Ok(match cmd.terms() {
-                Ok(terms) => Answer::Command(terms),
+                Ok(terms) => Answer::Command(terms, cmd),
                 Err(e) => {
                     self.refused += 1;
                     if self.refused == 1 {
@@ -205,7 +205,7 @@ pub mod fake {
 
     /// A port whose clock moves only when the loop waits, and whose
     /// controller answers each sample `n` as `script(n)` says, with the
-    /// voltage `0.01·n` (so a test can tell which answer was applied).
+    /// [`command`] for it (so a test can tell which answer was applied).
     pub struct FakePort<S> {
         origin: Instant,
         clock: Duration,
@@ -237,14 +237,16 @@ pub mod fake {
         }
     }
 
-    /// The command the fake controller sends for sample `n`.
+    /// The command the fake controller sends for sample `n`: the voltage
+    /// `0.01·n`, planning `0.01·n + 0.001·k` for the two ticks n + k after.
     pub fn command(n: u64, t: f64) -> CommandMsg {
+        let v = 0.01 * n as f64;
         let terms = ControlTerms {
-            voltage: 0.01 * n as f64,
+            voltage: v,
             safe: false,
             ..ControlTerms::safe(0.0)
         };
-        CommandMsg::from_terms(n, t, &terms)
+        CommandMsg::from_terms(n, t, &terms).with_plan(&[v + 0.001, v + 0.002])
     }
 
     impl<S: FnMut(u64) -> Reply> Port for FakePort<S> {

@@ -13,6 +13,7 @@ use crate::watchdog::Watchdog;
 use balloon::output::{Fault, IpcStats, RealtimeStats};
 use balloon::scene::Scene;
 use balloon::sim::{DriveStop, Served};
+use balloon::wire::CommandMsg;
 use std::time::Duration;
 
 /// How long a lockstep plant waits for each answer during an outage.
@@ -25,8 +26,8 @@ pub struct Lockstep<P> {
     watchdog: Watchdog,
     /// An answer to an older sample came in: the controller is back.
     resync: bool,
-    /// The sample answered by the command applied last.
-    applied: Option<u64>,
+    /// The command applied last (its plan covers the ticks after it).
+    applied: Option<CommandMsg>,
     last: Option<(u64, f64, Measured)>,
 }
 
@@ -78,15 +79,18 @@ impl<P: Port> Exchanger for Lockstep<P> {
             .await_answer(&mut self.port, n, deadline, |_| alive = true)?;
         self.resync = alive;
         Ok(match answer {
-            Answer::Command(terms) => {
-                self.applied = Some(n);
+            Answer::Command(terms, cmd) => {
+                self.applied = Some(cmd);
                 TickCommand {
                     terms: self.watchdog.fresh(t, terms),
                     served: Served::Fresh,
                     seq: Some(n),
                 }
             }
-            Answer::Refused | Answer::None => self.watchdog.silent(t, self.applied),
+            Answer::Refused | Answer::None => {
+                let planned = self.applied.and_then(|c| c.planned(n));
+                self.watchdog.silent(t, self.applied.map(|c| c.seq), planned)
+            }
         })
     }
 }

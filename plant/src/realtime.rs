@@ -6,7 +6,8 @@
 //! the [`Watchdog`] applies the safe voltage after `safety.command_timeout`
 //! without a fresh command. A plant that fell behind its schedule (the
 //! machine stalled it) runs the missed ticks back to back until it has caught
-//! up; their lateness is recorded.
+//! up; their lateness is recorded. The clock starts at the controller's
+//! first answer (sample 0 waits up to `safety.lockstep_wait` for it).
 //!
 //! Everything here sees the clock and the link through a [`Port`]: the unit
 //! tests below drive it with a fake clock and a scripted controller.
@@ -32,10 +33,14 @@ pub struct Realtime<P> {
     deadline: Duration,
     /// The instant of tick 0, and the CPU time used by then.
     started: Option<(Instant, Duration)>,
+    /// How long sample 0 waits for its answer: the clock starts once the
+    /// controller has answered (`safety.lockstep_wait`), so a controller
+    /// still warming up costs no ticks at the safe voltage.
+    first_wait: Duration,
     watchdog: Watchdog,
     ledger: Ledger,
-    /// The sample answered by the command applied last.
-    applied: Option<u64>,
+    /// The command applied last (its plan covers the ticks after it).
+    applied: Option<CommandMsg>,
     /// How late each tick started against its schedule.
     lateness: Latency,
     /// Ticks in a row without a fresh command, now and at most.
@@ -45,11 +50,11 @@ pub struct Realtime<P> {
 
 /// An answer to an older sample: counted by the ledger, and a command to
 /// apply if nothing newer comes.
-fn older(ledger: &mut Ledger, newest: &mut Option<(u64, ControlTerms)>, cmd: &CommandMsg) {
+fn older(ledger: &mut Ledger, newest: &mut Option<(ControlTerms, CommandMsg)>, cmd: &CommandMsg) {
     ledger.answer(cmd.seq);
     if let Ok(terms) = cmd.terms() {
-        if newest.is_none_or(|(seq, _)| cmd.seq > seq) {
-            *newest = Some((cmd.seq, terms));
+        if newest.is_none_or(|(_, c)| cmd.seq > c.seq) {
+            *newest = Some((terms, *cmd));
         }
     }
 }
@@ -63,6 +68,7 @@ impl<P: Port> Realtime<P> {
             period,
             deadline: period.mul_f64(scene.realtime.deadline),
             started: None,
+            first_wait: Duration::from_secs_f64(scene.safety.lockstep_wait),
             watchdog: Watchdog::new(scene),
             ledger: Ledger::default(),
             applied: None,
@@ -139,29 +145,40 @@ impl<P: Port> Exchanger for Realtime<P> {
             .publish(&mut self.port, n, t, m, self.watchdog.safe_applied())?;
         // The controller has `deadline` of a tick from the moment the sample
         // goes out, also when the plant itself is behind its schedule.
-        let deadline = self.port.now().max(scheduled) + self.deadline;
+        let wait = if n == 0 { self.first_wait } else { self.deadline };
+        let deadline = self.port.now().max(scheduled) + wait;
         let ledger = &mut self.ledger;
         let answer = self
             .answers
             .await_answer(&mut self.port, n, deadline, |c| older(ledger, &mut newest, c))?;
         if answer != Answer::None {
             self.ledger.answer(n);
+            if n == 0 {
+                // Tick 1 is due a period after the controller's first answer.
+                self.started = Some((self.port.now(), cpu_time()));
+            }
         }
         self.ledger.deadline_passed();
         let command = match answer {
-            Answer::Command(terms) => Some((n, terms)),
-            _ => newest.filter(|(seq, _)| self.applied.is_none_or(|a| *seq > a)),
+            Answer::Command(terms, cmd) => Some((terms, cmd)),
+            _ => newest.filter(|(_, c)| self.applied.is_none_or(|a| c.seq > a.seq)),
         };
         let chosen = match command {
-            Some((seq, terms)) => {
-                self.applied = Some(seq);
+            Some((mut terms, cmd)) => {
+                self.applied = Some(cmd);
+                // A late answer was meant for an earlier tick: what it planned
+                // for this one, if it did.
+                terms.voltage = cmd.planned(n).unwrap_or(terms.voltage);
                 TickCommand {
                     terms: self.watchdog.fresh(t, terms),
-                    served: if seq == n { Served::Fresh } else { Served::Late },
-                    seq: Some(seq),
+                    served: if cmd.seq == n { Served::Fresh } else { Served::Late },
+                    seq: Some(cmd.seq),
                 }
             }
-            None => self.watchdog.silent(t, self.applied),
+            None => {
+                let planned = self.applied.and_then(|c| c.planned(n));
+                self.watchdog.silent(t, self.applied.map(|c| c.seq), planned)
+            }
         };
         self.gap.0 = if chosen.served == Served::Fresh {
             0
@@ -275,30 +292,39 @@ mod tests {
         );
         for (n, c) in applied.iter().enumerate() {
             let n = n as u64;
+            // (how, the command's seq, the k of its plan used: 0 its own voltage)
             let expected = match n % 4 {
-                0 => (Served::Fresh, Some(n)),
-                // Nothing new by the deadline: the last command held.
-                1 => (Served::Held, Some(n - 1)),
+                0 => (Served::Fresh, n, 0),
+                // Nothing new by the deadline: what the last command planned.
+                1 => (Served::Planned, n - 1, 1),
                 // Its own answer never comes; the late answer to n − 1 is newer
-                // than the one applied: applied now.
-                2 => (Served::Late, Some(n - 1)),
-                _ => (Served::Held, Some(n - 2)),
+                // than the one applied: applied now, as it planned for n.
+                2 => (Served::Late, n - 1, 1),
+                _ => (Served::Planned, n - 2, 2),
             };
-            assert_eq!((c.served, c.seq), expected, "tick {n}");
-            let voltage = c.seq.map_or(0.0, |s| 0.01 * s as f64);
-            assert_eq!(c.terms.voltage, voltage, "tick {n}");
+            let (served, seq, k) = expected;
+            assert_eq!((c.served, c.seq), (served, Some(seq)), "tick {n}");
+            let voltage = 0.01 * seq as f64 + 0.001 * k as f64;
+            assert!(
+                (c.terms.voltage - voltage).abs() < 1e-15,
+                "tick {n}: {}",
+                c.terms.voltage
+            );
         }
         assert_eq!(stats.longest_gap_ticks, 3);
     }
 
     #[test]
-    fn a_silent_controller_is_held_over_then_gets_the_safe_voltage() {
-        // command_timeout = 3.5 ticks: 4 silent ticks; 3 held, then safe.
+    fn a_silent_controller_is_served_its_plan_then_held_then_the_safe_voltage() {
+        // command_timeout = 3.5 ticks: 4 silent ticks; the plan covers 2 of
+        // them, the last command is held over the third, then safe.
         let script = |n: u64| if n < 10 { Reply::After(5 * US) } else { Reply::Never };
         let (applied, stats, _, published) = run(20, script, no_stall);
         let served: Vec<Served> = applied[9..15].iter().map(|c| c.served).collect();
         use Served::*;
-        assert_eq!(served, [Fresh, Held, Held, Held, Safe, Safe]);
+        assert_eq!(served, [Fresh, Planned, Planned, Held, Safe, Safe]);
+        let volts: Vec<f64> = applied[10..13].iter().map(|c| c.terms.voltage).collect();
+        assert_eq!(volts, [0.091, 0.092, 0.09]);
         assert_eq!(applied[12].seq, Some(9));
         assert_eq!(applied[13].seq, None);
         assert!(applied[13].terms.safe);

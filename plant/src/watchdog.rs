@@ -1,5 +1,6 @@
 //! The plant's last line of defence: every command is clamped to
-//! `[0, v_max]`, a tick without a usable command holds the last one, and
+//! `[0, v_max]`, a tick without a usable command gets what the last one
+//! planned for it (or that command held, beyond its plan), and
 //! after `safety.command_timeout` (in ticks) of such ticks in a row the safe voltage is
 //! applied until a controller answers again. Each outage is logged once when
 //! it starts and once when it ends, and recorded as a [`Fault`].
@@ -92,9 +93,10 @@ impl Watchdog {
         terms
     }
 
-    /// No usable command for the tick at `t`: the last one, answering
-    /// `held_seq`, held, or the safe voltage.
-    pub fn silent(&mut self, t: f64, held_seq: Option<u64>) -> TickCommand {
+    /// No usable command for the tick at `t`: what the last one, answering
+    /// `held_seq`, `planned` for it (clamped), else that command held, or
+    /// after the timeout the safe voltage.
+    pub fn silent(&mut self, t: f64, held_seq: Option<u64>, planned: Option<f64>) -> TickCommand {
         self.silent_ticks += 1;
         let silent_ticks = self.silent_ticks;
         let outage = self.outage.get_or_insert((t, false));
@@ -102,10 +104,20 @@ impl Watchdog {
             tracing::warn!(t = outage.0, "no command from the controller: holding the last one");
         }
         match self.held {
-            Some(held) if self.silent_ticks < self.timeout_ticks => TickCommand {
-                terms: held,
-                served: Served::Held,
-                seq: held_seq,
+            Some(held) if self.silent_ticks < self.timeout_ticks => match planned {
+                Some(v) => TickCommand {
+                    terms: ControlTerms {
+                        voltage: self.clamp.apply(v),
+                        ..held
+                    },
+                    served: Served::Planned,
+                    seq: held_seq,
+                },
+                None => TickCommand {
+                    terms: held,
+                    served: Served::Held,
+                    seq: held_seq,
+                },
             },
             _ => {
                 if !outage.1 {

@@ -15,6 +15,7 @@
 //!   Without Q the memory is updated in place, tick by tick, as in the paper.
 
 use super::{ControlTerms, Controller, Pd, QFilter, StretchSample};
+use crate::sim::VoltageLaw;
 
 /// When learning switches on, and how gently.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -154,6 +155,18 @@ impl Controller for IlcPd {
         self.learned_last = None;
     }
 
+    /// The excitation and the learned feed-forward ahead (known: the memory
+    /// of those ticks is the last period's), with this sample's feedback held.
+    fn plan(&self, s: &StretchSample, terms: &ControlTerms, plan: &mut [f64]) {
+        let ticks = self.memory.len() as u64;
+        for (k, v) in plan.iter_mut().enumerate() {
+            let t = self.pd.time_after(s, k + 1);
+            let slot = ((s.n + 1 + k as u64) % ticks) as usize;
+            let phi_ilc = self.schedule.gain(t) * self.memory[slot];
+            *v = self.pd.clamp.apply(self.pd.excitation.at(t) + terms.phi_pd + phi_ilc);
+        }
+    }
+
     /// What the next period reads: read at the sample closing a period (as
     /// the checkpoints are), it is already filtered by Q.
     fn learned(&self) -> Option<&[f64]> {
@@ -217,13 +230,13 @@ impl Controller for IlcPd {
 }
 
 #[cfg(test)]
-mod tests {
+mod tests_support {
     use super::*;
     use crate::control::{Clamp, Reference};
     use crate::sim::Excitation;
 
     /// ILC-PD with Kp = 2, Kd = 0, learning from T = 0, four ticks a period.
-    fn law(gamma: f64) -> IlcPd {
+    pub fn law(gamma: f64) -> IlcPd {
         let reference = Reference {
             lambda_eq: 2.0,
             amplitude: 0.0,
@@ -239,7 +252,7 @@ mod tests {
         IlcPd::new(pd, schedule, 4).with_learning_gain(gamma)
     }
 
-    fn sample(n: u64, lambda1: f64) -> StretchSample {
+    pub fn sample(n: u64, lambda1: f64) -> StretchSample {
         StretchSample {
             n,
             t: n as f64 * 0.25,
@@ -249,6 +262,12 @@ mod tests {
             stale: false,
         }
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tests_support::*;
+    use super::*;
 
     #[test]
     fn a_replaced_command_is_learned_as_applied() {
@@ -280,5 +299,32 @@ mod tests {
         });
         ilc.replaced(2, 5.0);
         assert_eq!(ilc.learned().unwrap()[2], 0.0);
+    }
+}
+
+#[cfg(test)]
+mod plan_tests {
+    use super::tests_support::*;
+    use super::*;
+
+    #[test]
+    fn the_plan_is_the_feed_forward_ahead_with_the_feedback_held() {
+        let mut ilc = law(1.0);
+        for n in 0..4 {
+            ilc.command(&sample(n, 1.9 + 0.01 * n as f64));
+        }
+        let memory = ilc.learned().unwrap().to_vec();
+        let s = sample(4, 1.95);
+        let terms = ilc.command(&s);
+        let mut plan = [0.0; 6];
+        ilc.plan(&s, &terms, &mut plan);
+        // Ticks 5..=10: slots 1, 2, 3, then 0 (just written at tick 4), 1, 2.
+        let memory_now = ilc.learned().unwrap();
+        for (k, v) in plan.iter().enumerate() {
+            let slot = (5 + k) % 4;
+            let m = if slot == 0 { memory_now[0] } else { memory[slot] };
+            let expected = 0.1 + terms.phi_pd + m;
+            assert!((v - expected).abs() < 1e-15, "k = {}: {v} vs {expected}", k + 1);
+        }
     }
 }

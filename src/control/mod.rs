@@ -90,6 +90,13 @@ pub trait Controller: Send {
     /// learning law learns from what the balloon received. Called before the
     /// sample after `n` is answered.
     fn replaced(&mut self, _n: u64, _voltage: f64) {}
+
+    /// The voltages this law would apply at the `plan.len()` ticks after
+    /// sample `s` (answered with `terms`) if no newer sample came: for a plant
+    /// whose next answers are late. The default holds the answer.
+    fn plan(&self, _s: &StretchSample, terms: &ControlTerms, plan: &mut [f64]) {
+        plan.fill(terms.voltage);
+    }
 }
 
 /// The input limits every controller applies: `max(0, ·)`, and `v_max` when set.
@@ -124,6 +131,9 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     fn replaced(&mut self, n: u64, voltage: f64) {
         (**self).replaced(n, voltage)
     }
+    fn plan(&self, s: &StretchSample, terms: &ControlTerms, plan: &mut [f64]) {
+        (**self).plan(s, terms, plan)
+    }
 }
 
 /// `control.kind = none` across the wire: the open-loop excitation sampled at
@@ -133,6 +143,7 @@ pub struct HeldExcitation {
     pub excitation: Excitation,
     pub reference: Reference,
     pub clamp: Clamp,
+    pub tick: f64,
 }
 
 impl Controller for HeldExcitation {
@@ -145,6 +156,15 @@ impl Controller for HeldExcitation {
             phi_pd: 0.0,
             phi_ilc: 0.0,
             safe: false,
+        }
+    }
+
+    /// The excitation is known ahead: the plan is exact.
+    fn plan(&self, s: &StretchSample, _: &ControlTerms, plan: &mut [f64]) {
+        for (k, v) in plan.iter_mut().enumerate() {
+            *v = self
+                .clamp
+                .apply(self.excitation.at((s.n + 1 + k as u64) as f64 * self.tick));
         }
     }
 }
@@ -178,6 +198,7 @@ pub fn from_scene(scene: &Scene, lambda_eq: f64) -> Box<dyn Controller> {
             excitation,
             reference,
             clamp: Clamp { v_max: c.v_max },
+            tick: scene.run.tick,
         }),
         ControlKind::Pd => Box::new(pd),
         ControlKind::IlcPd => {

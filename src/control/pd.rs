@@ -40,6 +40,8 @@ pub struct Pd {
     pub excitation: Excitation,
     pub clamp: Clamp,
     rate: RateEstimator,
+    /// The sampling period: the time of tick n is `n·tick`.
+    tick: f64,
 }
 
 /// The PD part of a command, before clamping.
@@ -62,6 +64,7 @@ impl Pd {
             excitation,
             clamp,
             rate: RateEstimator::new(tick),
+            tick,
         }
     }
 
@@ -69,6 +72,11 @@ impl Pd {
     pub fn with_rate_filter(mut self, omega_c: f64) -> Self {
         self.rate = self.rate.with_low_pass(omega_c);
         self
+    }
+
+    /// The time of the `k`-th tick after sample `s`.
+    pub fn time_after(&self, s: &StretchSample, k: usize) -> f64 {
+        (s.n + k as u64) as f64 * self.tick
     }
 
     /// Error, excitation and feedback for this sample.
@@ -100,6 +108,15 @@ impl Controller for Pd {
             phi_pd: p.phi_pd,
             phi_ilc: 0.0,
             safe: false,
+        }
+    }
+
+    /// The excitation ahead, with this sample's feedback held.
+    fn plan(&self, s: &StretchSample, terms: &ControlTerms, plan: &mut [f64]) {
+        for (k, v) in plan.iter_mut().enumerate() {
+            *v = self
+                .clamp
+                .apply(self.excitation.at(self.time_after(s, k + 1)) + terms.phi_pd);
         }
     }
 }

@@ -61,7 +61,8 @@ pub struct Tracking {
     pub errors: PeriodErrors,
     /// The steady window `[T_first, T_last]` (its periods' bounds).
     pub steady: (f64, f64),
-    /// Ticks in the steady window not served by a fresh command.
+    /// Ticks in the steady window not served by a fresh command (late,
+    /// planned, held or safe).
     pub steady_unserved: u64,
     /// Every recorded tick, by how its command was served.
     pub served: ServedCounts,
@@ -74,6 +75,8 @@ pub struct ServedCounts {
     pub fresh: u64,
     /// By an older sample's answer that came late.
     pub late: u64,
+    /// By the voltage the last command planned for the tick.
+    pub planned: u64,
     /// By the last command, held.
     pub held: u64,
     /// By the safe voltage.
@@ -101,6 +104,7 @@ impl Tracking {
         let counter = match s.served {
             Served::Fresh => &mut self.served.fresh,
             Served::Late => &mut self.served.late,
+            Served::Planned => &mut self.served.planned,
             Served::Held => &mut self.served.held,
             Served::Safe => &mut self.served.safe,
         };

@@ -324,7 +324,7 @@ pub struct Safety {
 impl Default for Safety {
     fn default() -> Self {
         Self {
-            command_timeout: 0.005,
+            command_timeout: 0.01,
             safe_voltage: 0.0,
             sample_timeout: 0.5,
             lockstep_wait: 0.2,

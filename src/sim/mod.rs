@@ -100,7 +100,9 @@ pub enum Served {
     Fresh,
     /// No answer in time; the answer to an older sample, come late since.
     Late,
-    /// No new command: the last one held.
+    /// No new command: the voltage the last one planned for this tick.
+    Planned,
+    /// No new command: the last one held (its plan did not reach this tick).
     Held,
     /// The safe voltage, for want of a command.
     Safe,
