@@ -85,17 +85,6 @@ impl Port for Exchange<'_> {
     }
 }
 
-/// What came back for a sample by its deadline.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Answer {
-    /// Its command, usable (as terms, and as sent: with its plan).
-    Command(ControlTerms, CommandMsg),
-    /// Its command, with a voltage that cannot be applied (not a number).
-    Refused,
-    /// Nothing in time.
-    None,
-}
-
 /// Publishes samples and collects their answers, measuring round trips in
 /// fixed memory.
 pub struct Answers {
@@ -140,15 +129,15 @@ impl Answers {
         Ok(())
     }
 
-    /// Wait until `deadline` for the answer to sample `n`; older answers
-    /// that arrive meanwhile are passed to `older`.
+    /// Wait until `deadline` for the answer to sample `n` (`None`: not in
+    /// time); older answers that arrive meanwhile are passed to `older`.
     pub fn await_answer<P: Port>(
         &mut self,
         port: &mut P,
         n: u64,
         deadline: Instant,
         mut older: impl FnMut(&CommandMsg),
-    ) -> Result<Answer, DriveStop> {
+    ) -> Result<Option<CommandMsg>, DriveStop> {
         while let Some(cmd) = port.recv_until(deadline)? {
             if cmd.seq != n {
                 older(&cmd);
@@ -157,18 +146,24 @@ impl Answers {
             if let Some(at) = self.published_at {
                 self.round_trips.record(port.now().duration_since(at).as_nanos() as u64);
             }
-            return Ok(match cmd.terms() {
-                Ok(terms) => Answer::Command(terms, cmd),
-                Err(e) => {
-                    self.refused += 1;
-                    if self.refused == 1 {
-                        tracing::warn!("refused command for sample {n}: {e} (logged once)");
-                    }
-                    Answer::Refused
-                }
-            });
+            return Ok(Some(cmd));
         }
-        Ok(Answer::None)
+        Ok(None)
+    }
+
+    /// The terms of an answer, or `None` for one whose voltage cannot be
+    /// applied (not a number: counted, logged once).
+    pub fn usable(&mut self, cmd: &CommandMsg) -> Option<ControlTerms> {
+        match cmd.terms() {
+            Ok(terms) => Some(terms),
+            Err(e) => {
+                self.refused += 1;
+                if self.refused == 1 {
+                    tracing::warn!("refused command for sample {}: {e} (logged once)", cmd.seq);
+                }
+                None
+            }
+        }
     }
 
     /// Tell the controller the run is over (after sample `n − 1`).

@@ -8,7 +8,7 @@
 //! full wait back.
 
 use crate::cycle::{Exchanger, Measured, TickCommand};
-use crate::exchange::{Answer, Answers, Port};
+use crate::exchange::{Answers, Port};
 use crate::watchdog::Watchdog;
 use balloon::output::{Fault, IpcStats, RealtimeStats};
 use balloon::scene::Scene;
@@ -78,8 +78,8 @@ impl<P: Port> Exchanger for Lockstep<P> {
             .answers
             .await_answer(&mut self.port, n, deadline, |_| alive = true)?;
         self.resync = alive;
-        Ok(match answer {
-            Answer::Command(terms, cmd) => {
+        Ok(match answer.and_then(|cmd| Some((self.answers.usable(&cmd)?, cmd))) {
+            Some((terms, cmd)) => {
                 self.applied = Some(cmd);
                 TickCommand {
                     terms: self.watchdog.fresh(t, terms),
@@ -87,7 +87,7 @@ impl<P: Port> Exchanger for Lockstep<P> {
                     seq: Some(n),
                 }
             }
-            Answer::Refused | Answer::None => {
+            None => {
                 let planned = self.applied.and_then(|c| c.planned(n));
                 self.watchdog.silent(t, self.applied.map(|c| c.seq), planned)
             }

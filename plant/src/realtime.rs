@@ -13,7 +13,7 @@
 //! tests below drive it with a fake clock and a scripted controller.
 
 use crate::cycle::{Exchanger, Measured, TickCommand};
-use crate::exchange::{Answer, Answers, Port};
+use crate::exchange::{Answers, Port};
 use crate::ledger::Ledger;
 use crate::watchdog::Watchdog;
 use balloon::control::ControlTerms;
@@ -151,7 +151,7 @@ impl<P: Port> Exchanger for Realtime<P> {
         let answer = self
             .answers
             .await_answer(&mut self.port, n, deadline, |c| older(ledger, &mut newest, c))?;
-        if answer != Answer::None {
+        if answer.is_some() {
             self.ledger.answer(n);
             if n == 0 {
                 // Tick 1 is due a period after the controller's first answer.
@@ -159,9 +159,9 @@ impl<P: Port> Exchanger for Realtime<P> {
             }
         }
         self.ledger.deadline_passed();
-        let command = match answer {
-            Answer::Command(terms, cmd) => Some((terms, cmd)),
-            _ => newest.filter(|(_, c)| self.applied.is_none_or(|a| c.seq > a.seq)),
+        let command = match answer.and_then(|cmd| Some((self.answers.usable(&cmd)?, cmd))) {
+            Some(fresh) => Some(fresh),
+            None => newest.filter(|(_, c)| self.applied.is_none_or(|a| c.seq > a.seq)),
         };
         let chosen = match command {
             Some((mut terms, cmd)) => {
