@@ -297,7 +297,7 @@ mod tests {
             [cmd.planned(10), cmd.planned(9), cmd.planned(13), cmd.planned(14)],
             [None; 4]
         );
-        let long = CommandMsg::from_terms(0, 0.0, &ControlTerms::safe(0.3)).with_plan(&[0.1; 100]);
+        let long = CommandMsg::from_terms(0, 0.0, &ControlTerms::safe(0.3)).with_plan(&[0.1; PLAN_TICKS + 36]);
         assert_eq!(long.plan_len as usize, PLAN_TICKS);
         assert_eq!(long.planned(PLAN_TICKS as u64), Some(0.1));
         assert_eq!(long.planned(PLAN_TICKS as u64 + 1), None);

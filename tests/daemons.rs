@@ -5,27 +5,8 @@
 
 mod common;
 
-use common::bins::{assert_nothing_left, instance, run, summary};
+use common::bins::{assert_nothing_left, instance, launch, run, summary};
 use common::scratch;
-use std::path::PathBuf;
-use std::process::Output;
-
-fn launch(test: &str, scene: &str, extra: &[&str]) -> (String, PathBuf, Output) {
-    let instance = instance(test);
-    let dir = scratch(&format!("launch-{test}"));
-    let mut args = vec![
-        "launch",
-        "--scene",
-        scene,
-        "--instance",
-        &instance,
-        "--out",
-        dir.to_str().unwrap(),
-    ];
-    args.extend(extra);
-    let out = run("balloon", &args);
-    (instance, dir, out)
-}
 
 fn lockstep_equals_simulate(test: &str, scene: &str, expected_pct: f64, tolerance: f64) {
     let (instance, dir, out) = launch(test, scene, &["--mode", "lockstep"]);

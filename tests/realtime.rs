@@ -11,7 +11,7 @@ mod common;
 use balloon::ipc::{self, Link, Received};
 use balloon::scene::WaitStrategy;
 use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, APPLIED_NONE, SAMPLE_END};
-use common::bins::{assert_nothing_left, bin, instance, run, summary, Csv};
+use common::bins::{assert_nothing_left, bin, instance, launch, summary, Csv};
 use common::scratch;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -25,20 +25,9 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn launch(test: &str, scene: &str, args: &[&str]) -> (PathBuf, Value) {
-    let instance = instance(test);
-    let dir = scratch(&format!("rt-{test}"));
-    let mut all = vec![
-        "launch",
-        "--scene",
-        scene,
-        "--instance",
-        &instance,
-        "--out",
-        dir.to_str().unwrap(),
-    ];
-    all.extend(args);
-    let out = run("balloon", &all);
+/// A launch that must succeed and leave nothing behind; its folder and summary.
+fn launched(test: &str, scene: &str, args: &[&str]) -> (PathBuf, Value) {
+    let (instance, dir, out) = launch(test, scene, args);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_nothing_left(&instance);
     let s = summary(&dir);
@@ -76,13 +65,13 @@ fn true_error(dir: &Path, s: &Value, from: f64, to: f64) -> f64 {
 fn physical_time_against_lockstep(test: &str, sets: &[&str]) -> (f64, f64, Value) {
     let mut args: Vec<&str> = sets.iter().flat_map(|s| ["--set", s]).collect();
     args.extend(["--mode", "realtime"]);
-    let (dir, rt) = launch(test, "config/rig-realtime-g5.toml", &args);
+    let (dir, rt) = launched(test, "config/rig-realtime-g5.toml", &args);
     let window = (14.0 * 50.0, 20.0 * 50.0);
     let realtime = true_error(&dir, &rt, window.0, window.1);
     assert!((realtime - rt["steady_max_error"].as_f64().unwrap()).abs() < 1e-12);
     args.truncate(args.len() - 2);
     args.extend(["--mode", "lockstep"]);
-    let (dir, ls) = launch(&format!("{test}-ls"), "config/rig-realtime-g5.toml", &args);
+    let (dir, ls) = launched(&format!("{test}-ls"), "config/rig-realtime-g5.toml", &args);
     let lockstep = true_error(&dir, &ls, window.0, window.1);
     let r = &rt["realtime"];
     eprintln!(

@@ -48,6 +48,25 @@ pub fn assert_nothing_left(instance: &str) {
     assert!(services.is_empty(), "services left: {services:?}");
 }
 
+/// `balloon launch --scene SCENE` on an instance and a scratch folder of the
+/// test's own, with `extra` arguments: the instance, the folder, the output.
+pub fn launch(test: &str, scene: &str, extra: &[&str]) -> (String, PathBuf, Output) {
+    let instance = instance(test);
+    let dir = super::scratch(&format!("launch-{test}"));
+    let mut args = vec![
+        "launch",
+        "--scene",
+        scene,
+        "--instance",
+        &instance,
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    let out = run("balloon", &args);
+    (instance, dir, out)
+}
+
 pub fn summary(dir: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
