@@ -241,19 +241,41 @@ fn killed_controller_without_restart_leaves_the_safe_voltage_within_the_timeout(
     );
     let start = outage["start_t"].as_f64().unwrap();
     let first_silent = rows.iter().position(|r| (r[0] - start).abs() < 1e-9).unwrap();
-    let held = rows[first_silent - 1][3];
-    // Columns: t, λ1, λ1', voltage, λd, e, φpd, φilc, safe.
+    // Columns: t, λ1, λ1', voltage, λd, e, φpd, φilc, safe. Until the
+    // timeout the plant applies what the last command planned for each tick:
+    // the excitation there, the learned memory of that tick (what the tick a
+    // period earlier applied beyond the excitation: its Φ_ILC + Φ_PD) ramped
+    // by K_ILC, and the last command's feedback held.
+    let last = &rows[first_silent - 1];
+    let scene = &s["scene"];
+    let (v_dc, v_ac) = (
+        scene["load"]["v_dc"].as_f64().unwrap(),
+        scene["load"]["v_ac"].as_f64().unwrap(),
+    );
+    let omega = scene["load"]["omega"].as_f64().unwrap();
+    let per_period = (50.0 / 0.05) as usize;
+    let mut checked = 0;
     for (i, r) in rows[first_silent..].iter().enumerate() {
         if i < 9 {
-            assert_eq!(
-                (r[3], r[8]),
-                (held, 0.0),
-                "tick {i} of the outage holds the last command"
-            );
+            assert_eq!(r[8], 0.0, "tick {i} of the outage is not yet safe");
+            assert_eq!((r[6], r[7]), (last[6], last[7]), "tick {i}: the last command's terms");
+            let j = first_silent + i - per_period;
+            // A period earlier the tick was served fresh (its terms are its own).
+            if rows[j][6] != rows[j - 1][6] {
+                let k = ((r[0] - 100.0) / 50.0).tanh().max(0.0);
+                let planned = v_dc + v_ac * (omega * r[0]).sin() + last[6] + k * (rows[j][7] + rows[j][6]);
+                assert!(
+                    (r[3] - planned.max(0.0)).abs() < 1e-9,
+                    "tick {i}: {} vs planned {planned}",
+                    r[3]
+                );
+                checked += 1;
+            }
         } else {
             assert_eq!((r[3], r[8]), (0.0, 1.0), "tick {i} of the outage: the safe voltage");
         }
     }
+    assert!(checked >= 5, "the plan was checked at {checked} ticks only");
     // The error recorded at every tick of the outage is the balloon's own,
     // λ1d(t) − λ1 with λ1d from the scene (not the 0 of a safe command), and
     // the steady error over a window holding the outage is that large.
