@@ -114,6 +114,9 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
     let sample_timeout = Duration::from_secs_f64(scene.safety.sample_timeout);
     let use_rate = scene.control.derivative == DerivativeSource::Measured;
     let period_ticks = scene.ticks_per_period();
+    // Only a realtime plant goes on without an answer; in lockstep a plan
+    // would cost the round trip for nothing.
+    let plans = scene.run.mode == LoopMode::Realtime;
     let mut last: Option<StretchMsg> = None;
     let mut plant_silent = false;
     let mut freeze_until: Option<u64> = None;
@@ -181,7 +184,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
         }
         let learn = freeze_until.is_none_or(|f| msg.seq >= f) && msg.flags & SAMPLE_STALE == 0;
         served.replaced_inputs += u64::from(msg.replaced_input().is_some());
-        let command = answer(law.as_mut(), &msg, use_rate, learn, &safe);
+        let command = answer(law.as_mut(), &msg, use_rate, learn, &safe, plans);
         if command.flags & COMMAND_SAFE != 0 {
             served.safe += 1;
         } else {
@@ -226,7 +229,7 @@ fn paced_recv(
 }
 
 /// The command answering `msg`: the law's, with its plan for the ticks
-/// after, or the safe voltage (no plan) for a sample that cannot be used (a
+/// after if `plan`, or the safe voltage (no plan) for a sample that cannot be used (a
 /// non-finite stretch or time): a bad sample never reaches the law. With
 /// `learn` false a learning law applies what it learned but learns nothing;
 /// what the plant applied over the tick before, if it was not this law's
@@ -237,6 +240,7 @@ pub fn answer(
     use_rate: bool,
     learn: bool,
     safe: &ControlTerms,
+    plan: bool,
 ) -> CommandMsg {
     if !(msg.lambda1.is_finite() && msg.lambda1 > 0.0 && msg.t.is_finite()) {
         tracing::warn!(
@@ -261,7 +265,11 @@ pub fn answer(
         stale: msg.flags & SAMPLE_STALE != 0,
     };
     let terms = law.command(&sample);
-    let mut plan = [0.0; PLAN_TICKS];
-    law.plan(&sample, &terms, &mut plan);
-    CommandMsg::from_terms(msg.seq, msg.t, &terms).with_plan(&plan)
+    let command = CommandMsg::from_terms(msg.seq, msg.t, &terms);
+    if !plan {
+        return command;
+    }
+    let mut ahead = [0.0; PLAN_TICKS];
+    law.plan(&sample, &terms, &mut ahead);
+    command.with_plan(&ahead)
 }

@@ -21,7 +21,7 @@ proptest! {
         let msg = StretchMsg { seq, t, lambda1, lambda1_dot: rate, flags, version: 2, applied_seq, applied_voltage };
         // Twice: the second sample learns what the first one's tick was said to apply.
         for msg in [msg, StretchMsg { seq: seq.wrapping_add(1), applied_seq: applied_seq.wrapping_add(7), ..msg }] {
-            let cmd = balloon_controller::answer(law.as_mut(), &msg, use_rate, learn, &ControlTerms::safe(0.0));
+            let cmd = balloon_controller::answer(law.as_mut(), &msg, use_rate, learn, &ControlTerms::safe(0.0), true);
             prop_assert!(cmd.voltage.is_finite() && cmd.voltage >= 0.0, "{cmd:?}");
             // So is every voltage it plans for the ticks after.
             let plan = &cmd.plan[..cmd.plan_len as usize];

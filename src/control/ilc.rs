@@ -15,7 +15,6 @@
 //!   Without Q the memory is updated in place, tick by tick, as in the paper.
 
 use super::{ControlTerms, Controller, Pd, QFilter, StretchSample};
-use crate::sim::VoltageLaw;
 
 /// When learning switches on, and how gently.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -158,12 +157,19 @@ impl Controller for IlcPd {
     /// The excitation and the learned feed-forward ahead (known: the memory
     /// of those ticks is the last period's), with this sample's feedback held.
     fn plan(&self, s: &StretchSample, terms: &ControlTerms, plan: &mut [f64]) {
-        let ticks = self.memory.len() as u64;
-        for (k, v) in plan.iter_mut().enumerate() {
-            let t = self.pd.time_after(s, k + 1);
-            let slot = ((s.n + 1 + k as u64) % ticks) as usize;
-            let phi_ilc = self.schedule.gain(t) * self.memory[slot];
-            *v = self.pd.clamp.apply(self.pd.excitation.at(t) + terms.phi_pd + phi_ilc);
+        let t1 = self.pd.time_after(s, 1);
+        let ahead = self.pd.excitation.ahead(t1, self.pd.tick());
+        // K_ILC only grows: once it is 1 (tanh saturates), it is 1 throughout.
+        let saturated = self.schedule.gain(t1) == 1.0;
+        let mut slot = ((s.n + 1) % self.memory.len() as u64) as usize;
+        for (k, (v, phi_e)) in plan.iter_mut().zip(ahead).enumerate() {
+            let gain = if saturated {
+                1.0
+            } else {
+                self.schedule.gain(self.pd.time_after(s, k + 1))
+            };
+            *v = self.pd.clamp.apply(phi_e + terms.phi_pd + gain * self.memory[slot]);
+            slot = if slot + 1 == self.memory.len() { 0 } else { slot + 1 };
         }
     }
 

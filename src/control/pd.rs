@@ -74,6 +74,11 @@ impl Pd {
         self
     }
 
+    /// The sampling period.
+    pub fn tick(&self) -> f64 {
+        self.tick
+    }
+
     /// The time of the `k`-th tick after sample `s`.
     pub fn time_after(&self, s: &StretchSample, k: usize) -> f64 {
         (s.n + k as u64) as f64 * self.tick
@@ -113,10 +118,9 @@ impl Controller for Pd {
 
     /// The excitation ahead, with this sample's feedback held.
     fn plan(&self, s: &StretchSample, terms: &ControlTerms, plan: &mut [f64]) {
-        for (k, v) in plan.iter_mut().enumerate() {
-            *v = self
-                .clamp
-                .apply(self.excitation.at(self.time_after(s, k + 1)) + terms.phi_pd);
+        let ahead = self.excitation.ahead(self.time_after(s, 1), self.tick);
+        for (v, phi_e) in plan.iter_mut().zip(ahead) {
+            *v = self.clamp.apply(phi_e + terms.phi_pd);
         }
     }
 }
