@@ -6,7 +6,8 @@
 //! The plant's tick 0 is learned as the earliest `arrival − seq·period` seen:
 //! a sample can come later than its tick (a late plant, a late wake-up) but
 //! never before it, so the minimum converges on the schedule and a late
-//! sample never moves it.
+//! sample never moves it. Sample 0 is left out: the plant starts its clock
+//! when sample 0 is answered, so sample 0 is not on the schedule.
 
 use std::time::{Duration, Instant};
 
@@ -34,6 +35,9 @@ impl Arrivals {
             self.origin = None;
         }
         self.last_seq = Some(seq);
+        if seq == 0 {
+            return;
+        }
         let Some(origin) = at.checked_sub(self.period.mul_f64(seq as f64)) else {
             return;
         };
@@ -59,17 +63,22 @@ mod tests {
         let t0 = Instant::now();
         let mut a = Arrivals::new(MS);
         assert_eq!(a.next_due(), None);
-        a.saw(0, t0 + 3 * US);
-        assert_eq!(a.next_due(), Some(t0 + MS + 3 * US));
-        // Sample 1 came 400 µs late: sample 2 is still due on schedule.
-        a.saw(1, t0 + MS + 400 * US);
+        // Sample 0 is answered before the plant's clock starts: off schedule.
+        a.saw(0, t0);
+        assert_eq!(a.next_due(), None);
+        a.saw(1, t0 + MS + 3 * US);
         assert_eq!(a.next_due(), Some(t0 + 2 * MS + 3 * US));
+        // Sample 2 came 400 µs late: sample 3 is still due on schedule.
+        a.saw(2, t0 + 2 * MS + 400 * US);
+        assert_eq!(a.next_due(), Some(t0 + 3 * MS + 3 * US));
         // An earlier arrival refines the schedule.
-        a.saw(2, t0 + 2 * MS + US);
-        assert_eq!(a.next_due(), Some(t0 + 3 * MS + US));
+        a.saw(3, t0 + 3 * MS + US);
+        assert_eq!(a.next_due(), Some(t0 + 4 * MS + US));
         // A plant that starts again from 0, later: a new schedule.
         let t1 = t0 + 50 * MS;
         a.saw(0, t1);
-        assert_eq!(a.next_due(), Some(t1 + MS));
+        assert_eq!(a.next_due(), None);
+        a.saw(1, t1 + MS);
+        assert_eq!(a.next_due(), Some(t1 + 2 * MS));
     }
 }

@@ -282,7 +282,7 @@ impl Default for Realtime {
     fn default() -> Self {
         Self {
             time_scale: 100.0,
-            wait: WaitStrategy::Paced,
+            wait: WaitStrategy::Hybrid,
             deadline: 0.5,
         }
     }
