@@ -111,7 +111,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
                 message: e.to_string(),
             })?;
         }
-        let (ipc, realtime, faults) = stats;
+        let (ipc, realtime, (faults, faults_unlisted)) = stats;
         let ipc = IpcStats {
             ticks_per_second: report.outcome.ticks as f64 / report.wall_seconds,
             ..ipc
@@ -122,6 +122,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             ipc,
             realtime,
             faults,
+            faults_unlisted,
             driver,
             plant_max_rss_kib: balloon::usage::max_rss_kib(),
         };

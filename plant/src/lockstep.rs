@@ -45,7 +45,7 @@ impl<P: Port> Lockstep<P> {
     }
 
     /// Tell the controller the run is over; the link's figures and the faults.
-    pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>, Vec<Fault>) {
+    pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>, (Vec<Fault>, u64)) {
         if let Some((n, t, m)) = self.last {
             self.answers.end(&mut self.port, n + 1, t, &m);
         }

@@ -88,7 +88,7 @@ impl<P: Port> Realtime<P> {
     /// Count the answers to the last sample that came after its deadline,
     /// close the books and tell the controller the run is over; the link's
     /// and the clock's figures, and the faults.
-    pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>, Vec<Fault>) {
+    pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>, (Vec<Fault>, u64)) {
         if let Some((n, t, m)) = self.last {
             let (ledger, mut newest) = (&mut self.ledger, None);
             if let Err(e) = self.answers.drain(&mut self.port, |c| older(ledger, &mut newest, c)) {

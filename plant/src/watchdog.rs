@@ -15,6 +15,11 @@ use balloon::sim::Served;
 /// realtime figures), not yet an outage to log and record.
 const MIN_OUTAGE_TICKS: u64 = 2;
 
+/// Outages listed one by one in `summary.json`; later ones are only
+/// counted, so a day of scheduler stalls at 8 kHz (about 25 a second here)
+/// does not grow the plant's memory.
+pub const LISTED_FAULTS: usize = 1000;
+
 pub struct Watchdog {
     timeout_ticks: u64,
     safe_voltage: f64,
@@ -25,7 +30,9 @@ pub struct Watchdog {
     /// When the current outage began, and whether the safe voltage is on.
     outage: Option<(f64, bool)>,
     clamped: u64,
-    pub faults: Vec<Fault>,
+    faults: Vec<Fault>,
+    /// Outages past [`LISTED_FAULTS`], counted only.
+    unlisted: u64,
 }
 
 impl Watchdog {
@@ -41,6 +48,7 @@ impl Watchdog {
             outage: None,
             clamped: 0,
             faults: Vec::new(),
+            unlisted: 0,
         }
     }
 
@@ -81,7 +89,7 @@ impl Watchdog {
             } else {
                 "held the last command until the controller answered".to_string()
             };
-            self.faults.push(Fault {
+            self.record(Fault {
                 kind: "controller-silent".into(),
                 start_t: Some(start),
                 end_t: Some(t),
@@ -138,21 +146,56 @@ impl Watchdog {
         }
     }
 
-    /// Close the books at the end of the run (an outage still open is recorded).
-    pub fn finish(&mut self) -> Vec<Fault> {
+    fn record(&mut self, fault: Fault) {
+        if self.faults.len() < LISTED_FAULTS {
+            self.faults.push(fault);
+        } else {
+            self.unlisted += 1;
+        }
+    }
+
+    /// Close the books at the end of the run (an outage still open is
+    /// recorded): the outages listed, and how many more there were.
+    pub fn finish(&mut self) -> (Vec<Fault>, u64) {
         if let Some((start, safe_applied)) = self.outage.take().filter(|_| self.silent_ticks >= MIN_OUTAGE_TICKS) {
             let action = if safe_applied {
                 "safe voltage applied until the end of the run"
             } else {
                 "held the last command until the end of the run"
             };
-            self.faults.push(Fault {
+            self.record(Fault {
                 kind: "controller-silent".into(),
                 start_t: Some(start),
                 end_t: None,
                 action: action.into(),
             });
         }
-        std::mem::take(&mut self.faults)
+        (std::mem::take(&mut self.faults), self.unlisted)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outages_past_the_listed_ones_are_counted_not_kept() {
+        let mut w = Watchdog::new(&Scene::default());
+        let command = ControlTerms {
+            voltage: 0.1,
+            safe: false,
+            ..ControlTerms::safe(0.0)
+        };
+        let extra = 5;
+        for k in 0..(LISTED_FAULTS + extra) {
+            let t = 10.0 * k as f64;
+            w.fresh(t, command);
+            w.silent(t + 1.0, Some(0), None);
+            w.silent(t + 2.0, Some(0), Some(0.2));
+        }
+        w.fresh(1e9, command);
+        let (listed, unlisted) = w.finish();
+        assert_eq!((listed.len(), unlisted), (LISTED_FAULTS, extra as u64));
+        assert_eq!((listed[0].start_t, listed[0].end_t), (Some(1.0), Some(10.0)));
     }
 }

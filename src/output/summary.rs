@@ -162,8 +162,11 @@ pub struct LoopStats {
     pub ipc: IpcStats,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub realtime: Option<RealtimeStats>,
-    /// Outages and other faults the plant saw (the supervisor adds its restarts).
+    /// Outages and other faults the plant saw (the supervisor adds its
+    /// restarts), the first thousand.
     pub faults: Vec<Fault>,
+    /// Outages past the first thousand, counted only.
+    pub faults_unlisted: u64,
     pub driver: DriverStats,
     /// The plant's peak resident memory, KiB (flat in the run's length).
     pub plant_max_rss_kib: u64,
