@@ -82,12 +82,12 @@ impl Watchdog {
             tracing::warn!(t, "controller answering again after {} silent ticks", self.silent_ticks);
             let action = if safe_applied {
                 format!(
-                    "held the last command for {} ticks, then applied the safe voltage {} until the controller answered",
+                    "applied the last command's plan (held it beyond) for {} ticks, then the safe voltage {} until the controller answered",
                     self.timeout_ticks - 1,
                     self.safe_voltage
                 )
             } else {
-                "held the last command until the controller answered".to_string()
+                "applied the last command's plan (held it beyond) until the controller answered".to_string()
             };
             self.record(Fault {
                 kind: "controller-silent".into(),
@@ -109,7 +109,10 @@ impl Watchdog {
         let silent_ticks = self.silent_ticks;
         let outage = self.outage.get_or_insert((t, false));
         if silent_ticks == MIN_OUTAGE_TICKS {
-            tracing::warn!(t = outage.0, "no command from the controller: holding the last one");
+            tracing::warn!(
+                t = outage.0,
+                "no command from the controller: applying the last one's plan"
+            );
         }
         match self.held {
             Some(held) if self.silent_ticks < self.timeout_ticks => match planned {
@@ -161,7 +164,7 @@ impl Watchdog {
             let action = if safe_applied {
                 "safe voltage applied until the end of the run"
             } else {
-                "held the last command until the end of the run"
+                "applied the last command's plan (held it beyond) until the end of the run"
             };
             self.record(Fault {
                 kind: "controller-silent".into(),
