@@ -62,8 +62,14 @@ fn true_error(dir: &Path, s: &Value, from: f64, to: f64) -> f64 {
 
 /// Realtime at time_scale 1 against lockstep at the same tick: the true
 /// steady error over periods 15–20, each.
+/// The watchdog's timeout is raised to 15 ms (the plan still covers it: 128
+/// ticks are 16 ms at 8 kHz): this VM stalls a process for over 10 ms about
+/// once in twenty such runs, and the safe voltage then going on is the
+/// watchdog's job (tests/faults.rs), not a loss of tracking.
 fn physical_time_against_lockstep(test: &str, sets: &[&str]) -> (f64, f64, Value) {
-    let mut args: Vec<&str> = sets.iter().flat_map(|s| ["--set", s]).collect();
+    let mut sets = sets.to_vec();
+    sets.push("safety.command_timeout=0.015");
+    let mut args: Vec<&str> = sets.iter().flat_map(|s| ["--set", *s]).collect();
     args.extend(["--mode", "realtime"]);
     let (dir, rt) = launched(test, "config/rig-realtime-g5.toml", &args);
     let window = (14.0 * 50.0, 20.0 * 50.0);
