@@ -11,6 +11,9 @@
 
 use std::time::{Duration, Instant};
 
+/// A forward jump of the sequence larger than this starts a new schedule.
+const MAX_JUMP: u64 = 1000;
+
 #[derive(Debug, Clone)]
 pub struct Arrivals {
     period: Duration,
@@ -31,14 +34,17 @@ impl Arrivals {
     /// Sample `seq` arrived at `at`. A sequence that starts again (a new
     /// plant) forgets the old schedule.
     pub fn saw(&mut self, seq: u64, at: Instant) {
-        if self.last_seq.is_some_and(|last| seq <= last) {
+        // A sequence that starts again, or jumps further than any catching
+        // up does: not the schedule learned so far.
+        if self.last_seq.is_some_and(|last| seq <= last || seq - last > MAX_JUMP) {
             self.origin = None;
         }
         self.last_seq = Some(seq);
         if seq == 0 {
             return;
         }
-        let Some(origin) = at.checked_sub(self.period.mul_f64(seq as f64)) else {
+        let Some(origin) = self.after(seq).and_then(|d| at.checked_sub(d)) else {
+            self.origin = None;
             return;
         };
         self.origin = Some(self.origin.map_or(origin, |o| o.min(origin)));
@@ -46,8 +52,13 @@ impl Arrivals {
 
     /// When the sample after the last one seen is due, if known.
     pub fn next_due(&self) -> Option<Instant> {
-        let next = self.last_seq? + 1;
-        Some(self.origin? + self.period.mul_f64(next as f64))
+        let next = self.last_seq?.checked_add(1)?;
+        self.origin?.checked_add(self.after(next)?)
+    }
+
+    /// `seq` periods, if that is a time.
+    fn after(&self, seq: u64) -> Option<Duration> {
+        Duration::try_from_secs_f64(self.period.as_secs_f64() * seq as f64).ok()
     }
 }
 
@@ -80,5 +91,13 @@ mod tests {
         assert_eq!(a.next_due(), None);
         a.saw(1, t1 + MS);
         assert_eq!(a.next_due(), Some(t1 + 2 * MS));
+        // A sequence number from nowhere starts a schedule of its own; none
+        // of it overflows (the last one has no next).
+        a.saw(1 << 50, t1 + 2 * MS);
+        let due = a.next_due().unwrap();
+        // (2^50 periods in f64 seconds: rounded to some 30 µs.)
+        assert!(due.max(t1 + 3 * MS) - due.min(t1 + 3 * MS) < 100 * US, "{due:?}");
+        a.saw(u64::MAX, t1 + 3 * MS);
+        assert_eq!(a.next_due(), None);
     }
 }

@@ -20,7 +20,8 @@ use balloon::scene::{DerivativeSource, LoopMode, Scene, WaitStrategy};
 use balloon::simulate::{self, JobError};
 use balloon::usage::{cpu_time, max_rss_kib};
 use balloon::wire::{
-    CommandMsg, ServiceNames, StretchMsg, COMMAND_SAFE, PLAN_TICKS, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE,
+    CommandMsg, ServiceNames, StretchMsg, APPLIED_NONE, COMMAND_SAFE, PLAN_TICKS, SAMPLE_END, SAMPLE_OUTAGE,
+    SAMPLE_STALE, WIRE_VERSION,
 };
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -219,6 +220,8 @@ fn paced_recv(
     let Some(due) = arrivals.next_due() else {
         return link.recv(node, WaitStrategy::Hybrid, timeout);
     };
+    // Never sleep past the sample timeout, whatever a sample's seq said.
+    let due = due.min(Instant::now() + timeout);
     let slept_from = Instant::now();
     if pacer.sleep_before(node, due) == Received::Interrupted {
         return Ok(Received::Interrupted);
@@ -251,9 +254,22 @@ pub fn answer(
         );
         return CommandMsg::from_terms(msg.seq, msg.t, safe);
     }
+    if msg.version != WIRE_VERSION {
+        tracing::warn!(
+            seq = msg.seq,
+            version = msg.version,
+            "sample of another wire version: safe voltage"
+        );
+        return CommandMsg::from_terms(msg.seq, msg.t, safe);
+    }
     // The plant held or replaced the command over the tick before: learn
-    // from what it applied (the law ignores it if it did not learn then).
-    if let Some(voltage) = msg.replaced_input() {
+    // from what it applied (the law ignores it if it did not learn then) —
+    // unless this sample learns nothing (an outage, a frozen period) or the
+    // input was the safe voltage: what the loop did then is not the law's.
+    if let Some(voltage) = msg
+        .replaced_input()
+        .filter(|_| learn && msg.applied_seq != APPLIED_NONE)
+    {
         law.replaced(msg.seq - 1, voltage);
     }
     let sample = StretchSample {
@@ -272,4 +288,49 @@ pub fn answer(
     let mut ahead = [0.0; PLAN_TICKS];
     law.plan(&sample, &terms, &mut ahead);
     command.with_plan(&ahead)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(seq: u64, flags: u32, applied_seq: u64, applied_voltage: f64) -> StretchMsg {
+        StretchMsg {
+            seq,
+            t: seq as f64 * 0.01,
+            lambda1: 1.8,
+            lambda1_dot: 0.0,
+            flags,
+            version: WIRE_VERSION,
+            applied_seq,
+            applied_voltage,
+        }
+    }
+
+    #[test]
+    fn the_safe_voltage_and_outage_samples_teach_a_learning_law_nothing() {
+        let scene = Scene::builtin(&["control.kind=ilc-pd".into(), "control.ilc_start=0".into()]).unwrap();
+        let safe = ControlTerms::safe(0.0);
+        let mut law = control::from_scene(&scene, 1.8172);
+        answer(law.as_mut(), &sample(7, 0, 6, 0.1), true, true, &safe, false);
+        let learned = law.learned().unwrap().to_vec();
+        // Tick 7 got the safe voltage; sample 8 is an outage sample: no learning.
+        answer(
+            law.as_mut(),
+            &sample(8, SAMPLE_OUTAGE, APPLIED_NONE, 0.0),
+            true,
+            false,
+            &safe,
+            false,
+        );
+        assert_eq!(law.learned().unwrap()[7], learned[7]);
+        // A sample of another wire version gets the safe voltage and reaches no law.
+        let mut other = sample(9, 0, 8, 0.1);
+        other.version = 1;
+        let cmd = answer(law.as_mut(), &other, true, true, &ControlTerms::safe(0.25), true);
+        assert_eq!(
+            (cmd.voltage, cmd.flags & COMMAND_SAFE, cmd.plan_len),
+            (0.25, COMMAND_SAFE, 0)
+        );
+    }
 }

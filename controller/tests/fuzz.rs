@@ -13,7 +13,7 @@ proptest! {
     #[test]
     fn any_sample_gets_a_safe_answer(
         kind in prop_oneof![Just("none"), Just("pd"), Just("ilc-pd")],
-        seq in any::<u64>(), t in any::<f64>(), lambda1 in any::<f64>(), rate in any::<f64>(), flags in any::<u32>(),
+        seq in prop_oneof![any::<u64>(), (u64::MAX - 300)..=u64::MAX], t in any::<f64>(), lambda1 in any::<f64>(), rate in any::<f64>(), flags in any::<u32>(),
         use_rate in any::<bool>(), learn in any::<bool>(), applied_seq in any::<u64>(), applied_voltage in any::<f64>(),
     ) {
         let scene = Scene::builtin(&[format!("control.kind={kind}"), "control.kp=2".into(), "control.kd=8".into()]).unwrap();

@@ -9,7 +9,7 @@ use crate::cycle::Measured;
 use balloon::control::ControlTerms;
 use balloon::ipc::{Link, LinkError, Pacer, Received};
 use balloon::output::Latency;
-use balloon::scene::{Scene, WaitStrategy};
+use balloon::scene::{LoopMode, Scene, WaitStrategy};
 use balloon::sim::DriveStop;
 use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE};
 use iceoryx2::prelude::*;
@@ -40,7 +40,11 @@ pub struct Exchange<'n> {
 
 impl<'n> Exchange<'n> {
     pub fn open(node: &'n Node<ipc::Service>, names: &ServiceNames, scene: &Scene) -> Result<Self, LinkError> {
-        let wait = scene.realtime.wait;
+        // Lockstep has no schedule to pace by: paced waits as hybrid there.
+        let wait = match (scene.run.mode, scene.realtime.wait) {
+            (LoopMode::Lockstep, WaitStrategy::Paced) => WaitStrategy::Hybrid,
+            (_, wait) => wait,
+        };
         let link = Link::open(node, &names.stretch, &names.command, wait.notifies())?;
         Ok(Self {
             node,

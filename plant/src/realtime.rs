@@ -153,15 +153,22 @@ impl<P: Port> Exchanger for Realtime<P> {
             .await_answer(&mut self.port, n, deadline, |c| older(ledger, &mut newest, c))?;
         if answer.is_some() {
             self.ledger.answer(n);
-            if n == 0 {
-                // Tick 1 is due a period after the controller's first answer.
-                self.started = Some((self.port.now(), cpu_time()));
-            }
+        }
+        if n == 0 {
+            // Tick 1 is due a period after the controller's first answer (or
+            // after the wait for it).
+            self.started = Some((self.port.now(), cpu_time()));
         }
         self.ledger.deadline_passed();
-        let command = match answer.and_then(|cmd| Some((self.answers.usable(&cmd)?, cmd))) {
-            Some(fresh) => Some(fresh),
-            None => newest.filter(|(_, c)| self.applied.is_none_or(|a| c.seq > a.seq)),
+        // Fresh only from the wait for this sample's answer: a command
+        // numbered n drained before n went out (a timed-out controller's safe
+        // voltage) is an older answer.
+        let (command, fresh) = match answer.and_then(|cmd| Some((self.answers.usable(&cmd)?, cmd))) {
+            Some(own) => (Some(own), true),
+            None => (
+                newest.filter(|(_, c)| self.applied.is_none_or(|a| c.seq > a.seq)),
+                false,
+            ),
         };
         let chosen = match command {
             Some((mut terms, cmd)) => {
@@ -171,7 +178,7 @@ impl<P: Port> Exchanger for Realtime<P> {
                 terms.voltage = cmd.planned(n).unwrap_or(terms.voltage);
                 TickCommand {
                     terms: self.watchdog.fresh(t, terms),
-                    served: if cmd.seq == n { Served::Fresh } else { Served::Late },
+                    served: if fresh { Served::Fresh } else { Served::Late },
                     seq: Some(cmd.seq),
                 }
             }

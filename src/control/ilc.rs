@@ -161,7 +161,7 @@ impl Controller for IlcPd {
         let ahead = self.pd.excitation.ahead(t1, self.pd.tick());
         // K_ILC only grows: once it is 1 (tanh saturates), it is 1 throughout.
         let saturated = self.schedule.gain(t1) == 1.0;
-        let mut slot = ((s.n + 1) % self.memory.len() as u64) as usize;
+        let mut slot = (s.n.wrapping_add(1) % self.memory.len() as u64) as usize;
         for (k, (v, phi_e)) in plan.iter_mut().zip(ahead).enumerate() {
             let gain = if saturated {
                 1.0
@@ -294,6 +294,24 @@ mod tests {
         same.command(&sample(1, 1.9));
         same.replaced(1, own.voltage);
         assert!((same.learned().unwrap()[1] - 0.1).abs() < 1e-15);
+    }
+
+    #[test]
+    fn with_q_a_correction_of_the_closing_tick_filters_the_memory_again() {
+        let mut ilc = law(1.0).with_q_filter(1.0);
+        for n in 0..4 {
+            ilc.command(&sample(n, 1.9 + 0.01 * n as f64));
+        }
+        let closed = ilc.learned().unwrap().to_vec();
+        ilc.replaced(3, 0.05);
+        let q = ilc.q.as_mut().unwrap();
+        // What the closing tick learned is now the applied input's.
+        assert!((q.written[3] - (0.05 - 0.1)).abs() < 1e-15);
+        let mut expected = vec![0.0; 4];
+        let written = q.written.clone();
+        q.filter.apply(&written, &mut expected);
+        assert_eq!(ilc.learned().unwrap(), &expected[..]);
+        assert_ne!(ilc.learned().unwrap(), &closed[..]);
     }
 
     #[test]

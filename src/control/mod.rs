@@ -161,7 +161,9 @@ impl Controller for HeldExcitation {
 
     /// The excitation is known ahead: the plan is exact.
     fn plan(&self, s: &StretchSample, _: &ControlTerms, plan: &mut [f64]) {
-        let ahead = self.excitation.ahead((s.n + 1) as f64 * self.tick, self.tick);
+        let ahead = self
+            .excitation
+            .ahead(s.n.saturating_add(1) as f64 * self.tick, self.tick);
         for (v, phi_e) in plan.iter_mut().zip(ahead) {
             *v = self.clamp.apply(phi_e);
         }

@@ -81,7 +81,7 @@ impl Pd {
 
     /// The time of the `k`-th tick after sample `s`.
     pub fn time_after(&self, s: &StretchSample, k: usize) -> f64 {
-        (s.n + k as u64) as f64 * self.tick
+        s.n.saturating_add(k as u64) as f64 * self.tick
     }
 
     /// Error, excitation and feedback for this sample.
