@@ -87,10 +87,7 @@ impl<P: Port> Exchanger for Lockstep<P> {
                     seq: Some(n),
                 }
             }
-            None => {
-                let planned = self.applied.and_then(|c| c.planned(n));
-                self.watchdog.silent(t, self.applied.map(|c| c.seq), planned)
-            }
+            None => self.watchdog.silent(n, t, self.applied.as_ref()),
         })
     }
 }

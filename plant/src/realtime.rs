@@ -182,10 +182,7 @@ impl<P: Port> Exchanger for Realtime<P> {
                     seq: Some(cmd.seq),
                 }
             }
-            None => {
-                let planned = self.applied.and_then(|c| c.planned(n));
-                self.watchdog.silent(t, self.applied.map(|c| c.seq), planned)
-            }
+            None => self.watchdog.silent(n, t, self.applied.as_ref()),
         };
         self.gap.0 = if chosen.served == Served::Fresh {
             0

@@ -10,6 +10,7 @@ use balloon::control::{Clamp, ControlTerms};
 use balloon::output::Fault;
 use balloon::scene::Scene;
 use balloon::sim::Served;
+use balloon::wire::CommandMsg;
 
 /// A single tick without a command is a late command (counted by the
 /// realtime figures), not yet an outage to log and record.
@@ -101,10 +102,11 @@ impl Watchdog {
         terms
     }
 
-    /// No usable command for the tick at `t`: what the last one, answering
-    /// `held_seq`, `planned` for it (clamped), else that command held, or
+    /// No usable command for tick `n` at `t`: what `last`, the command
+    /// applied last, planned for it (clamped), else that command held, or
     /// after the timeout the safe voltage.
-    pub fn silent(&mut self, t: f64, held_seq: Option<u64>, planned: Option<f64>) -> TickCommand {
+    pub fn silent(&mut self, n: u64, t: f64, last: Option<&CommandMsg>) -> TickCommand {
+        let (held_seq, planned) = (last.map(|c| c.seq), last.and_then(|c| c.planned(n)));
         self.silent_ticks += 1;
         let silent_ticks = self.silent_ticks;
         let outage = self.outage.get_or_insert((t, false));
@@ -190,11 +192,12 @@ mod tests {
             ..ControlTerms::safe(0.0)
         };
         let extra = 5;
+        let last = CommandMsg::from_terms(0, 0.0, &command).with_plan(&[0.2]);
         for k in 0..(LISTED_FAULTS + extra) {
             let t = 10.0 * k as f64;
             w.fresh(t, command);
-            w.silent(t + 1.0, Some(0), None);
-            w.silent(t + 2.0, Some(0), Some(0.2));
+            w.silent(1, t + 1.0, Some(&last));
+            w.silent(2, t + 2.0, Some(&last));
         }
         w.fresh(1e9, command);
         let (listed, unlisted) = w.finish();
