@@ -5,7 +5,7 @@
 
 use balloon::integrate::{Integrator, Rk4};
 use balloon::model::{Balloon, Dynamics, Gent, InertialLayer, NeoHookean, NoLayer, State};
-use balloon::sim::{Excitation, VoltageLaw};
+use balloon::model::{Excitation, VoltageLaw};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 
 const TICK: f64 = 0.01;

@@ -151,9 +151,9 @@ def refuse_unsupported(scene):
     integrator = scene["run"]["integrator"]
     if integrator != "rk4":
         raise Failure(f"run.integrator = {integrator} is not supported by the Python plant (rk4 only)", EXIT_BAD_INPUT)
-    driver = scene.get("plant", {}).get("driver", "sim")
-    if driver != "sim":
-        raise Failure(f"plant.driver = {driver} is not supported by the Python plant (sim only)", EXIT_BAD_INPUT)
+    driver = scene.get("plant", {}).get("driver", "model")
+    if driver not in ("model", "sim"):
+        raise Failure(f"plant.driver = {driver} is not supported by the Python plant (the model only)", EXIT_BAD_INPUT)
     law = scene["material"]["law"]
     if law not in ("gent", "neo-hookean"):
         raise Failure(f"material.law = {law} is not supported by the Python plant", EXIT_BAD_INPUT)

@@ -14,9 +14,9 @@
 //! spectral radius of M(h) is below 1.
 
 use crate::integrate::Integrator;
+use crate::job::{start, JobError};
 use crate::model::Dynamics;
 use crate::scene::{dispatch, DerivativeSource, Scene, SceneVisitor};
-use crate::simulate::{start, JobError};
 use nalgebra::{Matrix3, Matrix4};
 
 /// The linearised plant about λ_eq.
@@ -155,7 +155,7 @@ pub fn simulated_stable(scene: &Scene, h: f64) -> Result<bool, JobError> {
     s.run.tick = h;
     s.validate()?;
     let mut errors = crate::control::metrics::PeriodErrors::new(s.load.period(), s.whole_periods());
-    let report = crate::simulate::observe(&s, &mut errors)?;
+    let report = crate::job::observe(&s, &mut errors)?;
     let [first, last] = s.steady_periods();
     Ok(report.outcome.error.is_none() && errors.steady_max(first, last).is_some_and(|e| e < s.control.amplitude))
 }

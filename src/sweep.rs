@@ -2,9 +2,9 @@
 //! on every core (paper Fig. 5).
 
 use crate::control::metrics::PeriodErrors;
-use crate::output::plot::{self, HeatCell};
+use crate::job::{observe, JobError};
+use crate::plot::{self, HeatCell};
 use crate::scene::{ControlKind, Scene, SceneError};
-use crate::simulate::{observe, JobError};
 use rayon::prelude::*;
 use std::io::{self, Write};
 use std::path::Path;

@@ -4,11 +4,12 @@
 
 use crate::control::metrics::PeriodErrors;
 use crate::integrate::Integrator;
+use crate::job::{observe, schedule, start, JobError};
+use crate::model::Excitation;
 use crate::model::{Dynamics, State};
 use crate::scene::{dispatch, ControlKind, DerivativeSource, IntegratorKind, Scene, SceneVisitor};
-use crate::sim::{self, Excitation, Observer, OpenLoop, Sample};
-use crate::simulate::{observe, schedule, start, JobError};
 use crate::stability::{linearise, simulated_limit};
+use crate::tick::{self, Observer, OpenLoop, Sample};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::convert::Infallible;
@@ -143,7 +144,7 @@ impl SceneVisitor for Drift<'_> {
             ac: 0.0,
             omega: self.scene.load.omega,
         });
-        let out = sim::run(
+        let out = tick::run(
             &model,
             &mut integrator,
             &mut drive,

@@ -10,10 +10,10 @@ mod common;
 
 use balloon::control::metrics::PeriodErrors;
 use balloon::control::{ControlTerms, Reference};
+use balloon::job::observe;
 use balloon::model::State;
 use balloon::scene::Scene;
-use balloon::sim::{ClosedLoop, Observer, Sample};
-use balloon::simulate::observe;
+use balloon::tick::{ClosedLoop, Observer, Sample};
 use balloon::units::Scales;
 use common::{scene, Keep};
 
@@ -397,7 +397,7 @@ impl Observer for TrueError {
 /// tick's command is replaced by the one before (0: never).
 fn held_now_and_then(every: u64, burst: u64, tell: bool) -> f64 {
     let s = scene("fig4-ilc-g5.toml", &["run.tick=0.1", "run.substeps=2"]);
-    let start = balloon::simulate::start(&s).unwrap();
+    let start = balloon::job::start(&s).unwrap();
     let lambda_eq = start.lambda_eq().unwrap();
     let law = Holding {
         law: balloon::control::from_scene(&s, lambda_eq),
@@ -421,7 +421,7 @@ fn held_now_and_then(every: u64, burst: u64, tell: bool) -> f64 {
         ),
         max: 0.0,
     };
-    let report = balloon::simulate::run_drive(&s, &start, &mut drive, &mut error);
+    let report = balloon::job::run_drive(&s, &start, &mut drive, &mut error);
     assert!(report.outcome.error.is_none());
     100.0 * error.max / s.control.amplitude
 }

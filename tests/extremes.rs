@@ -5,9 +5,9 @@
 
 mod common;
 
+use balloon::job::{observe, JobError};
 use balloon::scene::Scene;
-use balloon::sim::RunError;
-use balloon::simulate::{observe, JobError};
+use balloon::tick::RunError;
 use common::Keep;
 
 /// How a run ended.

@@ -4,8 +4,9 @@
 mod common;
 
 use balloon::integrate::{Integrator, Rk4};
+use balloon::model::Excitation;
 use balloon::model::{Balloon, Dynamics, Gent, InertialLayer, State};
-use balloon::sim::{self, Excitation, OpenLoop, Schedule};
+use balloon::tick::{self, OpenLoop, Schedule};
 use common::{final_state, scene, Keep};
 
 /// One excitation period of the Fig. 2 G = 8 scene.
@@ -93,7 +94,7 @@ fn energy_is_conserved_at_constant_voltage() {
         });
         // Released from rest well away from λ_eq ≈ 1.817: a large oscillation.
         let x0 = State::new(2.6, 0.0);
-        let out = sim::run(&model, &mut Rk4::new(1), &mut drive, &mut keep, &schedule, x0);
+        let out = tick::run(&model, &mut Rk4::new(1), &mut drive, &mut keep, &schedule, x0);
         assert!(out.error.is_none());
         let e0 = model.energy(&x0, phi);
         let lambdas = keep.samples.iter().map(|s| s.state[0]);

@@ -57,7 +57,7 @@ fn bare_balloon_small_oscillation_has_frequency_sqrt_12() {
     ])
     .unwrap();
     let mut keep = Keep::default();
-    balloon::simulate::observe(&s, &mut keep).unwrap();
+    balloon::job::observe(&s, &mut keep).unwrap();
     // Downward crossings of λ = 1, located by linear interpolation.
     let crossings: Vec<f64> = keep
         .samples
@@ -121,7 +121,7 @@ fn independent_lambda_eq(g: f64) -> f64 {
 fn lambda_eq_matches_an_independent_energy_computation() {
     for (g, expected) in [(3.0, 7.31407), (5.0, 1.81722), (8.0, 1.69872)] {
         let s = scene("fig2-g5.toml", &[&format!("passive.g={g}")]);
-        let report = balloon::simulate::observe(&s, &mut common::Last::default()).unwrap();
+        let report = balloon::job::observe(&s, &mut common::Last::default()).unwrap();
         let ours = report.lambda_eq().unwrap();
         let theirs = independent_lambda_eq(g);
         // Simpson and the central difference are good to ~1e-8 here.
@@ -134,7 +134,7 @@ fn lambda_eq_matches_an_independent_energy_computation() {
 fn poincare(file: &str, periods: u32) -> (Vec<(f64, f64)>, Keep) {
     let s = scene(file, &[&format!("run.duration={}", 50 * periods)]);
     let mut keep = Keep::default();
-    let report = balloon::simulate::observe(&s, &mut keep).unwrap();
+    let report = balloon::job::observe(&s, &mut keep).unwrap();
     assert!(report.outcome.error.is_none());
     let points = keep.strobes.iter().skip(1).map(|(_, _, x)| (x[0], x[1])).collect();
     (points, keep)

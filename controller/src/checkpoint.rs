@@ -7,8 +7,8 @@
 //! FNV-1a fingerprint of the resolved scene); anything else is refused with
 //! the reason, and the controller starts without it.
 
-use balloon::control::Controller;
-use balloon::scene::Scene;
+use balloon_core::control::Controller;
+use balloon_core::scene::Scene;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -115,7 +115,7 @@ impl Checkpoint {
     }
 
     fn write(&self, file: &File) {
-        if let Err(e) = balloon::output::write_json_atomic(&self.path, file) {
+        if let Err(e) = balloon_core::output::write_json_atomic(&self.path, file) {
             tracing::warn!("cannot write the checkpoint {}: {e}", self.path.display());
         }
     }
@@ -196,10 +196,10 @@ impl Checkpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use balloon::control::StretchSample;
+    use balloon_core::control::StretchSample;
 
     fn ilc_law(scene: &Scene) -> Box<dyn Controller> {
-        balloon::control::from_scene(scene, 1.817)
+        balloon_core::control::from_scene(scene, 1.817)
     }
 
     fn scene() -> Scene {

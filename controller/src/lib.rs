@@ -14,12 +14,12 @@ mod checkpoint;
 pub use arrivals::Arrivals;
 pub use checkpoint::{Checkpoint, CheckpointError, CheckpointWriter};
 
-use balloon::control::{self, ControlTerms, Controller, StretchSample};
-use balloon::ipc::{self, Link, LinkError, Pacer, Received, HYBRID_SPIN};
-use balloon::scene::{DerivativeSource, LoopMode, Scene, WaitStrategy};
-use balloon::simulate::{self, JobError};
-use balloon::usage::{cpu_time, max_rss_kib};
-use balloon::wire::{
+use balloon_core::control::{self, ControlTerms, Controller, StretchSample};
+use balloon_core::ipc::{self, Link, LinkError, Pacer, Received, HYBRID_SPIN};
+use balloon_core::job::{self, JobError};
+use balloon_core::scene::{DerivativeSource, LoopMode, Scene, WaitStrategy};
+use balloon_core::usage::{cpu_time, max_rss_kib};
+use balloon_core::wire::{
     CommandMsg, ServiceNames, StretchMsg, APPLIED_NONE, COMMAND_SAFE, PLAN_TICKS, SAMPLE_END, SAMPLE_OUTAGE,
     SAMPLE_STALE, WIRE_VERSION,
 };
@@ -52,7 +52,7 @@ pub struct Served {
     /// CPU time over wall time from the first sample to the end (1 = a core).
     pub cpu_share: f64,
     /// Paced waits: how late the timed sleeps before each sample woke.
-    pub oversleep_ns: Option<balloon::output::Percentiles>,
+    pub oversleep_ns: Option<balloon_core::output::Percentiles>,
     /// The controller's peak resident memory, KiB.
     pub max_rss_kib: u64,
 }
@@ -72,7 +72,7 @@ impl ControllerError {
     pub fn exit_code(&self) -> u8 {
         match self {
             Self::Job(e) => e.exit_code(),
-            Self::Link(_) | Self::Refused(_) => balloon::exit::LOOP,
+            Self::Link(_) | Self::Refused(_) => balloon_core::exit::LOOP,
         }
     }
 }
@@ -89,7 +89,7 @@ impl From<LinkError> for ControllerError {
 /// Serve the plant of `options.instance` until it ends the run or a signal arrives.
 pub fn run(options: &Options) -> Result<Served, ControllerError> {
     let scene = &options.scene;
-    let start = simulate::start(scene)?;
+    let start = job::start(scene)?;
     let mut law = control::from_scene(scene, start.require_lambda_eq(scene)?);
     let mut served = Served::default();
     let checkpoint = options

@@ -1,6 +1,6 @@
 //! `balloon-controller`: parse the command line, serve the plant, exit with its code.
 
-use balloon::cli::DaemonArgs;
+use balloon_core::daemon::DaemonArgs;
 use clap::Parser;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -23,11 +23,11 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    balloon::cli::init_logging();
+    balloon_core::daemon::init_logging();
     let args = Args::parse();
     let scene = match args.daemon.scene() {
         Ok(s) => s,
-        Err(e) => return balloon::cli::report_failure(e, balloon::exit::BAD_INPUT),
+        Err(e) => return balloon_core::daemon::report_failure(e, balloon_core::exit::BAD_INPUT),
     };
     let options = balloon_controller::Options {
         scene,
@@ -45,7 +45,7 @@ fn main() -> ExitCode {
                 "controller done"
             );
             if let Some(path) = &args.stats {
-                if let Err(e) = balloon::output::write_json_atomic(path, &served) {
+                if let Err(e) = balloon_core::output::write_json_atomic(path, &served) {
                     tracing::warn!("cannot write {}: {e}", path.display());
                 }
             }
@@ -53,7 +53,7 @@ fn main() -> ExitCode {
         }
         Err(e) => {
             let code = e.exit_code();
-            balloon::cli::report_failure(e, code)
+            balloon_core::daemon::report_failure(e, code)
         }
     }
 }

@@ -2,9 +2,9 @@
 //! finite, non-negative voltage, now and in its plan (20 000 generated
 //! samples per law).
 
-use balloon::control::{from_scene, ControlTerms};
-use balloon::scene::Scene;
-use balloon::wire::StretchMsg;
+use balloon_core::control::{from_scene, ControlTerms};
+use balloon_core::scene::Scene;
+use balloon_core::wire::StretchMsg;
 use proptest::prelude::*;
 
 proptest! {

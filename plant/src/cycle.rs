@@ -6,11 +6,11 @@
 
 use crate::driver::{Driver, DriverError, ReadStatus, Reading};
 use crate::driver_log::DriverLog;
-use balloon::control::ControlTerms;
-use balloon::model::State;
-use balloon::sim::{self, Between, DriveStop, Observer, Outcome, RunError, Sample, Schedule, Served};
-use balloon::units::Scales;
-use balloon::wire::Applied;
+use balloon_core::control::ControlTerms;
+use balloon_core::model::State;
+use balloon_core::tick::{self, Between, DriveStop, Observer, Outcome, RunError, Sample, Schedule, Served};
+use balloon_core::units::Scales;
+use balloon_core::wire::Applied;
 
 /// A measurement as the controller gets it, dimensionless, with what the
 /// plant applied over the tick before it.
@@ -189,7 +189,7 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         // simulated one), else at the next tick.
         let between = |dt| driver.truth_ahead(dt).map_or(Between::NextTick, Between::At);
         let recorded = observer.sample(&sample).and_then(|()| {
-            sim::strobe_tick(
+            tick::strobe_tick(
                 observer,
                 &mut next_strobe,
                 schedule,

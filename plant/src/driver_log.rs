@@ -5,7 +5,7 @@
 //! trace's `lambda1`, `volts_applied` with `volts_commanded`.
 
 use crate::driver::{ReadStatus, Reading};
-use balloon::output::CsvFile;
+use balloon_core::output::CsvFile;
 use std::io;
 use std::path::Path;
 

@@ -6,12 +6,12 @@
 //! scripted controller, with no process and no sleep.
 
 use crate::cycle::Measured;
-use balloon::control::ControlTerms;
-use balloon::ipc::{Link, LinkError, Pacer, Received};
-use balloon::output::Latency;
-use balloon::scene::{LoopMode, Scene, WaitStrategy};
-use balloon::sim::DriveStop;
-use balloon::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE};
+use balloon_core::control::ControlTerms;
+use balloon_core::ipc::{Link, LinkError, Pacer, Received};
+use balloon_core::output::Latency;
+use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
+use balloon_core::tick::DriveStop;
+use balloon_core::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE};
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 
@@ -188,7 +188,7 @@ pub mod fake {
     //! A fake clock and a scripted controller behind the [`Port`] trait.
 
     use super::*;
-    use balloon::wire::CommandMsg;
+    use balloon_core::wire::CommandMsg;
     use std::cell::RefCell;
     use std::collections::VecDeque;
     use std::rc::Rc;

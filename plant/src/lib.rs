@@ -18,11 +18,11 @@ mod realtime;
 mod select;
 mod watchdog;
 
-use balloon::ipc::{self, LinkError, Received};
-use balloon::output::{IpcStats, LoopStats, Summary};
-use balloon::scene::{DriverKind, LoopMode, Scene};
-use balloon::simulate::{self, JobError};
-use balloon::wire::ServiceNames;
+use balloon_core::ipc::{self, LinkError, Received};
+use balloon_core::job::{self, JobError};
+use balloon_core::output::{IpcStats, LoopStats, Summary};
+use balloon_core::scene::{DriverKind, LoopMode, Scene};
+use balloon_core::wire::ServiceNames;
 use driver_log::DriverLog;
 use exchange::Exchange;
 use std::path::PathBuf;
@@ -56,9 +56,9 @@ impl PlantError {
     pub fn exit_code(&self) -> u8 {
         match self {
             Self::Job(e) => e.exit_code(),
-            Self::Link(_) => balloon::exit::LOOP,
-            Self::Replay(_) => balloon::exit::BAD_INPUT,
-            Self::Interrupted => balloon::exit::OK,
+            Self::Link(_) => balloon_core::exit::LOOP,
+            Self::Replay(_) => balloon_core::exit::BAD_INPUT,
+            Self::Interrupted => balloon_core::exit::OK,
         }
     }
 }
@@ -66,7 +66,7 @@ impl PlantError {
 /// Check that `scene` can start — its equilibrium, its driver's inputs (a
 /// replay file is read and checked) — without connecting to anything.
 pub fn check(scene: &Scene) -> Result<(), PlantError> {
-    simulate::start(scene)?;
+    job::start(scene)?;
     select::prepare(scene)?;
     Ok(())
 }
@@ -75,7 +75,7 @@ pub fn check(scene: &Scene) -> Result<(), PlantError> {
 /// are written as the run goes.
 pub fn run(options: &Options) -> Result<Summary, PlantError> {
     let scene = &options.scene;
-    let start = simulate::start(scene)?;
+    let start = job::start(scene)?;
     let prepared = select::prepare(scene)?;
     let node = ipc::node(&format!("{}-plant", options.instance.replace('/', "-")))?;
     let names = ServiceNames::new(&options.instance);
@@ -85,9 +85,9 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
         return Err(PlantError::Interrupted);
     }
     tracing::info!(instance = %options.instance, mode = ?scene.run.mode, "controller connected");
-    let summary = simulate::record(scene, &start, &options.out, |recorder| {
+    let summary = job::record(scene, &start, &options.out, |recorder| {
         let mut log = match scene.plant.driver {
-            DriverKind::Sim => None,
+            DriverKind::Model => None,
             _ => Some(DriverLog::create(&options.out).map_err(|e| JobError::Output {
                 path: options.out.join("driver.csv").display().to_string(),
                 message: e.to_string(),
@@ -124,7 +124,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             faults,
             faults_unlisted,
             driver,
-            plant_max_rss_kib: balloon::usage::max_rss_kib(),
+            plant_max_rss_kib: balloon_core::usage::max_rss_kib(),
         };
         Ok((report, Some(loop_stats)))
     })?;

@@ -10,10 +10,10 @@
 use crate::cycle::{Exchanger, Measured, TickCommand};
 use crate::exchange::{Answers, Port};
 use crate::watchdog::Watchdog;
-use balloon::output::{Fault, IpcStats, RealtimeStats};
-use balloon::scene::Scene;
-use balloon::sim::{DriveStop, Served};
-use balloon::wire::CommandMsg;
+use balloon_core::output::{Fault, IpcStats, RealtimeStats};
+use balloon_core::scene::Scene;
+use balloon_core::tick::{DriveStop, Served};
+use balloon_core::wire::CommandMsg;
 use std::time::Duration;
 
 /// How long a lockstep plant waits for each answer during an outage.

@@ -1,6 +1,6 @@
 //! `balloon-plant`: parse the command line, run the plant, exit with its code.
 
-use balloon::cli::DaemonArgs;
+use balloon_core::daemon::DaemonArgs;
 use clap::Parser;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -22,18 +22,18 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    balloon::cli::init_logging();
+    balloon_core::daemon::init_logging();
     let args = Args::parse();
     let scene = match args.daemon.scene() {
         Ok(s) => s,
-        Err(e) => return balloon::cli::report_failure(e, balloon::exit::BAD_INPUT),
+        Err(e) => return balloon_core::daemon::report_failure(e, balloon_core::exit::BAD_INPUT),
     };
     if args.check {
         return match balloon_plant::check(&scene) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 let code = e.exit_code();
-                balloon::cli::report_failure(e, code)
+                balloon_core::daemon::report_failure(e, code)
             }
         };
     }
@@ -47,11 +47,11 @@ fn main() -> ExitCode {
             if let Some(e) = &summary.error {
                 tracing::warn!("{e}");
             }
-            ExitCode::from(u8::try_from(summary.exit_code).unwrap_or(balloon::exit::INTERNAL))
+            ExitCode::from(u8::try_from(summary.exit_code).unwrap_or(balloon_core::exit::INTERNAL))
         }
         Err(e) => {
             let code = e.exit_code();
-            balloon::cli::report_failure(e, code)
+            balloon_core::daemon::report_failure(e, code)
         }
     }
 }

@@ -16,14 +16,14 @@ use crate::cycle::{Exchanger, Measured, TickCommand};
 use crate::exchange::{Answers, Port};
 use crate::ledger::Ledger;
 use crate::watchdog::Watchdog;
-use balloon::control::ControlTerms;
-use balloon::output::{Fault, IpcStats, Latency, RealtimeStats};
-use balloon::scene::Scene;
-use balloon::sim::{DriveStop, Served};
-use balloon::usage::cpu_time;
-use balloon::wire::CommandMsg;
+use balloon_core::control::ControlTerms;
+use balloon_core::output::{Fault, IpcStats, Latency, RealtimeStats};
+use balloon_core::scene::Scene;
+use balloon_core::tick::{DriveStop, Served};
+use balloon_core::usage::cpu_time;
+use balloon_core::wire::CommandMsg;
 #[cfg(test)]
-use balloon::wire::StretchMsg;
+use balloon_core::wire::StretchMsg;
 use std::time::{Duration, Instant};
 
 pub struct Realtime<P> {
@@ -202,7 +202,7 @@ mod tests {
 
     use super::*;
     use crate::exchange::fake::{FakePort, Reply};
-    use balloon::wire::{Applied, APPLIED_NONE, SAMPLE_END};
+    use balloon_core::wire::{Applied, APPLIED_NONE, SAMPLE_END};
 
     /// 1 ms ticks (time_scale chosen for tick 0.01), deadline at half a tick.
     fn scene() -> Scene {
@@ -335,7 +335,7 @@ mod tests {
         assert_eq!((stats.on_time_commands, stats.missing_commands), (10, 10));
         assert_eq!(stats.longest_gap_ticks, 10);
         // The samples after the first safe tick are flagged, the ones before not.
-        let outage = |n: usize| published[n].flags & balloon::wire::SAMPLE_OUTAGE != 0;
+        let outage = |n: usize| published[n].flags & balloon_core::wire::SAMPLE_OUTAGE != 0;
         assert!(!outage(13) && outage(14) && outage(19));
         assert_eq!(published[0].applied_seq, APPLIED_NONE);
     }

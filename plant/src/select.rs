@@ -2,15 +2,15 @@
 
 use crate::cycle::{self, Exchanger, Finished};
 use crate::driver::mock_rig::{Imperfections, MockRig};
+use crate::driver::model::ModelDriver;
 use crate::driver::replay::Replay;
-use crate::driver::sim::SimDriver;
 use crate::driver_log::DriverLog;
-use balloon::integrate::{Integrator, StepCounts};
-use balloon::model::Dynamics;
-use balloon::output::{DriverStats, Recorder};
-use balloon::scene::{dispatch, DriverKind, Scene, SceneVisitor};
-use balloon::simulate::{self, Report, Start};
-use balloon::units::Scales;
+use balloon_core::integrate::{Integrator, StepCounts};
+use balloon_core::job::{self, Report, Start};
+use balloon_core::model::Dynamics;
+use balloon_core::output::{DriverStats, Recorder};
+use balloon_core::scene::{dispatch, DriverKind, Scene, SceneVisitor};
+use balloon_core::units::Scales;
 use std::time::Instant;
 
 /// A driver that must be opened before the loop connects (its input is
@@ -93,7 +93,7 @@ struct Context<'a, X> {
 impl<X: Exchanger> Context<'_, X> {
     fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> Finished<std::io::Error> {
         let plan = cycle::Plan {
-            schedule: simulate::schedule(self.scene),
+            schedule: job::schedule(self.scene),
             scales: self.scales,
             safe_volts: self.safe,
         };
@@ -106,7 +106,7 @@ impl<X: Exchanger> SceneVisitor for Context<'_, X> {
 
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, integrator: I) -> Self::Output {
         let (scene, scales, safe) = (self.scene, self.scales, self.safe);
-        let sim = SimDriver::new(model, integrator, self.start.x0, scene.run.tick, scales, safe);
+        let sim = ModelDriver::new(model, integrator, self.start.x0, scene.run.tick, scales, safe);
         let limit = sim.stretch_limit();
         match scene.plant.driver {
             DriverKind::MockRig => {

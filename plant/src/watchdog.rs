@@ -6,11 +6,11 @@
 //! it starts and once when it ends, and recorded as a [`Fault`].
 
 use crate::cycle::TickCommand;
-use balloon::control::{Clamp, ControlTerms};
-use balloon::output::Fault;
-use balloon::scene::Scene;
-use balloon::sim::Served;
-use balloon::wire::CommandMsg;
+use balloon_core::control::{Clamp, ControlTerms};
+use balloon_core::output::Fault;
+use balloon_core::scene::Scene;
+use balloon_core::tick::Served;
+use balloon_core::wire::CommandMsg;
 
 /// A single tick without a command is a late command (counted by the
 /// realtime figures), not yet an outage to log and record.

@@ -6,9 +6,9 @@
 use super::classify::{self, Kind, Sign};
 use super::report::write_csv;
 use super::Analysis;
-use crate::output::plot::{self, Frame, Series, Style};
+use crate::job::JobError;
+use crate::plot::{self, Frame, Series, Style};
 use crate::scene::{Scene, SceneError};
-use crate::simulate::JobError;
 use plotters::style::{RGBColor, BLUE, RED};
 use rayon::prelude::*;
 use std::path::Path;

@@ -15,7 +15,7 @@
 //! could not.
 
 use crate::integrate::{IntegrationError, Integrator};
-use crate::sim::DivergenceKind;
+use crate::tick::DivergenceKind;
 use nalgebra::{SMatrix, SVector};
 
 /// A continuous-time system `x' = f(T, x)` in `N` dimensions.

@@ -13,12 +13,13 @@ pub mod report;
 pub mod zero_one;
 
 use crate::integrate::{Integrator, StepCounts};
+use crate::job::{self, JobError};
 use crate::model::{Dynamics, State};
+use crate::model::{Excitation, VoltageLaw};
 use crate::scene::{
     dispatch, IntegratorKind, Scene, SceneError, SceneVisitor, MAX_ANALYSIS_PERIODS, MAX_TICKS, MIN_ANALYSIS_PERIODS,
 };
-use crate::sim::{self, DivergenceKind, Excitation, VoltageLaw};
-use crate::simulate::{self, JobError};
+use crate::tick::{self, DivergenceKind};
 use classify::{Classification, Kind};
 use lyapunov::{Flow, FlowStop, Plan, Watch};
 use std::time::Instant;
@@ -36,7 +37,7 @@ impl<M: Dynamics> Flow<2> for Forced<M> {
         self.model.deriv(x, self.excitation.at(t))
     }
     fn leaves_domain(&self, x: &State) -> Option<DivergenceKind> {
-        sim::check_domain(&self.model, x)
+        tick::check_domain(&self.model, x)
     }
 }
 
@@ -135,7 +136,7 @@ pub fn check(scene: &Scene, span: Span) -> Result<(), SceneError> {
 pub fn measure(scene: &Scene, span: Span) -> Result<Analysis, JobError> {
     check(scene, span)?;
     let periods = span.periods(scene);
-    let start = simulate::start(scene)?;
+    let start = job::start(scene)?;
     let transient_periods = scene.analysis_periods().0;
     let plan = Plan {
         period: scene.load.period(),
@@ -282,7 +283,7 @@ impl SceneVisitor for Job<'_> {
 /// A flow's stop in the words of the tick loop's errors.
 fn describe<M: Dynamics>(stop: &FlowStop, flow: &Forced<M>) -> String {
     match *stop {
-        FlowStop::Diverged { kind, t_from, t_to } => sim::ModelStop::Diverged {
+        FlowStop::Diverged { kind, t_from, t_to } => tick::ModelStop::Diverged {
             kind,
             t_from,
             t_to,

@@ -4,10 +4,10 @@
 
 use super::Analysis;
 use crate::exit;
-use crate::output::plot::{self, Frame, Series, Style};
+use crate::job::JobError;
 use crate::output::{write_json_atomic, CsvFile};
+use crate::plot::{self, Frame, Series, Style};
 use crate::scene::{IntegratorKind, Scene};
-use crate::simulate::JobError;
 use plotters::style::{BLUE, RED};
 use serde::Serialize;
 use std::path::Path;

@@ -4,8 +4,8 @@ use super::{fail, progress_bar, set_jobs, BifurcationArgs};
 use crate::analysis::bifurcation::{self, Row};
 use crate::analysis::classify::Kind;
 use crate::exit;
+use crate::job::JobError;
 use crate::scene::{Scene, SceneError};
-use crate::simulate::JobError;
 use std::time::Instant;
 
 pub fn run(args: &BifurcationArgs) -> u8 {
@@ -55,7 +55,7 @@ fn scenes(args: &BifurcationArgs) -> Result<Vec<(f64, Scene)>, JobError> {
                 other => other,
             })?;
             crate::analysis::check(&scene, crate::analysis::Span::Section)?;
-            crate::simulate::start(&scene)?;
+            crate::job::start(&scene)?;
             Ok((v, scene))
         })
         .collect()

@@ -2,10 +2,10 @@
 
 use super::{fail, LaunchArgs};
 use crate::exit;
+use crate::job;
 use crate::launch::{launch, Ended, Launch};
 use crate::output::{write_json_atomic, Percentiles};
 use crate::scene::{ControlKind, Scene};
-use crate::simulate;
 use serde_json::Value;
 
 /// The main job's built-in scene: ILC-PD at G = 5 with Table 1's gains, lockstep.
@@ -68,7 +68,7 @@ pub fn run(args: &LaunchArgs) -> u8 {
         scene.run.mode = mode;
     }
     // Refuse what cannot start before anything is written or spawned.
-    let checked = simulate::start(&scene).and_then(|start| match scene.control.kind {
+    let checked = job::start(&scene).and_then(|start| match scene.control.kind {
         ControlKind::None => Ok(()),
         _ => start.require_lambda_eq(&scene).map(|_| ()),
     });
@@ -112,6 +112,15 @@ pub fn run(args: &LaunchArgs) -> u8 {
                 return fail(format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
             }
             print_table(&job.scene, &summary, &ended);
+            // The plant links no plotting: its run's plots are drawn here, from its files.
+            if let Err(e) = crate::plot::draw_run(&job.out) {
+                let code = fail(format!("cannot draw the plots: {e}"), exit::OUTPUT);
+                return if ended.exit_code() == exit::OK {
+                    code
+                } else {
+                    ended.exit_code()
+                };
+            }
         }
         None => eprintln!("error: the plant left no summary in {}", job.out.display()),
     }

@@ -9,6 +9,7 @@ mod simulate;
 mod sweep;
 mod tradeoff;
 
+use crate::daemon::{fail, init_logging, SceneArgs};
 use crate::exit;
 use crate::scene::{LoopMode, Scene, SceneError};
 use clap::{Args, Parser, Subcommand};
@@ -106,28 +107,6 @@ pub struct SweepArgs {
     pub out: PathBuf,
 }
 
-/// Which scene to use.
-#[derive(Debug, Clone, Args)]
-pub struct SceneArgs {
-    /// Scene file (TOML, see config/README.md); without it the built-in
-    /// default scene runs (paper parameters, G = 5, open loop, 20 periods).
-    #[arg(long, value_name = "FILE")]
-    pub scene: Option<PathBuf>,
-    /// Override a scene key, e.g. `--set passive.g=3` (repeatable, applied in order).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub overrides: Vec<String>,
-}
-
-impl SceneArgs {
-    /// Load the scene file or the built-in scene, with overrides.
-    pub fn load(&self) -> Result<Scene, SceneError> {
-        match &self.scene {
-            Some(path) => Scene::load(path, &self.overrides),
-            None => Scene::builtin(&self.overrides),
-        }
-    }
-}
-
 #[derive(Debug, Clone, Args)]
 pub struct SimulateArgs {
     #[command(flatten)]
@@ -135,44 +114,6 @@ pub struct SimulateArgs {
     /// Output folder (created if missing).
     #[arg(long, value_name = "DIR", default_value = "out/simulate")]
     pub out: PathBuf,
-}
-
-/// What both daemons take on their command lines.
-#[derive(Debug, Clone, Args)]
-pub struct DaemonArgs {
-    #[command(flatten)]
-    pub scene: SceneArgs,
-    /// Prefix of every service name, so several loops run side by side.
-    #[arg(long, value_name = "NAME", default_value = "balloon")]
-    pub instance: String,
-    /// Override run.mode.
-    #[arg(long, value_enum)]
-    pub mode: Option<LoopMode>,
-}
-
-impl DaemonArgs {
-    /// The scene with `--mode` applied.
-    pub fn scene(&self) -> Result<Scene, SceneError> {
-        let mut scene = self.scene.load()?;
-        if let Some(mode) = self.mode {
-            scene.run.mode = mode;
-        }
-        Ok(scene)
-    }
-}
-
-/// Logs (ours and iceoryx2's, through tracing) to stderr; `RUST_LOG` sets the
-/// level, `warn` by default.
-pub fn init_logging() {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
-        .init();
-}
-
-/// Print a one-line error and turn `code` into the process's exit code.
-pub fn report_failure(message: impl std::fmt::Display, code: u8) -> ExitCode {
-    ExitCode::from(fail(message, code))
 }
 
 /// Parse the process's arguments, set up logging, run the command.
@@ -196,10 +137,6 @@ pub fn run(cli: Cli) -> u8 {
 }
 
 /// Print a one-line error to stderr and return its exit code.
-fn fail(message: impl std::fmt::Display, code: u8) -> u8 {
-    eprintln!("error: {message}");
-    code
-}
 
 /// Load a scene or report why not.
 fn load_scene(args: &SceneArgs) -> Result<Scene, u8> {

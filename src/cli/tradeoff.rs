@@ -2,7 +2,7 @@
 
 use super::{fail, TradeoffArgs};
 use crate::exit;
-use crate::output::plot::{self, Frame, Series, Style};
+use crate::plot::{self, Frame, Series, Style};
 use crate::scene::Scene;
 use crate::tradeoff::{self, ClosedLoopRow, Precision, StabilityRow};
 use plotters::style::{BLUE, RED};

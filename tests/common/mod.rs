@@ -5,7 +5,7 @@ pub mod bins;
 
 use balloon::model::State;
 use balloon::scene::Scene;
-use balloon::sim::{Observer, Sample};
+use balloon::tick::{Observer, Sample};
 use std::convert::Infallible;
 use std::path::PathBuf;
 
@@ -53,7 +53,7 @@ impl Observer for Last {
 /// The state at the end of a run of `scene`.
 pub fn final_state(scene: &Scene) -> State {
     let mut last = Last::default();
-    let report = balloon::simulate::observe(scene, &mut last).unwrap();
+    let report = balloon::job::observe(scene, &mut last).unwrap();
     assert!(report.outcome.error.is_none(), "{:?}", report.outcome.error);
     last.0.unwrap().state
 }

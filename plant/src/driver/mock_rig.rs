@@ -6,7 +6,7 @@
 //! the same scene gives the same run.
 
 use super::{Driver, DriverError, ReadStatus, Reading};
-use balloon::model::State;
+use balloon_core::model::State;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -32,7 +32,7 @@ pub struct Imperfections {
 
 impl Imperfections {
     /// The rig's settings of a scene.
-    pub fn of(scene: &balloon::scene::Scene) -> Self {
+    pub fn of(scene: &balloon_core::scene::Scene) -> Self {
         let p = &scene.plant;
         Self {
             noise: p.noise,

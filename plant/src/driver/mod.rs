@@ -6,17 +6,17 @@
 //!
 //! Units at this boundary are SI — volts, seconds, 1/s — as a real amplifier
 //! and stretch sensor speak them; the loop converts with the scene's
-//! [`Scales`](balloon::units::Scales) and stays dimensionless. Drivers:
-//! [`sim`] (the model), [`mock_rig`] (the model behind an imperfect sensor
+//! [`Scales`](balloon_core::units::Scales) and stays dimensionless. Drivers:
+//! [`model`] (the model as a device), [`mock_rig`] (the model behind an imperfect sensor
 //! and amplifier), [`replay`] (a recorded trace). `docs/drivers.md` tells how
 //! to write one for a real rig.
 
 pub mod mock_rig;
+pub mod model;
 pub mod replay;
-pub mod sim;
 
-use balloon::model::State;
-use balloon::sim::ModelStop;
+use balloon_core::model::State;
+use balloon_core::tick::ModelStop;
 
 /// Whether a reading is new.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -8,7 +8,7 @@
 //! the original readings did).
 
 use super::{Driver, DriverError, ReadStatus, Reading};
-use balloon::units::Scales;
+use balloon_core::units::Scales;
 use std::path::Path;
 
 /// A replay file that cannot be played: `file:line: what is wrong`.

@@ -513,8 +513,10 @@ impl Scene {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum DriverKind {
-    /// The balloon model, integrated tick by tick.
-    Sim,
+    /// The balloon model, integrated tick by tick (its former name, `sim`, is
+    /// still read).
+    #[serde(alias = "sim")]
+    Model,
     /// The model behind a sensor and an amplifier with the imperfections below.
     MockRig,
     /// The `lambda1`, `lambda1_dot` columns of a recorded `trace.csv`.
@@ -525,7 +527,7 @@ impl DriverKind {
     /// The name a scene gives it.
     pub fn name(self) -> &'static str {
         match self {
-            Self::Sim => "sim",
+            Self::Model => "model",
             Self::MockRig => "mock-rig",
             Self::Replay => "replay",
         }
@@ -562,7 +564,7 @@ pub struct Plant {
 impl Default for Plant {
     fn default() -> Self {
         Self {
-            driver: DriverKind::Sim,
+            driver: DriverKind::Model,
             noise: 0.0,
             quantisation: 0.0,
             delay_ticks: 0.0,

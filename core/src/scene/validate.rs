@@ -128,8 +128,9 @@ pub fn validate(s: &Scene) -> Result<(), SceneError> {
     validate_plant(s)
 }
 
-/// The fewest periods the analysis measures over: the 0-1 test needs them.
-pub const MIN_ANALYSIS_PERIODS: u64 = crate::analysis::zero_one::MIN_POINTS as u64;
+/// The fewest periods the analysis measures over: the 0-1 test needs them
+/// (`balloon::analysis::zero_one::MIN_POINTS` is this number).
+pub const MIN_ANALYSIS_PERIODS: u64 = 100;
 /// The most periods it measures over: each keeps its Poincaré point in memory.
 pub const MAX_ANALYSIS_PERIODS: u64 = 1_000_000;
 
@@ -238,14 +239,14 @@ fn validate_plant(s: &Scene) -> Result<(), SceneError> {
             "(absent)",
             "plant.driver = \"replay\" needs plant.replay, the path of a recorded trace.csv",
         )),
-        (DriverKind::Sim | DriverKind::MockRig, Some(path)) => Err(SceneError::range(
+        (DriverKind::Model | DriverKind::MockRig, Some(path)) => Err(SceneError::range(
             "plant.replay",
             path.display(),
             "is played only by plant.driver = \"replay\"",
         )),
         _ => Ok(()),
     }?;
-    if p.driver != DriverKind::Sim && s.control.kind == ControlKind::None {
+    if p.driver != DriverKind::Model && s.control.kind == ControlKind::None {
         return Err(SceneError::range(
             "plant.driver",
             p.driver.name(),

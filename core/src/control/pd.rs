@@ -1,7 +1,7 @@
 //! PD control of the stretch, paper Eqs. (14)–(16).
 
 use super::{Clamp, ControlTerms, Controller, RateEstimator, StretchSample};
-use crate::sim::{Excitation, VoltageLaw};
+use crate::model::{Excitation, VoltageLaw};
 
 /// The desired trajectory `λ1d = λ_eq + A·sin(ΩT)` (Eq. 14).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -239,7 +239,7 @@ impl Controller for IlcPd {
 mod tests_support {
     use super::*;
     use crate::control::{Clamp, Reference};
-    use crate::sim::Excitation;
+    use crate::model::Excitation;
 
     /// ILC-PD with Kp = 2, Kd = 0, learning from T = 0, four ticks a period.
     pub fn law(gamma: f64) -> IlcPd {

@@ -1,4 +1,5 @@
-//! Voltage as a function of time over one tick.
+//! The model's input: the voltage as a function of time over one tick, the
+//! paper's open-loop excitation (Eq. 12) or a command held over the tick.
 
 /// The dimensionless voltage applied at time `t` within a tick.
 pub trait VoltageLaw: Copy {

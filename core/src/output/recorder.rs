@@ -1,55 +1,16 @@
-//! The observer that streams a run to CSV and keeps a thinned copy for plots.
+//! The observer that streams a run to CSV and sums up its tracking error.
 
 use super::CsvFile;
 use crate::control::metrics::PeriodErrors;
 use crate::control::Reference;
 use crate::model::State;
-use crate::sim::{Observer, Sample, Served};
+use crate::tick::{Observer, Sample, Served};
 use serde::Serialize;
 use std::io;
 use std::path::Path;
 
 /// Ticks between flushes of the CSV buffers to the kernel.
 const FLUSH_TICKS: u64 = 4096;
-
-/// At most this many trace points (and as many stroboscopic points) are
-/// kept in memory for the plots, however long the run.
-const PLOT_POINTS: u64 = 20_000;
-
-/// The series the plots are drawn from.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct PlotData {
-    /// `(T, λ1, λ1', voltage)`, thinned to at most [`PLOT_POINTS`].
-    pub trace: Vec<[f64; 4]>,
-    /// `(λ1d, e)` beside each `trace` point, in closed loop.
-    pub control: Vec<[f64; 2]>,
-    /// `(T, λ1, λ1')` at the stroboscopic instants: every one up to
-    /// [`PLOT_POINTS`], then thinned evenly (every 2nd, 4th, ...).
-    pub strobes: Vec<[f64; 3]>,
-    strobe_stride: u64,
-    strobes_seen: u64,
-}
-
-impl PlotData {
-    fn strobe(&mut self, point: [f64; 3]) {
-        let stride = self.strobe_stride.max(1);
-        if self.strobes_seen.is_multiple_of(stride) {
-            if self.strobes.len() as u64 >= PLOT_POINTS {
-                // Keep every other point and take half as many from now on.
-                let mut i = 0;
-                self.strobes.retain(|_| {
-                    i += 1;
-                    i % 2 == 1
-                });
-                self.strobe_stride = 2 * stride;
-            }
-            if self.strobes_seen.is_multiple_of(self.strobe_stride.max(1)) {
-                self.strobes.push(point);
-            }
-        }
-        self.strobes_seen += 1;
-    }
-}
 
 /// Closed loop: what the recorded error is measured against, and where it
 /// is summed up.
@@ -123,8 +84,6 @@ pub struct Recorder {
     poincare: CsvFile,
     decimate: u64,
     last_tick: u64,
-    plot_stride: u64,
-    pub plots: PlotData,
     /// λ1's range over the recorded samples.
     pub lambda_range: (f64, f64),
     /// Closed loop: the tracking error per period and how ticks were served.
@@ -148,8 +107,6 @@ impl Recorder {
             poincare,
             decimate,
             last_tick,
-            plot_stride: (last_tick / PLOT_POINTS).max(1),
-            plots: PlotData::default(),
             lambda_range: (f64::INFINITY, f64::NEG_INFINITY),
             tracking,
         })
@@ -172,10 +129,6 @@ impl Observer for Recorder {
         if written {
             self.trace.push(format_args!("{},{},{},{}", s.t, l, v, s.voltage));
         }
-        let plotted = s.n.is_multiple_of(self.plot_stride);
-        if plotted {
-            self.plots.trace.push([s.t, l, v, s.voltage]);
-        }
         if let (Some(c), Some(tracking)) = (&s.control, &mut self.tracking) {
             let (lambda_d, error) = tracking.track(s);
             if written {
@@ -187,9 +140,6 @@ impl Observer for Recorder {
                     c.phi_ilc,
                     u8::from(c.safe)
                 ));
-            }
-            if plotted {
-                self.plots.control.push([lambda_d, error]);
             }
         }
         if written {
@@ -207,26 +157,6 @@ impl Observer for Recorder {
     fn strobe(&mut self, k: u64, t: f64, x: &State) -> io::Result<()> {
         self.poincare.push(format_args!("{k},{t},{},{}", x[0], x[1]));
         self.poincare.end_row()?;
-        self.plots.strobe([t, x[0], x[1]]);
         Ok(())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn stroboscopic_plot_points_stay_bounded_and_even() {
-        let mut plots = PlotData::default();
-        let n = 5 * PLOT_POINTS + 3;
-        for k in 0..n {
-            plots.strobe([k as f64, 0.0, 0.0]);
-        }
-        let len = plots.strobes.len() as u64;
-        assert!(len <= PLOT_POINTS && len > PLOT_POINTS / 2, "{len}");
-        // Evenly thinned: every 8th instant from the first.
-        assert_eq!(plots.strobe_stride, 8);
-        assert!(plots.strobes.iter().enumerate().all(|(i, p)| p[0] == (8 * i) as f64));
     }
 }

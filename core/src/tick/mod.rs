@@ -6,13 +6,9 @@
 //! evaluates the excitation inside the integrator's stages; closed loop holds
 //! the controller's command over the tick (zero-order hold).
 
-mod voltage;
-
-pub use voltage::{Excitation, Held, VoltageLaw};
-
 use crate::control::{ControlTerms, Controller, StretchSample};
 use crate::integrate::{IntegrationError, Integrator};
-use crate::model::{Dynamics, State};
+use crate::model::{Dynamics, Excitation, Held, State, VoltageLaw};
 use crate::units::Scales;
 
 /// The voltage for one tick, and the controller's terms when there is one.

@@ -12,11 +12,13 @@
 pub mod equilibrium;
 pub mod law;
 pub mod layer;
+mod voltage;
 
 use nalgebra::Vector2;
 
 pub use law::{ElastomerLaw, Gent, NeoHookean};
 pub use layer::{ElasticLayer, InertialLayer, NoLayer, PassiveLayer};
+pub use voltage::{Excitation, Held, VoltageLaw};
 
 /// The state `(λ1, λ1')` in dimensionless time.
 pub type State = Vector2<f64>;

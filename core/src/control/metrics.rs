@@ -1,7 +1,7 @@
 //! Tracking-error metrics per excitation period.
 
 use crate::model::State;
-use crate::sim::{Observer, Sample};
+use crate::tick::{Observer, Sample};
 use serde::Serialize;
 use std::convert::Infallible;
 

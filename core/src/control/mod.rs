@@ -16,8 +16,8 @@ pub use ilc::{IlcPd, LearningSchedule};
 pub use pd::{Pd, Reference};
 pub use q_filter::QFilter;
 
+use crate::model::{Excitation, VoltageLaw};
 use crate::scene::{ControlKind, Scene};
-use crate::sim::{Excitation, VoltageLaw};
 use serde::Serialize;
 
 /// What a controller sees each tick: the sensor's reading.

@@ -1,14 +1,15 @@
-//! `sim`: the balloon model as a device. Reading n integrates the tick
+//! `model`: the balloon model as a device. Reading n integrates the tick
 //! before it under the voltage written last; the readings are exact and
 //! carry λ1', as the paper's controller assumes.
 
 use super::{Driver, DriverError, ReadStatus, Reading};
-use balloon::integrate::{Integrator, StepCounts};
-use balloon::model::{Dynamics, State};
-use balloon::sim::{self, Held};
-use balloon::units::Scales;
+use balloon_core::integrate::{Integrator, StepCounts};
+use balloon_core::model::Held;
+use balloon_core::model::{Dynamics, State};
+use balloon_core::tick;
+use balloon_core::units::Scales;
 
-pub struct SimDriver<M, I> {
+pub struct ModelDriver<M, I> {
     model: M,
     integrator: I,
     scales: Scales,
@@ -23,7 +24,7 @@ pub struct SimDriver<M, I> {
     started: bool,
 }
 
-impl<M: Dynamics, I: Integrator> SimDriver<M, I> {
+impl<M: Dynamics, I: Integrator> ModelDriver<M, I> {
     pub fn new(model: M, integrator: I, x0: State, tick: f64, scales: Scales, safe_volts: f64) -> Self {
         Self {
             model,
@@ -49,7 +50,7 @@ impl<M: Dynamics, I: Integrator> SimDriver<M, I> {
     }
 }
 
-impl<M: Dynamics, I: Integrator + Clone> Driver for SimDriver<M, I> {
+impl<M: Dynamics, I: Integrator + Clone> Driver for ModelDriver<M, I> {
     fn activate(&mut self) -> Result<(), DriverError> {
         self.write(self.safe_volts).map(|_| ())
     }
@@ -58,7 +59,7 @@ impl<M: Dynamics, I: Integrator + Clone> Driver for SimDriver<M, I> {
         if self.started {
             let t = self.n as f64 * self.tick;
             let law = Held(self.applied);
-            self.x = sim::advance(&self.model, &mut self.integrator, law, t, self.x, self.tick)?;
+            self.x = tick::advance(&self.model, &mut self.integrator, law, t, self.x, self.tick)?;
             self.n += 1;
         }
         self.started = true;
@@ -86,6 +87,6 @@ impl<M: Dynamics, I: Integrator + Clone> Driver for SimDriver<M, I> {
     fn truth_ahead(&self, dt: f64) -> Option<State> {
         let t = self.n as f64 * self.tick;
         let mut copy = self.integrator.clone();
-        sim::advance(&self.model, &mut copy, Held(self.applied), t, self.x, dt).ok()
+        tick::advance(&self.model, &mut copy, Held(self.applied), t, self.x, dt).ok()
     }
 }

@@ -1,5 +1,9 @@
 //! PNG plots in the style of the paper's figures, drawn with plotters.
 
+mod run;
+
+pub use run::draw_run;
+
 use plotters::prelude::*;
 use std::path::Path;
 

@@ -1,0 +1,295 @@
+//! One run of a scene (a job): where it starts, the tick loop under a source
+//! of voltage, and its recording into a folder. `balloon simulate`, the
+//! sweeps and the plant daemon all run scenes through here.
+
+use crate::control::{self, Reference};
+use crate::exit;
+use crate::integrate::{Integrator, StepCounts};
+use crate::model::equilibrium::{equilibria, Equilibrium};
+use crate::model::{Dynamics, Excitation, State};
+use crate::output::{write_json_atomic, LoopStats, Recorder, Summary, Tracking};
+use crate::scene::{dispatch, ControlKind, DerivativeSource, DriverKind, Scene, SceneError, SceneVisitor};
+use crate::tick::{self, ClosedLoop, Drive, DriveStop, Observer, OpenLoop, Schedule};
+use crate::units::Scales;
+use std::path::Path;
+use std::time::Instant;
+
+/// Why a job could not run (as opposed to a run that diverged, which is a
+/// result with `diverged: true`).
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    #[error("no stable equilibrium for load.pressure = {pressure} and load.v_dc = {v_dc}: the balloon would inflate without bound; lower either, or set initial.lambda1")]
+    NoEquilibrium { pressure: f64, v_dc: f64 },
+    #[error("cannot write {path}: {message}")]
+    Output { path: String, message: String },
+}
+
+impl JobError {
+    /// The process exit code for this error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Scene(_) | Self::NoEquilibrium { .. } => exit::BAD_INPUT,
+            Self::Output { .. } => exit::OUTPUT,
+        }
+    }
+
+    /// An output file or folder that could not be written.
+    pub fn output(path: &Path, e: impl std::fmt::Display) -> Self {
+        Self::Output {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        }
+    }
+}
+
+/// Where a run starts: the static equilibria under the DC voltage and the
+/// initial state (rest at λ_eq unless `initial.lambda1` is set).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Start {
+    pub equilibria: Vec<Equilibrium>,
+    pub x0: State,
+}
+
+impl Start {
+    /// The smallest stable equilibrium, λ_eq.
+    pub fn lambda_eq(&self) -> Option<f64> {
+        self.equilibria.iter().find(|e| e.stable).map(|e| e.lambda1)
+    }
+
+    /// λ_eq, required by a closed loop (its reference oscillates about it).
+    pub fn require_lambda_eq(&self, scene: &Scene) -> Result<f64, JobError> {
+        self.lambda_eq().ok_or(JobError::NoEquilibrium {
+            pressure: scene.load.pressure,
+            v_dc: scene.load.v_dc,
+        })
+    }
+}
+
+/// The equilibria and starting state of `scene`.
+pub fn start(scene: &Scene) -> Result<Start, JobError> {
+    dispatch(scene, StartVisitor { scene })
+}
+
+struct StartVisitor<'a> {
+    scene: &'a Scene,
+}
+
+impl SceneVisitor for StartVisitor<'_> {
+    type Output = Result<Start, JobError>;
+    fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, _: I) -> Self::Output {
+        let scene = self.scene;
+        let equilibria = equilibria(&model, scene.load.v_dc);
+        let start = Start {
+            x0: State::default(),
+            equilibria,
+        };
+        let l0 = match scene.initial.lambda1 {
+            Some(l) => l,
+            None => start.require_lambda_eq(scene)?,
+        };
+        Ok(Start {
+            x0: State::new(l0, scene.initial.lambda1_dot),
+            ..start
+        })
+    }
+}
+
+/// The stroboscopic schedule of a scene.
+pub fn schedule(scene: &Scene) -> Schedule {
+    Schedule {
+        tick: scene.run.tick,
+        ticks: scene.run.ticks(),
+        period: scene.load.period(),
+    }
+}
+
+/// What one run of a scene found, whatever observed it.
+#[derive(Debug)]
+pub struct Report<E> {
+    pub equilibria: Vec<Equilibrium>,
+    pub outcome: tick::Outcome<E>,
+    pub counts: StepCounts,
+    pub stretch_limit: f64,
+    pub wall_seconds: f64,
+}
+
+impl<E> Report<E> {
+    /// The smallest stable equilibrium, λ_eq.
+    pub fn lambda_eq(&self) -> Option<f64> {
+        self.equilibria.iter().find(|e| e.stable).map(|e| e.lambda1)
+    }
+}
+
+/// Run `scene` from `start` under `drive` (any source of voltage: the
+/// excitation, a controller in this process, or one across the wire),
+/// handing every sample to `observer`.
+pub fn run_drive<D: Drive, O: Observer>(
+    scene: &Scene,
+    start: &Start,
+    drive: &mut D,
+    observer: &mut O,
+) -> Report<O::Error> {
+    dispatch(
+        scene,
+        Job {
+            scene,
+            start,
+            drive,
+            observer,
+        },
+    )
+}
+
+/// Run `scene` in this process, open or closed loop as it says.
+pub fn observe<O: Observer>(scene: &Scene, observer: &mut O) -> Result<Report<O::Error>, JobError> {
+    in_process(scene)?;
+    observe_from(scene, &start(scene)?, observer)
+}
+
+/// This process runs the model only: a scene asking for another driver of
+/// the plant daemon is refused rather than run without it.
+pub fn in_process(scene: &Scene) -> Result<(), JobError> {
+    match scene.plant.driver {
+        DriverKind::Model => Ok(()),
+        other => Err(JobError::Scene(SceneError::range(
+            "plant.driver",
+            other.name(),
+            "is the plant daemon's: run it with `balloon launch` (this command runs the model only, plant.driver = \"model\")",
+        ))),
+    }
+}
+
+/// [`observe`] from a start already found.
+pub fn observe_from<O: Observer>(scene: &Scene, start: &Start, observer: &mut O) -> Result<Report<O::Error>, JobError> {
+    if scene.control.kind == ControlKind::None {
+        let excitation = Excitation {
+            dc: scene.load.v_dc,
+            ac: scene.load.v_ac,
+            omega: scene.load.omega,
+        };
+        return Ok(run_drive(scene, start, &mut OpenLoop(excitation), observer));
+    }
+    let controller = control::from_scene(scene, start.require_lambda_eq(scene)?);
+    let measured_rate = scene.control.derivative == DerivativeSource::Measured;
+    Ok(run_drive(
+        scene,
+        start,
+        &mut ClosedLoop {
+            controller,
+            measured_rate,
+            scales: Scales::of(scene),
+        },
+        observer,
+    ))
+}
+
+struct Job<'a, D, O> {
+    scene: &'a Scene,
+    start: &'a Start,
+    drive: &'a mut D,
+    observer: &'a mut O,
+}
+
+impl<D: Drive, O: Observer> SceneVisitor for Job<'_, D, O> {
+    type Output = Report<O::Error>;
+
+    fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, mut integrator: I) -> Self::Output {
+        let started = Instant::now();
+        let schedule = schedule(self.scene);
+        let outcome = tick::run(
+            &model,
+            &mut integrator,
+            self.drive,
+            self.observer,
+            &schedule,
+            self.start.x0,
+        );
+        Report {
+            equilibria: self.start.equilibria.clone(),
+            outcome,
+            counts: integrator.counts(),
+            stretch_limit: model.stretch_limit(),
+            wall_seconds: started.elapsed().as_secs_f64(),
+        }
+    }
+}
+
+/// Create `dir`, run `run` with a [`Recorder`] streaming into it, then write
+/// `summary.json` (with the loop's own figures, if any). The
+/// caller checks the scene can start from `start` before calling, so that
+/// bad input writes nothing.
+pub fn record<F>(scene: &Scene, start: &Start, dir: &Path, run: F) -> Result<Summary, JobError>
+where
+    F: FnOnce(&mut Recorder) -> Result<(Report<std::io::Error>, Option<LoopStats>), JobError>,
+{
+    std::fs::create_dir_all(dir).map_err(|e| JobError::output(dir, e))?;
+    let closed_loop = scene.control.kind != ControlKind::None;
+    let tracking = match (closed_loop, start.lambda_eq()) {
+        (true, Some(lambda_eq)) => Some(Tracking::new(
+            Reference::of(scene, lambda_eq),
+            scene.load.period(),
+            scene.whole_periods(),
+            scene.steady_periods(),
+        )),
+        _ => None,
+    };
+    let mut recorder = Recorder::create(dir, scene.output.decimate, scene.run.ticks(), tracking)
+        .map_err(|e| JobError::output(dir, e))?;
+    let result = run(&mut recorder);
+    // Whatever happened, what was recorded reaches the disk.
+    recorder.finish().map_err(|e| JobError::output(dir, e))?;
+    let (report, loop_stats) = result?;
+    let outcome = &report.outcome;
+    if let Some(tick::RunError::Observer { error, .. }) = &outcome.error {
+        return Err(JobError::output(dir, error));
+    }
+    let limit = report.stretch_limit;
+    let [first, last] = scene.steady_periods();
+    let tracking = recorder.tracking.as_ref();
+    let steady = tracking.and_then(|t| t.errors.steady_max(first, last));
+    let amplitude = closed_loop.then_some(scene.control.amplitude);
+    let diverged = matches!(outcome.error, Some(tick::RunError::Model(_)));
+    let exit_code = match &outcome.error {
+        None
+        | Some(tick::RunError::Drive {
+            reason: DriveStop::Interrupted,
+            ..
+        }) => exit::OK,
+        Some(tick::RunError::Drive { .. }) => exit::LOOP,
+        Some(_) => exit::DIVERGED,
+    };
+    let summary = Summary {
+        lambda_eq: report.lambda_eq(),
+        equilibria: report.equilibria.clone(),
+        stretch_limit: limit.is_finite().then_some(limit),
+        ticks: outcome.ticks,
+        steps: 0,
+        rejected_steps: 0,
+        rhs_evals: 0,
+        stiff_steps: 0,
+        t_end: outcome.t,
+        lambda1_min: recorder.lambda_range.0,
+        lambda1_max: recorder.lambda_range.1,
+        amplitude,
+        period_max_error: tracking.map(|t| t.errors.max_error.clone()),
+        steady_periods: closed_loop.then_some([first, last]),
+        steady_max_error: steady,
+        steady_max_error_pct: steady.zip(amplitude).map(|(e, a)| 100.0 * e / a),
+        steady_unserved_ticks: tracking.map(|t| t.steady_unserved),
+        served: tracking.map(|t| t.served),
+        diverged,
+        error: outcome.error.as_ref().map(|e| e.to_string()),
+        exit_code: i32::from(exit_code),
+        wall_seconds: report.wall_seconds,
+        time_unit_seconds: scene.time_unit_seconds(),
+        voltage_unit_volts: scene.voltage_unit_volts(),
+        loop_stats,
+        scene: scene.clone(),
+    }
+    .with_counts(report.counts);
+    let path = dir.join("summary.json");
+    write_json_atomic(&path, &summary).map_err(|e| JobError::output(&path, e))?;
+    Ok(summary)
+}

@@ -1,0 +1,35 @@
+//! The core of the DE balloon controller service: everything the real-time
+//! daemons link, and nothing they do not need (no plots, no thread pools, no
+//! async runtime).
+//!
+//! - [`model`]: the physics (paper Eq. 11), assembled from a scene's terms,
+//!   and its input, the voltage (the excitation of Eq. 12 or a held command).
+//! - [`integrate`]: time integrators behind one trait.
+//! - [`control`]: PD and ILC-PD control laws and their error metrics.
+//! - [`tick`]: the tick loop shared by every mode, and the closed loop where
+//!   a law meets the model.
+//! - [`job`]: one run of a scene: its start, the loop, its recording.
+//! - [`scene`]: TOML scenes, overrides and range checks.
+//! - [`output`]: traces and summaries, written as the run goes.
+//! - [`wire`]: the messages between plant and controller; [`ipc`]: the iceoryx2 link.
+//! - [`units`]: the one crossing between the core's units and SI.
+//! - [`daemon`], [`exit`], [`usage`]: what every process shares at its edge.
+//!
+//! Dependencies point one way: `model` ← `integrate` ← `control` ← `tick` ←
+//! `job`; `scene` describes them all and `units` only converts numbers.
+//! Everything is dimensionless (time in `t0 = R1·sqrt(ρ1/μ1)`, voltage in
+//! `Φ0 = H1·sqrt(μ1/ε)`); physical units appear only at the edges.
+
+pub mod control;
+pub mod daemon;
+pub mod exit;
+pub mod integrate;
+pub mod ipc;
+pub mod job;
+pub mod model;
+pub mod output;
+pub mod scene;
+pub mod tick;
+pub mod units;
+pub mod usage;
+pub mod wire;

@@ -1,0 +1,13 @@
+//! What a run leaves on disk: `trace.csv`, `poincare.csv` and `summary.json`
+//! (the application draws the plots from them). Files are written as the run
+//! goes, so a run that stops early keeps every tick it recorded.
+
+mod csv;
+mod recorder;
+mod summary;
+
+pub use csv::CsvFile;
+pub use recorder::{Recorder, ServedCounts, Tracking};
+pub use summary::{
+    write_json_atomic, DriverStats, Fault, IpcStats, Latency, LoopStats, Percentiles, RealtimeStats, Summary,
+};
