@@ -72,14 +72,14 @@ class Failure(Exception):
 # alignment when a port opens a service another process created.
 # --------------------------------------------------------------------------
 
-WIRE_VERSION = 2  # StretchSample.version
-SAMPLE_END = 1  # StretchSample.flags bit 0: the run is over, answer nothing
+WIRE_VERSION = 3  # Sample.version
+SAMPLE_END = 1  # Sample.flags bit 0: the run is over, answer nothing
 SAMPLE_OUTAGE = 2  # bit 1: the plant applies the safe voltage, do not learn
 APPLIED_NONE = 2**64 - 1  # applied_seq: the previous tick's voltage answered no sample
 
 
-class StretchSample(ctypes.Structure):
-    """Plant -> controller, 56 bytes (wire version 2)."""
+class Sample(ctypes.Structure):
+    """Plant -> controller, 56 bytes (wire version 3)."""
 
     _fields_ = [
         ("seq", ctypes.c_uint64),
@@ -96,14 +96,14 @@ class StretchSample(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "balloon::StretchSample"
+        return "balloon::Sample"
 
 
 PLAN_TICKS = 128  # VoltageCommand.plan: the voltages planned for the ticks after
 
 
 class VoltageCommand(ctypes.Structure):
-    """Controller -> plant, 1088 bytes (wire version 2). This lockstep plant applies
+    """Controller -> plant, 1088 bytes (wire version 3). This lockstep plant applies
     the command's own voltage; a realtime plant applies `plan` when answers are late."""
 
     _fields_ = [
@@ -124,7 +124,7 @@ class VoltageCommand(ctypes.Structure):
         return "balloon::VoltageCommand"
 
 
-assert ctypes.sizeof(StretchSample) == 56 and ctypes.sizeof(VoltageCommand) == 64 + 8 * PLAN_TICKS
+assert ctypes.sizeof(Sample) == 56 and ctypes.sizeof(VoltageCommand) == 64 + 8 * PLAN_TICKS
 
 
 # --------------------------------------------------------------------------
@@ -489,23 +489,23 @@ def open_retrying(open_service):
 
 
 class Link:
-    """The plant's side: publishes StretchSample, receives VoltageCommand."""
+    """The plant's side: publishes Sample, receives VoltageCommand."""
 
     def __init__(self, node, instance, notify):
         self.notify = notify
-        stretch, command = f"{instance}/stretch", f"{instance}/command"
-        self.stretch = open_retrying(lambda: self._pubsub(node, stretch, StretchSample))
+        sample, command = f"{instance}/sample", f"{instance}/command"
+        self.sample = open_retrying(lambda: self._pubsub(node, sample, Sample))
         self.command = open_retrying(lambda: self._pubsub(node, command, VoltageCommand))
-        self.stretch_event = open_retrying(lambda: self._event(node, stretch))
+        self.sample_event = open_retrying(lambda: self._event(node, sample))
         self.command_event = open_retrying(lambda: self._event(node, command))
         try:
-            self.publisher = self.stretch.publisher_builder().create()
+            self.publisher = self.sample.publisher_builder().create()
             self.subscriber = self.command.subscriber_builder().create()
         except (iox2.PublisherCreateError, iox2.SubscriberCreateError) as e:
             # One publisher and one subscriber per service: a port already held
             # means another plant serves this instance.
             raise Failure(f"refused: another plant holds the ports of {instance} ({e!r})", EXIT_LOOP) from e
-        self.notifier = self.stretch_event.notifier_builder().create()
+        self.notifier = self.sample_event.notifier_builder().create()
         self.listener = self.command_event.listener_builder().create()
 
     @staticmethod
@@ -533,9 +533,9 @@ class Link:
         # The controller's listener too: a wake-up sent before it exists is lost.
         # (In the Python API `dynamic_config` and its counts are properties.)
         return (
-            self.stretch.dynamic_config.number_of_subscribers >= 1
+            self.sample.dynamic_config.number_of_subscribers >= 1
             and self.command.dynamic_config.number_of_publishers >= 1
-            and self.stretch_event.dynamic_config.number_of_listeners >= 1
+            and self.sample_event.dynamic_config.number_of_listeners >= 1
         )
 
     def wait_for_peer(self, timeout):
@@ -554,7 +554,7 @@ class Link:
         None for the safe voltage; its voltage)."""
         applied_seq, applied_voltage = applied
         seq_field = APPLIED_NONE if applied_seq is None else applied_seq
-        payload = StretchSample(seq, t, lambda1, lambda1_dot, flags, WIRE_VERSION, seq_field, applied_voltage)
+        payload = Sample(seq, t, lambda1, lambda1_dot, flags, WIRE_VERSION, seq_field, applied_voltage)
         sample = self.publisher.loan_uninit()
         sample.write_payload(payload).send()
         if self.notify:
@@ -612,7 +612,7 @@ class Link:
         for port in (self.listener, self.notifier, self.subscriber, self.publisher):
             port.delete()
         del self.listener, self.notifier, self.subscriber, self.publisher
-        del self.stretch, self.command, self.stretch_event, self.command_event
+        del self.sample, self.command, self.sample_event, self.command_event
 
 
 # --------------------------------------------------------------------------

@@ -9,7 +9,7 @@ use crate::model::Excitation;
 use crate::model::{Dynamics, State};
 use crate::scene::{dispatch, ControlKind, DerivativeSource, IntegratorKind, Scene, SceneVisitor};
 use crate::stability::{linearise, simulated_limit};
-use crate::tick::{self, Observer, OpenLoop, Sample};
+use crate::tick::{self, Observer, OpenLoop, Record};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::convert::Infallible;
@@ -37,7 +37,7 @@ struct Last(State);
 
 impl Observer for Last {
     type Error = Infallible;
-    fn sample(&mut self, s: &Sample) -> Result<(), Infallible> {
+    fn record(&mut self, s: &Record) -> Result<(), Infallible> {
         self.0 = s.state;
         Ok(())
     }
@@ -120,7 +120,7 @@ struct EnergyObserver<'m, M> {
 
 impl<M: Dynamics> Observer for EnergyObserver<'_, M> {
     type Error = Infallible;
-    fn sample(&mut self, s: &Sample) -> Result<(), Infallible> {
+    fn record(&mut self, s: &Record) -> Result<(), Infallible> {
         self.max = self.max.max((self.model.energy(&s.state, self.phi) - self.e0).abs());
         Ok(())
     }
@@ -139,7 +139,7 @@ impl SceneVisitor for Drift<'_> {
             e0: model.energy(&self.x0, phi),
             max: 0.0,
         };
-        let mut drive = OpenLoop(Excitation {
+        let mut source = OpenLoop(Excitation {
             dc: phi,
             ac: 0.0,
             omega: self.scene.load.omega,
@@ -147,7 +147,7 @@ impl SceneVisitor for Drift<'_> {
         let out = tick::run(
             &model,
             &mut integrator,
-            &mut drive,
+            &mut source,
             &mut obs,
             &schedule(self.scene),
             self.x0,

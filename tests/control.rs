@@ -13,7 +13,7 @@ use balloon::control::{ControlTerms, Reference};
 use balloon::job::observe;
 use balloon::model::State;
 use balloon::scene::Scene;
-use balloon::tick::{ClosedLoop, Observer, Sample};
+use balloon::tick::{ClosedLoop, Observer, Record};
 use balloon::units::Scales;
 use common::{scene, Keep};
 
@@ -121,7 +121,7 @@ fn estimated_derivative_converges_to_measured() {
 // `u_{j+1} = Q(u_j + L·e_j)`): the filter Q over the period memory, with
 // `H(k) = 1/(1 + (k/k_c)^4)` at harmonic k, and the learning gain γ.
 
-use balloon::control::{from_scene, Controller, QFilter, StretchSample};
+use balloon::control::{from_scene, Controller, QFilter, Sample};
 
 /// The period of fig4-ilc-g5 in ticks (P = 50, tick 0.01).
 const N: usize = 5000;
@@ -282,7 +282,7 @@ fn feed(law: &mut dyn Controller, from: u64, ticks: u64, learn: bool) -> Vec<f64
     (from..from + ticks)
         .map(|n| {
             let t = n as f64 * 0.01;
-            law.command(&StretchSample {
+            law.command(&Sample {
                 n,
                 t: t + 150.0, // learning on (three whole periods: the phase is the same)
                 lambda1: 1.8 + 0.01 * (omega * t).sin() + 0.001 * (60.0 * omega * t).sin(),
@@ -354,7 +354,7 @@ struct Holding<C> {
 }
 
 impl<C: Controller> Controller for Holding<C> {
-    fn command(&mut self, s: &StretchSample) -> ControlTerms {
+    fn command(&mut self, s: &Sample) -> ControlTerms {
         if let Some((n, v)) = self.replaced.take().filter(|_| self.tell) {
             self.law.replaced(n, v);
         }
@@ -382,7 +382,7 @@ struct TrueError {
 
 impl Observer for TrueError {
     type Error = std::convert::Infallible;
-    fn sample(&mut self, s: &Sample) -> Result<(), Self::Error> {
+    fn record(&mut self, s: &Record) -> Result<(), Self::Error> {
         if s.t >= self.window.0 && s.t <= self.window.1 {
             self.max = self.max.max((self.reference.at(s.t).0 - s.state[0]).abs());
         }
@@ -407,7 +407,7 @@ fn held_now_and_then(every: u64, burst: u64, tell: bool) -> f64 {
         applied: None,
         replaced: None,
     };
-    let mut drive = ClosedLoop {
+    let mut source = ClosedLoop {
         controller: law,
         measured_rate: true,
         scales: Scales::of(&s),
@@ -421,7 +421,7 @@ fn held_now_and_then(every: u64, burst: u64, tell: bool) -> f64 {
         ),
         max: 0.0,
     };
-    let report = balloon::job::run_drive(&s, &start, &mut drive, &mut error);
+    let report = balloon::job::run_source(&s, &start, &mut source, &mut error);
     assert!(report.outcome.error.is_none());
     100.0 * error.max / s.control.amplitude
 }

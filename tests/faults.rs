@@ -7,9 +7,9 @@
 
 mod common;
 
-use balloon::ipc::{self, Link, Received};
+use balloon::ipc::{self, Link, PeerWait, Received};
 use balloon::scene::WaitStrategy;
-use balloon::wire::{Applied, CommandMsg, ServiceNames, StretchMsg, COMMAND_SAFE};
+use balloon::wire::{Applied, CommandMsg, SampleMsg, ServiceNames, COMMAND_SAFE};
 use common::bins::{bin, instance, summary};
 use common::scratch;
 use nix::sys::signal::{kill, Signal};
@@ -315,10 +315,10 @@ fn killed_plant_gets_the_safe_voltage_and_a_new_plant_is_served() {
     {
         let node = ipc::node("test-plant").unwrap();
         let names = ServiceNames::new(&instance);
-        let link: Link<StretchMsg, CommandMsg> = Link::open(&node, &names.stretch, &names.command, true).unwrap();
+        let link: Link<SampleMsg, CommandMsg> = Link::open(&node, &names.sample, &names.command, true).unwrap();
         assert_eq!(
             link.wait_for_peer(&node, Duration::from_secs(3)).unwrap(),
-            Received::Message(())
+            PeerWait::Connected
         );
         let safe = match link.recv(&node, WaitStrategy::Block, Duration::from_secs(2)).unwrap() {
             Received::Message(cmd) => cmd,
@@ -333,7 +333,7 @@ fn killed_plant_gets_the_safe_voltage_and_a_new_plant_is_served() {
             seq: None,
             voltage: 0.0,
         };
-        link.send(StretchMsg::new(0, 0.0, 1.8172245977215, Some(0.0), 0, start))
+        link.send(SampleMsg::new(0, 0.0, 1.8172245977215, Some(0.0), 0, start))
             .unwrap();
         let answer = loop {
             match link.recv(&node, WaitStrategy::Block, Duration::from_secs(2)).unwrap() {

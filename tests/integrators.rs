@@ -87,14 +87,14 @@ fn energy_is_conserved_at_constant_voltage() {
             period: 50.0,
         };
         let mut keep = Keep::default();
-        let mut drive = OpenLoop(Excitation {
+        let mut source = OpenLoop(Excitation {
             dc: phi,
             ac: 0.0,
             omega: 1.0,
         });
         // Released from rest well away from λ_eq ≈ 1.817: a large oscillation.
         let x0 = State::new(2.6, 0.0);
-        let out = tick::run(&model, &mut Rk4::new(1), &mut drive, &mut keep, &schedule, x0);
+        let out = tick::run(&model, &mut Rk4::new(1), &mut source, &mut keep, &schedule, x0);
         assert!(out.error.is_none());
         let e0 = model.energy(&x0, phi);
         let lambdas = keep.samples.iter().map(|s| s.state[0]);

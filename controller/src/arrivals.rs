@@ -6,7 +6,7 @@
 //! The plant's tick 0 is learned as the earliest `arrival − seq·period` seen:
 //! a sample can come later than its tick (a late plant, a late wake-up) but
 //! never before it, so the minimum converges on the schedule and a late
-//! sample never moves it. Sample 0 is left out: the plant starts its clock
+//! sample never moves it. Record 0 is left out: the plant starts its clock
 //! when sample 0 is answered, so sample 0 is not on the schedule.
 
 use std::time::{Duration, Instant};

@@ -196,7 +196,7 @@ impl Checkpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use balloon_core::control::StretchSample;
+    use balloon_core::control::Sample;
 
     fn ilc_law(scene: &Scene) -> Box<dyn Controller> {
         balloon_core::control::from_scene(scene, 1.817)
@@ -221,7 +221,7 @@ mod tests {
     fn learn(law: &mut dyn Controller, ticks: u64) {
         for n in 0..ticks {
             let t = n as f64 * 0.01;
-            law.command(&StretchSample {
+            law.command(&Sample {
                 n,
                 t,
                 lambda1: 1.8 + 0.01 * (t * 0.3).sin(),

@@ -14,13 +14,13 @@ mod checkpoint;
 pub use arrivals::Arrivals;
 pub use checkpoint::{Checkpoint, CheckpointError, CheckpointWriter};
 
-use balloon_core::control::{self, ControlTerms, Controller, StretchSample};
-use balloon_core::ipc::{self, Link, LinkError, Pacer, Received, HYBRID_SPIN};
+use balloon_core::control::{self, ControlTerms, Controller, Sample};
+use balloon_core::ipc::{self, Link, LinkError, Pacer, Received, Wake, HYBRID_SPIN};
 use balloon_core::job::{self, JobError};
 use balloon_core::scene::{DerivativeSource, LoopMode, Scene, WaitStrategy};
 use balloon_core::usage::{cpu_time, max_rss_kib};
 use balloon_core::wire::{
-    CommandMsg, ServiceNames, StretchMsg, APPLIED_NONE, COMMAND_SAFE, PLAN_TICKS, SAMPLE_END, SAMPLE_OUTAGE,
+    CommandMsg, SampleMsg, ServiceNames, APPLIED_NONE, COMMAND_SAFE, PLAN_TICKS, SAMPLE_END, SAMPLE_OUTAGE,
     SAMPLE_STALE, WIRE_VERSION,
 };
 use std::path::PathBuf;
@@ -103,7 +103,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
     let node = ipc::node(&format!("{}-controller", options.instance.replace('/', "-")))?;
     let names = ServiceNames::new(&options.instance);
     let wait = scene.realtime.wait;
-    let link: Link<CommandMsg, StretchMsg> = Link::open(&node, &names.command, &names.stretch, wait.notifies())?;
+    let link: Link<CommandMsg, SampleMsg> = Link::open(&node, &names.command, &names.sample, wait.notifies())?;
     // Paced: sleep until shortly before the next sample is due, then poll.
     // Only realtime samples come on a schedule; lockstep's come back to back.
     let mut pacing = (wait == WaitStrategy::Paced && scene.run.mode == LoopMode::Realtime).then(|| {
@@ -118,7 +118,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
     // Only a realtime plant goes on without an answer; in lockstep a plan
     // would cost the round trip for nothing.
     let plans = scene.run.mode == LoopMode::Realtime;
-    let mut last: Option<StretchMsg> = None;
+    let mut last: Option<SampleMsg> = None;
     let mut plant_silent = false;
     let mut freeze_until: Option<u64> = None;
     let finish = |mut served: Served, started: Option<(Instant, Duration)>, pacing: &Option<(Arrivals, Pacer)>| {
@@ -208,12 +208,12 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
 /// A sample already waiting, or one whose time is not known yet, is taken as
 /// the hybrid wait would.
 fn paced_recv(
-    link: &Link<CommandMsg, StretchMsg>,
+    link: &Link<CommandMsg, SampleMsg>,
     node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
     arrivals: &Arrivals,
     pacer: &mut Pacer,
     timeout: Duration,
-) -> Result<Received<StretchMsg>, LinkError> {
+) -> Result<Received<SampleMsg>, LinkError> {
     if let Some(msg) = link.try_recv()? {
         return Ok(Received::Message(msg));
     }
@@ -223,7 +223,7 @@ fn paced_recv(
     // Never sleep past the sample timeout, whatever a sample's seq said.
     let due = due.min(Instant::now() + timeout);
     let slept_from = Instant::now();
-    if pacer.sleep_before(node, due) == Received::Interrupted {
+    if pacer.sleep_before(node, due) == Wake::Interrupted {
         return Ok(Received::Interrupted);
     }
     let left = timeout.saturating_sub(slept_from.elapsed());
@@ -239,7 +239,7 @@ fn paced_recv(
 /// answer, is learned first ([`Controller::replaced`]).
 pub fn answer(
     law: &mut dyn Controller,
-    msg: &StretchMsg,
+    msg: &SampleMsg,
     use_rate: bool,
     learn: bool,
     safe: &ControlTerms,
@@ -272,7 +272,7 @@ pub fn answer(
     {
         law.replaced(msg.seq - 1, voltage);
     }
-    let sample = StretchSample {
+    let sample = Sample {
         n: msg.seq,
         t: msg.t,
         lambda1: msg.lambda1,
@@ -294,8 +294,8 @@ pub fn answer(
 mod tests {
     use super::*;
 
-    fn sample(seq: u64, flags: u32, applied_seq: u64, applied_voltage: f64) -> StretchMsg {
-        StretchMsg {
+    fn sample(seq: u64, flags: u32, applied_seq: u64, applied_voltage: f64) -> SampleMsg {
+        SampleMsg {
             seq,
             t: seq as f64 * 0.01,
             lambda1: 1.8,

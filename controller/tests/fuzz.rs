@@ -4,7 +4,7 @@
 
 use balloon_core::control::{from_scene, ControlTerms};
 use balloon_core::scene::Scene;
-use balloon_core::wire::StretchMsg;
+use balloon_core::wire::SampleMsg;
 use proptest::prelude::*;
 
 proptest! {
@@ -18,9 +18,9 @@ proptest! {
     ) {
         let scene = Scene::builtin(&[format!("control.kind={kind}"), "control.kp=2".into(), "control.kd=8".into()]).unwrap();
         let mut law = from_scene(&scene, 1.817);
-        let msg = StretchMsg { seq, t, lambda1, lambda1_dot: rate, flags, version: 2, applied_seq, applied_voltage };
+        let msg = SampleMsg { seq, t, lambda1, lambda1_dot: rate, flags, version: 2, applied_seq, applied_voltage };
         // Twice: the second sample learns what the first one's tick was said to apply.
-        for msg in [msg, StretchMsg { seq: seq.wrapping_add(1), applied_seq: applied_seq.wrapping_add(7), ..msg }] {
+        for msg in [msg, SampleMsg { seq: seq.wrapping_add(1), applied_seq: applied_seq.wrapping_add(7), ..msg }] {
             let cmd = balloon_controller::answer(law.as_mut(), &msg, use_rate, learn, &ControlTerms::safe(0.0), true);
             prop_assert!(cmd.voltage.is_finite() && cmd.voltage >= 0.0, "{cmd:?}");
             // So is every voltage it plans for the ticks after.

@@ -9,7 +9,7 @@ use crate::model::equilibrium::{equilibria, Equilibrium};
 use crate::model::{Dynamics, Excitation, State};
 use crate::output::{write_json_atomic, LoopStats, Recorder, Summary, Tracking};
 use crate::scene::{dispatch, ControlKind, DerivativeSource, DriverKind, Scene, SceneError, SceneVisitor};
-use crate::tick::{self, ClosedLoop, Drive, DriveStop, Observer, OpenLoop, Schedule};
+use crate::tick::{self, ClosedLoop, Observer, OpenLoop, Schedule, SourceStop, VoltageSource};
 use crate::units::Scales;
 use std::path::Path;
 use std::time::Instant;
@@ -122,13 +122,13 @@ impl<E> Report<E> {
     }
 }
 
-/// Run `scene` from `start` under `drive` (any source of voltage: the
+/// Run `scene` from `start` under `source` (any source of voltage: the
 /// excitation, a controller in this process, or one across the wire),
 /// handing every sample to `observer`.
-pub fn run_drive<D: Drive, O: Observer>(
+pub fn run_source<D: VoltageSource, O: Observer>(
     scene: &Scene,
     start: &Start,
-    drive: &mut D,
+    source: &mut D,
     observer: &mut O,
 ) -> Report<O::Error> {
     dispatch(
@@ -136,7 +136,7 @@ pub fn run_drive<D: Drive, O: Observer>(
         Job {
             scene,
             start,
-            drive,
+            source,
             observer,
         },
     )
@@ -169,11 +169,11 @@ pub fn observe_from<O: Observer>(scene: &Scene, start: &Start, observer: &mut O)
             ac: scene.load.v_ac,
             omega: scene.load.omega,
         };
-        return Ok(run_drive(scene, start, &mut OpenLoop(excitation), observer));
+        return Ok(run_source(scene, start, &mut OpenLoop(excitation), observer));
     }
     let controller = control::from_scene(scene, start.require_lambda_eq(scene)?);
     let measured_rate = scene.control.derivative == DerivativeSource::Measured;
-    Ok(run_drive(
+    Ok(run_source(
         scene,
         start,
         &mut ClosedLoop {
@@ -188,11 +188,11 @@ pub fn observe_from<O: Observer>(scene: &Scene, start: &Start, observer: &mut O)
 struct Job<'a, D, O> {
     scene: &'a Scene,
     start: &'a Start,
-    drive: &'a mut D,
+    source: &'a mut D,
     observer: &'a mut O,
 }
 
-impl<D: Drive, O: Observer> SceneVisitor for Job<'_, D, O> {
+impl<D: VoltageSource, O: Observer> SceneVisitor for Job<'_, D, O> {
     type Output = Report<O::Error>;
 
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, mut integrator: I) -> Self::Output {
@@ -201,7 +201,7 @@ impl<D: Drive, O: Observer> SceneVisitor for Job<'_, D, O> {
         let outcome = tick::run(
             &model,
             &mut integrator,
-            self.drive,
+            self.source,
             self.observer,
             &schedule,
             self.start.x0,
@@ -253,11 +253,11 @@ where
     let diverged = matches!(outcome.error, Some(tick::RunError::Model(_)));
     let exit_code = match &outcome.error {
         None
-        | Some(tick::RunError::Drive {
-            reason: DriveStop::Interrupted,
+        | Some(tick::RunError::Source {
+            reason: SourceStop::Interrupted,
             ..
         }) => exit::OK,
-        Some(tick::RunError::Drive { .. }) => exit::LOOP,
+        Some(tick::RunError::Source { .. }) => exit::LOOP,
         Some(_) => exit::DIVERGED,
     };
     let summary = Summary {

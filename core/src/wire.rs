@@ -11,11 +11,13 @@ use crate::control::ControlTerms;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The version of this wire format (docs/wire.md), carried by every sample.
-/// 2 added what the plant applied over the previous tick; a version-1 peer's
-/// 40-byte sample is refused by iceoryx2 itself (another payload size).
-pub const WIRE_VERSION: u32 = 2;
+/// 2 added what the plant applied over the previous tick (a version-1 peer's
+/// 40-byte sample is refused by iceoryx2 itself: another payload size); 3
+/// renamed the sample's type (`balloon::Sample`) and service (`<instance>/sample`)
+/// with the layout unchanged, so a version-2 peer is refused by name.
+pub const WIRE_VERSION: u32 = 3;
 
-/// [`StretchMsg::applied_seq`] when the previous tick's voltage answered no
+/// [`SampleMsg::applied_seq`] when the previous tick's voltage answered no
 /// sample: the safe voltage (or, at tick 0, the driver's start-up voltage).
 pub const APPLIED_NONE: u64 = u64::MAX;
 
@@ -25,7 +27,7 @@ pub const SAMPLE_END: u32 = 1;
 /// Sample flag: the plant is in an outage and applies the safe voltage, not
 /// the controller's command: do not learn from it.
 pub const SAMPLE_OUTAGE: u32 = 2;
-/// [`StretchMsg::flags`] bit: the sensor dropped this tick's reading and
+/// [`SampleMsg::flags`] bit: the sensor dropped this tick's reading and
 /// `lambda1` is the last good one again; answer it, but learn nothing from it.
 pub const SAMPLE_STALE: u32 = 4;
 
@@ -38,16 +40,11 @@ pub const PLAN_TICKS: usize = 128;
 /// Command flag: the voltage is the safe voltage, not a control law's output.
 pub const COMMAND_SAFE: u32 = 1;
 
-/// Type name of [`StretchMsg`] on the wire.
-pub const STRETCH_TYPE_NAME: &str = "balloon::StretchSample";
-/// Type name of [`CommandMsg`] on the wire.
-pub const COMMAND_TYPE_NAME: &str = "balloon::VoltageCommand";
-
 /// Plant → controller, once per tick.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("balloon::StretchSample")]
-pub struct StretchMsg {
+#[type_name("balloon::Sample")]
+pub struct SampleMsg {
     /// Tick index n, from 0; the command answering it carries the same number.
     pub seq: u64,
     /// Time of the sample, `n·tick`.
@@ -115,7 +112,7 @@ pub enum WireError {
     NonFiniteVoltage(f64),
 }
 
-impl StretchMsg {
+impl SampleMsg {
     /// A sample of tick `seq`, after `applied` over the tick before;
     /// `lambda1_dot` `None` goes out as NaN.
     pub fn new(seq: u64, t: f64, lambda1: f64, lambda1_dot: Option<f64>, flags: u32, applied: Applied) -> Self {
@@ -204,16 +201,16 @@ impl CommandMsg {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceNames {
     /// Plant → controller samples.
-    pub stretch: String,
+    pub sample: String,
     /// Controller → plant commands.
     pub command: String,
 }
 
 impl ServiceNames {
-    /// `<instance>/stretch` and `<instance>/command`.
+    /// `<instance>/sample` and `<instance>/command`.
     pub fn new(instance: &str) -> Self {
         Self {
-            stretch: format!("{instance}/stretch"),
+            sample: format!("{instance}/sample"),
             command: format!("{instance}/command"),
         }
     }
@@ -227,22 +224,22 @@ mod tests {
     /// The layout documented in docs/wire.md.
     #[test]
     fn layout_is_as_documented() {
-        assert_eq!(size_of::<StretchMsg>(), 56);
+        assert_eq!(size_of::<SampleMsg>(), 56);
         assert_eq!(
             [
-                offset_of!(StretchMsg, seq),
-                offset_of!(StretchMsg, t),
-                offset_of!(StretchMsg, lambda1)
+                offset_of!(SampleMsg, seq),
+                offset_of!(SampleMsg, t),
+                offset_of!(SampleMsg, lambda1)
             ],
             [0, 8, 16]
         );
         assert_eq!(
             [
-                offset_of!(StretchMsg, lambda1_dot),
-                offset_of!(StretchMsg, flags),
-                offset_of!(StretchMsg, version),
-                offset_of!(StretchMsg, applied_seq),
-                offset_of!(StretchMsg, applied_voltage)
+                offset_of!(SampleMsg, lambda1_dot),
+                offset_of!(SampleMsg, flags),
+                offset_of!(SampleMsg, version),
+                offset_of!(SampleMsg, applied_seq),
+                offset_of!(SampleMsg, applied_voltage)
             ],
             [24, 32, 36, 40, 48]
         );
@@ -275,7 +272,7 @@ mod tests {
             seq: Some(6),
             voltage: 0.1,
         };
-        let at = |seq, applied| StretchMsg::new(seq, 0.0, 1.5, None, 0, applied);
+        let at = |seq, applied| SampleMsg::new(seq, 0.0, 1.5, None, 0, applied);
         assert_eq!(at(7, own).replaced_input(), None);
         assert_eq!(at(8, own).replaced_input(), Some(0.1));
         let safe = Applied {

@@ -8,23 +8,9 @@ use crate::driver::{Driver, DriverError, ReadStatus, Reading};
 use crate::driver_log::DriverLog;
 use balloon_core::control::ControlTerms;
 use balloon_core::model::State;
-use balloon_core::tick::{self, Between, DriveStop, Observer, Outcome, RunError, Sample, Schedule, Served};
+use balloon_core::tick::{self, Between, Observer, Outcome, Record, RunError, Schedule, Served, SourceStop};
 use balloon_core::units::Scales;
-use balloon_core::wire::Applied;
-
-/// A measurement as the controller gets it, dimensionless, with what the
-/// plant applied over the tick before it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Measured {
-    pub lambda1: f64,
-    /// λ1', when the driver measures it.
-    pub lambda1_dot: Option<f64>,
-    /// The driver dropped the reading: this is the last good one again.
-    pub stale: bool,
-    /// The command applied over the previous tick, and the voltage the
-    /// driver reported for it (dimensionless).
-    pub applied: Applied,
-}
+use balloon_core::wire::{Applied, SampleMsg, SAMPLE_STALE};
 
 /// What the plant applies over a tick, and how it came by it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,9 +25,10 @@ pub struct TickCommand {
 /// The plant's side of the exchange with the controller (lockstep or realtime).
 pub trait Exchanger {
     /// Wait for tick `n`'s instant (realtime); lockstep goes on at once.
-    fn await_tick(&mut self, n: u64) -> Result<(), DriveStop>;
-    /// Send tick `n`'s measurement; what to apply over the tick.
-    fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<TickCommand, DriveStop>;
+    fn await_tick(&mut self, n: u64) -> Result<(), SourceStop>;
+    /// Send tick `sample.seq`'s sample (as it goes on the wire, without the
+    /// link's own flags); what to apply over the tick.
+    fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop>;
 }
 
 /// How a run through a driver ended.
@@ -91,9 +78,9 @@ pub fn run<D: Driver, X: Exchanger, O: Observer>(
     if let Some(fault) = fault {
         tracing::error!("the driver {fault}");
         if outcome.error.is_none() {
-            outcome.error = Some(RunError::Drive {
+            outcome.error = Some(RunError::Source {
                 t: outcome.t,
-                reason: DriveStop::Device(fault),
+                reason: SourceStop::Device(fault),
             });
         }
     }
@@ -129,9 +116,9 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
     };
     let device = |t, e: DriverError| match e {
         DriverError::Model(stop) => stop.into(),
-        DriverError::Device(message) => RunError::Drive {
+        DriverError::Device(message) => RunError::Source {
             t,
-            reason: DriveStop::Device(message),
+            reason: SourceStop::Device(message),
         },
     };
     if let Err(e) = driver.activate() {
@@ -146,23 +133,21 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
     for n in 0..=schedule.ticks {
         let t = n as f64 * tick;
         if let Err(reason) = link.await_tick(n) {
-            return stop(n, last, RunError::Drive { t, reason });
+            return stop(n, last, RunError::Source { t, reason });
         }
         let reading = match driver.read().and_then(finite) {
             Ok(r) => r,
             Err(DriverError::Model(e)) => return stop(n.saturating_sub(1), last, e.into()),
             Err(e) => return stop(n, last, device(t, e)),
         };
-        let measured = Measured {
-            lambda1: reading.stretch,
-            lambda1_dot: reading.stretch_rate.map(|r| scales.rate_from_si(r)),
-            stale: reading.status == ReadStatus::Dropped,
-            applied,
-        };
-        *dropped += u64::from(measured.stale);
-        let command = match link.exchange(n, t, &measured) {
+        let stale = reading.status == ReadStatus::Dropped;
+        let rate = reading.stretch_rate.map(|r| scales.rate_from_si(r));
+        let flags = if stale { SAMPLE_STALE } else { 0 };
+        let sample = SampleMsg::new(n, t, reading.stretch, rate, flags, applied);
+        *dropped += u64::from(stale);
+        let command = match link.exchange(&sample) {
             Ok(command) => command,
-            Err(reason) => return stop(n, last, RunError::Drive { t, reason }),
+            Err(reason) => return stop(n, last, RunError::Source { t, reason }),
         };
         let commanded = scales.to_volts(command.terms.voltage);
         let volts = match driver.write(commanded) {
@@ -176,8 +161,8 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         // A real device knows only its readings; a driver without λ1' records 0.
         let state = driver
             .truth()
-            .unwrap_or_else(|| State::new(measured.lambda1, measured.lambda1_dot.unwrap_or(0.0)));
-        let sample = Sample {
+            .unwrap_or_else(|| State::new(sample.lambda1, rate.unwrap_or(0.0)));
+        let record = Record {
             n,
             t,
             state,
@@ -188,7 +173,7 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         // Stroboscopic instants between ticks: where the driver can tell (a
         // simulated one), else at the next tick.
         let between = |dt| driver.truth_ahead(dt).map_or(Between::NextTick, Between::At);
-        let recorded = observer.sample(&sample).and_then(|()| {
+        let recorded = observer.record(&record).and_then(|()| {
             tick::strobe_tick(
                 observer,
                 &mut next_strobe,
@@ -309,12 +294,13 @@ mod tests {
     }
 
     impl Exchanger for FakeLink {
-        fn await_tick(&mut self, _: u64) -> Result<(), DriveStop> {
+        fn await_tick(&mut self, _: u64) -> Result<(), SourceStop> {
             Ok(())
         }
-        fn exchange(&mut self, n: u64, _: f64, _: &Measured) -> Result<TickCommand, DriveStop> {
+        fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop> {
+            let n = sample.seq;
             if Some(n) == self.lost_at {
-                return Err(DriveStop::PeerLost("controller gone".into()));
+                return Err(SourceStop::PeerLost("controller gone".into()));
             }
             Ok(TickCommand {
                 terms: ControlTerms {
@@ -332,7 +318,7 @@ mod tests {
 
     impl Observer for Count {
         type Error = Infallible;
-        fn sample(&mut self, _: &Sample) -> Result<(), Infallible> {
+        fn record(&mut self, _: &Record) -> Result<(), Infallible> {
             self.0 += 1;
             Ok(())
         }
@@ -377,7 +363,7 @@ mod tests {
         let (finished, recorded) = cycle(&mut device, &mut FakeLink { lost_at: None });
         let error = finished.outcome.error.expect("stopped");
         assert!(
-            matches!(&error, RunError::Drive { reason: DriveStop::Device(m), .. } if m == "sensor unplugged"),
+            matches!(&error, RunError::Source { reason: SourceStop::Device(m), .. } if m == "sensor unplugged"),
             "{error}"
         );
         assert_eq!((finished.outcome.ticks, recorded), (300, 300));
@@ -390,8 +376,8 @@ mod tests {
         let (finished, recorded) = cycle(&mut device, &mut FakeLink { lost_at: Some(42) });
         assert!(matches!(
             finished.outcome.error,
-            Some(RunError::Drive {
-                reason: DriveStop::PeerLost(_),
+            Some(RunError::Source {
+                reason: SourceStop::PeerLost(_),
                 ..
             })
         ));

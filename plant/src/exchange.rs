@@ -5,13 +5,12 @@
 //! [`Port`], so that they run in unit tests against a fake clock and a
 //! scripted controller, with no process and no sleep.
 
-use crate::cycle::Measured;
 use balloon_core::control::ControlTerms;
-use balloon_core::ipc::{Link, LinkError, Pacer, Received};
+use balloon_core::ipc::{Link, LinkError, Pacer, PeerWait, Received, Wake};
 use balloon_core::output::Latency;
 use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
-use balloon_core::tick::DriveStop;
-use balloon_core::wire::{CommandMsg, ServiceNames, StretchMsg, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE};
+use balloon_core::tick::SourceStop;
+use balloon_core::wire::{CommandMsg, SampleMsg, ServiceNames, SAMPLE_END, SAMPLE_OUTAGE};
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 
@@ -20,20 +19,20 @@ pub trait Port {
     /// Now, on the clock the loop is paced by.
     fn now(&self) -> Instant;
     /// Wait until `t` (a tick's instant); an error stops the run (a signal).
-    fn sleep_until(&mut self, t: Instant) -> Result<(), DriveStop>;
+    fn sleep_until(&mut self, t: Instant) -> Result<(), SourceStop>;
     /// Publish a sample.
-    fn publish(&mut self, sample: StretchMsg) -> Result<(), DriveStop>;
+    fn publish(&mut self, sample: SampleMsg) -> Result<(), SourceStop>;
     /// The next command to arrive before `deadline` (the oldest waiting
     /// first); `None` once the deadline has passed without one.
-    fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, DriveStop>;
+    fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, SourceStop>;
     /// The oldest command waiting, without waiting.
-    fn try_recv(&mut self) -> Result<Option<CommandMsg>, DriveStop>;
+    fn try_recv(&mut self) -> Result<Option<CommandMsg>, SourceStop>;
 }
 
 /// The real port: the plant's iceoryx2 link and the wall clock.
 pub struct Exchange<'n> {
     pub node: &'n Node<ipc::Service>,
-    link: Link<StretchMsg, CommandMsg>,
+    link: Link<SampleMsg, CommandMsg>,
     wait: WaitStrategy,
     pacer: Pacer,
 }
@@ -45,7 +44,7 @@ impl<'n> Exchange<'n> {
             (LoopMode::Lockstep, WaitStrategy::Paced) => WaitStrategy::Hybrid,
             (_, wait) => wait,
         };
-        let link = Link::open(node, &names.stretch, &names.command, wait.notifies())?;
+        let link = Link::open(node, &names.sample, &names.command, wait.notifies())?;
         Ok(Self {
             node,
             link,
@@ -54,7 +53,7 @@ impl<'n> Exchange<'n> {
         })
     }
 
-    pub fn wait_for_peer(&self, timeout: Duration) -> Result<Received<()>, LinkError> {
+    pub fn wait_for_peer(&self, timeout: Duration) -> Result<PeerWait, LinkError> {
         self.link.wait_for_peer(self.node, timeout)
     }
 }
@@ -64,27 +63,27 @@ impl Port for Exchange<'_> {
         Instant::now()
     }
 
-    fn sleep_until(&mut self, t: Instant) -> Result<(), DriveStop> {
+    fn sleep_until(&mut self, t: Instant) -> Result<(), SourceStop> {
         match self.pacer.wait_until(self.node, t) {
-            Received::Interrupted => Err(DriveStop::Interrupted),
-            _ => Ok(()),
+            Wake::Interrupted => Err(SourceStop::Interrupted),
+            Wake::Due => Ok(()),
         }
     }
 
-    fn publish(&mut self, sample: StretchMsg) -> Result<(), DriveStop> {
+    fn publish(&mut self, sample: SampleMsg) -> Result<(), SourceStop> {
         self.link.send(sample).map_err(lost)
     }
 
-    fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, DriveStop> {
+    fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, SourceStop> {
         let left = deadline.saturating_duration_since(Instant::now());
         match self.link.recv(self.node, self.wait, left).map_err(lost)? {
             Received::Message(cmd) => Ok(Some(cmd)),
             Received::TimedOut => Ok(None),
-            Received::Interrupted => Err(DriveStop::Interrupted),
+            Received::Interrupted => Err(SourceStop::Interrupted),
         }
     }
 
-    fn try_recv(&mut self) -> Result<Option<CommandMsg>, DriveStop> {
+    fn try_recv(&mut self) -> Result<Option<CommandMsg>, SourceStop> {
         self.link.try_recv().map_err(lost)
     }
 }
@@ -108,25 +107,20 @@ impl Answers {
         }
     }
 
-    /// Publish the sample of tick `n`, flagged [`SAMPLE_OUTAGE`] during an
-    /// outage and [`SAMPLE_STALE`] when the driver dropped the reading.
-    pub fn publish<P: Port>(
-        &mut self,
-        port: &mut P,
-        n: u64,
-        t: f64,
-        m: &Measured,
-        outage: bool,
-    ) -> Result<(), DriveStop> {
-        let flags = if outage { SAMPLE_OUTAGE } else { 0 } | if m.stale { SAMPLE_STALE } else { 0 };
+    /// Publish `sample`, flagged [`SAMPLE_OUTAGE`] during an outage.
+    pub fn publish<P: Port>(&mut self, port: &mut P, sample: &SampleMsg, outage: bool) -> Result<(), SourceStop> {
+        let mut sample = *sample;
+        if outage {
+            sample.flags |= SAMPLE_OUTAGE;
+        }
         self.published_at = Some(port.now());
-        port.publish(StretchMsg::new(n, t, m.lambda1, m.lambda1_dot, flags, m.applied))
+        port.publish(sample)
     }
 
     /// Hand every command already waiting to `older`: none of them can
     /// answer a sample not sent yet (a controller that timed out publishes
     /// the safe voltage under the next sample's number before it has seen it).
-    pub fn drain<P: Port>(&mut self, port: &mut P, mut older: impl FnMut(&CommandMsg)) -> Result<(), DriveStop> {
+    pub fn drain<P: Port>(&mut self, port: &mut P, mut older: impl FnMut(&CommandMsg)) -> Result<(), SourceStop> {
         while let Some(cmd) = port.try_recv()? {
             older(&cmd);
         }
@@ -141,7 +135,7 @@ impl Answers {
         n: u64,
         deadline: Instant,
         mut older: impl FnMut(&CommandMsg),
-    ) -> Result<Option<CommandMsg>, DriveStop> {
+    ) -> Result<Option<CommandMsg>, SourceStop> {
         while let Some(cmd) = port.recv_until(deadline)? {
             if cmd.seq != n {
                 older(&cmd);
@@ -170,17 +164,23 @@ impl Answers {
         }
     }
 
-    /// Tell the controller the run is over (after sample `n − 1`).
-    pub fn end<P: Port>(&mut self, port: &mut P, n: u64, t: f64, m: &Measured) {
-        let end = StretchMsg::new(n, t, f64::NAN, None, SAMPLE_END, m.applied);
+    /// Tell the controller the run is over (after the `last` sample).
+    pub fn end<P: Port>(&mut self, port: &mut P, last: &SampleMsg) {
+        let end = SampleMsg {
+            seq: last.seq + 1,
+            lambda1: f64::NAN,
+            lambda1_dot: f64::NAN,
+            flags: SAMPLE_END,
+            ..*last
+        };
         if let Err(e) = port.publish(end) {
             tracing::warn!("could not tell the controller the run ended: {e}");
         }
     }
 }
 
-fn lost(e: LinkError) -> DriveStop {
-    DriveStop::PeerLost(e.to_string())
+fn lost(e: LinkError) -> SourceStop {
+    SourceStop::PeerLost(e.to_string())
 }
 
 #[cfg(test)]
@@ -212,7 +212,7 @@ pub mod fake {
         /// Commands on their way: (arrival, command), in arrival order.
         inbox: VecDeque<(Duration, CommandMsg)>,
         /// Every sample published, shared with the test.
-        pub published: Rc<RefCell<Vec<StretchMsg>>>,
+        pub published: Rc<RefCell<Vec<SampleMsg>>>,
     }
 
     impl<S: FnMut(u64) -> Reply> FakePort<S> {
@@ -253,12 +253,12 @@ pub mod fake {
             self.origin + self.clock
         }
 
-        fn sleep_until(&mut self, t: Instant) -> Result<(), DriveStop> {
+        fn sleep_until(&mut self, t: Instant) -> Result<(), SourceStop> {
             self.clock = self.clock.max(self.at(t));
             Ok(())
         }
 
-        fn publish(&mut self, sample: StretchMsg) -> Result<(), DriveStop> {
+        fn publish(&mut self, sample: SampleMsg) -> Result<(), SourceStop> {
             self.published.borrow_mut().push(sample);
             if sample.flags & SAMPLE_END == 0 {
                 if let Reply::After(delay) = (self.script)(sample.seq) {
@@ -270,12 +270,12 @@ pub mod fake {
             Ok(())
         }
 
-        fn try_recv(&mut self) -> Result<Option<CommandMsg>, DriveStop> {
+        fn try_recv(&mut self) -> Result<Option<CommandMsg>, SourceStop> {
             let now = self.now();
             self.recv_until(now)
         }
 
-        fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, DriveStop> {
+        fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, SourceStop> {
             let deadline = self.at(deadline).max(self.clock);
             match self.inbox.front() {
                 Some(&(arrival, cmd)) if arrival <= deadline => {

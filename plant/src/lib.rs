@@ -18,7 +18,7 @@ mod realtime;
 mod select;
 mod watchdog;
 
-use balloon_core::ipc::{self, LinkError, Received};
+use balloon_core::ipc::{self, LinkError, PeerWait};
 use balloon_core::job::{self, JobError};
 use balloon_core::output::{IpcStats, LoopStats, Summary};
 use balloon_core::scene::{DriverKind, LoopMode, Scene};
@@ -81,7 +81,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
     let names = ServiceNames::new(&options.instance);
     let exchange = Exchange::open(&node, &names, scene)?;
     let timeout = Duration::from_secs_f64(scene.ipc.timeout);
-    if exchange.wait_for_peer(timeout)? == Received::Interrupted {
+    if exchange.wait_for_peer(timeout)? == PeerWait::Interrupted {
         return Err(PlantError::Interrupted);
     }
     tracing::info!(instance = %options.instance, mode = ?scene.run.mode, "controller connected");

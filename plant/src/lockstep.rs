@@ -7,13 +7,13 @@
 //! on at a useful pace, and any answer (even to an older sample) brings the
 //! full wait back.
 
-use crate::cycle::{Exchanger, Measured, TickCommand};
+use crate::cycle::{Exchanger, TickCommand};
 use crate::exchange::{Answers, Port};
 use crate::watchdog::Watchdog;
 use balloon_core::output::{Fault, IpcStats, RealtimeStats};
 use balloon_core::scene::Scene;
-use balloon_core::tick::{DriveStop, Served};
-use balloon_core::wire::CommandMsg;
+use balloon_core::tick::{Served, SourceStop};
+use balloon_core::wire::{CommandMsg, SampleMsg};
 use std::time::Duration;
 
 /// How long a lockstep plant waits for each answer during an outage.
@@ -28,7 +28,7 @@ pub struct Lockstep<P> {
     resync: bool,
     /// The command applied last (its plan covers the ticks after it).
     applied: Option<CommandMsg>,
-    last: Option<(u64, f64, Measured)>,
+    last: Option<SampleMsg>,
 }
 
 impl<P: Port> Lockstep<P> {
@@ -46,8 +46,8 @@ impl<P: Port> Lockstep<P> {
 
     /// Tell the controller the run is over; the link's figures and the faults.
     pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>, (Vec<Fault>, u64)) {
-        if let Some((n, t, m)) = self.last {
-            self.answers.end(&mut self.port, n + 1, t, &m);
+        if let Some(last) = self.last {
+            self.answers.end(&mut self.port, &last);
         }
         let ipc = IpcStats {
             round_trip_ns: self.answers.round_trips.percentiles(),
@@ -58,16 +58,17 @@ impl<P: Port> Lockstep<P> {
 }
 
 impl<P: Port> Exchanger for Lockstep<P> {
-    fn await_tick(&mut self, _n: u64) -> Result<(), DriveStop> {
+    fn await_tick(&mut self, _n: u64) -> Result<(), SourceStop> {
         Ok(())
     }
 
-    fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<TickCommand, DriveStop> {
-        self.last = Some((n, t, *m));
+    fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop> {
+        let (n, t) = (sample.seq, sample.t);
+        self.last = Some(*sample);
         let mut alive = false;
         self.answers.drain(&mut self.port, |_| alive = true)?;
         self.answers
-            .publish(&mut self.port, n, t, m, self.watchdog.safe_applied())?;
+            .publish(&mut self.port, sample, self.watchdog.safe_applied())?;
         let wait = if self.watchdog.in_outage() && !self.resync {
             OUTAGE_POLL
         } else {

@@ -12,18 +12,16 @@
 //! Everything here sees the clock and the link through a [`Port`]: the unit
 //! tests below drive it with a fake clock and a scripted controller.
 
-use crate::cycle::{Exchanger, Measured, TickCommand};
+use crate::cycle::{Exchanger, TickCommand};
 use crate::exchange::{Answers, Port};
 use crate::ledger::Ledger;
 use crate::watchdog::Watchdog;
 use balloon_core::control::ControlTerms;
 use balloon_core::output::{Fault, IpcStats, Latency, RealtimeStats};
 use balloon_core::scene::Scene;
-use balloon_core::tick::{DriveStop, Served};
+use balloon_core::tick::{Served, SourceStop};
 use balloon_core::usage::cpu_time;
-use balloon_core::wire::CommandMsg;
-#[cfg(test)]
-use balloon_core::wire::StretchMsg;
+use balloon_core::wire::{CommandMsg, SampleMsg};
 use std::time::{Duration, Instant};
 
 pub struct Realtime<P> {
@@ -45,7 +43,7 @@ pub struct Realtime<P> {
     lateness: Latency,
     /// Ticks in a row without a fresh command, now and at most.
     gap: (u64, u64),
-    last: Option<(u64, f64, Measured)>,
+    last: Option<SampleMsg>,
 }
 
 /// An answer to an older sample: counted by the ledger, and a command to
@@ -89,12 +87,12 @@ impl<P: Port> Realtime<P> {
     /// close the books and tell the controller the run is over; the link's
     /// and the clock's figures, and the faults.
     pub fn finish(mut self) -> (IpcStats, Option<RealtimeStats>, (Vec<Fault>, u64)) {
-        if let Some((n, t, m)) = self.last {
+        if let Some(last) = self.last {
             let (ledger, mut newest) = (&mut self.ledger, None);
             if let Err(e) = self.answers.drain(&mut self.port, |c| older(ledger, &mut newest, c)) {
                 tracing::warn!("the last answers were not counted: {e}");
             }
-            self.answers.end(&mut self.port, n + 1, t, &m);
+            self.answers.end(&mut self.port, &last);
         }
         self.ledger.finish();
         let (wall, cpu) = self.started.map_or((Duration::ZERO, Duration::ZERO), |(origin, c)| {
@@ -124,7 +122,7 @@ impl<P: Port> Realtime<P> {
 
 impl<P: Port> Exchanger for Realtime<P> {
     /// The driver is read at the tick's instant, not before.
-    fn await_tick(&mut self, n: u64) -> Result<(), DriveStop> {
+    fn await_tick(&mut self, n: u64) -> Result<(), SourceStop> {
         let scheduled = self.scheduled(n);
         self.port.sleep_until(scheduled)?;
         let late = self.port.now().saturating_duration_since(scheduled);
@@ -132,8 +130,9 @@ impl<P: Port> Exchanger for Realtime<P> {
         Ok(())
     }
 
-    fn exchange(&mut self, n: u64, t: f64, m: &Measured) -> Result<TickCommand, DriveStop> {
-        self.last = Some((n, t, *m));
+    fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop> {
+        let (n, t) = (sample.seq, sample.t);
+        self.last = Some(*sample);
         let scheduled = self.scheduled(n);
         // Answers that came in since the last deadline, before this tick:
         // late ones to the last sample, or older.
@@ -142,7 +141,7 @@ impl<P: Port> Exchanger for Realtime<P> {
         self.answers.drain(&mut self.port, |c| older(ledger, &mut newest, c))?;
         self.ledger.publish(n);
         self.answers
-            .publish(&mut self.port, n, t, m, self.watchdog.safe_applied())?;
+            .publish(&mut self.port, sample, self.watchdog.safe_applied())?;
         // The controller has `deadline` of a tick from the moment the sample
         // goes out, also when the plant itself is behind its schedule.
         let wait = if n == 0 { self.first_wait } else { self.deadline };
@@ -214,16 +213,12 @@ mod tests {
         s
     }
 
-    fn measured() -> Measured {
-        Measured {
-            lambda1: 1.5,
-            lambda1_dot: None,
-            stale: false,
-            applied: Applied {
-                seq: None,
-                voltage: 0.0,
-            },
-        }
+    fn sample(n: u64) -> SampleMsg {
+        let applied = Applied {
+            seq: None,
+            voltage: 0.0,
+        };
+        SampleMsg::new(n, n as f64 * 0.01, 1.5, None, 0, applied)
     }
 
     const US: Duration = Duration::from_micros(1);
@@ -235,14 +230,14 @@ mod tests {
         ticks: u64,
         script: impl FnMut(u64) -> Reply,
         stall: impl Fn(u64) -> Duration,
-    ) -> (Vec<TickCommand>, RealtimeStats, IpcStats, Vec<StretchMsg>) {
+    ) -> (Vec<TickCommand>, RealtimeStats, IpcStats, Vec<SampleMsg>) {
         let port = FakePort::new(script);
         let published = port.published.clone();
         let mut rt = Realtime::new(port, &scene());
         let mut applied = Vec::new();
         for n in 0..ticks {
             rt.await_tick(n).unwrap();
-            applied.push(rt.exchange(n, n as f64 * 0.01, &measured()).unwrap());
+            applied.push(rt.exchange(&sample(n)).unwrap());
             rt.port.advance(20 * US + stall(n));
         }
         let (ipc, stats, _) = rt.finish();

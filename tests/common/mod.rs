@@ -5,7 +5,7 @@ pub mod bins;
 
 use balloon::model::State;
 use balloon::scene::Scene;
-use balloon::tick::{Observer, Sample};
+use balloon::tick::{Observer, Record};
 use std::convert::Infallible;
 use std::path::PathBuf;
 
@@ -19,13 +19,13 @@ pub fn scene(name: &str, overrides: &[&str]) -> Scene {
 /// Keeps every sample and stroboscopic point in memory.
 #[derive(Default)]
 pub struct Keep {
-    pub samples: Vec<Sample>,
+    pub samples: Vec<Record>,
     pub strobes: Vec<(u64, f64, State)>,
 }
 
 impl Observer for Keep {
     type Error = Infallible;
-    fn sample(&mut self, s: &Sample) -> Result<(), Infallible> {
+    fn record(&mut self, s: &Record) -> Result<(), Infallible> {
         self.samples.push(*s);
         Ok(())
     }
@@ -37,11 +37,11 @@ impl Observer for Keep {
 
 /// Keeps only the last sample.
 #[derive(Default)]
-pub struct Last(pub Option<Sample>);
+pub struct Last(pub Option<Record>);
 
 impl Observer for Last {
     type Error = Infallible;
-    fn sample(&mut self, s: &Sample) -> Result<(), Infallible> {
+    fn record(&mut self, s: &Record) -> Result<(), Infallible> {
         self.0 = Some(*s);
         Ok(())
     }

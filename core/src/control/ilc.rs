@@ -14,7 +14,7 @@
 //!   once, when the period closes, and the next period reads the result.
 //!   Without Q the memory is updated in place, tick by tick, as in the paper.
 
-use super::{ControlTerms, Controller, Pd, QFilter, StretchSample};
+use super::{ControlTerms, Controller, Pd, QFilter, Sample};
 
 /// When learning switches on, and how gently.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -156,7 +156,7 @@ impl Controller for IlcPd {
 
     /// The excitation and the learned feed-forward ahead (known: the memory
     /// of those ticks is the last period's), with this sample's feedback held.
-    fn plan(&self, s: &StretchSample, terms: &ControlTerms, plan: &mut [f64]) {
+    fn plan(&self, s: &Sample, terms: &ControlTerms, plan: &mut [f64]) {
         let t1 = self.pd.time_after(s, 1);
         let ahead = self.pd.excitation.ahead(t1, self.pd.tick());
         // K_ILC only grows: once it is 1 (tanh saturates), it is 1 throughout.
@@ -196,7 +196,7 @@ impl Controller for IlcPd {
         true
     }
 
-    fn command(&mut self, s: &StretchSample) -> ControlTerms {
+    fn command(&mut self, s: &Sample) -> ControlTerms {
         let p = self.pd.terms(s);
         let ticks = self.memory.len() as u64;
         let slot = (s.n % ticks) as usize;
@@ -258,8 +258,8 @@ mod tests_support {
         IlcPd::new(pd, schedule, 4).with_learning_gain(gamma)
     }
 
-    pub fn sample(n: u64, lambda1: f64) -> StretchSample {
-        StretchSample {
+    pub fn sample(n: u64, lambda1: f64) -> Sample {
+        Sample {
             n,
             t: n as f64 * 0.25,
             lambda1,
@@ -317,7 +317,7 @@ mod tests {
     #[test]
     fn a_tick_not_learned_is_not_corrected() {
         let mut ilc = law(1.0);
-        ilc.command(&StretchSample {
+        ilc.command(&Sample {
             learn: false,
             ..sample(2, 1.9)
         });

@@ -1,7 +1,7 @@
 //! Tracking-error metrics per excitation period.
 
 use crate::model::State;
-use crate::tick::{Observer, Sample};
+use crate::tick::{Observer, Record};
 use serde::Serialize;
 use std::convert::Infallible;
 
@@ -65,7 +65,7 @@ impl PeriodErrors {
 /// On its own, the metrics are an observer: what a sweep needs of a run.
 impl Observer for PeriodErrors {
     type Error = Infallible;
-    fn sample(&mut self, s: &Sample) -> Result<(), Infallible> {
+    fn record(&mut self, s: &Record) -> Result<(), Infallible> {
         if let Some(c) = &s.control {
             self.record(s.t, c.error);
         }

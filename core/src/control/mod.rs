@@ -22,7 +22,7 @@ use serde::Serialize;
 
 /// What a controller sees each tick: the sensor's reading.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StretchSample {
+pub struct Sample {
     /// Tick index since the start of the run.
     pub n: u64,
     /// Dimensionless time of the sample.
@@ -72,7 +72,7 @@ impl ControlTerms {
 /// A control law in sampled-data form.
 pub trait Controller: Send {
     /// Answer the sample taken at tick `sample.n`; called once per tick, in order.
-    fn command(&mut self, sample: &StretchSample) -> ControlTerms;
+    fn command(&mut self, sample: &Sample) -> ControlTerms;
 
     /// What the law has learned, one value per tick of the period (ILC-PD only).
     fn learned(&self) -> Option<&[f64]> {
@@ -94,7 +94,7 @@ pub trait Controller: Send {
     /// The voltages this law would apply at the `plan.len()` ticks after
     /// sample `s` (answered with `terms`) if no newer sample came: for a plant
     /// whose next answers are late. The default holds the answer.
-    fn plan(&self, _s: &StretchSample, terms: &ControlTerms, plan: &mut [f64]) {
+    fn plan(&self, _s: &Sample, terms: &ControlTerms, plan: &mut [f64]) {
         plan.fill(terms.voltage);
     }
 }
@@ -119,7 +119,7 @@ impl Clamp {
 }
 
 impl<C: Controller + ?Sized> Controller for Box<C> {
-    fn command(&mut self, sample: &StretchSample) -> ControlTerms {
+    fn command(&mut self, sample: &Sample) -> ControlTerms {
         (**self).command(sample)
     }
     fn learned(&self) -> Option<&[f64]> {
@@ -131,7 +131,7 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     fn replaced(&mut self, n: u64, voltage: f64) {
         (**self).replaced(n, voltage)
     }
-    fn plan(&self, s: &StretchSample, terms: &ControlTerms, plan: &mut [f64]) {
+    fn plan(&self, s: &Sample, terms: &ControlTerms, plan: &mut [f64]) {
         (**self).plan(s, terms, plan)
     }
 }
@@ -147,7 +147,7 @@ pub struct HeldExcitation {
 }
 
 impl Controller for HeldExcitation {
-    fn command(&mut self, s: &StretchSample) -> ControlTerms {
+    fn command(&mut self, s: &Sample) -> ControlTerms {
         let (lambda_d, _) = self.reference.at(s.t);
         ControlTerms {
             voltage: self.clamp.apply(self.excitation.at(s.t)),
@@ -160,7 +160,7 @@ impl Controller for HeldExcitation {
     }
 
     /// The excitation is known ahead: the plan is exact.
-    fn plan(&self, s: &StretchSample, _: &ControlTerms, plan: &mut [f64]) {
+    fn plan(&self, s: &Sample, _: &ControlTerms, plan: &mut [f64]) {
         let ahead = self
             .excitation
             .ahead(s.n.saturating_add(1) as f64 * self.tick, self.tick);

@@ -1,6 +1,6 @@
 //! PD control of the stretch, paper Eqs. (14)–(16).
 
-use super::{Clamp, ControlTerms, Controller, RateEstimator, StretchSample};
+use super::{Clamp, ControlTerms, Controller, RateEstimator, Sample};
 use crate::model::{Excitation, VoltageLaw};
 
 /// The desired trajectory `λ1d = λ_eq + A·sin(ΩT)` (Eq. 14).
@@ -80,12 +80,12 @@ impl Pd {
     }
 
     /// The time of the `k`-th tick after sample `s`.
-    pub fn time_after(&self, s: &StretchSample, k: usize) -> f64 {
+    pub fn time_after(&self, s: &Sample, k: usize) -> f64 {
         s.n.saturating_add(k as u64) as f64 * self.tick
     }
 
     /// Error, excitation and feedback for this sample.
-    pub fn terms(&mut self, s: &StretchSample) -> PdTerms {
+    pub fn terms(&mut self, s: &Sample) -> PdTerms {
         let (lambda_d, lambda_d_dot) = self.reference.at(s.t);
         let rate = match s.lambda1_dot {
             Some(rate) => rate,
@@ -104,7 +104,7 @@ impl Pd {
 }
 
 impl Controller for Pd {
-    fn command(&mut self, s: &StretchSample) -> ControlTerms {
+    fn command(&mut self, s: &Sample) -> ControlTerms {
         let p = self.terms(s);
         ControlTerms {
             voltage: self.clamp.apply(p.phi_e + p.phi_pd),
@@ -117,7 +117,7 @@ impl Controller for Pd {
     }
 
     /// The excitation ahead, with this sample's feedback held.
-    fn plan(&self, s: &StretchSample, terms: &ControlTerms, plan: &mut [f64]) {
+    fn plan(&self, s: &Sample, terms: &ControlTerms, plan: &mut [f64]) {
         let ahead = self.excitation.ahead(self.time_after(s, 1), self.tick);
         for (v, phi_e) in plan.iter_mut().zip(ahead) {
             *v = self.clamp.apply(phi_e + terms.phi_pd);

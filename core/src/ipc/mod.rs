@@ -59,6 +59,23 @@ pub enum Received<T> {
     Interrupted,
 }
 
+/// How a wait for the peer ended (no peer in time is a [`LinkError::NoPeer`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PeerWait {
+    Connected,
+    /// SIGINT or SIGTERM arrived first.
+    Interrupted,
+}
+
+/// How a wait for an instant ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// The instant has come.
+    Due,
+    /// SIGINT or SIGTERM arrived: stop, keep what was recorded.
+    Interrupted,
+}
+
 /// The explicit configuration every node uses (no config-file search, so no
 /// warning about a missing file; dead nodes are cleaned when a node starts).
 pub fn config() -> Config {
@@ -186,17 +203,17 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
     }
 
     /// Wait until the peer is connected (messages sent before are lost).
-    pub fn wait_for_peer(&self, node: &Node<ipc::Service>, timeout: Duration) -> Result<Received<()>, LinkError> {
+    pub fn wait_for_peer(&self, node: &Node<ipc::Service>, timeout: Duration) -> Result<PeerWait, LinkError> {
         let started = Instant::now();
         while !self.peer_connected() {
             if node.wait(Duration::from_millis(1)).is_err() {
-                return Ok(Received::Interrupted);
+                return Ok(PeerWait::Interrupted);
             }
             if started.elapsed() > timeout {
                 return Err(LinkError::NoPeer(timeout));
             }
         }
-        Ok(Received::Message(()))
+        Ok(PeerWait::Connected)
     }
 
     /// Publish `msg` (zero-copy: loan, write, send) and wake the peer.
@@ -395,7 +412,7 @@ impl Pacer {
     /// Sleep until [`Pacer::margin`] before `target` (not at all when that
     /// has passed, nor, paced, when it is less than [`PACED_MIN_SLEEP`] away);
     /// `Interrupted` if SIGINT or SIGTERM came meanwhile.
-    pub fn sleep_before(&mut self, node: &Node<ipc::Service>, target: Instant) -> Received<()> {
+    pub fn sleep_before(&mut self, node: &Node<ipc::Service>, target: Instant) -> Wake {
         let min_sleep = match self.strategy {
             WaitStrategy::Paced => PACED_MIN_SLEEP,
             _ => Duration::ZERO,
@@ -410,25 +427,25 @@ impl Pacer {
             }
         }
         if node.wait(Duration::ZERO).is_err() {
-            return Received::Interrupted;
+            return Wake::Interrupted;
         }
-        Received::Message(())
+        Wake::Due
     }
 
     /// Wait until `target`: sleep before it, spin the rest.
-    pub fn wait_until(&mut self, node: &Node<ipc::Service>, target: Instant) -> Received<()> {
-        if self.strategy != WaitStrategy::Spin && self.sleep_before(node, target) == Received::Interrupted {
-            return Received::Interrupted;
+    pub fn wait_until(&mut self, node: &Node<ipc::Service>, target: Instant) -> Wake {
+        if self.strategy != WaitStrategy::Spin && self.sleep_before(node, target) == Wake::Interrupted {
+            return Wake::Interrupted;
         }
         let mut polls: u32 = 0;
         while Instant::now() < target {
             polls = polls.wrapping_add(1);
             if polls.is_multiple_of(SIGNAL_CHECK_POLLS) && node.wait(Duration::ZERO).is_err() {
-                return Received::Interrupted;
+                return Wake::Interrupted;
             }
             std::hint::spin_loop();
         }
-        Received::Message(())
+        Wake::Due
     }
 
     fn learn(&mut self, oversleep: Duration) {

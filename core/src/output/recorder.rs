@@ -4,7 +4,7 @@ use super::CsvFile;
 use crate::control::metrics::PeriodErrors;
 use crate::control::Reference;
 use crate::model::State;
-use crate::tick::{Observer, Sample, Served};
+use crate::tick::{Observer, Record, Served};
 use serde::Serialize;
 use std::io;
 use std::path::Path;
@@ -58,7 +58,7 @@ impl Tracking {
     }
 
     /// `(λ1d, λ1d − λ1)` of the sample, counted in the metrics.
-    fn track(&mut self, s: &Sample) -> (f64, f64) {
+    fn track(&mut self, s: &Record) -> (f64, f64) {
         let (lambda_d, _) = self.reference.at(s.t);
         let error = lambda_d - s.state[0];
         self.errors.record(s.t, error);
@@ -122,7 +122,7 @@ impl Recorder {
 impl Observer for Recorder {
     type Error = io::Error;
 
-    fn sample(&mut self, s: &Sample) -> io::Result<()> {
+    fn record(&mut self, s: &Record) -> io::Result<()> {
         let (l, v) = (s.state[0], s.state[1]);
         self.lambda_range = (self.lambda_range.0.min(l), self.lambda_range.1.max(l));
         let written = s.n.is_multiple_of(self.decimate) || s.n == self.last_tick;

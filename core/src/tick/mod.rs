@@ -1,12 +1,12 @@
 //! The tick loop shared by every way of running a scene.
 //!
-//! Each tick: the [`Drive`] answers the sample at the tick's start with the
-//! voltage law for the tick, the [`Observer`] records the sample, and the
+//! Each tick: the [`VoltageSource`] answers the state at the tick's start with
+//! the voltage law for the tick, the [`Observer`] takes the tick's [`Record`], and the
 //! integrator advances the model across the tick under that law. Open loop
 //! evaluates the excitation inside the integrator's stages; closed loop holds
 //! the controller's command over the tick (zero-order hold).
 
-use crate::control::{ControlTerms, Controller, StretchSample};
+use crate::control::{ControlTerms, Controller, Sample};
 use crate::integrate::{IntegrationError, Integrator};
 use crate::model::{Dynamics, Excitation, Held, State, VoltageLaw};
 use crate::units::Scales;
@@ -18,9 +18,9 @@ pub struct Command<L> {
     pub control: Option<ControlTerms>,
 }
 
-/// Why a drive could not supply the next command.
+/// Why a voltage source could not supply the next command.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum DriveStop {
+pub enum SourceStop {
     /// SIGINT or SIGTERM: a requested stop.
     #[error("interrupted by a signal")]
     Interrupted,
@@ -33,21 +33,21 @@ pub enum DriveStop {
 }
 
 /// What supplies the voltage: the open-loop excitation or a controller.
-pub trait Drive {
+pub trait VoltageSource {
     type Law: VoltageLaw;
     /// The voltage law applied from `t` until the next tick, answering the
     /// sample `x` taken at tick `n`, `t = n·tick`.
     /// An error stops the run; what was recorded is kept.
-    fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Self::Law>, DriveStop>;
+    fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Self::Law>, SourceStop>;
 }
 
 /// The open loop: the scene's excitation `v_dc + v_ac·sin(ΩT)` at all times.
 #[derive(Debug, Clone, Copy)]
 pub struct OpenLoop(pub Excitation);
 
-impl Drive for OpenLoop {
+impl VoltageSource for OpenLoop {
     type Law = Excitation;
-    fn command(&mut self, _n: u64, _t: f64, _x: &State) -> Result<Command<Excitation>, DriveStop> {
+    fn command(&mut self, _n: u64, _t: f64, _x: &State) -> Result<Command<Excitation>, SourceStop> {
         Ok(Command {
             law: self.0,
             control: None,
@@ -68,10 +68,10 @@ pub struct ClosedLoop<C> {
     pub scales: Scales,
 }
 
-impl<C: Controller> Drive for ClosedLoop<C> {
+impl<C: Controller> VoltageSource for ClosedLoop<C> {
     type Law = Held;
-    fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Held>, DriveStop> {
-        let sample = StretchSample {
+    fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Held>, SourceStop> {
+        let sample = Sample {
             n,
             t,
             lambda1: x[0],
@@ -106,7 +106,7 @@ pub enum Served {
 
 /// One recorded instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample {
+pub struct Record {
     /// Tick index.
     pub n: u64,
     pub t: f64,
@@ -120,11 +120,11 @@ pub struct Sample {
     pub served: Served,
 }
 
-/// Receives the samples of a run; an error stops the run.
+/// Receives the records of a run; an error stops the run.
 pub trait Observer {
     type Error;
-    /// A sample at every tick, in order, the final instant included.
-    fn sample(&mut self, s: &Sample) -> Result<(), Self::Error>;
+    /// A record at every tick, in order, the final instant included.
+    fn record(&mut self, s: &Record) -> Result<(), Self::Error>;
     /// A stroboscopic sample at `t = k·period`.
     fn strobe(&mut self, k: u64, t: f64, x: &State) -> Result<(), Self::Error>;
 }
@@ -194,7 +194,7 @@ pub enum RunError<E> {
     #[error(transparent)]
     Model(#[from] ModelStop),
     #[error("stopped at T = {t}: {reason}")]
-    Drive { t: f64, reason: DriveStop },
+    Source { t: f64, reason: SourceStop },
     #[error("recording failed at T = {t}: {error}")]
     Observer { t: f64, error: E },
 }
@@ -215,7 +215,7 @@ pub struct Outcome<E> {
     /// Ticks fully integrated.
     pub ticks: u64,
     /// The last recorded sample's time and state (for a run stopped by its
-    /// drive, the sample before the one that found no command).
+    /// source, the sample before the one that found no command).
     pub t: f64,
     pub state: State,
     pub error: Option<RunError<E>>,
@@ -282,7 +282,7 @@ pub fn strobe_tick<O: Observer>(
 pub fn run<M, I, D, O>(
     model: &M,
     integrator: &mut I,
-    drive: &mut D,
+    source: &mut D,
     observer: &mut O,
     schedule: &Schedule,
     x0: State,
@@ -290,7 +290,7 @@ pub fn run<M, I, D, O>(
 where
     M: Dynamics,
     I: Integrator + Clone,
-    D: Drive,
+    D: VoltageSource,
     O: Observer,
 {
     let tick = schedule.tick;
@@ -307,16 +307,16 @@ where
     loop {
         let t = n as f64 * tick;
         let last = n == schedule.ticks;
-        let Command { law, control } = match drive.command(n, t, &x) {
+        let Command { law, control } = match source.command(n, t, &x) {
             Ok(c) => c,
             // Sample n has no command, so it is not recorded: the outcome
             // is the last recorded sample, n − 1.
             Err(reason) => {
                 let (t_last, x_last) = last_recorded;
-                return stop(n, t_last, x_last, Some(RunError::Drive { t, reason }));
+                return stop(n, t_last, x_last, Some(RunError::Source { t, reason }));
             }
         };
-        let sample = Sample {
+        let record = Record {
             n,
             t,
             state: x,
@@ -324,7 +324,7 @@ where
             control,
             served: Served::Fresh,
         };
-        if let Err(error) = observer.sample(&sample) {
+        if let Err(error) = observer.record(&record) {
             return stop(n, t, x, Some(RunError::Observer { t, error }));
         }
         last_recorded = (t, x);
