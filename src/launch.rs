@@ -66,12 +66,20 @@ impl Ended {
 /// Why the daemons could not be started.
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
-    #[error("cannot start {path}: {message} (build the workspace: cargo build --release --workspace)")]
-    Spawn { path: String, message: String },
-    #[error("cannot write {path}: {message}")]
-    Output { path: String, message: String },
-    #[error("supervisor runtime: {0}")]
-    Runtime(String),
+    #[error("cannot start {} (build the workspace: cargo build --release --workspace)", path.display())]
+    Spawn {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot write {}", path.display())]
+    Output {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot start the supervisor's runtime")]
+    Runtime(#[source] std::io::Error),
 }
 
 impl LaunchError {
@@ -87,19 +95,19 @@ impl LaunchError {
 pub fn launch(launch: &Launch) -> Result<Ended, LaunchError> {
     std::fs::create_dir_all(&launch.out).map_err(|e| output_error(&launch.out, e))?;
     let scene_path = launch.out.join("scene.toml");
-    let text = toml::to_string(&launch.scene).map_err(|e| output_error(&scene_path, e))?;
+    let text = toml::to_string(&launch.scene).map_err(|e| output_error(&scene_path, std::io::Error::other(e)))?;
     std::fs::write(&scene_path, text).map_err(|e| output_error(&scene_path, e))?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
-        .map_err(|e| LaunchError::Runtime(e.to_string()))?;
+        .map_err(LaunchError::Runtime)?;
     runtime.block_on(supervise(launch, &scene_path))
 }
 
-fn output_error(path: &Path, e: impl std::fmt::Display) -> LaunchError {
+fn output_error(path: &Path, source: std::io::Error) -> LaunchError {
     LaunchError::Output {
-        path: path.display().to_string(),
-        message: e.to_string(),
+        path: path.to_path_buf(),
+        source,
     }
 }
 
@@ -119,10 +127,7 @@ fn spawn(bin_dir: &Path, name: &str, args: &[&str]) -> Result<Child, LaunchError
         .stderr(Stdio::piped())
         .kill_on_drop(true)
         .spawn()
-        .map_err(|e| LaunchError::Spawn {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
+        .map_err(|source| LaunchError::Spawn { path, source })?;
     // Forward the daemon's output, line by line, prefixed with its name.
     for stream in [
         child.stdout.take().map(Stream::Out),
@@ -210,8 +215,8 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
     controller_args.extend(["--checkpoint", checkpoint_arg.as_str(), "--stats", stats_arg.as_str()]);
     let mut plant_args = common.to_vec();
     plant_args.extend(["--out", out_arg.as_str()]);
-    let mut sigint = signal(SignalKind::interrupt()).map_err(|e| LaunchError::Runtime(e.to_string()))?;
-    let mut sigterm = signal(SignalKind::terminate()).map_err(|e| LaunchError::Runtime(e.to_string()))?;
+    let mut sigint = signal(SignalKind::interrupt()).map_err(LaunchError::Runtime)?;
+    let mut sigterm = signal(SignalKind::terminate()).map_err(LaunchError::Runtime)?;
     let mut controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args)?);
     let mut controller_code = None;
     let mut plant = spawn(&launch.bin_dir, "balloon-plant", &plant_args)?;

@@ -19,6 +19,6 @@ pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
     let summary = job::record(scene, &start, dir, |recorder| {
         Ok((job::observe_from(scene, &start, recorder)?, None))
     })?;
-    plot::draw_run(dir).map_err(|e| JobError::output(dir, e))?;
+    plot::draw_run(dir).map_err(|e| JobError::output(dir, std::io::Error::other(e)))?;
     Ok(summary)
 }

@@ -83,9 +83,12 @@ fn realtime_completes_within_a_factor_of_lockstep() {
     eprintln!("realtime: {realtime:e} against lockstep {lockstep:e}; {r}");
     assert_eq!(r["ticks"], 2001);
     assert!((r["period_seconds"].as_f64().unwrap() - 0.05 * 40.0 * 1.2152872405e-3).abs() < 1e-9);
-    for key in ["p50", "p99", "p999", "max"] {
-        assert!(r["lateness_ns"][key].is_u64(), "{key}");
-    }
+    // The lateness percentiles, in order (a histogram read the wrong way round would not be).
+    let late: Vec<u64> = ["p50", "p99", "p999", "max"]
+        .iter()
+        .map(|k| r["lateness_ns"][k].as_u64().unwrap())
+        .collect();
+    assert!(late.windows(2).all(|w| w[0] <= w[1]) && late[3] > 0, "{late:?}");
     // Each sample's answer is on time, late or missing, exactly one of them.
     let count = |k: &str| r[k].as_u64().unwrap();
     assert_eq!(

@@ -485,8 +485,17 @@ fn another_user_cannot_open_the_loop() {
         ])
         .output()
         .unwrap();
-    assert!(!intruder.status.success(), "user nobody opened the loop");
-    eprintln!("nobody: {}", String::from_utf8_lossy(&intruder.stderr).trim());
+    let err = String::from_utf8_lossy(&intruder.stderr);
+    eprintln!("nobody: {}", err.trim());
+    // Refused by iceoryx2's permissions (the node or the services), with the
+    // loop's exit code: not a crash, not a mistaken "already served".
+    assert_eq!(intruder.status.code(), Some(5), "user nobody: {err}");
+    assert!(
+        err.contains(&format!("cannot create the iceoryx2 node `{instance}-controller`"))
+            || err.contains(&format!("cannot open the service `{instance}/")),
+        "{err}"
+    );
+    assert!(!err.contains("already serves"), "{err}");
     let out = finish(launch);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(!summary(&dir)["faults"]

@@ -62,10 +62,12 @@ pub struct Served {
 pub enum ControllerError {
     #[error(transparent)]
     Job(#[from] JobError),
-    #[error("{0}")]
+    #[error(transparent)]
     Link(LinkError),
-    #[error("another controller already serves this instance: {0}")]
-    Refused(LinkError),
+    /// Only a port of the instance's services already taken, not any failure
+    /// to open one.
+    #[error("another controller already serves this instance")]
+    Refused(#[source] LinkError),
 }
 
 impl ControllerError {
@@ -80,7 +82,7 @@ impl ControllerError {
 impl From<LinkError> for ControllerError {
     fn from(e: LinkError) -> Self {
         match e {
-            LinkError::PortTaken(_) => Self::Refused(e),
+            LinkError::PortTaken { .. } => Self::Refused(e),
             other => Self::Link(other),
         }
     }

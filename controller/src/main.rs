@@ -27,7 +27,7 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let scene = match args.daemon.scene() {
         Ok(s) => s,
-        Err(e) => return balloon_core::daemon::report_failure(e, balloon_core::exit::BAD_INPUT),
+        Err(e) => return balloon_core::daemon::report_failure(&e, balloon_core::exit::BAD_INPUT),
     };
     let options = balloon_controller::Options {
         scene,
@@ -53,7 +53,7 @@ fn main() -> ExitCode {
         }
         Err(e) => {
             let code = e.exit_code();
-            balloon_core::daemon::report_failure(e, code)
+            balloon_core::daemon::report_failure(&e, code)
         }
     }
 }

@@ -62,9 +62,25 @@ pub fn init_logging() {
         .init();
 }
 
-/// Print a one-line error and turn `code` into the process's exit code.
-pub fn report_failure(message: impl std::fmt::Display, code: u8) -> ExitCode {
-    ExitCode::from(fail(message, code))
+/// Print a one-line error with its causes and turn `code` into the process's exit code.
+pub fn report_failure(error: &(dyn std::error::Error + 'static), code: u8) -> ExitCode {
+    ExitCode::from(fail(Chain(error), code))
+}
+
+/// An error and its causes on one line, `error: cause: cause`, so that a
+/// report keeps what iceoryx2 or the file system said.
+pub struct Chain<'a>(pub &'a (dyn std::error::Error + 'static));
+
+impl std::fmt::Display for Chain<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)?;
+        let mut cause = self.0.source();
+        while let Some(e) = cause {
+            write!(f, ": {e}")?;
+            cause = e.source();
+        }
+        Ok(())
+    }
 }
 
 /// Print a one-line error; returns `code`, the process's exit code.

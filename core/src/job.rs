@@ -11,7 +11,7 @@ use crate::output::{write_json_atomic, LoopStats, Recorder, Summary, Tracking};
 use crate::scene::{dispatch, ControlKind, DerivativeSource, DriverKind, Scene, SceneError, SceneVisitor};
 use crate::tick::{self, ClosedLoop, Observer, OpenLoop, Schedule, SourceStop, VoltageSource};
 use crate::units::Scales;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Why a job could not run (as opposed to a run that diverged, which is a
@@ -22,8 +22,12 @@ pub enum JobError {
     Scene(#[from] SceneError),
     #[error("no stable equilibrium for load.pressure = {pressure} and load.v_dc = {v_dc}: the balloon would inflate without bound; lower either, or set initial.lambda1")]
     NoEquilibrium { pressure: f64, v_dc: f64 },
-    #[error("cannot write {path}: {message}")]
-    Output { path: String, message: String },
+    #[error("cannot write {}", path.display())]
+    Output {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 impl JobError {
@@ -36,10 +40,10 @@ impl JobError {
     }
 
     /// An output file or folder that could not be written.
-    pub fn output(path: &Path, e: impl std::fmt::Display) -> Self {
+    pub fn output(path: &Path, source: std::io::Error) -> Self {
         Self::Output {
-            path: path.display().to_string(),
-            message: e.to_string(),
+            path: path.to_path_buf(),
+            source,
         }
     }
 }
@@ -240,11 +244,12 @@ where
     let result = run(&mut recorder);
     // Whatever happened, what was recorded reaches the disk.
     recorder.finish().map_err(|e| JobError::output(dir, e))?;
-    let (report, loop_stats) = result?;
-    let outcome = &report.outcome;
-    if let Some(tick::RunError::Observer { error, .. }) = &outcome.error {
-        return Err(JobError::output(dir, error));
+    let (mut report, loop_stats) = result?;
+    match report.outcome.error.take() {
+        Some(tick::RunError::Observer { error, .. }) => return Err(JobError::output(dir, error)),
+        other => report.outcome.error = other,
     }
+    let outcome = &report.outcome;
     let limit = report.stretch_limit;
     let [first, last] = scene.steady_periods();
     let tracking = recorder.tracking.as_ref();

@@ -88,10 +88,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
     let summary = job::record(scene, &start, &options.out, |recorder| {
         let mut log = match scene.plant.driver {
             DriverKind::Model => None,
-            _ => Some(DriverLog::create(&options.out).map_err(|e| JobError::Output {
-                path: options.out.join("driver.csv").display().to_string(),
-                message: e.to_string(),
-            })?),
+            _ => Some(DriverLog::create(&options.out).map_err(|e| JobError::output(&options.out.join("driver.csv"), e))?),
         };
         let (report, driver, stats) = match scene.run.mode {
             LoopMode::Lockstep => {
@@ -106,10 +103,8 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             }
         };
         if let Some(log) = log {
-            log.finish().map_err(|e| JobError::Output {
-                path: options.out.join("driver.csv").display().to_string(),
-                message: e.to_string(),
-            })?;
+            log.finish()
+                .map_err(|e| JobError::output(&options.out.join("driver.csv"), e))?;
         }
         let (ipc, realtime, (faults, faults_unlisted)) = stats;
         let ipc = IpcStats {

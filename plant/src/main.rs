@@ -26,14 +26,14 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let scene = match args.daemon.scene() {
         Ok(s) => s,
-        Err(e) => return balloon_core::daemon::report_failure(e, balloon_core::exit::BAD_INPUT),
+        Err(e) => return balloon_core::daemon::report_failure(&e, balloon_core::exit::BAD_INPUT),
     };
     if args.check {
         return match balloon_plant::check(&scene) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 let code = e.exit_code();
-                balloon_core::daemon::report_failure(e, code)
+                balloon_core::daemon::report_failure(&e, code)
             }
         };
     }
@@ -51,7 +51,7 @@ fn main() -> ExitCode {
         }
         Err(e) => {
             let code = e.exit_code();
-            balloon_core::daemon::report_failure(e, code)
+            balloon_core::daemon::report_failure(&e, code)
         }
     }
 }

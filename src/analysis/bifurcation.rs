@@ -143,5 +143,5 @@ pub fn draw(path: &Path, key: &str, rows: &[Row]) -> Result<(), JobError> {
         x_label: key,
         y_label: "λ1 at T = k·2π/Ω",
     };
-    plot::draw(path, &frame, Style::Dots, &series).map_err(|e| JobError::output(path, e))
+    plot::draw(path, &frame, Style::Dots, &series).map_err(|e| JobError::output(path, std::io::Error::other(e)))
 }

@@ -160,5 +160,5 @@ pub(super) fn write_csv<T>(
 }
 
 fn draw(path: &Path, frame: &Frame, style: Style, series: Series) -> Result<(), JobError> {
-    plot::draw(path, frame, style, &[series]).map_err(|e| JobError::output(path, e))
+    plot::draw(path, frame, style, &[series]).map_err(|e| JobError::output(path, std::io::Error::other(e)))
 }

@@ -1,6 +1,6 @@
 //! `balloon analyze`.
 
-use super::{fail, load_scene, AnalyzeArgs};
+use super::{fail, Chain, load_scene, AnalyzeArgs};
 use crate::analysis::{self, report};
 
 pub fn run(args: &AnalyzeArgs) -> u8 {
@@ -10,10 +10,10 @@ pub fn run(args: &AnalyzeArgs) -> u8 {
     };
     let a = match analysis::analyze(&scene) {
         Ok(a) => a,
-        Err(e) => return fail(&e, e.exit_code()),
+        Err(e) => return fail(Chain(&e), e.exit_code()),
     };
     if let Err(e) = report::write(&args.out, &scene, &a) {
-        return fail(&e, e.exit_code());
+        return fail(Chain(&e), e.exit_code());
     }
     let show = |v: Option<f64>, digits: usize| v.map_or("-".into(), |v| format!("{v:.digits$}"));
     let c = &a.classification;

@@ -1,6 +1,6 @@
 //! `balloon bifurcation`: one scene key swept, each value analysed.
 
-use super::{fail, progress_bar, set_jobs, BifurcationArgs};
+use super::{fail, Chain, progress_bar, set_jobs, BifurcationArgs};
 use crate::analysis::bifurcation::{self, Row};
 use crate::analysis::classify::Kind;
 use crate::exit;
@@ -11,7 +11,7 @@ use std::time::Instant;
 pub fn run(args: &BifurcationArgs) -> u8 {
     let scenes = match scenes(args) {
         Ok(s) => s,
-        Err(e) => return fail(&e, e.exit_code()),
+        Err(e) => return fail(Chain(&e), e.exit_code()),
     };
     if let Err(code) = set_jobs(args.jobs) {
         return code;
@@ -23,7 +23,7 @@ pub fn run(args: &BifurcationArgs) -> u8 {
     let started = Instant::now();
     let rows = match bifurcation::run(&scenes, || bar.inc(1)) {
         Ok(rows) => rows,
-        Err(e) => return fail(&e, e.exit_code()),
+        Err(e) => return fail(Chain(&e), e.exit_code()),
     };
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
@@ -32,7 +32,7 @@ pub fn run(args: &BifurcationArgs) -> u8 {
         .and_then(|()| bifurcation::write_summary(&args.out.join("bifurcation-summary.csv"), &rows))
         .and_then(|()| bifurcation::draw(&args.out.join("bifurcation.png"), key, &rows));
     if let Err(e) = written {
-        return fail(&e, e.exit_code());
+        return fail(Chain(&e), e.exit_code());
     }
     report(&rows, wall);
     println!("→ {}", args.out.display());

@@ -1,6 +1,6 @@
 //! `balloon launch`: both daemons under the supervisor, then a short table.
 
-use super::{fail, LaunchArgs};
+use super::{fail, Chain, LaunchArgs};
 use crate::exit;
 use crate::job;
 use crate::launch::{launch, Ended, Launch};
@@ -73,7 +73,7 @@ pub fn run(args: &LaunchArgs) -> u8 {
         _ => start.require_lambda_eq(&scene).map(|_| ()),
     });
     if let Err(e) = checked {
-        return fail(&e, e.exit_code());
+        return fail(Chain(&e), e.exit_code());
     }
     let bin_dir = match std::env::current_exe() {
         Ok(exe) => exe.parent().map(|p| p.to_path_buf()).unwrap_or_default(),
@@ -90,7 +90,7 @@ pub fn run(args: &LaunchArgs) -> u8 {
     };
     let ended = match launch(&job) {
         Ok(ended) => ended,
-        Err(e) => return fail(&e, e.exit_code()),
+        Err(e) => return fail(Chain(&e), e.exit_code()),
     };
     let path = job.out.join("summary.json");
     match std::fs::read_to_string(&path)

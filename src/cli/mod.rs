@@ -9,7 +9,7 @@ mod simulate;
 mod sweep;
 mod tradeoff;
 
-use crate::daemon::{fail, init_logging, SceneArgs};
+use crate::daemon::{fail, init_logging, Chain, SceneArgs};
 use crate::exit;
 use crate::scene::{LoopMode, Scene, SceneError};
 use clap::{Args, Parser, Subcommand};

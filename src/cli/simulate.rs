@@ -1,6 +1,6 @@
 //! `balloon simulate`.
 
-use super::{fail, load_scene, SimulateArgs};
+use super::{fail, Chain, load_scene, SimulateArgs};
 use crate::exit;
 
 pub fn run(args: &SimulateArgs) -> u8 {
@@ -25,6 +25,6 @@ pub fn run(args: &SimulateArgs) -> u8 {
             }
             u8::try_from(summary.exit_code).unwrap_or(exit::INTERNAL)
         }
-        Err(e) => fail(&e, e.exit_code()),
+        Err(e) => fail(Chain(&e), e.exit_code()),
     }
 }

@@ -1,6 +1,6 @@
 //! `balloon sweep`: the Fig. 5 gain grid.
 
-use super::{fail, load_scene, progress_bar, set_jobs, SweepArgs};
+use super::{fail, Chain, load_scene, progress_bar, set_jobs, SweepArgs};
 use crate::exit;
 use crate::scene::{ControlKind, Scene, SceneError};
 use crate::sweep::{self, kind_name, Grid, Row};
@@ -25,7 +25,7 @@ pub fn run(args: &SweepArgs) -> u8 {
     let started = Instant::now();
     let rows = match sweep::run_grid(&scene, &grid, || bar.inc(1)) {
         Ok(rows) => rows,
-        Err(e) => return fail(&e, e.exit_code()),
+        Err(e) => return fail(Chain(&e), e.exit_code()),
     };
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();

@@ -1,6 +1,6 @@
 //! `balloon tradeoff`: regenerate the speed-against-accuracy tables.
 
-use super::{fail, TradeoffArgs};
+use super::{fail, Chain, TradeoffArgs};
 use crate::exit;
 use crate::plot::{self, Frame, Series, Style};
 use crate::scene::Scene;
@@ -22,7 +22,7 @@ pub fn run(args: &TradeoffArgs) -> u8 {
         .and_then(|wp| Ok((wp, tradeoff::closed_loop(&scene)?, tradeoff::stability(&scene)?)));
     let (wp, cl, st) = match tables {
         Ok(t) => t,
-        Err(e) => return fail(&e, e.exit_code()),
+        Err(e) => return fail(Chain(&e), e.exit_code()),
     };
     if let Err(e) = std::fs::create_dir_all(&args.out) {
         return fail(format!("cannot create {}: {e}", args.out.display()), exit::OUTPUT);

@@ -35,19 +35,73 @@ const SHORT_SLEEP: Duration = Duration::from_micros(50);
 /// speed) takes one poll per wait, and must not keep the check from coming.
 const SIGNAL_CHECK_POLLS: u32 = 1 << 14;
 
-/// What went wrong on the link.
+/// An iceoryx2 error, kept as the cause of a [`LinkError`].
+pub type Cause = Box<dyn std::error::Error + Send + Sync>;
+
+/// What went wrong on the link; the iceoryx2 error is kept as the source.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
-    #[error("iceoryx2: {0}")]
-    Iceoryx(String),
+    #[error("cannot create the iceoryx2 node `{name}`")]
+    Node {
+        name: String,
+        #[source]
+        source: Cause,
+    },
+    #[error("cannot open the service `{service}`")]
+    Service {
+        service: String,
+        #[source]
+        source: Cause,
+    },
+    /// The service already has as many ports of this kind as it allows (one):
+    /// another daemon serves this side of the instance.
+    #[error("the {port} of `{service}` is held by another process")]
+    PortTaken {
+        port: &'static str,
+        service: String,
+        #[source]
+        source: Cause,
+    },
+    #[error("cannot create the {port} of `{service}`")]
+    Port {
+        port: &'static str,
+        service: String,
+        #[source]
+        source: Cause,
+    },
+    /// Sending, receiving or waiting on an open link failed.
+    #[error("cannot {op} on the link")]
+    Transfer {
+        op: &'static str,
+        #[source]
+        source: Cause,
+    },
     #[error("no peer on the instance's services after {0:?}")]
     NoPeer(Duration),
-    #[error("refused: {0}")]
-    PortTaken(String),
 }
 
-fn iox(e: impl Debug) -> LinkError {
-    LinkError::Iceoryx(format!("{e:?}"))
+/// A failed `op` on an open link.
+fn transfer<E: std::error::Error + Send + Sync + 'static>(op: &'static str) -> impl FnOnce(E) -> LinkError {
+    move |e| LinkError::Transfer {
+        op,
+        source: Box::new(e),
+    }
+}
+
+/// The port `port` of `service` could not be created: taken if the service
+/// has no room for another (`taken`), otherwise another failure.
+fn port_error<E: std::error::Error + Send + Sync + 'static>(
+    port: &'static str,
+    service: &str,
+    taken: bool,
+    e: E,
+) -> LinkError {
+    let (service, source) = (service.to_string(), Box::new(e));
+    if taken {
+        LinkError::PortTaken { port, service, source }
+    } else {
+        LinkError::Port { port, service, source }
+    }
 }
 
 /// What a wait for a message ended with.
@@ -89,12 +143,16 @@ pub fn config() -> Config {
 /// waits. The calling thread (a daemon's tick loop) gets [`precise_timers`].
 pub fn node(name: &str) -> Result<Node<ipc::Service>, LinkError> {
     precise_timers();
+    let failed = |source: Cause| LinkError::Node {
+        name: name.to_string(),
+        source,
+    };
     NodeBuilder::new()
-        .name(&NodeName::new(name).map_err(iox)?)
+        .name(&NodeName::new(name).map_err(|e| failed(Box::new(e)))?)
         .config(&config())
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
-        .map_err(iox)
+        .map_err(|e| failed(Box::new(e)))
         .inspect(|node| {
             // iceoryx2 installs its SIGINT/SIGTERM handlers on a node's first
             // wait; without them a signal during a listener wait kills the
@@ -122,9 +180,9 @@ fn pubsub<T: Debug + ZeroCopySend>(
     node: &Node<ipc::Service>,
     name: &str,
 ) -> Result<PubSubFactory<ipc::Service, T, ()>, LinkError> {
-    let name = ServiceName::new(name).map_err(iox)?;
-    retry_open(|| {
-        node.service_builder(&name)
+    let service = ServiceName::new(name).map_err(|e| service_error(name, e))?;
+    retry_open(name, || {
+        node.service_builder(&service)
             .publish_subscribe::<T>()
             .max_publishers(1)
             .max_subscribers(1)
@@ -137,9 +195,9 @@ fn pubsub<T: Debug + ZeroCopySend>(
 }
 
 fn event(node: &Node<ipc::Service>, name: &str) -> Result<EventFactory<ipc::Service>, LinkError> {
-    let name = ServiceName::new(name).map_err(iox)?;
-    retry_open(|| {
-        node.service_builder(&name)
+    let service = ServiceName::new(name).map_err(|e| service_error(name, e))?;
+    retry_open(name, || {
+        node.service_builder(&service)
             .event()
             .max_notifiers(1)
             .max_listeners(1)
@@ -147,14 +205,24 @@ fn event(node: &Node<ipc::Service>, name: &str) -> Result<EventFactory<ipc::Serv
     })
 }
 
+fn service_error<E: std::error::Error + Send + Sync + 'static>(name: &str, e: E) -> LinkError {
+    LinkError::Service {
+        service: name.to_string(),
+        source: Box::new(e),
+    }
+}
+
 /// Both daemons open the same services at about the same time; one of them
 /// may find a service half created. Retry for a short while.
-fn retry_open<T, E: Debug>(mut open: impl FnMut() -> Result<T, E>) -> Result<T, LinkError> {
+fn retry_open<T, E: std::error::Error + Send + Sync + 'static>(
+    name: &str,
+    mut open: impl FnMut() -> Result<T, E>,
+) -> Result<T, LinkError> {
     let started = Instant::now();
     loop {
         match open() {
             Ok(v) => return Ok(v),
-            Err(e) if started.elapsed() > Duration::from_secs(2) => return Err(iox(e)),
+            Err(e) if started.elapsed() > Duration::from_secs(2) => return Err(service_error(name, e)),
             Err(_) => std::thread::sleep(Duration::from_millis(2)),
         }
     }
@@ -169,22 +237,29 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         let rx_service = pubsub::<Rx>(node, rx)?;
         let tx_event = event(node, tx)?;
         let rx_event = event(node, rx)?;
-        // One publisher and one subscriber per service: a port already held
-        // means another daemon serves this side of the instance.
-        let taken = |what: &str, service: &str, e: &dyn Debug| {
-            LinkError::PortTaken(format!("the {what} of {service} is held by another process ({e:?})"))
-        };
+        // One port of each kind per service: a service with no room for
+        // another means another daemon serves this side of the instance.
+        use iceoryx2::port::listener::ListenerCreateError;
+        use iceoryx2::port::notifier::NotifierCreateError;
+        use iceoryx2::port::publisher::PublisherCreateError;
+        use iceoryx2::port::subscriber::SubscriberCreateError;
         Ok(Self {
-            publisher: tx_service
-                .publisher_builder()
-                .create()
-                .map_err(|e| taken("publisher", tx, &e))?,
-            subscriber: rx_service
-                .subscriber_builder()
-                .create()
-                .map_err(|e| taken("subscriber", rx, &e))?,
-            notifier: tx_event.notifier_builder().create().map_err(iox)?,
-            listener: rx_event.listener_builder().create().map_err(iox)?,
+            publisher: tx_service.publisher_builder().create().map_err(|e| {
+                let taken = e == PublisherCreateError::ExceedsMaxSupportedPublishers;
+                port_error("publisher", tx, taken, e)
+            })?,
+            subscriber: rx_service.subscriber_builder().create().map_err(|e| {
+                let taken = e == SubscriberCreateError::ExceedsMaxSupportedSubscribers;
+                port_error("subscriber", rx, taken, e)
+            })?,
+            notifier: tx_event.notifier_builder().create().map_err(|e| {
+                let taken = e == NotifierCreateError::ExceedsMaxSupportedNotifiers;
+                port_error("notifier", tx, taken, e)
+            })?,
+            listener: rx_event.listener_builder().create().map_err(|e| {
+                let taken = e == ListenerCreateError::ExceedsMaxSupportedListeners;
+                port_error("listener", rx, taken, e)
+            })?,
             tx_service,
             rx_service,
             events: [tx_event, rx_event],
@@ -218,17 +293,17 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
 
     /// Publish `msg` (zero-copy: loan, write, send) and wake the peer.
     pub fn send(&self, msg: Tx) -> Result<(), LinkError> {
-        let sample = self.publisher.loan_uninit().map_err(iox)?;
-        sample.write_payload(msg).send().map_err(iox)?;
+        let sample = self.publisher.loan_uninit().map_err(transfer("loan a sample"))?;
+        sample.write_payload(msg).send().map_err(transfer("send"))?;
         if self.notify {
-            self.notifier.notify().map_err(iox)?;
+            self.notifier.notify().map_err(transfer("notify the peer"))?;
         }
         Ok(())
     }
 
     /// The oldest message waiting, if any, copied out of shared memory.
     pub fn try_recv(&self) -> Result<Option<Rx>, LinkError> {
-        Ok(self.subscriber.receive().map_err(iox)?.map(|s| *s))
+        Ok(self.subscriber.receive().map_err(transfer("receive"))?.map(|s| *s))
     }
 
     /// Wait up to `timeout` for a message, the way `strategy` says.
@@ -284,7 +359,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         loop {
             if let Some(msg) = self.try_recv()? {
                 // Drain the wake-ups that announced it (the listener is level-triggered).
-                self.listener.try_wait(|_| {}).map_err(iox)?;
+                self.listener.try_wait(|_| {}).map_err(transfer("drain the wake-ups"))?;
                 return Ok(Received::Message(msg));
             }
             let now = Instant::now();
@@ -304,7 +379,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
                             return Ok(Received::Interrupted);
                         }
                     }
-                    Err(e) => return Err(iox(e)),
+                    Err(e) => return Err(transfer("wait for a wake-up")(e)),
                 }
             } else {
                 // Short deadlines: timed sleeps, precise to their slack (~60 µs).
@@ -327,7 +402,7 @@ pub fn services_with_prefix(prefix: &str) -> Result<Vec<String>, LinkError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(iox)?;
+    .map_err(|e| service_error(prefix, e))?;
     Ok(names)
 }
 

@@ -195,7 +195,7 @@ impl Summary {
 }
 
 /// Write JSON to `path` by writing a sibling temporary file and renaming it,
-/// so a reader never sees half a file.
+/// so that a reader, or a process killed at any point, never sees half a file.
 pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> io::Result<()> {
     let tmp = path.with_extension("json.tmp");
     {
@@ -204,9 +204,11 @@ pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> io::Result<()>
         f.write_all(b"\n")?;
         f.flush()?;
     }
-    // The rename makes the switch atomic: no fsync, which can stall for tens
-    // of milliseconds here (a power cut may lose the newest file, never
-    // leave half of one).
+    // The rename makes the switch atomic for every process. There is no
+    // fsync (it can stall for tens of milliseconds here), so the file is not
+    // durable: after a power cut or a kernel crash the disk may hold the
+    // previous file, or, on a filesystem that does not order the data before
+    // the rename, an empty one.
     std::fs::rename(&tmp, path)
 }
 
