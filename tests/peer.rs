@@ -33,7 +33,7 @@ fn dopri5_agrees_with_scipy_dop853() {
             .output()
             .unwrap();
         assert!(sim.status.success());
-        let peer = Command::new("python3")
+        let peer = common::python()
             .args(["benches/scipy_peer.py", dir.to_str().unwrap()])
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .output()

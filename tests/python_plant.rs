@@ -53,7 +53,7 @@ impl Drop for Reaped {
 }
 
 fn python_plant(scene: &Path, instance: &str, out: &Path) -> Reaped {
-    let child = Command::new("python3")
+    let child = common::python()
         .arg("examples/python_plant.py")
         .args(["--scene", scene.to_str().unwrap(), "--instance", instance])
         .args(["--out", out.to_str().unwrap()])
@@ -81,14 +81,14 @@ fn await_ready(stderr: &mut BufReader<ChildStderr>) -> String {
 }
 
 fn require_iceoryx2() {
-    let probe = Command::new("python3")
+    let probe = common::python()
         .args(["-c", "import iceoryx2"])
         .output()
         .expect("python3 runs");
     assert!(
         probe.status.success(),
-        "python3 cannot import iceoryx2 (install it as .ci/run does: \
-         python3 -m pip install iceoryx2==0.10.0 flatbuffers==25.12.19): {}",
+        "the tests' Python cannot import iceoryx2 (run the tests with scripts/test, which \
+         sets up tests/python-requirements.txt): {}",
         String::from_utf8_lossy(&probe.stderr)
     );
 }

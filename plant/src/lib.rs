@@ -88,7 +88,9 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
     let summary = job::record(scene, &start, &options.out, |recorder| {
         let mut log = match scene.plant.driver {
             DriverKind::Model => None,
-            _ => Some(DriverLog::create(&options.out).map_err(|e| JobError::output(&options.out.join("driver.csv"), e))?),
+            _ => Some(
+                DriverLog::create(&options.out).map_err(|e| JobError::output(&options.out.join("driver.csv"), e))?,
+            ),
         };
         let (report, driver, stats) = match scene.run.mode {
             LoopMode::Lockstep => {

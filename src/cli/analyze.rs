@@ -1,6 +1,6 @@
 //! `balloon analyze`.
 
-use super::{fail, Chain, load_scene, AnalyzeArgs};
+use super::{fail, load_scene, AnalyzeArgs, Chain};
 use crate::analysis::{self, report};
 
 pub fn run(args: &AnalyzeArgs) -> u8 {

@@ -1,6 +1,6 @@
 //! `balloon bifurcation`: one scene key swept, each value analysed.
 
-use super::{fail, Chain, progress_bar, set_jobs, BifurcationArgs};
+use super::{fail, progress_bar, set_jobs, BifurcationArgs, Chain};
 use crate::analysis::bifurcation::{self, Row};
 use crate::analysis::classify::Kind;
 use crate::exit;

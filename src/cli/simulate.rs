@@ -1,6 +1,6 @@
 //! `balloon simulate`.
 
-use super::{fail, Chain, load_scene, SimulateArgs};
+use super::{fail, load_scene, Chain, SimulateArgs};
 use crate::exit;
 
 pub fn run(args: &SimulateArgs) -> u8 {

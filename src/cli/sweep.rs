@@ -1,6 +1,6 @@
 //! `balloon sweep`: the Fig. 5 gain grid.
 
-use super::{fail, Chain, load_scene, progress_bar, set_jobs, SweepArgs};
+use super::{fail, load_scene, progress_bar, set_jobs, Chain, SweepArgs};
 use crate::exit;
 use crate::scene::{ControlKind, Scene, SceneError};
 use crate::sweep::{self, kind_name, Grid, Row};

@@ -1,4 +1,9 @@
 //! PNG plots in the style of the paper's figures, drawn with plotters.
+//!
+//! Text is drawn with a font built into the binary (DejaVu Sans, under
+//! `font/` with its licence) through plotters' `ab_glyph` renderer, rather
+//! than looked up with fontconfig: the plots need no system library, no
+//! `-dev` package to build and no installed font, on any machine.
 
 mod run;
 
@@ -30,8 +35,20 @@ pub struct Frame<'a> {
 
 const SIZE: (u32, u32) = (1000, 600);
 
+/// The built-in font, registered under the one family the plots use.
+static SANS: &[u8] = include_bytes!("font/DejaVuSans.ttf");
+
+/// Register [`SANS`] as "sans-serif" (once per process).
+fn register_font() -> Result<(), String> {
+    static REGISTERED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| plotters::style::register_font("sans-serif", FontStyle::Normal, SANS).is_ok());
+    ok.then_some(())
+        .ok_or_else(|| "the built-in font cannot be read".to_string())
+}
+
 /// Draw `series` into a PNG at `path`.
 pub fn draw(path: &Path, frame: &Frame, style: Style, series: &[Series]) -> Result<(), String> {
+    register_font()?;
     let (x_range, y_range) = bounds(series);
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
@@ -138,6 +155,7 @@ fn spacing(mut v: Vec<f64>) -> f64 {
 /// A heat map of `cells` with a colour bar; the border of the outlined region
 /// is drawn in black.
 pub fn heat_map(path: &Path, caption: &str, x_label: &str, y_label: &str, cells: &[HeatCell]) -> Result<(), String> {
+    register_font()?;
     let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
     let dx = spacing(cells.iter().map(|c| c.x).collect());
     let dy = spacing(cells.iter().map(|c| c.y).collect());

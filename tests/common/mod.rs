@@ -9,6 +9,12 @@ use balloon::tick::{Observer, Record};
 use std::convert::Infallible;
 use std::path::PathBuf;
 
+/// The Python the tests run: `BALLOON_PYTHON` (the environment `scripts/test`
+/// sets up, with tests/python-requirements.txt), else `python3`.
+pub fn python() -> std::process::Command {
+    std::process::Command::new(std::env::var_os("BALLOON_PYTHON").unwrap_or_else(|| "python3".into()))
+}
+
 /// A scene file from `config/`, with overrides.
 pub fn scene(name: &str, overrides: &[&str]) -> Scene {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config").join(name);
