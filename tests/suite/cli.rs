@@ -1,8 +1,7 @@
 //! The `balloon` binary as a user meets it: outputs, bad input, divergence.
 
-mod common;
 
-use common::scratch;
+use crate::common::scratch;
 use std::path::Path;
 use std::process::{Command, Output};
 

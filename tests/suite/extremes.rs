@@ -3,12 +3,11 @@
 //! happened (no equilibrium, Gent limit, divergence at T = …). Never a NaN,
 //! never a panic, never a hang (each run is bounded in ticks and steps).
 
-mod common;
 
 use balloon::job::{observe, JobError};
 use balloon::scene::Scene;
 use balloon::tick::RunError;
-use common::Keep;
+use crate::common::Keep;
 
 /// How a run ended.
 #[derive(Debug, PartialEq)]
@@ -67,7 +66,7 @@ fn radius_ratio_from_none_to_huge() {
     // G = 1.0001 is the bare balloon to within the layer's tiny effect.
     let bare = Scene::builtin(&["passive.g=1".into(), "run.duration=50".into()]).unwrap();
     let thin = Scene::builtin(&["passive.g=1.0001".into(), "run.duration=50".into()]).unwrap();
-    let (a, b) = (common::final_state(&bare), common::final_state(&thin));
+    let (a, b) = (crate::common::final_state(&bare), crate::common::final_state(&thin));
     assert!((a - b).norm() < 1e-2 * a.norm(), "{a} vs {b}");
 }
 
@@ -168,7 +167,7 @@ fn sampled_loop_at_and_beyond_its_stability_limit() {
 fn the_adaptive_integrator_detects_stiffness_against_the_lock_up() {
     let stiff_steps = |sets: &[&str]| {
         let scene = Scene::builtin(&sets.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap();
-        let report = observe(&scene, &mut common::Last::default()).unwrap();
+        let report = observe(&scene, &mut crate::common::Last::default()).unwrap();
         assert!(report.outcome.error.is_none());
         (report.counts.stiff, report.counts.accepted)
     };

@@ -1,8 +1,7 @@
 //! `balloon sweep` on small grids: the CSV, the heat maps, diverged rows.
 
-mod common;
 
-use common::scratch;
+use crate::common::scratch;
 use std::process::Command;
 
 fn sweep(dir: &std::path::Path, extra: &[&str]) -> (std::process::Output, Vec<Vec<String>>) {

@@ -1,9 +1,8 @@
 //! `balloon tradeoff` regenerates its tables, and they say what they should:
 //! tighter settings are more accurate, every Table 1 loop has both limits.
 
-mod common;
 
-use common::scratch;
+use crate::common::scratch;
 use std::process::Command;
 
 fn rows(path: &std::path::Path) -> Vec<Vec<String>> {

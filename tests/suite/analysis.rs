@@ -2,14 +2,13 @@
 //! published values (test-only dynamics), then the balloon itself, then the
 //! two commands' files and their refusal of bad input.
 
-mod common;
 
 use balloon::analysis::classify::Kind;
 use balloon::analysis::lyapunov::{flow_exponent, map_exponent, Flow, Map, Plan, Watch};
 use balloon::analysis::{analyze, zero_one};
 use balloon::integrate::{Dopri5, Rk4};
 use balloon::scene::Scene;
-use common::bins::{self, Csv};
+use crate::common::bins::{self, Csv};
 use nalgebra::{SVector, Vector1, Vector2, Vector3};
 
 /// Lorenz (1963) at σ = 10, ρ = 28, β = 8/3.
@@ -222,7 +221,7 @@ fn balloon(args: &[&str]) -> (i32, String, String) {
 
 #[test]
 fn analyze_writes_its_files_and_warns_of_compression() {
-    let dir = common::scratch("analyze-g5");
+    let dir = crate::common::scratch("analyze-g5");
     let d = dir.to_str().unwrap();
     let (code, stdout, stderr) = balloon(&[
         "analyze",
@@ -261,7 +260,7 @@ fn analyze_writes_its_files_and_warns_of_compression() {
 
 #[test]
 fn analyze_reports_a_diverged_run() {
-    let dir = common::scratch("analyze-diverged");
+    let dir = crate::common::scratch("analyze-diverged");
     let (code, _, stderr) = balloon(&[
         "analyze",
         "--set",
@@ -282,7 +281,7 @@ fn analyze_reports_a_diverged_run() {
 
 #[test]
 fn bifurcation_writes_points_summary_and_plot() {
-    let dir = common::scratch("bifurcation-vac");
+    let dir = crate::common::scratch("bifurcation-vac");
     let d = dir.to_str().unwrap();
     let (code, stdout, stderr) = balloon(&[
         "bifurcation",
@@ -325,7 +324,7 @@ fn bad_input_exits_2_with_one_line_naming_it() {
         ("passive.g=2:3", "start:stop:step"),
         ("passive.g", "KEY=start:stop:step"),
     ] {
-        let dir = common::scratch("bifurcation-bad");
+        let dir = crate::common::scratch("bifurcation-bad");
         let (code, _, stderr) = balloon(&["bifurcation", "--over", over, "--out", dir.to_str().unwrap()]);
         assert_eq!(code, 2, "{over}: {stderr}");
         assert_eq!(stderr.lines().count(), 1, "{over}: {stderr}");
@@ -336,7 +335,7 @@ fn bad_input_exits_2_with_one_line_naming_it() {
         assert!(!dir.exists(), "{over}: wrote {}", dir.display());
     }
     // A value with no equilibrium to start from is refused before any runs.
-    let dir = common::scratch("bifurcation-no-equilibrium");
+    let dir = crate::common::scratch("bifurcation-no-equilibrium");
     let (code, _, stderr) = balloon(&[
         "bifurcation",
         "--set",
@@ -352,7 +351,7 @@ fn bad_input_exits_2_with_one_line_naming_it() {
         "{stderr}"
     );
     assert!(!dir.exists());
-    let dir = common::scratch("analyze-bad");
+    let dir = crate::common::scratch("analyze-bad");
     let (code, _, stderr) = balloon(&[
         "analyze",
         "--set",

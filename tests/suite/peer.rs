@@ -3,9 +3,8 @@
 //! again in Python (`benches/scipy_peer.py`; `.ci/run` installs SciPy). The
 //! script also prints the time ratio; timings are not asserted here.
 
-mod common;
 
-use common::scratch;
+use crate::common::scratch;
 use std::process::Command;
 
 #[test]
@@ -33,7 +32,7 @@ fn dopri5_agrees_with_scipy_dop853() {
             .output()
             .unwrap();
         assert!(sim.status.success());
-        let peer = common::python()
+        let peer = crate::common::python()
             .args(["benches/scipy_peer.py", dir.to_str().unwrap()])
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .output()

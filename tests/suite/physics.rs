@@ -2,12 +2,11 @@
 //! the bare balloon's closed forms, λ_eq from an independent energy
 //! computation, and Fig. 2's behaviour classes.
 
-mod common;
 
 use balloon::model::equilibrium::{equilibria, lambda_eq};
 use balloon::model::{Balloon, NeoHookean, NoLayer};
 use balloon::scene::Scene;
-use common::{scene, Keep};
+use crate::common::{scene, Keep};
 
 fn bare(pressure: f64) -> Balloon<NeoHookean, NoLayer> {
     Balloon {
@@ -121,7 +120,7 @@ fn independent_lambda_eq(g: f64) -> f64 {
 fn lambda_eq_matches_an_independent_energy_computation() {
     for (g, expected) in [(3.0, 7.31407), (5.0, 1.81722), (8.0, 1.69872)] {
         let s = scene("fig2-g5.toml", &[&format!("passive.g={g}")]);
-        let report = balloon::job::observe(&s, &mut common::Last::default()).unwrap();
+        let report = balloon::job::observe(&s, &mut crate::common::Last::default()).unwrap();
         let ours = report.lambda_eq().unwrap();
         let theirs = independent_lambda_eq(g);
         // Simpson and the central difference are good to ~1e-8 here.
