@@ -275,8 +275,8 @@ where
         rhs_evals: 0,
         stiff_steps: 0,
         t_end: outcome.t,
-        lambda1_min: recorder.lambda_range.0,
-        lambda1_max: recorder.lambda_range.1,
+        lambda1_min: recorder.lambda_range.map(|r| r.0),
+        lambda1_max: recorder.lambda_range.map(|r| r.1),
         amplitude,
         period_max_error: tracking.map(|t| t.errors.max_error.clone()),
         steady_periods: closed_loop.then_some([first, last]),
@@ -291,6 +291,7 @@ where
         time_unit_seconds: scene.time_unit_seconds(),
         voltage_unit_volts: scene.voltage_unit_volts(),
         loop_stats,
+        daemons: None,
         scene: scene.clone(),
     }
     .with_counts(report.counts);

@@ -4,9 +4,8 @@ use super::{fail, Chain, LaunchArgs};
 use crate::exit;
 use crate::job;
 use crate::launch::{launch, Ended, Launch};
-use crate::output::{write_json_atomic, Percentiles};
+use crate::output::{write_json_atomic, ControllerStats, Daemons, Fault, Percentiles, Summary};
 use crate::scene::{ControlKind, Scene};
-use serde_json::Value;
 
 /// The main job's built-in scene: ILC-PD at G = 5 with Table 1's gains, lockstep.
 pub const DEFAULT_SCENE: [&str; 3] = ["control.kind=ilc-pd", "control.kp=2", "control.kd=8"];
@@ -93,94 +92,82 @@ pub fn run(args: &LaunchArgs) -> u8 {
         Err(e) => return fail(Chain(&e), e.exit_code()),
     };
     let path = job.out.join("summary.json");
-    match std::fs::read_to_string(&path)
-        .ok()
-        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-    {
-        Some(mut summary) => {
-            add_restarts(&mut summary, &ended);
-            let controller = std::fs::read_to_string(job.out.join(crate::launch::CONTROLLER_STATS))
-                .ok()
-                .and_then(|t| serde_json::from_str::<Value>(&t).ok());
-            summary["daemons"] = serde_json::json!({
-                "plant_exit_code": ended.plant,
-                "controller_exit_code": ended.controller,
-                "signal": ended.signal.map(|s| s.as_str()),
-                "controller": controller,
-            });
-            if let Err(e) = write_json_atomic(&path, &summary) {
-                return fail(format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
-            }
-            print_table(&job.scene, &summary, &ended);
-            // The plant links no plotting: its run's plots are drawn here, from its files.
-            if let Err(e) = crate::plot::draw_run(&job.out) {
-                let code = fail(format!("cannot draw the plots: {e}"), exit::OUTPUT);
-                return if ended.exit_code() == exit::OK {
-                    code
-                } else {
-                    ended.exit_code()
-                };
-            }
-        }
-        None => eprintln!("error: the plant left no summary in {}", job.out.display()),
+    let Some(mut summary) = read_json::<Summary>(&path) else {
+        eprintln!("error: the plant left no summary in {}", job.out.display());
+        return ended.exit_code();
+    };
+    add_restarts(&mut summary, &ended);
+    summary.daemons = Some(Daemons {
+        plant_exit_code: ended.plant,
+        controller_exit_code: ended.controller,
+        signal: ended.signal.map(|s| s.as_str().to_string()),
+        controller: read_json::<ControllerStats>(&job.out.join(crate::launch::CONTROLLER_STATS)),
+    });
+    if let Err(e) = write_json_atomic(&path, &summary) {
+        return fail(format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
+    }
+    print_table(&job.scene, &summary, &ended);
+    // The plant links no plotting: its run's plots are drawn here, from its files.
+    if let Err(e) = crate::plot::draw_run(&job.out) {
+        let code = fail(format!("cannot draw the plots: {e}"), exit::OUTPUT);
+        return if ended.exit_code() == exit::OK {
+            code
+        } else {
+            ended.exit_code()
+        };
     }
     ended.exit_code()
 }
 
-/// The supervisor's restarts join the plant's faults in `summary.json`; the
-/// i-th restart is paired with the plant's i-th controller outage for its times.
-fn add_restarts(summary: &mut Value, ended: &Ended) {
-    let outages: Vec<(Value, Value)> = summary["faults"]
-        .as_array()
-        .map(|faults| {
-            faults
-                .iter()
-                .filter(|f| f["kind"] == "controller-silent")
-                .map(|f| (f["start_t"].clone(), f["end_t"].clone()))
-                .collect()
-        })
-        .unwrap_or_default();
-    let entries: Vec<Value> = ended
-        .restarts
-        .iter()
-        .enumerate()
-        .map(|(i, r)| {
-            let (start, end) = outages.get(i).cloned().unwrap_or((Value::Null, Value::Null));
-            serde_json::json!({
-                "kind": format!("{}-exit", r.daemon.trim_start_matches("balloon-")),
-                "start_t": start,
-                "end_t": end,
-                "action": format!("{} ({}), {:.3} s into the launch", r.action, r.ended, r.at_seconds),
-            })
-        })
-        .collect();
-    match summary["faults"].as_array_mut() {
-        Some(faults) => faults.extend(entries),
-        None => summary["faults"] = Value::Array(entries),
+/// A JSON file a daemon wrote, typed; `None` if it is missing or unreadable
+/// (the daemon died before writing it).
+fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Option<T> {
+    let text = std::fs::read_to_string(path).ok()?;
+    match serde_json::from_str(&text) {
+        Ok(value) => Some(value),
+        Err(e) => {
+            eprintln!("warning: {} cannot be read: {e}", path.display());
+            None
+        }
     }
 }
 
-fn print_table(scene: &Scene, s: &Value, ended: &Ended) {
+/// The supervisor's restarts join the plant's faults in `summary.json`; the
+/// i-th restart is paired with the plant's i-th controller outage for its times.
+fn add_restarts(summary: &mut Summary, ended: &Ended) {
+    let Some(stats) = summary.loop_stats.as_mut() else {
+        return;
+    };
+    let outages: Vec<(Option<f64>, Option<f64>)> = stats
+        .faults
+        .iter()
+        .filter(|f| f.kind == "controller-silent")
+        .map(|f| (f.start_t, f.end_t))
+        .collect();
+    let entries = ended.restarts.iter().enumerate().map(|(i, r)| {
+        let (start_t, end_t) = outages.get(i).copied().unwrap_or((None, None));
+        Fault {
+            kind: format!("{}-exit", r.daemon.trim_start_matches("balloon-")),
+            start_t,
+            end_t,
+            action: format!("{} ({}), {:.3} s into the launch", r.action, r.ended, r.at_seconds),
+        }
+    });
+    stats.faults.extend(entries.collect::<Vec<_>>());
+}
+
+fn print_table(scene: &Scene, s: &Summary, ended: &Ended) {
     let pct = |e: f64| 100.0 * e / scene.control.amplitude;
     let kind = match scene.control.kind {
         ControlKind::None => "open loop (held excitation)",
         ControlKind::Pd => "PD",
         ControlKind::IlcPd => "ILC-PD",
     };
-    let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
     println!(
         "{kind}, G = {}, {:?}, wait {:?}: {} ticks to T = {} in {:.2} s",
-        scene.passive.g,
-        scene.run.mode,
-        scene.realtime.wait,
-        s["ticks"],
-        s["t_end"],
-        f(&s["wall_seconds"])
+        scene.passive.g, scene.run.mode, scene.realtime.wait, s.ticks, s.t_end, s.wall_seconds
     );
-    let periods: Vec<f64> = s["period_max_error"]
-        .as_array()
-        .map(|a| a.iter().map(f).collect())
-        .unwrap_or_default();
+    let periods = s.period_max_error.as_deref().unwrap_or_default();
     if scene.control.kind == ControlKind::IlcPd {
         // The PD phase: the last whole period before learning starts.
         let k = ((scene.control.ilc_start / scene.load.period()).floor() as usize).max(1);
@@ -192,7 +179,7 @@ fn print_table(scene: &Scene, s: &Value, ended: &Ended) {
         }
     }
     if let (Some(e), Some([a, b])) = (
-        s["steady_max_error"].as_f64(),
+        s.steady_max_error,
         scene.metrics.steady_periods.or(Some(scene.steady_periods())),
     ) {
         println!(
@@ -200,41 +187,48 @@ fn print_table(scene: &Scene, s: &Value, ended: &Ended) {
             pct(e)
         );
     }
-    let ipc = &s["ipc"];
+    let Some(stats) = &s.loop_stats else {
+        return;
+    };
     println!(
         "  ticks per second:                     {:.0}",
-        f(&ipc["ticks_per_second"])
+        stats.ipc.ticks_per_second
     );
-    if let Ok(rt) = serde_json::from_value::<Percentiles>(ipc["round_trip_ns"].clone()) {
-        println!("  round trip: {}", us(&rt));
-    }
-    if let Some(rt) = s.get("realtime") {
+    println!("  round trip: {}", us(&stats.ipc.round_trip_ns));
+    if let Some(rt) = &stats.realtime {
+        let controller_cpu = s
+            .daemons
+            .as_ref()
+            .and_then(|d| d.controller)
+            .map_or(f64::NAN, |c| c.cpu_share);
         println!(
             "  realtime: period {:.1} µs, late {} / missing {} of {} ticks, longest gap {} ticks, CPU plant {:.2} controller {:.2}",
-            f(&rt["period_seconds"]) * 1e6,
-            rt["late_commands"],
-            rt["missing_commands"],
-            rt["ticks"],
-            rt["longest_gap_ticks"],
-            f(&rt["cpu_share"]),
-            f(&s["daemons"]["controller"]["cpu_share"])
+            rt.period_seconds * 1e6,
+            rt.late_commands,
+            rt.missing_commands,
+            rt.ticks,
+            rt.longest_gap_ticks,
+            rt.cpu_share,
+            controller_cpu
         );
-        if let Some(n) = s["steady_unserved_ticks"].as_u64().filter(|n| *n > 0) {
+        if let Some(n) = s.steady_unserved_ticks.filter(|n| *n > 0) {
             println!("  steady window: {n} ticks served by a late, held or safe command");
         }
-        if let Ok(l) = serde_json::from_value::<Percentiles>(rt["lateness_ns"].clone()) {
-            println!("  tick lateness: {}", us(&l));
-        }
+        println!("  tick lateness: {}", us(&rt.lateness_ns));
     }
-    if let Some(e) = s["error"].as_str() {
+    if let Some(e) = &s.error {
         println!("  stopped: {e}");
     }
-    if let Some(faults) = s["faults"].as_array().filter(|f| !f.is_empty()) {
+    if !stats.faults.is_empty() {
         println!("  faults:");
-        for f in faults {
+        let t = |v: Option<f64>| v.map_or("null".to_string(), |v| v.to_string());
+        for f in &stats.faults {
             println!(
-                "    {} from T = {} to T = {}: {}",
-                f["kind"], f["start_t"], f["end_t"], f["action"]
+                "    \"{}\" from T = {} to T = {}: \"{}\"",
+                f.kind,
+                t(f.start_t),
+                t(f.end_t),
+                f.action
             );
         }
     }

@@ -11,12 +11,14 @@ pub fn run(args: &SimulateArgs) -> u8 {
     match crate::simulate::simulate(&scene, &args.out) {
         Ok(summary) => {
             let lambda_eq = summary.lambda_eq.map_or("none".into(), |l| format!("{l:.6}"));
+            let range = match (summary.lambda1_min, summary.lambda1_max) {
+                (Some(lo), Some(hi)) => format!("[{lo:.4}, {hi:.4}]"),
+                _ => "none (no tick recorded)".into(),
+            };
             println!(
-                "λ_eq = {lambda_eq}, {} ticks to T = {}, λ1 in [{:.4}, {:.4}], {:.3} s wall → {}",
+                "λ_eq = {lambda_eq}, {} ticks to T = {}, λ1 in {range}, {:.3} s wall → {}",
                 summary.ticks,
                 summary.t_end,
-                summary.lambda1_min,
-                summary.lambda1_max,
                 summary.wall_seconds,
                 args.out.display()
             );

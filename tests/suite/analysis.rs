@@ -2,13 +2,12 @@
 //! published values (test-only dynamics), then the balloon itself, then the
 //! two commands' files and their refusal of bad input.
 
-
+use crate::common::bins::{self, Csv};
 use balloon::analysis::classify::Kind;
 use balloon::analysis::lyapunov::{flow_exponent, map_exponent, Flow, Map, Plan, Watch};
 use balloon::analysis::{analyze, zero_one};
 use balloon::integrate::{Dopri5, Rk4};
 use balloon::scene::Scene;
-use crate::common::bins::{self, Csv};
 use nalgebra::{SVector, Vector1, Vector2, Vector3};
 
 /// Lorenz (1963) at σ = 10, ρ = 28, β = 8/3.

@@ -1,6 +1,5 @@
 //! The `balloon` binary as a user meets it: outputs, bad input, divergence.
 
-
 use crate::common::scratch;
 use std::path::Path;
 use std::process::{Command, Output};

@@ -6,7 +6,7 @@
 //! to 0.005 (README, "Reproduction"). Where they differ from the paper, the
 //! README says why.
 
-
+use crate::common::{scene, Keep};
 use balloon::control::metrics::PeriodErrors;
 use balloon::control::{ControlTerms, Reference};
 use balloon::job::observe;
@@ -14,7 +14,6 @@ use balloon::model::State;
 use balloon::scene::Scene;
 use balloon::tick::{ClosedLoop, Observer, Record};
 use balloon::units::Scales;
-use crate::common::{scene, Keep};
 
 /// The steady max error in % of A for a scene.
 fn steady_pct(s: &Scene) -> f64 {

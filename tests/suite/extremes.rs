@@ -3,11 +3,10 @@
 //! happened (no equilibrium, Gent limit, divergence at T = …). Never a NaN,
 //! never a panic, never a hang (each run is bounded in ticks and steps).
 
-
+use crate::common::Keep;
 use balloon::job::{observe, JobError};
 use balloon::scene::Scene;
 use balloon::tick::RunError;
-use crate::common::Keep;
 
 /// How a run ended.
 #[derive(Debug, PartialEq)]

@@ -1,12 +1,11 @@
 //! Convergence of the integrators on the coupled model (G = 8, open loop,
 //! non-chaotic), and energy conservation at constant voltage and pressure.
 
-
+use crate::common::{final_state, scene, Keep};
 use balloon::integrate::{Integrator, Rk4};
 use balloon::model::Excitation;
 use balloon::model::{Balloon, Dynamics, Gent, InertialLayer, State};
 use balloon::tick::{self, OpenLoop, Schedule};
-use crate::common::{final_state, scene, Keep};
 
 /// One excitation period of the Fig. 2 G = 8 scene.
 const HORIZON: &str = "run.duration=50";

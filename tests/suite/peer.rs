@@ -3,7 +3,6 @@
 //! again in Python (`benches/scipy_peer.py`; `.ci/run` installs SciPy). The
 //! script also prints the time ratio; timings are not asserted here.
 
-
 use crate::common::scratch;
 use std::process::Command;
 

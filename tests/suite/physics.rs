@@ -2,11 +2,10 @@
 //! the bare balloon's closed forms, λ_eq from an independent energy
 //! computation, and Fig. 2's behaviour classes.
 
-
+use crate::common::{scene, Keep};
 use balloon::model::equilibrium::{equilibria, lambda_eq};
 use balloon::model::{Balloon, NeoHookean, NoLayer};
 use balloon::scene::Scene;
-use crate::common::{scene, Keep};
 
 fn bare(pressure: f64) -> Balloon<NeoHookean, NoLayer> {
     Balloon {

@@ -1,6 +1,5 @@
 //! `balloon sweep` on small grids: the CSV, the heat maps, diverged rows.
 
-
 use crate::common::scratch;
 use std::process::Command;
 

@@ -1,7 +1,6 @@
 //! `balloon tradeoff` regenerates its tables, and they say what they should:
 //! tighter settings are more accurate, every Table 1 loop has both limits.
 
-
 use crate::common::scratch;
 use std::process::Command;
 

@@ -7,7 +7,7 @@ use serde::Serialize;
 pub const UNBOUNDED_SEARCH_LIMIT: f64 = 100.0;
 
 /// One root of the static balance.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct Equilibrium {
     pub lambda1: f64,
     /// `dg/dλ1` at the root: the linear stiffness.

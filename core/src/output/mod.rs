@@ -9,5 +9,6 @@ mod summary;
 pub use csv::CsvFile;
 pub use recorder::{Recorder, ServedCounts, Tracking};
 pub use summary::{
-    write_json_atomic, DriverStats, Fault, IpcStats, Latency, LoopStats, Percentiles, RealtimeStats, Summary,
+    write_json_atomic, ControllerStats, Daemons, DriverStats, Fault, IpcStats, Latency, LoopStats, Percentiles,
+    RealtimeStats, Summary,
 };

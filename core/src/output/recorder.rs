@@ -85,7 +85,7 @@ pub struct Recorder {
     decimate: u64,
     last_tick: u64,
     /// λ1's range over the recorded samples.
-    pub lambda_range: (f64, f64),
+    pub lambda_range: Option<(f64, f64)>,
     /// Closed loop: the tracking error per period and how ticks were served.
     pub tracking: Option<Tracking>,
 }
@@ -107,7 +107,7 @@ impl Recorder {
             poincare,
             decimate,
             last_tick,
-            lambda_range: (f64::INFINITY, f64::NEG_INFINITY),
+            lambda_range: None,
             tracking,
         })
     }
@@ -124,7 +124,8 @@ impl Observer for Recorder {
 
     fn record(&mut self, s: &Record) -> io::Result<()> {
         let (l, v) = (s.state[0], s.state[1]);
-        self.lambda_range = (self.lambda_range.0.min(l), self.lambda_range.1.max(l));
+        let (lo, hi) = self.lambda_range.unwrap_or((l, l));
+        self.lambda_range = Some((lo.min(l), hi.max(l)));
         let written = s.n.is_multiple_of(self.decimate) || s.n == self.last_tick;
         if written {
             self.trace.push(format_args!("{},{},{},{}", s.t, l, v, s.voltage));

@@ -3,12 +3,14 @@
 use crate::integrate::StepCounts;
 use crate::model::equilibrium::Equilibrium;
 use crate::scene::Scene;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::io::{self, Write};
 use std::path::Path;
 
-/// Everything `balloon simulate` reports about a run.
-#[derive(Debug, Clone, Serialize)]
+/// Everything `balloon simulate` reports about a run (and, with the loop's
+/// figures, the plant daemon; `balloon launch` reads it back and adds the
+/// supervisor's).
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Summary {
     /// The smallest stable equilibrium under the DC voltage (null if none).
     pub lambda_eq: Option<f64>,
@@ -25,8 +27,9 @@ pub struct Summary {
     pub stiff_steps: u64,
     /// The time reached.
     pub t_end: f64,
-    pub lambda1_min: f64,
-    pub lambda1_max: f64,
+    /// λ1's range over the recorded ticks (null if none was recorded).
+    pub lambda1_min: Option<f64>,
+    pub lambda1_max: Option<f64>,
     /// Closed loop: A of the desired trajectory.
     pub amplitude: Option<f64>,
     /// Closed loop: max |e| in each whole period k = 1..n reached.
@@ -53,7 +56,43 @@ pub struct Summary {
     /// The two-process loop's own figures (`balloon launch` only).
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub loop_stats: Option<LoopStats>,
+    /// How the daemons ended (`balloon launch` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub daemons: Option<Daemons>,
     pub scene: Scene,
+}
+
+/// What the supervisor of `balloon launch` saw of its daemons.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Daemons {
+    pub plant_exit_code: Option<i32>,
+    pub controller_exit_code: Option<i32>,
+    /// The signal the supervisor received and forwarded to both, if any.
+    pub signal: Option<String>,
+    /// The controller's own figures (`balloon-controller --stats`).
+    pub controller: Option<ControllerStats>,
+}
+
+/// What the controller daemon did over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ControllerStats {
+    /// Samples answered by the control law.
+    pub answered: u64,
+    /// Safe-voltage commands published (unusable samples, silent plant, stop).
+    pub safe: u64,
+    /// Samples whose previous tick the plant served with another input than
+    /// this controller's answer (held, late or safe): learned as applied.
+    pub replaced_inputs: u64,
+    /// Whether a signal ended the loop (rather than the plant's end of run).
+    pub interrupted: bool,
+    /// The period the learned feed-forward was restored from, if any.
+    pub restored_period: Option<u64>,
+    /// CPU time over wall time from the first sample to the end (1 = a core).
+    pub cpu_share: f64,
+    /// Paced waits: how late the timed sleeps before each sample woke.
+    pub oversleep_ns: Option<Percentiles>,
+    /// The controller's peak resident memory, KiB.
+    pub max_rss_kib: u64,
 }
 
 /// Percentiles of a latency, nanoseconds.
