@@ -7,22 +7,24 @@
 //! fed, so learning is frozen; the controller keeps waiting and picks up a
 //! restarted plant. A signal publishes the safe voltage and ends the loop.
 //! ILC-PD's learned feed-forward is checkpointed at each completed period.
+//!
+//! Those rules live in the [`Session`], a state machine without I/O; [`run`]
+//! only receives, asks the session, sends and saves.
 
 mod arrivals;
 mod checkpoint;
+mod session;
 
 pub use arrivals::Arrivals;
 pub use checkpoint::{Checkpoint, CheckpointError, CheckpointWriter};
+pub use session::{answer, Session, Step};
 
-use balloon_core::control::{self, ControlTerms, Controller, Sample};
+use balloon_core::control;
 use balloon_core::ipc::{self, Link, LinkError, Pacer, Received, Wake, HYBRID_SPIN};
 use balloon_core::job::{self, JobError};
-use balloon_core::scene::{DerivativeSource, LoopMode, Scene, WaitStrategy};
+use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
 use balloon_core::usage::{cpu_time, max_rss_kib};
-use balloon_core::wire::{
-    CommandMsg, SampleMsg, ServiceNames, APPLIED_NONE, COMMAND_SAFE, PLAN_TICKS, SAMPLE_END, SAMPLE_OUTAGE,
-    SAMPLE_STALE, WIRE_VERSION,
-};
+use balloon_core::wire::{CommandMsg, SampleMsg, ServiceNames};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -86,20 +88,20 @@ impl From<LinkError> for ControllerError {
     }
 }
 
-/// Serve the plant of `options.instance` until it ends the run or a signal arrives.
+/// Serve the plant of `options.instance` until it ends the run or a signal
+/// arrives: receive, let the [`Session`] decide, send, save the checkpoints
+/// it asks for.
 pub fn run(options: &Options) -> Result<Served, ControllerError> {
     let scene = &options.scene;
     let start = job::start(scene)?;
     let mut law = control::from_scene(scene, start.require_lambda_eq(scene)?);
-    let mut served = Served::default();
     let checkpoint = options
         .checkpoint
         .as_ref()
         .map(|path| Checkpoint::new(path.clone(), scene, &options.instance));
-    if let Some(cp) = &checkpoint {
-        served.restored_period = cp.restore(law.as_mut());
-    }
+    let restored_period = checkpoint.as_ref().and_then(|cp| cp.restore(law.as_mut()));
     let writer = checkpoint.as_ref().map(Checkpoint::writer);
+    let mut session = Session::new(scene, law, restored_period);
     let node = ipc::node(&format!("{}-controller", options.instance.replace('/', "-")))?;
     let names = ServiceNames::new(&options.instance);
     let wait = scene.realtime.wait;
@@ -110,96 +112,51 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
         let period = Duration::from_secs_f64(scene.realtime_period_seconds());
         (Arrivals::new(period), Pacer::new(wait, period))
     });
-    let mut started: Option<(Instant, Duration)> = None;
-    let safe = ControlTerms::safe(scene.safety.safe_voltage);
     let sample_timeout = Duration::from_secs_f64(scene.safety.sample_timeout);
-    let use_rate = scene.control.derivative == DerivativeSource::Measured;
-    let period_ticks = scene.ticks_per_period();
-    // Only a realtime plant goes on without an answer; in lockstep a plan
-    // would cost the round trip for nothing.
-    let plans = scene.run.mode == LoopMode::Realtime;
-    let mut last: Option<SampleMsg> = None;
-    let mut plant_silent = false;
-    let mut freeze_until: Option<u64> = None;
-    let finish = |mut served: Served, started: Option<(Instant, Duration)>, pacing: &Option<(Arrivals, Pacer)>| {
-        served.max_rss_kib = max_rss_kib();
-        if let Some((_, pacer)) = pacing {
-            served.oversleep_ns = Some(pacer.oversleep());
-            tracing::debug!(margin = ?pacer.margin(), "paced wait's margin at the end");
-        }
-        if let Some((wall, cpu)) = started {
-            let wall = wall.elapsed().as_secs_f64();
-            served.cpu_share = if wall > 0.0 {
-                (cpu_time() - cpu).as_secs_f64() / wall
-            } else {
-                0.0
-            };
-        }
-        served
-    };
+    // Wall and CPU time at the first sample answered, for the CPU share.
+    let mut started: Option<(Instant, Duration)> = None;
     loop {
         let received = match &mut pacing {
             Some((arrivals, pacer)) => paced_recv(&link, &node, arrivals, pacer, sample_timeout)?,
             None => link.recv(&node, wait, sample_timeout)?,
         };
-        let msg = match received {
-            Received::Message(msg) => msg,
-            Received::TimedOut => {
-                if !plant_silent {
-                    tracing::warn!(
-                        "no sample from the plant for {sample_timeout:?}: safe voltage published, learning frozen"
-                    );
-                    plant_silent = true;
+        match received {
+            Received::Message(msg) => {
+                let arrived = Instant::now();
+                let Step::Answer { command, period_closed } = session.on_sample(&msg) else {
+                    break;
+                };
+                link.send(command)?;
+                started.get_or_insert_with(|| (arrived, cpu_time()));
+                if let Some((arrivals, _)) = &mut pacing {
+                    arrivals.saw(msg.seq, arrived);
                 }
-                let (seq, t) = last.map_or((0, 0.0), |m| (m.seq + 1, m.t));
-                link.send(CommandMsg::from_terms(seq, t, &safe))?;
-                served.safe += 1;
-                continue;
+                if let (Some(cp), Some(period)) = (&writer, period_closed) {
+                    cp.save(session.law(), period);
+                }
             }
+            Received::TimedOut => link.send(session.on_timeout())?,
             Received::Interrupted => {
-                let (seq, t) = last.map_or((0, 0.0), |m| (m.seq + 1, m.t));
-                link.send(CommandMsg::from_terms(seq, t, &safe))?;
-                served.safe += 1;
-                served.interrupted = true;
-                return Ok(finish(served, started, &pacing));
-            }
-        };
-        if msg.flags & SAMPLE_END != 0 {
-            return Ok(finish(served, started, &pacing));
-        }
-        started.get_or_insert_with(|| (Instant::now(), cpu_time()));
-        if let Some((arrivals, _)) = &mut pacing {
-            arrivals.saw(msg.seq, Instant::now());
-        }
-        let plant_was_silent = plant_silent;
-        if plant_silent {
-            tracing::warn!(seq = msg.seq, "the plant is back");
-            plant_silent = false;
-        }
-        // Learning pauses for a period after an outage, a silent plant, or
-        // joining a run mid-way (a restart): the transient then is not the
-        // law's to learn. A fresh run from tick 0 learns from the start.
-        let joined_mid_run = last.is_none() && msg.seq > 0;
-        if msg.flags & SAMPLE_OUTAGE != 0 || joined_mid_run || plant_was_silent {
-            freeze_until = Some(msg.seq + period_ticks.unwrap_or(0) as u64);
-        }
-        let learn = freeze_until.is_none_or(|f| msg.seq >= f) && msg.flags & SAMPLE_STALE == 0;
-        served.replaced_inputs += u64::from(msg.replaced_input().is_some());
-        let command = answer(law.as_mut(), &msg, use_rate, learn, &safe, plans);
-        if command.flags & COMMAND_SAFE != 0 {
-            served.safe += 1;
-        } else {
-            served.answered += 1;
-        }
-        link.send(command)?;
-        // The sample closing a period: save what was learned over it.
-        if let (Some(cp), Some(n)) = (&writer, period_ticks) {
-            if (msg.seq + 1) % n as u64 == 0 {
-                cp.save(law.as_ref(), (msg.seq + 1) / n as u64);
+                link.send(session.on_interrupt())?;
+                break;
             }
         }
-        last = Some(msg);
     }
+    let mut served = session.served();
+    served.max_rss_kib = max_rss_kib();
+    if let Some((_, pacer)) = &pacing {
+        served.oversleep_ns = Some(pacer.oversleep());
+        tracing::debug!(margin = ?pacer.margin(), "paced wait's margin at the end");
+    }
+    if let Some((wall, cpu)) = started {
+        let wall = wall.elapsed().as_secs_f64();
+        served.cpu_share = if wall > 0.0 {
+            (cpu_time() - cpu).as_secs_f64() / wall
+        } else {
+            0.0
+        };
+    }
+    Ok(served)
 }
 
 /// The paced wait for the next sample: sleep until the pacer's margin before
@@ -229,108 +186,4 @@ fn paced_recv(
     let left = timeout.saturating_sub(slept_from.elapsed());
     let spin = due.saturating_duration_since(Instant::now()) + pacer.margin() + HYBRID_SPIN;
     link.spin_then_block(node, spin, left)
-}
-
-/// The command answering `msg`: the law's, with its plan for the ticks
-/// after if `plan`, or the safe voltage (no plan) for a sample that cannot be used (a
-/// non-finite stretch or time): a bad sample never reaches the law. With
-/// `learn` false a learning law applies what it learned but learns nothing;
-/// what the plant applied over the tick before, if it was not this law's
-/// answer, is learned first ([`Controller::replaced`]).
-pub fn answer(
-    law: &mut dyn Controller,
-    msg: &SampleMsg,
-    use_rate: bool,
-    learn: bool,
-    safe: &ControlTerms,
-    plan: bool,
-) -> CommandMsg {
-    if !(msg.lambda1.is_finite() && msg.lambda1 > 0.0 && msg.t.is_finite()) {
-        tracing::warn!(
-            seq = msg.seq,
-            "unusable sample (λ1 = {}, t = {}): safe voltage",
-            msg.lambda1,
-            msg.t
-        );
-        return CommandMsg::from_terms(msg.seq, msg.t, safe);
-    }
-    if msg.version != WIRE_VERSION {
-        tracing::warn!(
-            seq = msg.seq,
-            version = msg.version,
-            "sample of another wire version: safe voltage"
-        );
-        return CommandMsg::from_terms(msg.seq, msg.t, safe);
-    }
-    // The plant held or replaced the command over the tick before: learn
-    // from what it applied (the law ignores it if it did not learn then) —
-    // unless this sample learns nothing (an outage, a frozen period) or the
-    // input was the safe voltage: what the loop did then is not the law's.
-    if let Some(voltage) = msg
-        .replaced_input()
-        .filter(|_| learn && msg.applied_seq != APPLIED_NONE)
-    {
-        law.replaced(msg.seq - 1, voltage);
-    }
-    let sample = Sample {
-        n: msg.seq,
-        t: msg.t,
-        lambda1: msg.lambda1,
-        lambda1_dot: if use_rate { msg.rate() } else { None },
-        learn,
-        stale: msg.flags & SAMPLE_STALE != 0,
-    };
-    let terms = law.command(&sample);
-    let command = CommandMsg::from_terms(msg.seq, msg.t, &terms);
-    if !plan {
-        return command;
-    }
-    let mut ahead = [0.0; PLAN_TICKS];
-    law.plan(&sample, &terms, &mut ahead);
-    command.with_plan(&ahead)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn sample(seq: u64, flags: u32, applied_seq: u64, applied_voltage: f64) -> SampleMsg {
-        SampleMsg {
-            seq,
-            t: seq as f64 * 0.01,
-            lambda1: 1.8,
-            lambda1_dot: 0.0,
-            flags,
-            version: WIRE_VERSION,
-            applied_seq,
-            applied_voltage,
-        }
-    }
-
-    #[test]
-    fn the_safe_voltage_and_outage_samples_teach_a_learning_law_nothing() {
-        let scene = Scene::builtin(&["control.kind=ilc-pd".into(), "control.ilc_start=0".into()]).unwrap();
-        let safe = ControlTerms::safe(0.0);
-        let mut law = control::from_scene(&scene, 1.8172);
-        answer(law.as_mut(), &sample(7, 0, 6, 0.1), true, true, &safe, false);
-        let learned = law.learned().unwrap().to_vec();
-        // Tick 7 got the safe voltage; sample 8 is an outage sample: no learning.
-        answer(
-            law.as_mut(),
-            &sample(8, SAMPLE_OUTAGE, APPLIED_NONE, 0.0),
-            true,
-            false,
-            &safe,
-            false,
-        );
-        assert_eq!(law.learned().unwrap()[7], learned[7]);
-        // A sample of another wire version gets the safe voltage and reaches no law.
-        let mut other = sample(9, 0, 8, 0.1);
-        other.version = 1;
-        let cmd = answer(law.as_mut(), &other, true, true, &ControlTerms::safe(0.25), true);
-        assert_eq!(
-            (cmd.voltage, cmd.flags & COMMAND_SAFE, cmd.plan_len),
-            (0.25, COMMAND_SAFE, 0)
-        );
-    }
 }
