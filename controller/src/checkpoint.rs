@@ -2,15 +2,31 @@
 //! where the last one left off.
 //!
 //! Written at each completed period, atomically (a temporary file, then a
-//! rename). A file is used only if it is well-formed, carries a matching
-//! checksum, and was written for the same instance and the same scene (an
-//! FNV-1a fingerprint of the resolved scene); anything else is refused with
-//! the reason, and the controller starts without it.
+//! rename: `write_json_atomic`), by a thread of its own ([`CheckpointWriter`]).
+//! A file is used only if it is well-formed, carries a matching checksum,
+//! and was written for the same instance and the same scene (an FNV-1a
+//! fingerprint of the resolved scene); anything else is refused with the
+//! reason, and the controller starts without it.
+//!
+//! What is guaranteed: a controller that dies at any point (killed
+//! mid-write too) leaves the last complete file or the new one, never a
+//! mix, and the controller restarted after it reads that at once. What is
+//! not: durability. There is no fsync (`write_json_atomic` has none), so
+//! after a power cut or a kernel crash the file may hold an older period
+//! or, on a filesystem that does not write a file's data before its rename,
+//! be damaged: the checksum then refuses it and the controller starts
+//! afresh. The checkpoint serves a restarted controller, not a rebooted
+//! machine; an fsync, harmless to the loop on the writer's thread, would
+//! still make the disk the plant's trace goes to commit at every period.
 
 use balloon_core::control::Controller;
 use balloon_core::scene::Scene;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use triple_buffer::{triple_buffer, Input, Output};
 
 const FORMAT: &str = "balloon-ilc-checkpoint/1";
 
@@ -33,33 +49,88 @@ pub enum CheckpointError {
     Mismatched(&'static str),
 }
 
-/// Saves snapshots off the control loop's thread; dropping it waits for the
-/// last one to reach the disk.
+/// Saves snapshots off the control loop's thread, without allocating or
+/// waiting on it; dropping it waits for the newest one to reach the file.
+///
+/// The hand-off is a triple buffer (the `triple_buffer` crate): three
+/// preallocated snapshots, one the loop fills, one the writer thread
+/// writes, one pending between them, exchanged by a single atomic swap on
+/// either side. So [`CheckpointWriter::save`] is a copy of the memory
+/// into a buffer it owns, a swap, and a wake-up of the writer; it never
+/// waits for the writer, whatever the writer is doing, and a snapshot saved
+/// while the writer is still busy replaces the pending one (the newest
+/// period wins, and period and memory always travel together). A channel
+/// would allocate or block (or drop the newest snapshot when full), and a
+/// mutex would let a descheduled writer thread holding it stall the loop;
+/// the crate is small, dependency-light (`crossbeam-utils`, already in the
+/// tree) and widely used, which a hand-rolled lock-free exchange is not.
 pub struct CheckpointWriter {
-    checkpoint: Checkpoint,
-    tx: Option<std::sync::mpsc::Sender<File>>,
-    thread: Option<std::thread::JoinHandle<()>>,
+    input: Input<Snapshot>,
+    /// Set when the loop is done: the writer writes what is pending and ends.
+    closed: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+/// What the loop hands over: the memory after `period` completed periods.
+#[derive(Debug, Clone)]
+struct Snapshot {
+    period: u64,
+    memory: Vec<f64>,
 }
 
 impl CheckpointWriter {
-    /// Queue what `law` has learned over `period` completed periods.
-    pub fn save(&self, law: &dyn Controller, period: u64) {
-        if let (Some(file), Some(tx)) = (self.checkpoint.snapshot(law, period), &self.tx) {
-            let _ = tx.send(file);
+    /// Hand what `law` has learned over `period` completed periods to the
+    /// writer: a copy into a preallocated buffer (no allocation, no lock).
+    pub fn save(&mut self, law: &dyn Controller, period: u64) {
+        let Some(memory) = law.learned() else {
+            return;
+        };
+        let snapshot = self.input.input_buffer_mut();
+        snapshot.period = period;
+        // The law's memory keeps its length, and every buffer was made with
+        // that capacity: this copies, never grows.
+        snapshot.memory.clear();
+        snapshot.memory.extend_from_slice(memory);
+        self.input.publish();
+        if let Some(thread) = &self.thread {
+            thread.thread().unpark();
         }
     }
 }
 
 impl Drop for CheckpointWriter {
     fn drop(&mut self) {
-        drop(self.tx.take());
+        // After the last publish: the writer sees the flag, then what is pending.
+        self.closed.store(true, Ordering::Release);
         if let Some(thread) = self.thread.take() {
+            thread.thread().unpark();
             let _ = thread.join();
         }
     }
 }
 
-#[derive(Debug, Serialize, Deserialize)]
+/// The writer thread: write each snapshot handed over (the newest, when
+/// several came while it was writing), sleep between them, and when the
+/// loop is done write what is still pending and end.
+fn write_snapshots(target: &Checkpoint, mut output: Output<Snapshot>, closed: &AtomicBool) {
+    loop {
+        // The flag first: set after the last publish, so once it is seen
+        // the update below sees that publish.
+        let closing = closed.load(Ordering::Acquire);
+        if output.update() {
+            let snapshot = output.output_buffer();
+            target.write(snapshot.period, &snapshot.memory);
+        } else if closing {
+            return;
+        } else {
+            // An unpark between the update and here is not lost: park returns at once.
+            std::thread::park();
+        }
+    }
+}
+
+/// The file as read.
+#[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct File {
     format: String,
@@ -68,6 +139,18 @@ struct File {
     /// The number of completed periods the memory was learned over.
     period: u64,
     memory: Vec<f64>,
+    checksum: String,
+}
+
+/// The file as written: [`File`]'s fields in its order, borrowed from the
+/// snapshot rather than copied.
+#[derive(Serialize)]
+struct FileRef<'a> {
+    format: &'a str,
+    instance: &'a str,
+    scene_fingerprint: &'a str,
+    period: u64,
+    memory: &'a [f64],
     checksum: String,
 }
 
@@ -93,47 +176,55 @@ impl Checkpoint {
         }
     }
 
-    /// The snapshot of what `law` has learned over `period` completed
-    /// periods, ready to write (`None` if the law does not learn).
-    fn snapshot(&self, law: &dyn Controller, period: u64) -> Option<File> {
-        let memory = law.learned()?;
-        Some(File {
-            format: FORMAT.into(),
-            instance: self.instance.clone(),
-            scene_fingerprint: self.fingerprint.clone(),
-            period,
-            checksum: checksum(memory),
-            memory: memory.to_vec(),
-        })
-    }
-
-    /// Save what `law` has learned, in this thread (tests, and the writer).
+    /// Save what `law` has learned over `period` completed periods, in this
+    /// thread (nothing for a law that learns nothing).
     pub fn save(&self, law: &dyn Controller, period: u64) {
-        if let Some(file) = self.snapshot(law, period) {
-            self.write(&file);
+        if let Some(memory) = law.learned() {
+            self.write(period, memory);
         }
     }
 
-    fn write(&self, file: &File) {
-        if let Err(e) = balloon_core::output::write_json_atomic(&self.path, file) {
+    fn write(&self, period: u64, memory: &[f64]) {
+        let file = FileRef {
+            format: FORMAT,
+            instance: &self.instance,
+            scene_fingerprint: &self.fingerprint,
+            period,
+            memory,
+            checksum: checksum(memory),
+        };
+        if let Err(e) = balloon_core::output::write_json_atomic(&self.path, &file) {
             tracing::warn!("cannot write the checkpoint {}: {e}", self.path.display());
         }
     }
 
-    /// A writer that saves snapshots on its own thread, so the control loop
-    /// never waits for the disk (an fsync can take tens of milliseconds).
-    pub fn writer(&self) -> CheckpointWriter {
-        let (tx, rx) = std::sync::mpsc::channel::<File>();
+    /// A writer that saves `law`'s snapshots on its own thread, so the
+    /// control loop never waits for the serialisation, the checksum and
+    /// the write (milliseconds, and more when the disk is busy). `None` for
+    /// a law that learns nothing, or when no thread can be had (logged: the
+    /// run goes on without checkpoints).
+    pub fn writer(&self, law: &dyn Controller) -> Option<CheckpointWriter> {
+        let empty = Snapshot {
+            period: 0,
+            memory: law.learned()?.to_vec(),
+        };
+        let (input, output) = triple_buffer(&empty);
+        let closed = Arc::new(AtomicBool::new(false));
         let target = self.clone();
-        let thread = std::thread::spawn(move || {
-            for file in rx {
-                target.write(&file);
+        let flag = Arc::clone(&closed);
+        let spawned = std::thread::Builder::new()
+            .name("checkpoint".into())
+            .spawn(move || write_snapshots(&target, output, &flag));
+        match spawned {
+            Ok(thread) => Some(CheckpointWriter {
+                input,
+                closed,
+                thread: Some(thread),
+            }),
+            Err(e) => {
+                tracing::error!("no checkpoint writer ({e}): {} is not kept", self.path.display());
+                None
             }
-        });
-        CheckpointWriter {
-            checkpoint: self.clone(),
-            tx: Some(tx),
-            thread: Some(thread),
         }
     }
 
@@ -279,5 +370,75 @@ mod tests {
             fresh.learned().unwrap().iter().all(|&v| v == 0.0),
             "a refused file is never used"
         );
+    }
+
+    #[test]
+    fn the_writer_leaves_whole_files_and_the_newest_period_last() {
+        let scene = scene();
+        let path = dir("writer").join("ilc.json");
+        let cp = Checkpoint::new(path.clone(), &scene, "i1");
+        let mut law = ilc_law(&scene);
+        let ticks = law.learned().unwrap().len();
+        let mut writer = cp.writer(law.as_ref()).expect("ILC-PD learns");
+        // A reader all along: every file it finds is whole, its memory the
+        // one saved with its period (each save k fills the memory with k).
+        let done = Arc::new(AtomicBool::new(false));
+        let reader = {
+            let (cp, done) = (cp.clone(), Arc::clone(&done));
+            std::thread::spawn(move || {
+                let mut seen = 0;
+                while !done.load(Ordering::Acquire) {
+                    match cp.load() {
+                        Ok(file) => {
+                            assert!(
+                                file.memory.iter().all(|&v| v == file.period as f64),
+                                "period {}",
+                                file.period
+                            );
+                            assert!(file.period >= seen, "{} after {seen}", file.period);
+                            seen = file.period;
+                        }
+                        Err(CheckpointError::Unreadable(_)) => assert_eq!(seen, 0, "the file went away"),
+                        Err(e) => panic!("{e}"),
+                    }
+                }
+                seen
+            })
+        };
+        let mut memory = vec![0.0; ticks];
+        let mut save = |writer: &mut CheckpointWriter, periods: std::ops::RangeInclusive<u64>| {
+            for period in periods {
+                memory.fill(period as f64);
+                assert!(law.restore_learned(&memory));
+                writer.save(law.as_ref(), period);
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+        };
+        save(&mut writer, 1..=50);
+        // Written while the loop goes on, not only at its end.
+        let asked = std::time::Instant::now();
+        while cp.load().map(|f| f.period).ok() != Some(50) {
+            assert!(asked.elapsed().as_secs() < 20, "period 50 never reached the file");
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        save(&mut writer, 51..=100);
+        // Dropped: the last snapshot is written before the drop returns.
+        drop(writer);
+        done.store(true, Ordering::Release);
+        assert!(reader.join().unwrap() <= 100);
+        let mut fresh = ilc_law(&scene);
+        assert_eq!(cp.restore(fresh.as_mut()), Some(100));
+        assert_eq!(fresh.learned(), Some(&vec![100.0; ticks][..]));
+    }
+
+    #[test]
+    fn a_law_that_learns_nothing_gets_no_writer() {
+        let scene = Scene::builtin(&["control.kind=pd".into()]).unwrap();
+        let path = dir("pd").join("pd.json");
+        let cp = Checkpoint::new(path.clone(), &scene, "i1");
+        let law = balloon_core::control::from_scene(&scene, 1.817);
+        assert!(cp.writer(law.as_ref()).is_none());
+        cp.save(law.as_ref(), 1);
+        assert!(!path.exists());
     }
 }

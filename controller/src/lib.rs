@@ -100,7 +100,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
         .as_ref()
         .map(|path| Checkpoint::new(path.clone(), scene, &options.instance));
     let restored_period = checkpoint.as_ref().and_then(|cp| cp.restore(law.as_mut()));
-    let writer = checkpoint.as_ref().map(Checkpoint::writer);
+    let mut writer = checkpoint.as_ref().and_then(|cp| cp.writer(law.as_ref()));
     let mut session = Session::new(scene, law, restored_period);
     let node = ipc::node(&format!("{}-controller", options.instance.replace('/', "-")))?;
     let names = ServiceNames::new(&options.instance);
@@ -131,7 +131,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
                 if let Some((arrivals, _)) = &mut pacing {
                     arrivals.saw(msg.seq, arrived);
                 }
-                if let (Some(cp), Some(period)) = (&writer, period_closed) {
+                if let (Some(cp), Some(period)) = (&mut writer, period_closed) {
                     cp.save(session.law(), period);
                 }
             }
@@ -156,6 +156,8 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
             0.0
         };
     }
+    // The last period's checkpoint is in the file before the daemon says it is done.
+    drop(writer);
     Ok(served)
 }
 
