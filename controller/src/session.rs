@@ -123,14 +123,15 @@ impl Session {
             return Step::End;
         }
         let before = self.plant;
-        if matches!(before, Plant::Silent { .. }) {
+        let was_silent = matches!(before, Plant::Silent { .. });
+        if was_silent {
             tracing::warn!(seq = msg.seq, "the plant is back");
         }
         self.plant = Plant::Live {
             last: Tick { seq: msg.seq, t: msg.t },
         };
         let joined_mid_run = before.last().is_none() && msg.seq > 0;
-        if msg.flags & SAMPLE_OUTAGE != 0 || joined_mid_run || matches!(before, Plant::Silent { .. }) {
+        if msg.flags & SAMPLE_OUTAGE != 0 || joined_mid_run || was_silent {
             // Wrapping, as the release build always did: a seq that close
             // to u64::MAX is no plant's.
             self.frozen_until = Some(msg.seq.wrapping_add(self.period_ticks.unwrap_or(0)));
