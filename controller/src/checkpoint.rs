@@ -39,10 +39,12 @@ pub struct Checkpoint {
 }
 
 /// Why a checkpoint file was refused.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
-    #[error("unreadable: {0}")]
-    Unreadable(String),
+    #[error("unreadable")]
+    Unreadable(#[source] std::io::Error),
+    #[error("not a checkpoint")]
+    Malformed(#[source] serde_json::Error),
     #[error("corrupt: {0}")]
     Corrupt(String),
     #[error("written for another {0}")]
@@ -252,8 +254,9 @@ impl Checkpoint {
             }
             Err(e) => {
                 tracing::error!(
-                    "refusing the checkpoint {}: {e}; starting without it",
-                    self.path.display()
+                    "refusing the checkpoint {}: {}; starting without it",
+                    self.path.display(),
+                    balloon_core::daemon::Chain(&e)
                 );
                 None
             }
@@ -261,8 +264,8 @@ impl Checkpoint {
     }
 
     fn load(&self) -> Result<File, CheckpointError> {
-        let text = std::fs::read_to_string(&self.path).map_err(|e| CheckpointError::Unreadable(e.to_string()))?;
-        let file: File = serde_json::from_str(&text).map_err(|e| CheckpointError::Corrupt(e.to_string()))?;
+        let text = std::fs::read_to_string(&self.path).map_err(CheckpointError::Unreadable)?;
+        let file: File = serde_json::from_str(&text).map_err(CheckpointError::Malformed)?;
         if file.format != FORMAT {
             return Err(CheckpointError::Corrupt(format!(
                 "format {:?}, expected {FORMAT:?}",
@@ -348,13 +351,13 @@ mod tests {
         let good = std::fs::read_to_string(&path).unwrap();
         // Another instance, another scene: refused.
         let other_instance = Checkpoint::new(path.clone(), &scene, "i2");
-        assert_eq!(
-            other_instance.load().unwrap_err(),
-            CheckpointError::Mismatched("instance")
-        );
+        assert!(matches!(
+            other_instance.load(),
+            Err(CheckpointError::Mismatched("instance"))
+        ));
         let other_scene = Scene::builtin(&["control.kind=ilc-pd".into(), "control.kp=3".into()]).unwrap();
         let other = Checkpoint::new(path.clone(), &other_scene, "i1");
-        assert_eq!(other.load().unwrap_err(), CheckpointError::Mismatched("scene"));
+        assert!(matches!(other.load(), Err(CheckpointError::Mismatched("scene"))));
         // A flipped digit in the memory: the checksum catches it.
         let idx = good.find("\"memory\"").unwrap() + 20;
         let mut bytes = good.clone().into_bytes();
@@ -363,7 +366,7 @@ mod tests {
         assert!(matches!(cp.load(), Err(CheckpointError::Corrupt(_))), "{:?}", cp.load());
         // Truncated: not JSON.
         std::fs::write(&path, &good[..good.len() / 2]).unwrap();
-        assert!(matches!(cp.load(), Err(CheckpointError::Corrupt(_))));
+        assert!(matches!(cp.load(), Err(CheckpointError::Malformed(_))));
         let mut fresh = ilc_law(&scene);
         assert_eq!(cp.restore(fresh.as_mut()), None);
         assert!(

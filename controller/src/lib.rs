@@ -22,6 +22,7 @@ pub use session::{answer, Session, Step};
 use balloon_core::control;
 use balloon_core::ipc::{self, Link, LinkError, Pacer, Received, Wake, HYBRID_SPIN};
 use balloon_core::job::{self, JobError};
+use balloon_core::output::ControllerStats;
 use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
 use balloon_core::usage::{cpu_time, max_rss_kib};
 use balloon_core::wire::{CommandMsg, SampleMsg, ServiceNames};
@@ -35,28 +36,6 @@ pub struct Options {
     pub instance: String,
     /// Where ILC-PD keeps its learned feed-forward between restarts.
     pub checkpoint: Option<PathBuf>,
-}
-
-/// What the controller did.
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
-pub struct Served {
-    /// Samples answered by the control law.
-    pub answered: u64,
-    /// Safe-voltage commands published (unusable samples, silent plant, stop).
-    pub safe: u64,
-    /// Samples whose previous tick the plant served with another input than
-    /// this controller's answer (held, late or safe): learned as applied.
-    pub replaced_inputs: u64,
-    /// Whether a signal ended the loop (rather than the plant's end of run).
-    pub interrupted: bool,
-    /// The period the learned feed-forward was restored from, if any.
-    pub restored_period: Option<u64>,
-    /// CPU time over wall time from the first sample to the end (1 = a core).
-    pub cpu_share: f64,
-    /// Paced waits: how late the timed sleeps before each sample woke.
-    pub oversleep_ns: Option<balloon_core::output::Percentiles>,
-    /// The controller's peak resident memory, KiB.
-    pub max_rss_kib: u64,
 }
 
 /// Why the controller stopped in error.
@@ -93,7 +72,7 @@ impl From<LinkError> for ControllerError {
 /// Serve the plant of `options.instance` until it ends the run or a signal
 /// arrives: receive, let the [`Session`] decide, send, save the checkpoints
 /// it asks for.
-pub fn run(options: &Options) -> Result<Served, ControllerError> {
+pub fn run(options: &Options) -> Result<ControllerStats, ControllerError> {
     let scene = &options.scene;
     let start = job::start(scene)?;
     let mut law = control::from_scene(scene, start.require_lambda_eq(scene)?);

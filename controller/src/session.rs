@@ -11,8 +11,8 @@
 //! a run mid-way (a restart): the transient then is not the law's to learn.
 //! A fresh run from tick 0 learns from the start.
 
-use crate::Served;
 use balloon_core::control::{ControlTerms, Controller, Sample};
+use balloon_core::output::ControllerStats;
 use balloon_core::scene::{DerivativeSource, LoopMode, Scene};
 use balloon_core::wire::{
     CommandMsg, SampleMsg, APPLIED_NONE, COMMAND_SAFE, PLAN_TICKS, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE,
@@ -84,7 +84,7 @@ pub struct Session {
     /// never cleared: a sequence that starts again below it (a restarted
     /// plant the controller did not see go silent) stays frozen until it.
     frozen_until: Option<u64>,
-    served: Served,
+    served: ControllerStats,
 }
 
 impl Session {
@@ -100,9 +100,9 @@ impl Session {
             sample_timeout: Duration::from_secs_f64(scene.safety.sample_timeout),
             plant: Plant::NotSeen,
             frozen_until: None,
-            served: Served {
+            served: ControllerStats {
                 restored_period,
-                ..Served::default()
+                ..ControllerStats::default()
             },
         }
     }
@@ -113,7 +113,7 @@ impl Session {
     }
 
     /// The counters so far (the daemon adds its measurements).
-    pub fn served(&self) -> Served {
+    pub fn served(&self) -> ControllerStats {
         self.served
     }
 
