@@ -136,8 +136,6 @@ pub fn run(cli: Cli) -> u8 {
     }
 }
 
-/// Print a one-line error to stderr and return its exit code.
-
 /// Load a scene or report why not.
 fn load_scene(args: &SceneArgs) -> Result<Scene, u8> {
     args.load().map_err(|e| fail(e, exit::BAD_INPUT))
