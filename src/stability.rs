@@ -151,9 +151,7 @@ impl Linear {
 /// Whether `scene` (closed loop) stays stable when simulated at tick `h`: no
 /// divergence, and the max error over its steady window below A.
 pub fn simulated_stable(scene: &Scene, h: f64) -> Result<bool, JobError> {
-    let mut s = scene.clone();
-    s.run.tick = h;
-    s.validate()?;
+    let s = scene.edit(|s| s.run.tick = h)?;
     let mut errors = crate::control::metrics::PeriodErrors::new(s.load.period(), s.whole_periods());
     let report = crate::job::observe(&s, &mut errors)?;
     let [first, last] = s.steady_periods();

@@ -104,10 +104,11 @@ pub fn run_grid(scene: &Scene, grid: &Grid, progress: impl Fn() + Sync) -> Resul
 }
 
 fn run_one(base: &Scene, kind: ControlKind, kp: f64, kd: f64) -> Result<Row, JobError> {
-    let mut scene = base.clone();
-    scene.control.kind = kind;
-    scene.control.kp = kp;
-    scene.control.kd = kd;
+    let scene = base.edit(|s| {
+        s.control.kind = kind;
+        s.control.kp = kp;
+        s.control.kd = kd;
+    })?;
     let mut errors = PeriodErrors::new(scene.load.period(), scene.whole_periods());
     let report = observe(&scene, &mut errors)?;
     let [first, last] = scene.steady_periods();

@@ -7,7 +7,9 @@ use crate::integrate::Integrator;
 use crate::job::{observe, schedule, start, JobError};
 use crate::model::Excitation;
 use crate::model::{Dynamics, State};
-use crate::scene::{dispatch, ControlKind, DerivativeSource, IntegratorKind, Scene, SceneVisitor};
+use crate::scene::{
+    dispatch, ControlKind, DerivativeSource, IntegratorKind, RawScene, Scene, SceneError, SceneVisitor,
+};
 use crate::stability::{linearise, simulated_limit};
 use crate::tick::{self, Observer, OpenLoop, Sample};
 use rayon::prelude::*;
@@ -46,19 +48,19 @@ impl Observer for Last {
     }
 }
 
-fn with_integrator(base: &Scene, kind: IntegratorKind, setting: f64) -> Scene {
-    let mut s = base.clone();
-    s.control.kind = ControlKind::None;
-    s.run.integrator = kind;
-    match kind {
-        IntegratorKind::Rk4 => s.run.tick = setting,
-        IntegratorKind::Dopri5 => {
-            s.run.tick = s.load.period();
-            s.run.rtol = setting;
-            s.run.atol = setting * 1e-2;
+fn with_integrator(base: &Scene, kind: IntegratorKind, setting: f64) -> Result<Scene, SceneError> {
+    base.edit(|s| {
+        s.control.kind = ControlKind::None;
+        s.run.integrator = kind;
+        match kind {
+            IntegratorKind::Rk4 => s.run.tick = setting,
+            IntegratorKind::Dopri5 => {
+                s.run.tick = s.load.period();
+                s.run.rtol = setting;
+                s.run.atol = setting * 1e-2;
+            }
         }
-    }
-    s
+    })
 }
 
 /// Final state, best wall time of five runs, and steps.
@@ -76,7 +78,7 @@ fn timed(scene: &Scene) -> Result<(State, f64, u64), JobError> {
 
 /// The work-precision table of the open-loop `base` scene.
 pub fn work_precision(base: &Scene) -> Result<Vec<Precision>, JobError> {
-    let reference = timed(&with_integrator(base, IntegratorKind::Dopri5, 1e-13))?.0;
+    let reference = timed(&with_integrator(base, IntegratorKind::Dopri5, 1e-13)?)?.0;
     let periods = base.run.duration / base.load.period();
     let settings = RK4_TICKS
         .iter()
@@ -84,7 +86,7 @@ pub fn work_precision(base: &Scene) -> Result<Vec<Precision>, JobError> {
         .chain(DOPRI5_RTOLS.iter().map(|&r| (IntegratorKind::Dopri5, r)));
     settings
         .map(|(kind, setting)| {
-            let scene = with_integrator(base, kind, setting);
+            let scene = with_integrator(base, kind, setting)?;
             let (x, seconds, steps) = timed(&scene)?;
             Ok(Precision {
                 integrator: if kind == IntegratorKind::Rk4 { "rk4" } else { "dopri5" },
@@ -100,8 +102,7 @@ pub fn work_precision(base: &Scene) -> Result<Vec<Precision>, JobError> {
 
 /// max |E − E0| along the scene at constant voltage (v_ac = 0), from λ_eq + 0.2.
 pub fn energy_drift(scene: &Scene) -> Result<f64, JobError> {
-    let mut s = scene.clone();
-    s.load.v_ac = 0.0;
+    let s = scene.edit(|s| s.load.v_ac = 0.0)?;
     let x0 = State::new(start(&s)?.require_lambda_eq(&s)? + 0.2, 0.0);
     Ok(dispatch(&s, Drift { scene: &s, x0 }))
 }
@@ -176,8 +177,16 @@ pub const TABLE1: [(f64, f64, f64); 3] = [(3.0, 5.0, 5.0), (5.0, 2.0, 8.0), (7.0
 /// Ticks of the closed-loop table (each divides the period 50).
 pub const TICKS: [f64; 7] = [0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5];
 
-fn closed_scene(base: &Scene, g: f64, kp: f64, kd: f64, kind: ControlKind, rate: DerivativeSource, tick: f64) -> Scene {
-    let mut s = base.clone();
+fn closed_scene(
+    base: &Scene,
+    g: f64,
+    kp: f64,
+    kd: f64,
+    kind: ControlKind,
+    rate: DerivativeSource,
+    tick: f64,
+) -> RawScene {
+    let mut s = RawScene::clone(base);
     s.passive.g = g;
     s.control.kind = kind;
     s.control.kp = kp;
@@ -203,8 +212,7 @@ pub fn closed_loop(base: &Scene) -> Result<Vec<ClosedLoopRow>, JobError> {
     }
     jobs.par_iter()
         .map(|&(g, kp, kd, kind, rate, tick)| {
-            let s = closed_scene(base, g, kp, kd, kind, rate, tick);
-            s.validate()?;
+            let s = closed_scene(base, g, kp, kd, kind, rate, tick).validate()?;
             let mut errors = PeriodErrors::new(s.load.period(), s.whole_periods());
             let report = observe(&s, &mut errors)?;
             let [a, b] = s.steady_periods();
@@ -242,6 +250,7 @@ pub fn stability(base: &Scene) -> Result<Vec<StabilityRow>, JobError> {
             let mut s = closed_scene(base, g, kp, kd, ControlKind::Pd, rate, 0.01);
             s.run.duration = 6.0 * s.load.period();
             s.metrics.steady_periods = Some([4, 6]);
+            let s = s.validate()?;
             let predicted = linearise(&s)?.largest_stable_tick(kp, kd, rate);
             let simulated = match predicted {
                 Some(p) => simulated_limit(&s, p / 3.0, (p * 3.0).min(s.run.duration / 4.0))?,
@@ -294,16 +303,19 @@ pub fn realtime(base: &Scene, bin_dir: &std::path::Path, out: &std::path::Path) 
             WaitStrategy::Block,
             WaitStrategy::Paced,
         ] {
-            let mut s = base.clone();
-            s.passive.g = 5.0;
-            s.control.kind = ControlKind::Pd;
-            (s.control.kp, s.control.kd) = (2.0, 8.0);
-            s.run.mode = LoopMode::Realtime;
-            s.run.tick = 0.01;
-            s.run.duration = 5.0 * rate * s.run.tick;
-            s.metrics.steady_periods = Some([1, 1]);
-            s.realtime.wait = wait;
-            s.realtime.time_scale = 1.0 / (rate * s.run.tick * s.time_unit_seconds());
+            let s = base
+                .edit(|s| {
+                    s.passive.g = 5.0;
+                    s.control.kind = ControlKind::Pd;
+                    (s.control.kp, s.control.kd) = (2.0, 8.0);
+                    s.run.mode = LoopMode::Realtime;
+                    s.run.tick = 0.01;
+                    s.run.duration = 5.0 * rate * s.run.tick;
+                    s.metrics.steady_periods = Some([1, 1]);
+                    s.realtime.wait = wait;
+                    s.realtime.time_scale = 1.0 / (rate * s.run.tick * s.time_unit_seconds());
+                })
+                .map_err(|e| e.to_string())?;
             let dir = out.join(format!("realtime-{rate}-{wait:?}").to_lowercase());
             let instance = format!("tradeoff-{}-{rate}-{wait:?}", std::process::id());
             let job = crate::launch::Launch {

@@ -3,7 +3,7 @@
 //! counts are fixed so a run reports how many inputs it tried.
 
 use balloon::control::Clamp;
-use balloon::scene::Scene;
+use balloon::scene::{RawScene, Scene};
 use balloon::wire::CommandMsg;
 use proptest::prelude::*;
 
@@ -87,7 +87,7 @@ fn value() -> impl Strategy<Value = String> {
 
 /// Every accepted scene is fully finite and passes its own checks.
 fn assert_usable(scene: &Scene) {
-    scene.validate().expect("an accepted scene validates");
+    RawScene::clone(scene).validate().expect("an accepted scene validates");
     let json = serde_json::to_value(scene).unwrap();
     fn finite(v: &serde_json::Value) -> bool {
         match v {

@@ -114,7 +114,7 @@ pub fn run(options: &Options) -> Result<Served, ControllerError> {
     let safe = ControlTerms::safe(scene.safety.safe_voltage);
     let sample_timeout = Duration::from_secs_f64(scene.safety.sample_timeout);
     let use_rate = scene.control.derivative == DerivativeSource::Measured;
-    let period_ticks = scene.ticks_per_period();
+    let period_ticks = scene.control_law().learning_period();
     // Only a realtime plant goes on without an answer; in lockstep a plan
     // would cost the round trip for nothing.
     let plans = scene.run.mode == LoopMode::Realtime;

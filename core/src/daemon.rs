@@ -45,11 +45,11 @@ pub struct DaemonArgs {
 impl DaemonArgs {
     /// The scene with `--mode` applied.
     pub fn scene(&self) -> Result<Scene, SceneError> {
-        let mut scene = self.scene.load()?;
-        if let Some(mode) = self.mode {
-            scene.run.mode = mode;
+        let scene = self.scene.load()?;
+        match self.mode {
+            Some(mode) => scene.edit(|s| s.run.mode = mode),
+            None => Ok(scene),
         }
-        Ok(scene)
     }
 }
 

@@ -202,16 +202,17 @@ mod tests {
 
     use super::*;
     use crate::exchange::fake::{FakePort, Reply};
+    use balloon_core::scene::RawScene;
     use balloon_core::wire::{Applied, APPLIED_NONE, SAMPLE_END};
 
     /// 1 ms ticks (time_scale chosen for tick 0.01), deadline at half a tick.
     fn scene() -> Scene {
-        let mut s = Scene::default();
+        let mut s = RawScene::default();
         s.run.tick = 0.01;
         s.realtime.time_scale = 1e-3 / (0.01 * s.time_unit_seconds());
         s.realtime.deadline = 0.5;
         s.safety.command_timeout = 3.5 * 0.01 * s.time_unit_seconds();
-        s
+        s.validate().unwrap()
     }
 
     fn measured() -> Measured {

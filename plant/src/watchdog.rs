@@ -185,7 +185,7 @@ mod tests {
 
     #[test]
     fn outages_past_the_listed_ones_are_counted_not_kept() {
-        let mut w = Watchdog::new(&Scene::default());
+        let mut w = Watchdog::new(&Scene::builtin(&[]).unwrap());
         let command = ControlTerms {
             voltage: 0.1,
             safe: false,

@@ -17,7 +17,8 @@ use crate::job::{self, JobError};
 use crate::model::{Dynamics, State};
 use crate::model::{Excitation, VoltageLaw};
 use crate::scene::{
-    dispatch, IntegratorKind, Scene, SceneError, SceneVisitor, MAX_ANALYSIS_PERIODS, MAX_TICKS, MIN_ANALYSIS_PERIODS,
+    dispatch, IntegratorKind, RawScene, Scene, SceneError, SceneVisitor, MAX_ANALYSIS_PERIODS, MAX_TICKS,
+    MIN_ANALYSIS_PERIODS,
 };
 use crate::tick::{self, DivergenceKind};
 use classify::{Classification, Kind};
@@ -157,8 +158,8 @@ pub fn measure(scene: &Scene, span: Span) -> Result<Analysis, JobError> {
 /// The scene whose integrator the analysis uses: `analysis.integrator`,
 /// advancing one sample interval per call; RK4 then takes as many steps in
 /// it as keep each no longer than `run.tick / run.substeps`.
-fn integration_scene(scene: &Scene) -> Scene {
-    let mut s = scene.clone();
+fn integration_scene(scene: &Scene) -> RawScene {
+    let mut s = RawScene::clone(scene);
     s.run.integrator = scene.analysis.integrator;
     if s.run.integrator == IntegratorKind::Rk4 {
         s.run.substeps = rk4_steps_per_sample(scene);

@@ -60,13 +60,14 @@ pub fn run(args: &LaunchArgs) -> u8 {
             Scene::builtin(&sets)
         }
     };
-    let mut scene = match loaded {
+    let loaded = match args.mode {
+        Some(mode) => loaded.and_then(|scene| scene.edit(|s| s.run.mode = mode)),
+        None => loaded,
+    };
+    let scene = match loaded {
         Ok(s) => s,
         Err(e) => return fail(e, exit::BAD_INPUT),
     };
-    if let Some(mode) = args.mode {
-        scene.run.mode = mode;
-    }
     // Refuse what cannot start before anything is written or spawned.
     let checked = job::start(&scene).and_then(|start| match scene.control.kind {
         ControlKind::None => Ok(()),

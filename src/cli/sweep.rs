@@ -54,9 +54,7 @@ fn parse(args: &SweepArgs, scene: &Scene) -> Result<Grid, SceneError> {
             _ => return Err(SceneError::range("--kinds", name, "each kind must be pd or ilc-pd")),
         };
         // Each kind must make a valid scene (ILC-PD needs whole ticks per period).
-        let mut check = scene.clone();
-        check.control.kind = kind;
-        check.validate()?;
+        scene.edit(|s| s.control.kind = kind)?;
         kinds.push(kind);
     }
     Ok(Grid {

@@ -17,7 +17,7 @@ pub use pd::{Pd, Reference};
 pub use q_filter::QFilter;
 
 use crate::model::{Excitation, VoltageLaw};
-use crate::scene::{ControlKind, Scene};
+use crate::scene::{ControlLaw, Scene};
 use serde::Serialize;
 
 /// What a controller sees each tick: the sensor's reading.
@@ -171,8 +171,7 @@ impl Controller for HeldExcitation {
 }
 
 /// The scene's controller around the equilibrium `lambda_eq` (for
-/// `control.kind = none`, the held excitation). The scene has been validated
-/// (ILC-PD's period is a whole number of ticks).
+/// `control.kind = none`, the held excitation).
 pub fn from_scene(scene: &Scene, lambda_eq: f64) -> Box<dyn Controller> {
     let c = &scene.control;
     let load = &scene.load;
@@ -194,21 +193,20 @@ pub fn from_scene(scene: &Scene, lambda_eq: f64) -> Box<dyn Controller> {
         Some(harmonic) => pd.with_rate_filter(harmonic * load.omega),
         None => pd,
     };
-    match c.kind {
-        ControlKind::None => Box::new(HeldExcitation {
+    match scene.control_law() {
+        ControlLaw::None => Box::new(HeldExcitation {
             excitation,
             reference,
             clamp: Clamp { v_max: c.v_max },
             tick: scene.run.tick,
         }),
-        ControlKind::Pd => Box::new(pd),
-        ControlKind::IlcPd => {
+        ControlLaw::Pd => Box::new(pd),
+        ControlLaw::IlcPd { period_ticks } => {
             let schedule = LearningSchedule {
                 start: c.ilc_start,
                 ramp: c.ilc_ramp,
             };
-            let ticks = scene.ticks_per_period().unwrap_or(1);
-            let law = IlcPd::new(pd, schedule, ticks).with_learning_gain(c.learning_gain);
+            let law = IlcPd::new(pd, schedule, period_ticks.get()).with_learning_gain(c.learning_gain);
             // Harmonic k of Ω is bin k of the period's FFT: the cut-off carries over as is.
             match c.q_filter {
                 Some(cutoff) => Box::new(law.with_q_filter(cutoff)),

@@ -4,7 +4,7 @@
 //! downstream is generic, so the tick loop contains only the arithmetic the
 //! scene needs (no branches on "is there a layer?" per step).
 
-use super::{IntegratorKind, Law, Scene};
+use super::{IntegratorKind, Law, RawScene};
 use crate::integrate::{Dopri5, Integrator, Rk4};
 use crate::model::{Balloon, Dynamics, ElasticLayer, ElastomerLaw, Gent, InertialLayer, NeoHookean, NoLayer};
 
@@ -15,14 +15,14 @@ pub trait SceneVisitor {
 }
 
 /// Build the scene's model and integrator and hand them to `visitor`.
-pub fn dispatch<V: SceneVisitor>(scene: &Scene, visitor: V) -> V::Output {
+pub fn dispatch<V: SceneVisitor>(scene: &RawScene, visitor: V) -> V::Output {
     match scene.material.law {
         Law::Gent => with_layer(scene, Gent::new(scene.material.jlim), visitor),
         Law::NeoHookean => with_layer(scene, NeoHookean, visitor),
     }
 }
 
-fn with_layer<L: ElastomerLaw, V: SceneVisitor>(scene: &Scene, law: L, visitor: V) -> V::Output {
+fn with_layer<L: ElastomerLaw, V: SceneVisitor>(scene: &RawScene, law: L, visitor: V) -> V::Output {
     let p = &scene.passive;
     let a = scene.geometry.r1_over_h1;
     let pressure = scene.load.pressure;
@@ -45,7 +45,7 @@ fn with_layer<L: ElastomerLaw, V: SceneVisitor>(scene: &Scene, law: L, visitor: 
     }
 }
 
-fn with_integrator<M: Dynamics, V: SceneVisitor>(scene: &Scene, model: M, visitor: V) -> V::Output {
+fn with_integrator<M: Dynamics, V: SceneVisitor>(scene: &RawScene, model: M, visitor: V) -> V::Output {
     match scene.run.integrator {
         IntegratorKind::Rk4 => visitor.visit(model, Rk4::new(scene.run.substeps)),
         IntegratorKind::Dopri5 => visitor.visit(model, Dopri5::new(scene.run.rtol, scene.run.atol)),

@@ -1,10 +1,10 @@
 //! Parsing scene text and applying `--set key=value` overrides.
 
-use super::{Scene, SceneError};
+use super::{RawScene, SceneError};
 
 /// Deserialise the file itself, reporting syntax and key errors with the
 /// line and column where they sit.
-pub fn parse_file(text: &str, origin: &str) -> Result<Scene, SceneError> {
+pub fn parse_file(text: &str, origin: &str) -> Result<RawScene, SceneError> {
     let de = toml::Deserializer::new(text);
     serde_path_to_error::deserialize(de).map_err(|err| {
         let path = err.path().to_string();
@@ -36,7 +36,7 @@ pub fn parse_file(text: &str, origin: &str) -> Result<Scene, SceneError> {
 
 /// Apply overrides in order to the file's table and deserialise again. Each
 /// override is checked on its own, so an error names the one at fault.
-pub fn apply(scene: Scene, text: &str, overrides: &[String]) -> Result<Scene, SceneError> {
+pub fn apply(scene: RawScene, text: &str, overrides: &[String]) -> Result<RawScene, SceneError> {
     if overrides.is_empty() {
         return Ok(scene);
     }
