@@ -227,7 +227,7 @@ fn driver(s: &RawScene) -> Result<(), SceneError> {
     let rig_keys = [
         ("plant.noise", p.noise != 0.0),
         ("plant.quantisation", p.quantisation != 0.0),
-        ("plant.delay_ticks", p.delay_ticks != 0.0),
+        ("plant.delay_ticks", p.delay_ticks != 0),
         ("plant.dropout", p.dropout != 0.0),
         ("plant.saturation_kv", p.saturation_kv.is_some()),
         ("plant.slew_kv_per_s", p.slew_kv_per_s.is_some()),

@@ -230,6 +230,7 @@ mod tests {
         let text = toml::to_string(&scene).unwrap();
         assert_eq!(text, toml::to_string(&*scene).unwrap());
         assert!(text.contains("\n[plant]\ndriver = \"model\"\n"), "{text}");
+        assert!(text.contains("\ndelay_ticks = 0\n"), "an integer: {text}");
         let read = Scene::from_toml(&text, "written", &[]);
         assert_eq!(read, Ok(scene), "read back, the same scene");
     }

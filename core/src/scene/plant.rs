@@ -1,6 +1,6 @@
 //! `[plant]`: what the plant daemon drives.
 
-use super::checks::{at_least, positive};
+use super::checks::positive;
 use super::SceneError;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -45,7 +45,7 @@ pub struct Plant {
     /// The stretch sensor's resolution: readings are whole multiples of it (0: none).
     pub quantisation: f64,
     /// Ticks between the stretch a sensor sees and the reading it delivers.
-    pub delay_ticks: f64,
+    pub delay_ticks: u32,
     /// Probability that a reading is dropped (the last good one is sent again, flagged).
     pub dropout: f64,
     /// The amplifier's largest output, kV; absent: none.
@@ -67,7 +67,7 @@ impl Default for Plant {
             driver: DriverKind::Model,
             noise: 0.0,
             quantisation: 0.0,
-            delay_ticks: 0.0,
+            delay_ticks: 0,
             dropout: 0.0,
             saturation_kv: None,
             slew_kv_per_s: None,
@@ -76,6 +76,9 @@ impl Default for Plant {
         }
     }
 }
+
+/// The most ticks a reading may be delayed by (the rig keeps that many).
+const MAX_DELAY_TICKS: u32 = 1_000_000;
 
 impl Plant {
     pub(super) fn validate(&self) -> Result<(), SceneError> {
@@ -93,13 +96,7 @@ impl Plant {
                 "must be 0 (none) or lie in [1e-12, 1] (the sensor's resolution in stretch)",
             ));
         }
-        at_least(
-            "plant.delay_ticks",
-            self.delay_ticks,
-            0.0,
-            "must be a whole number of ticks ≥ 0",
-        )?;
-        if self.delay_ticks.fract() != 0.0 || self.delay_ticks > 1e6 {
+        if self.delay_ticks > MAX_DELAY_TICKS {
             return Err(SceneError::range(
                 "plant.delay_ticks",
                 self.delay_ticks,
@@ -136,6 +133,7 @@ impl Plant {
 mod tests {
     use super::*;
     use crate::scene::checks::assert_refused;
+    use crate::scene::Scene;
 
     fn rig() -> Plant {
         Plant {
@@ -149,7 +147,7 @@ mod tests {
         let laser = Plant {
             noise: 1e-4,
             quantisation: 1e-5,
-            delay_ticks: 1e6,
+            delay_ticks: MAX_DELAY_TICKS,
             dropout: 0.01,
             slew_kv_per_s: Some(500.0),
             ..rig()
@@ -161,9 +159,11 @@ mod tests {
         for quantisation in [-1.0, 1e-310] {
             assert_refused(Plant { quantisation, ..rig() }.validate(), "plant.quantisation");
         }
-        for delay_ticks in [-1.0, 1.5, 1e6 + 1.0] {
-            assert_refused(Plant { delay_ticks, ..rig() }.validate(), "plant.delay_ticks");
-        }
+        let late = Plant {
+            delay_ticks: MAX_DELAY_TICKS + 1,
+            ..rig()
+        };
+        assert_refused(late.validate(), "plant.delay_ticks");
         assert_refused(Plant { dropout: 1.0, ..rig() }.validate(), "plant.dropout");
         let stuck = Plant {
             slew_kv_per_s: Some(-5.0),
@@ -190,5 +190,48 @@ mod tests {
             ..replay
         };
         assert_refused(model.validate(), "plant.replay");
+    }
+
+    /// A closed loop the mock rig can drive, with `set` on top.
+    fn rig_scene(set: &str) -> Result<Scene, SceneError> {
+        let sets = [
+            "plant.driver=mock-rig",
+            "control.kind=pd",
+            "control.derivative=estimated",
+            set,
+        ];
+        Scene::builtin(&sets.map(String::from))
+    }
+
+    #[test]
+    fn delay_ticks_is_a_whole_number_of_ticks() {
+        assert_eq!(rig_scene("plant.delay_ticks=3").map(|s| s.plant.delay_ticks), Ok(3));
+        let file =
+            "[plant]\ndriver = \"mock-rig\"\ndelay_ticks = 7\n[control]\nkind = \"pd\"\nderivative = \"estimated\"\n";
+        assert_eq!(
+            Scene::from_toml(file, "rig.toml", &[]).map(|s| s.plant.delay_ticks),
+            Ok(7)
+        );
+        // Refused as every integer key is, naming the key, the value and the type.
+        for (value, refused) in [("2.5", "floating point `2.5`"), ("-1", "integer `-1`")] {
+            let err = rig_scene(&format!("plant.delay_ticks={value}"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("`plant.delay_ticks`") && err.contains(refused) && err.contains("expected u32"),
+                "{err}"
+            );
+            let text = format!("[plant]\ndelay_ticks = {value}\n");
+            let err = Scene::from_toml(&text, "rig.toml", &[]).unwrap_err().to_string();
+            assert!(
+                err.starts_with("rig.toml:2:15: `plant.delay_ticks`") && err.contains(refused),
+                "{err}"
+            );
+        }
+        let err = rig_scene("plant.delay_ticks=2000000").unwrap_err().to_string();
+        assert_eq!(
+            err,
+            "plant.delay_ticks = 2000000: must be a whole number of ticks in [0, 1e6]"
+        );
     }
 }
