@@ -9,7 +9,7 @@ use balloon_core::integrate::{Integrator, StepCounts};
 use balloon_core::job::{self, Report, Start};
 use balloon_core::model::Dynamics;
 use balloon_core::output::{DriverStats, Recorder};
-use balloon_core::scene::{dispatch, DriverKind, Scene, SceneVisitor};
+use balloon_core::scene::{dispatch, DriverKind, PlantDriver, Scene, SceneVisitor};
 use balloon_core::units::Scales;
 use std::time::Instant;
 
@@ -30,12 +30,12 @@ fn boundary(scene: &Scene) -> (Scales, f64) {
 
 /// Open what `scene.plant` needs; a replay file is read and checked here.
 pub fn prepare(scene: &Scene) -> Result<Prepared, crate::driver::replay::ReplayError> {
-    match (&scene.plant.driver, &scene.plant.replay) {
-        (DriverKind::Replay, Some(path)) => {
+    match scene.plant_driver() {
+        PlantDriver::Replay { trace } => {
             let (scales, safe) = boundary(scene);
-            Replay::open(path, scene.run.tick, scene.run.ticks(), scales, safe).map(Prepared::Replay)
+            Replay::open(trace, scene.run.tick, scene.run.ticks(), scales, safe).map(Prepared::Replay)
         }
-        _ => Ok(Prepared::Model),
+        PlantDriver::Model | PlantDriver::MockRig => Ok(Prepared::Model),
     }
 }
 

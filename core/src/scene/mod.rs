@@ -45,7 +45,7 @@ pub use material::{Law, Material};
 pub use metrics::Metrics;
 pub use output::Output;
 pub use passive::Passive;
-pub use plant::{DriverKind, Plant};
+pub use plant::{DriverKind, Plant, PlantDriver};
 pub use realtime::{Realtime, WaitStrategy};
 pub use run::{IntegratorKind, LoopMode, Run, MAX_TICKS};
 pub use safety::Safety;
@@ -97,9 +97,9 @@ impl RawScene {
         self.output.validate()?;
         self.units.validate()?;
         self.analysis.validate()?;
-        self.plant.validate()?;
+        let driver = self.plant.validate()?;
         let law = consistency::check(&self)?;
-        Ok(Scene { raw: self, law })
+        Ok(Scene { raw: self, law, driver })
     }
 
     /// The steady-state window in periods, defaulted by controller kind.
@@ -153,6 +153,7 @@ impl RawScene {
 pub struct Scene {
     raw: RawScene,
     law: ControlLaw,
+    driver: PlantDriver,
 }
 
 impl std::ops::Deref for Scene {
@@ -201,6 +202,11 @@ impl Scene {
     pub fn control_law(&self) -> ControlLaw {
         self.law
     }
+
+    /// The plant daemon's driver, with the trace a replay plays.
+    pub fn plant_driver(&self) -> &PlantDriver {
+        &self.driver
+    }
 }
 
 #[cfg(test)]
@@ -212,6 +218,7 @@ mod tests {
     fn the_defaults_are_a_valid_open_loop_of_the_model() {
         let scene = RawScene::default().validate().unwrap();
         assert_eq!(scene.control_law(), ControlLaw::None);
+        assert_eq!(scene.plant_driver(), &PlantDriver::Model);
         assert_eq!(Scene::builtin(&[]), Ok(scene));
     }
 

@@ -81,7 +81,9 @@ impl Default for Plant {
 const MAX_DELAY_TICKS: u32 = 1_000_000;
 
 impl Plant {
-    pub(super) fn validate(&self) -> Result<(), SceneError> {
+    /// Check the plant's own keys; the driver they make, with the trace a
+    /// replay plays.
+    pub(super) fn validate(&self) -> Result<PlantDriver, SceneError> {
         if !(0.0..=1.0).contains(&self.noise) {
             return Err(SceneError::range(
                 "plant.noise",
@@ -114,6 +116,9 @@ impl Plant {
             positive("plant.slew_kv_per_s", v)?;
         }
         match (self.driver, &self.replay) {
+            (DriverKind::Model, None) => Ok(PlantDriver::Model),
+            (DriverKind::MockRig, None) => Ok(PlantDriver::MockRig),
+            (DriverKind::Replay, Some(trace)) => Ok(PlantDriver::Replay { trace: trace.clone() }),
             (DriverKind::Replay, None) => Err(SceneError::range(
                 "plant.replay",
                 "(absent)",
@@ -124,9 +129,20 @@ impl Plant {
                 path.display(),
                 "is played only by plant.driver = \"replay\"",
             )),
-            _ => Ok(()),
         }
     }
+}
+
+/// The driver of a validated scene, with what it needs: a replay's trace
+/// comes with it, so the plant never meets a replay without one.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PlantDriver {
+    Model,
+    MockRig,
+    /// Plays `trace`, the recorded `trace.csv` of `plant.replay`.
+    Replay {
+        trace: PathBuf,
+    },
 }
 
 #[cfg(test)]
@@ -152,7 +168,7 @@ mod tests {
             slew_kv_per_s: Some(500.0),
             ..rig()
         };
-        assert_eq!(laser.validate(), Ok(()));
+        assert_eq!(laser.validate(), Ok(PlantDriver::MockRig));
         for noise in [-1e-4, 2.0] {
             assert_refused(Plant { noise, ..rig() }.validate(), "plant.noise");
         }
@@ -174,12 +190,13 @@ mod tests {
 
     #[test]
     fn a_replay_and_its_trace_come_together() {
+        let trace = PathBuf::from("out/run/trace.csv");
         let replay = Plant {
             driver: DriverKind::Replay,
-            replay: Some(PathBuf::from("out/run/trace.csv")),
+            replay: Some(trace.clone()),
             ..Plant::default()
         };
-        assert_eq!(replay.validate(), Ok(()));
+        assert_eq!(replay.validate(), Ok(PlantDriver::Replay { trace }));
         let without = Plant {
             replay: None,
             ..replay.clone()
