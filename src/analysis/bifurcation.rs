@@ -8,7 +8,7 @@ use super::report::write_csv;
 use super::Analysis;
 use crate::job::JobError;
 use crate::plot::{self, Frame, Series, Style};
-use crate::scene::{Scene, SceneError};
+use crate::scene::{AnalysisSpan, Scene, SceneError};
 use plotters::style::{RGBColor, BLUE, RED};
 use rayon::prelude::*;
 use std::path::Path;
@@ -62,7 +62,7 @@ pub fn run(scenes: &[(f64, Scene)], progress: impl Fn() + Sync) -> Result<Vec<Ro
     scenes
         .par_iter()
         .map(|(value, scene)| {
-            let analysis = super::measure(scene, super::Span::Section)?;
+            let analysis = super::measure(scene, AnalysisSpan::Section)?;
             progress();
             Ok(Row {
                 value: *value,

@@ -16,10 +16,7 @@ use crate::integrate::{Integrator, StepCounts};
 use crate::job::{self, JobError};
 use crate::model::{Dynamics, State};
 use crate::model::{Excitation, VoltageLaw};
-use crate::scene::{
-    dispatch, IntegratorKind, RawScene, Scene, SceneError, SceneVisitor, MAX_ANALYSIS_PERIODS, MAX_TICKS,
-    MIN_ANALYSIS_PERIODS,
-};
+use crate::scene::{dispatch, AnalysisSpan, IntegratorKind, RawScene, Scene, SceneVisitor};
 use crate::tick::{self, DivergenceKind};
 use classify::{Classification, Kind};
 use lyapunov::{Flow, FlowStop, Plan, Watch};
@@ -69,81 +66,21 @@ pub struct Analysis {
     pub running: Vec<(f64, f64)>,
 }
 
-/// What an analysis measures over, after `analysis.transient`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Span {
-    /// `analysis.duration` (`balloon analyze`).
-    Duration,
-    /// `analysis.section` periods (each value of `balloon bifurcation`).
-    Section,
-}
-
-impl Span {
-    /// The key that sets it.
-    pub fn key(self) -> &'static str {
-        match self {
-            Self::Duration => "analysis.duration",
-            Self::Section => "analysis.section",
-        }
-    }
-
-    /// Its whole excitation periods in `scene`.
-    pub fn periods(self, scene: &Scene) -> u64 {
-        match self {
-            Self::Duration => scene.analysis_periods().1,
-            Self::Section => scene.analysis.section,
-        }
-    }
-}
-
 /// Run `scene` open loop (whatever `control.kind` says) for
 /// `analysis.transient`, then measure it over `analysis.duration`.
 pub fn analyze(scene: &Scene) -> Result<Analysis, JobError> {
-    measure(scene, Span::Duration)
-}
-
-/// Check that `span` of `scene` holds enough periods for the 0-1 test, few
-/// enough to keep in memory, and at most [`MAX_TICKS`] samples with the
-/// transient. (The keys' own ranges are the scene's; the periods depend on
-/// `load.omega`, and a scene with a slow excitation still simulates.)
-pub fn check(scene: &Scene, span: Span) -> Result<(), SceneError> {
-    let periods = span.periods(scene);
-    if !(MIN_ANALYSIS_PERIODS..=MAX_ANALYSIS_PERIODS).contains(&periods) {
-        let value = match span {
-            Span::Duration => scene.analysis.duration.to_string(),
-            Span::Section => periods.to_string(),
-        };
-        return Err(SceneError::range(
-            span.key(),
-            value,
-            format!(
-                "must hold {MIN_ANALYSIS_PERIODS} to {MAX_ANALYSIS_PERIODS:e} excitation periods of 2π/Ω = {} (the 0-1 test needs {MIN_ANALYSIS_PERIODS}; the section is kept in memory)",
-                scene.load.period()
-            ),
-        ));
-    }
-    let samples = (scene.analysis_periods().0 as f64 + periods as f64) * f64::from(scene.analysis.samples_per_period);
-    if samples > MAX_TICKS {
-        return Err(SceneError::range(
-            "analysis.samples_per_period",
-            scene.analysis.samples_per_period,
-            format!("makes {samples:e} samples with the transient; at most {MAX_TICKS:e} are allowed"),
-        ));
-    }
-    Ok(())
+    measure(scene, AnalysisSpan::Duration)
 }
 
 /// Run `scene` open loop for `analysis.transient`, then measure it over `span`.
-pub fn measure(scene: &Scene, span: Span) -> Result<Analysis, JobError> {
-    check(scene, span)?;
-    let periods = span.periods(scene);
+pub fn measure(scene: &Scene, span: AnalysisSpan) -> Result<Analysis, JobError> {
+    let periods = scene.analysis_periods(span)?;
     let start = job::start(scene)?;
-    let transient_periods = scene.analysis_periods().0;
     let plan = Plan {
         period: scene.load.period(),
         samples_per_period: scene.analysis.samples_per_period,
-        transient_periods,
-        periods,
+        transient_periods: periods.transient,
+        periods: periods.measured,
     };
     Ok(dispatch(
         &integration_scene(scene),

@@ -5,7 +5,7 @@ use crate::analysis::bifurcation::{self, Row};
 use crate::analysis::classify::Kind;
 use crate::exit;
 use crate::job::JobError;
-use crate::scene::{Scene, SceneError};
+use crate::scene::{AnalysisSpan, Scene, SceneError};
 use std::time::Instant;
 
 pub fn run(args: &BifurcationArgs) -> u8 {
@@ -54,7 +54,7 @@ fn scenes(args: &BifurcationArgs) -> Result<Vec<(f64, Scene)>, JobError> {
                 SceneError::Override { message, .. } => SceneError::range(&format!("--over {key}"), v, message),
                 other => other,
             })?;
-            crate::analysis::check(&scene, crate::analysis::Span::Section)?;
+            scene.analysis_periods(AnalysisSpan::Section)?;
             crate::job::start(&scene)?;
             Ok((v, scene))
         })

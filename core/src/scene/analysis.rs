@@ -1,19 +1,21 @@
 //! `[analysis]`: the open-loop dynamics analysis (`balloon analyze`,
-//! `balloon bifurcation`).
+//! `balloon bifurcation`), and the span it measures over.
 
 use super::checks::{at_least, positive};
-use super::{IntegratorKind, RawScene, SceneError};
+use super::run::MAX_TICKS;
+use super::{IntegratorKind, Scene, SceneError};
 use serde::{Deserialize, Serialize};
 
 /// The fewest periods the analysis measures over: the 0-1 test needs them
 /// (`balloon::analysis::zero_one::MIN_POINTS` is this number).
 pub const MIN_ANALYSIS_PERIODS: u64 = 100;
 /// The most periods it measures over: each keeps its Poincaré point in memory.
-pub const MAX_ANALYSIS_PERIODS: u64 = 1_000_000;
+const MAX_ANALYSIS_PERIODS: u64 = 1_000_000;
 
 /// The open-loop dynamics analysis. How many periods its times make depends
-/// on `load.omega`, and is checked by the analysis itself, so that a scene
-/// with a slow excitation still simulates.
+/// on `load.omega`, and is checked only when an analysis asks
+/// ([`Scene::analysis_periods`]), so that a scene with a slow excitation
+/// still simulates.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Analysis {
@@ -75,12 +77,59 @@ impl Analysis {
     }
 }
 
-impl RawScene {
-    /// Whole excitation periods in `analysis.transient` and `analysis.duration`.
-    pub fn analysis_periods(&self) -> (u64, u64) {
-        // `as` saturates: a huge or negative span gives u64::MAX or 0, which validation refuses.
+/// What an analysis measures over, after `analysis.transient`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AnalysisSpan {
+    /// `analysis.duration` (`balloon analyze`).
+    Duration,
+    /// `analysis.section` periods (each value of `balloon bifurcation`).
+    Section,
+}
+
+/// The whole excitation periods an analysis runs through.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AnalysisPeriods {
+    /// Run first, unmeasured (`analysis.transient`).
+    pub transient: u64,
+    /// Measured over, after the transient (the span).
+    pub measured: u64,
+}
+
+impl Scene {
+    /// The periods of an analysis over `span`, checked: enough for the 0-1
+    /// test, few enough to keep in memory, and at most `MAX_TICKS` (1e10) samples
+    /// with the transient. (`analysis.section` is a number of periods, in
+    /// that range already.)
+    pub fn analysis_periods(&self, span: AnalysisSpan) -> Result<AnalysisPeriods, SceneError> {
+        // `as` saturates: a huge span gives u64::MAX periods, which is refused below.
         let whole = |t: f64| (t / self.load.period() * (1.0 + 1e-12)).floor() as u64;
-        (whole(self.analysis.transient), whole(self.analysis.duration))
+        let transient = whole(self.analysis.transient);
+        let measured = match span {
+            AnalysisSpan::Duration => {
+                let periods = whole(self.analysis.duration);
+                if !(MIN_ANALYSIS_PERIODS..=MAX_ANALYSIS_PERIODS).contains(&periods) {
+                    return Err(SceneError::range(
+                        "analysis.duration",
+                        self.analysis.duration,
+                        format!(
+                            "must hold {MIN_ANALYSIS_PERIODS} to {MAX_ANALYSIS_PERIODS:e} excitation periods of 2π/Ω = {} (the 0-1 test needs {MIN_ANALYSIS_PERIODS}; the section is kept in memory)",
+                            self.load.period()
+                        ),
+                    ));
+                }
+                periods
+            }
+            AnalysisSpan::Section => self.analysis.section,
+        };
+        let samples = (transient as f64 + measured as f64) * f64::from(self.analysis.samples_per_period);
+        if samples > MAX_TICKS {
+            return Err(SceneError::range(
+                "analysis.samples_per_period",
+                self.analysis.samples_per_period,
+                format!("makes {samples:e} samples with the transient; at most {MAX_TICKS:e} are allowed"),
+            ));
+        }
+        Ok(AnalysisPeriods { transient, measured })
     }
 }
 
@@ -122,5 +171,38 @@ mod tests {
             };
             assert_refused(sectioned.validate(), "analysis.section");
         }
+    }
+
+    fn scene(sets: &[&str]) -> Scene {
+        Scene::builtin(&sets.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap()
+    }
+
+    #[test]
+    fn the_span_is_checked_in_whole_periods_when_an_analysis_asks() {
+        // The defaults: 10 000 and 100 000 t0 at a period of 50.
+        let periods = scene(&[]).analysis_periods(AnalysisSpan::Duration);
+        assert_eq!(
+            periods,
+            Ok(AnalysisPeriods {
+                transient: 200,
+                measured: 2000
+            })
+        );
+        let periods = scene(&["analysis.section=300"]).analysis_periods(AnalysisSpan::Section);
+        assert_eq!(
+            periods,
+            Ok(AnalysisPeriods {
+                transient: 200,
+                measured: 300
+            })
+        );
+        // Too short to analyse, yet a scene that simulates.
+        let slow = scene(&["load.omega=1e-4"]);
+        assert_refused(slow.analysis_periods(AnalysisSpan::Duration), "analysis.duration");
+        let dense = scene(&["analysis.samples_per_period=100000", "analysis.duration=1e7"]);
+        assert_refused(
+            dense.analysis_periods(AnalysisSpan::Duration),
+            "analysis.samples_per_period",
+        );
     }
 }

@@ -9,7 +9,9 @@
 //!
 //! Each section checks its own keys beside its struct, one file each; a key
 //! whose allowed values depend on another section is checked, with all its
-//! checks, in `consistency.rs`.
+//! checks, in `consistency.rs`. The span of the dynamics analysis, which only
+//! the analysis commands need, is checked when one asks
+//! ([`Scene::analysis_periods`]).
 
 mod analysis;
 mod assemble;
@@ -33,7 +35,7 @@ mod safety;
 mod supervise;
 mod units;
 
-pub use analysis::{Analysis, MAX_ANALYSIS_PERIODS, MIN_ANALYSIS_PERIODS};
+pub use analysis::{Analysis, AnalysisPeriods, AnalysisSpan, MIN_ANALYSIS_PERIODS};
 pub use assemble::{dispatch, SceneVisitor};
 pub use control::{Control, ControlKind, ControlLaw, DerivativeSource};
 pub use error::SceneError;
@@ -47,7 +49,7 @@ pub use output::Output;
 pub use passive::Passive;
 pub use plant::{DriverKind, Plant, PlantDriver};
 pub use realtime::{Realtime, WaitStrategy};
-pub use run::{IntegratorKind, LoopMode, Run, MAX_TICKS};
+pub use run::{IntegratorKind, LoopMode, Run};
 pub use safety::Safety;
 pub use supervise::{RestartPolicy, Supervise};
 pub use units::Units;
