@@ -96,7 +96,7 @@ impl Session {
             safe: ControlTerms::safe(scene.safety.safe_voltage),
             use_rate: scene.control.derivative == DerivativeSource::Measured,
             plans: scene.run.mode == LoopMode::Realtime,
-            period_ticks: scene.ticks_per_period().map(|n| n as u64),
+            period_ticks: scene.control_law().learning_period().map(|n| n as u64),
             sample_timeout: Duration::from_secs_f64(scene.safety.sample_timeout),
             plant: Plant::NotSeen,
             frozen_until: None,
@@ -263,7 +263,7 @@ mod tests {
 
     fn session_in(mode: &str) -> Session {
         let scene = scene(mode);
-        assert_eq!(scene.ticks_per_period(), Some(PERIOD as usize));
+        assert_eq!(scene.control_law().learning_period(), Some(PERIOD as usize));
         Session::new(&scene, control::from_scene(&scene, 1.8172), None)
     }
 

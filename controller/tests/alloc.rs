@@ -55,7 +55,7 @@ fn answering_and_checkpointing_allocate_nothing() {
         "run.mode=realtime".into(),
     ])
     .unwrap();
-    let period = scene.ticks_per_period().unwrap() as u64;
+    let period = scene.control_law().learning_period().unwrap() as u64;
     let dir = std::env::temp_dir().join(format!("balloon-alloc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let checkpoint = Checkpoint::new(dir.join("ilc.json"), &scene, "alloc");
