@@ -198,6 +198,8 @@ pub mod fake {
     pub enum Reply {
         /// This long after the sample is published.
         After(Duration),
+        /// This long after, with a voltage that is not a number.
+        NotANumber(Duration),
         /// Not at all.
         Never,
     }
@@ -261,10 +263,22 @@ pub mod fake {
         fn publish(&mut self, sample: SampleMsg) -> Result<(), SourceStop> {
             self.published.borrow_mut().push(sample);
             if sample.flags & SAMPLE_END == 0 {
-                if let Reply::After(delay) = (self.script)(sample.seq) {
+                let cmd = command(sample.seq, sample.t);
+                let answer = match (self.script)(sample.seq) {
+                    Reply::After(delay) => Some((delay, cmd)),
+                    Reply::NotANumber(delay) => Some((
+                        delay,
+                        CommandMsg {
+                            voltage: f64::NAN,
+                            ..cmd
+                        },
+                    )),
+                    Reply::Never => None,
+                };
+                if let Some((delay, cmd)) = answer {
                     let arrival = self.clock + delay;
                     let at = self.inbox.partition_point(|(a, _)| *a <= arrival);
-                    self.inbox.insert(at, (arrival, command(sample.seq, sample.t)));
+                    self.inbox.insert(at, (arrival, cmd));
                 }
             }
             Ok(())

@@ -181,7 +181,216 @@ impl Watchdog {
 
 #[cfg(test)]
 mod tests {
+    //! The watchdog by plain calls: each transition with the values it must give.
+
     use super::*;
+
+    const SAFE: f64 = 0.05;
+    const V_MAX: f64 = 0.3;
+
+    /// Tick 0.01; the safe voltage after 5 silent ticks (4.5 ticks' worth of
+    /// seconds, rounded up); commands clamped to [0, 0.3].
+    fn watchdog() -> Watchdog {
+        let mut s = Scene::default();
+        s.safety.command_timeout = 4.5 * s.run.tick * s.time_unit_seconds();
+        s.safety.safe_voltage = SAFE;
+        s.control.v_max = Some(V_MAX);
+        assert_eq!(s.command_timeout_ticks(), 5);
+        Watchdog::new(&s)
+    }
+
+    fn terms(voltage: f64) -> ControlTerms {
+        ControlTerms {
+            voltage,
+            lambda_d: 1.9,
+            error: 0.01,
+            phi_pd: 0.02,
+            phi_ilc: 0.03,
+            safe: false,
+        }
+    }
+
+    /// Command `seq`: 0.2, planning 0.21 and 0.22 for the two ticks after it.
+    fn last(seq: u64) -> CommandMsg {
+        CommandMsg::from_terms(seq, 0.0, &terms(0.2)).with_plan(&[0.21, 0.22])
+    }
+
+    fn served(c: &TickCommand) -> (Served, Option<u64>, f64) {
+        (c.served, c.seq, c.terms.voltage)
+    }
+
+    #[test]
+    fn a_fresh_command_is_clamped_into_zero_to_v_max_and_keeps_its_terms() {
+        let mut w = watchdog();
+        assert_eq!(w.fresh(0.0, terms(0.2)), terms(0.2));
+        assert_eq!(w.fresh(0.1, terms(1.2)), terms(V_MAX));
+        assert_eq!(w.fresh(0.2, terms(-0.4)), terms(0.0));
+        assert_eq!(w.clamped, 2);
+        assert!(!w.in_outage() && !w.safe_applied());
+        assert_eq!(w.finish(), (vec![], 0));
+    }
+
+    #[test]
+    fn a_silent_controller_gets_its_plan_then_its_command_held_then_the_safe_voltage() {
+        let mut w = watchdog();
+        let cmd = last(10);
+        w.fresh(0.1, terms(0.2));
+        let got: Vec<_> = (11..=16)
+            .map(|n| {
+                let c = w.silent(n, 0.01 * n as f64, Some(&cmd));
+                (served(&c), w.safe_applied())
+            })
+            .collect();
+        use Served::*;
+        assert_eq!(
+            got,
+            [
+                ((Planned, Some(10), 0.21), false),
+                ((Planned, Some(10), 0.22), false),
+                ((Held, Some(10), 0.2), false),
+                ((Held, Some(10), 0.2), false),
+                // The fifth silent tick: command_timeout.
+                ((Safe, None, SAFE), true),
+                ((Safe, None, SAFE), true),
+            ]
+        );
+        assert!(w.in_outage());
+        // Held and planned keep the last command's terms; the safe voltage has none.
+        assert_eq!(w.silent(17, 0.17, Some(&cmd)).terms, ControlTerms::safe(SAFE));
+        let mut fresh = watchdog();
+        fresh.fresh(0.1, terms(0.2));
+        assert_eq!(fresh.silent(11, 0.11, Some(&cmd)).terms, terms(0.21));
+        assert_eq!(fresh.silent(12, 0.12, Some(&cmd)).terms, terms(0.22));
+        assert_eq!(fresh.silent(13, 0.13, Some(&cmd)).terms, terms(0.2));
+    }
+
+    #[test]
+    fn a_planned_voltage_is_clamped_too() {
+        let mut w = watchdog();
+        let cmd = CommandMsg::from_terms(0, 0.0, &terms(0.2)).with_plan(&[0.9, -1.0]);
+        w.fresh(0.0, terms(0.2));
+        assert_eq!(
+            served(&w.silent(1, 0.01, Some(&cmd))),
+            (Served::Planned, Some(0), V_MAX)
+        );
+        assert_eq!(served(&w.silent(2, 0.02, Some(&cmd))), (Served::Planned, Some(0), 0.0));
+    }
+
+    #[test]
+    fn silence_before_any_command_is_the_safe_voltage_at_once() {
+        let mut w = watchdog();
+        let c = w.silent(0, 0.0, None);
+        assert_eq!(served(&c), (Served::Safe, None, SAFE));
+        assert!(c.terms.safe && w.safe_applied());
+    }
+
+    #[test]
+    fn an_outage_is_recorded_from_its_first_silent_tick_to_the_answer() {
+        let mut w = watchdog();
+        let cmd = last(10);
+        w.fresh(0.10, terms(0.2));
+        w.silent(11, 0.11, Some(&cmd));
+        w.silent(12, 0.12, Some(&cmd));
+        w.fresh(0.13, terms(0.2));
+        assert!(!w.in_outage());
+        let (faults, unlisted) = w.finish();
+        assert_eq!(unlisted, 0);
+        assert_eq!(
+            faults,
+            [Fault {
+                kind: "controller-silent".into(),
+                start_t: Some(0.11),
+                end_t: Some(0.13),
+                action: "applied the last command's plan (held it beyond) until the controller answered".into(),
+            }]
+        );
+    }
+
+    #[test]
+    fn an_outage_that_reached_the_safe_voltage_says_so_and_the_answer_ends_it() {
+        let mut w = watchdog();
+        let cmd = last(10);
+        w.fresh(0.10, terms(0.2));
+        for n in 11..=17 {
+            w.silent(n, 0.01 * n as f64, Some(&cmd));
+        }
+        assert!(w.safe_applied());
+        assert_eq!(w.fresh(0.18, terms(0.25)), terms(0.25));
+        assert!(!w.safe_applied() && !w.in_outage());
+        let (faults, _) = w.finish();
+        assert_eq!(
+            (faults.len(), faults[0].start_t, faults[0].end_t),
+            (1, Some(0.11), Some(0.18))
+        );
+        assert_eq!(
+            faults[0].action,
+            "applied the last command's plan (held it beyond) for 4 ticks, then the safe voltage 0.05 until the controller answered"
+        );
+    }
+
+    #[test]
+    fn a_single_silent_tick_is_a_late_command_not_an_outage() {
+        let mut w = watchdog();
+        let cmd = last(10);
+        w.fresh(0.10, terms(0.2));
+        assert!(w.silent(11, 0.11, Some(&cmd)).served == Served::Planned && w.in_outage());
+        w.fresh(0.12, terms(0.2));
+        assert!(!w.in_outage());
+        assert_eq!(w.finish(), (vec![], 0));
+    }
+
+    #[test]
+    fn after_the_controller_returns_the_next_outage_starts_afresh() {
+        // Resync: the answer closes the outage, resets the count of silent
+        // ticks and holds the new command; the next outage is timed and
+        // served from there.
+        let mut w = watchdog();
+        w.fresh(0.10, terms(0.2));
+        for n in 11..=17 {
+            w.silent(n, 0.01 * n as f64, Some(&last(10)));
+        }
+        w.fresh(0.18, terms(0.1));
+        let next = CommandMsg::from_terms(18, 0.18, &terms(0.1)).with_plan(&[0.11]);
+        let got: Vec<_> = (19..=23)
+            .map(|n| served(&w.silent(n, 0.01 * n as f64, Some(&next))))
+            .collect();
+        use Served::*;
+        assert_eq!(
+            got,
+            [
+                (Planned, Some(18), 0.11),
+                (Held, Some(18), 0.1),
+                (Held, Some(18), 0.1),
+                (Held, Some(18), 0.1),
+                (Safe, None, SAFE),
+            ]
+        );
+        let (faults, _) = w.finish();
+        let times: Vec<_> = faults.iter().map(|f| (f.start_t, f.end_t)).collect();
+        assert_eq!(times, [(Some(0.11), Some(0.18)), (Some(0.19), None)]);
+    }
+
+    #[test]
+    fn an_outage_open_at_the_end_is_recorded_without_an_end() {
+        let mut held = watchdog();
+        held.fresh(0.10, terms(0.2));
+        held.silent(11, 0.11, Some(&last(10)));
+        held.silent(12, 0.12, Some(&last(10)));
+        let (faults, _) = held.finish();
+        assert_eq!((faults[0].start_t, faults[0].end_t), (Some(0.11), None));
+        assert_eq!(
+            faults[0].action,
+            "applied the last command's plan (held it beyond) until the end of the run"
+        );
+        let mut safe = watchdog();
+        safe.silent(0, 0.0, None);
+        safe.silent(1, 0.01, None);
+        let (faults, _) = safe.finish();
+        assert_eq!((faults[0].start_t, faults[0].end_t), (Some(0.0), None));
+        assert_eq!(faults[0].action, "safe voltage applied until the end of the run");
+        // The books are closed: a second finish has nothing more.
+        assert_eq!(safe.finish(), (vec![], 0));
+    }
 
     #[test]
     fn outages_past_the_listed_ones_are_counted_not_kept() {
@@ -203,5 +412,24 @@ mod tests {
         let (listed, unlisted) = w.finish();
         assert_eq!((listed.len(), unlisted), (LISTED_FAULTS, extra as u64));
         assert_eq!((listed[0].start_t, listed[0].end_t), (Some(1.0), Some(10.0)));
+        // The first thousand are the ones kept, in order.
+        let last = &listed[LISTED_FAULTS - 1];
+        assert_eq!((last.start_t, last.end_t), (Some(9991.0), Some(10_000.0)));
+    }
+
+    #[test]
+    fn an_outage_open_at_the_end_past_the_cap_is_counted() {
+        let mut w = watchdog();
+        for k in 0..LISTED_FAULTS {
+            let t = 10.0 * k as f64;
+            w.silent(0, t + 1.0, None);
+            w.silent(1, t + 2.0, None);
+            w.fresh(t + 3.0, terms(0.2));
+        }
+        w.silent(2, 1e6, None);
+        w.silent(3, 1e6 + 1.0, None);
+        let (listed, unlisted) = w.finish();
+        assert_eq!((listed.len(), unlisted), (LISTED_FAULTS, 1));
+        assert!(listed.iter().all(|f| f.end_t.is_some()));
     }
 }
