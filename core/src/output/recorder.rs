@@ -9,7 +9,8 @@ use serde::Serialize;
 use std::io;
 use std::path::Path;
 
-/// Ticks between flushes of the CSV buffers to the kernel.
+/// Ticks between hand-offs of the rows built so far to the CSV writer
+/// threads (a block fills sooner at a row every tick or few).
 const FLUSH_TICKS: u64 = 4096;
 
 /// Closed loop: what the recorded error is measured against, and where it
@@ -78,7 +79,10 @@ impl Tracking {
     }
 }
 
-/// Streams `trace.csv` (every `decimate`-th tick and the last) and `poincare.csv`.
+/// Streams `trace.csv` (every `decimate`-th tick and the last) and
+/// `poincare.csv`. The rows are built on the caller's thread (the plant's
+/// tick) and written by each file's own thread ([`CsvFile`]): recording
+/// makes no `write(2)` on the tick.
 pub struct Recorder {
     trace: CsvFile,
     poincare: CsvFile,
@@ -112,10 +116,13 @@ impl Recorder {
         })
     }
 
-    /// Flush both files; call at the end of a run, complete or not.
+    /// Write everything recorded to both files and wait for it (the first
+    /// error of either writer, also one from earlier in the run); call at the
+    /// end of a run, complete or not.
     pub fn finish(&mut self) -> io::Result<()> {
-        self.trace.flush()?;
-        self.poincare.flush()
+        let trace = self.trace.flush();
+        let poincare = self.poincare.flush();
+        trace.and(poincare)
     }
 }
 
@@ -145,11 +152,12 @@ impl Observer for Recorder {
         if written {
             self.trace.end_row()?;
         }
-        // Hand the buffer to the kernel now and then: a process killed
-        // outright (SIGKILL) loses at most the last FLUSH_TICKS ticks.
+        // Hand the rows to the writers now and then, not waiting for them: a
+        // process killed outright (SIGKILL) loses at most the last
+        // FLUSH_TICKS ticks (and what its writers had not written yet).
         if s.n.is_multiple_of(FLUSH_TICKS) {
-            self.trace.flush()?;
-            self.poincare.flush()?;
+            self.trace.hand_off()?;
+            self.poincare.hand_off()?;
         }
         Ok(())
     }
@@ -158,5 +166,40 @@ impl Observer for Recorder {
         self.poincare.push(format_args!("{k},{t},{},{}", x[0], x[1]));
         self.poincare.end_row()?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::job;
+    use crate::scene::Scene;
+    use crate::tick::RunError;
+
+    #[test]
+    fn a_write_error_on_the_writer_thread_stops_the_run_and_is_the_recorders_error() {
+        // trace.csv on a full disk: its writer fails on the first block,
+        // handed over at tick 0; the tick thread sees it on a row soon after
+        // (a recording error stops the run), and `finish` says it again.
+        let dir = std::env::temp_dir().join(format!("balloon-recorder-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::os::unix::fs::symlink("/dev/full", dir.join("trace.csv")).unwrap();
+        let mut scene = Scene::default();
+        scene.run.duration = 1e4;
+        let ticks = scene.run.ticks();
+        let mut recorder = Recorder::create(&dir, 1, ticks, None).unwrap();
+        let report = job::observe_from(&scene, &job::start(&scene).unwrap(), &mut recorder).unwrap();
+        let outcome = report.outcome;
+        match &outcome.error {
+            Some(RunError::Observer { error, .. }) => assert_eq!(error.kind(), io::ErrorKind::StorageFull),
+            other => panic!("{other:?}"),
+        }
+        assert!(outcome.ticks < ticks, "stopped at tick {} of {ticks}", outcome.ticks);
+        assert_eq!(recorder.finish().unwrap_err().kind(), io::ErrorKind::StorageFull);
+        // The other file is unharmed, and complete.
+        let poincare = std::fs::read_to_string(dir.join("poincare.csv")).unwrap();
+        assert!(poincare.starts_with("k,t,lambda1,lambda1_dot\n0,0,") && poincare.ends_with('\n'));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
