@@ -100,6 +100,7 @@ mod tests {
 
     use super::*;
     use crate::exchange::fake::{FakePort, Reply};
+    use balloon_core::scene::RawScene;
     use balloon_core::wire::{Applied, SAMPLE_END, SAMPLE_OUTAGE};
     use std::cell::RefCell;
     use std::rc::Rc;
@@ -110,8 +111,9 @@ mod tests {
 
     /// Tick 0.01; the safe voltage (0) from the fourth silent tick on.
     fn scene() -> Scene {
-        let mut s = Scene::default();
-        s.safety.command_timeout = 3.5 * s.run.tick * s.time_unit_seconds();
+        let mut raw = RawScene::default();
+        raw.safety.command_timeout = 3.5 * raw.run.tick * raw.time_unit_seconds();
+        let s = raw.validate().unwrap();
         assert_eq!(s.command_timeout_ticks(), 4);
         assert_eq!(Duration::from_secs_f64(s.safety.lockstep_wait), WAIT);
         s

@@ -184,6 +184,7 @@ mod tests {
     //! The watchdog by plain calls: each transition with the values it must give.
 
     use super::*;
+    use balloon_core::scene::RawScene;
 
     const SAFE: f64 = 0.05;
     const V_MAX: f64 = 0.3;
@@ -191,10 +192,11 @@ mod tests {
     /// Tick 0.01; the safe voltage after 5 silent ticks (4.5 ticks' worth of
     /// seconds, rounded up); commands clamped to [0, 0.3].
     fn watchdog() -> Watchdog {
-        let mut s = Scene::default();
-        s.safety.command_timeout = 4.5 * s.run.tick * s.time_unit_seconds();
-        s.safety.safe_voltage = SAFE;
-        s.control.v_max = Some(V_MAX);
+        let mut raw = RawScene::default();
+        raw.safety.command_timeout = 4.5 * raw.run.tick * raw.time_unit_seconds();
+        raw.safety.safe_voltage = SAFE;
+        raw.control.v_max = Some(V_MAX);
+        let s = raw.validate().unwrap();
         assert_eq!(s.command_timeout_ticks(), 5);
         Watchdog::new(&s)
     }

@@ -186,8 +186,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         std::os::unix::fs::symlink("/dev/full", dir.join("trace.csv")).unwrap();
-        let mut scene = Scene::default();
-        scene.run.duration = 1e4;
+        let scene = Scene::builtin(&["run.duration=1e4".into()]).unwrap();
         let ticks = scene.run.ticks();
         let mut recorder = Recorder::create(&dir, 1, ticks, None).unwrap();
         let report = job::observe_from(&scene, &job::start(&scene).unwrap(), &mut recorder).unwrap();
