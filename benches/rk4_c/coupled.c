@@ -6,12 +6,14 @@
  *
  * It is the reference that benches/rk4_vs_c.sh times the Rust code path
  * against (core/examples/rk4_coupled.rs). Every operation is the one
- * core/src/model and core/src/integrate/rk4.rs perform, in the same order,
- * so the two final states agree to the last bits (Gent's lock-up branch
- * included): the comparison is of the same work. Build with
- * -ffp-contract=off, as rustc never fuses a multiply and an add by itself;
- * with -march=native GCC would otherwise contract into FMAs and compute
- * something else.
+ * core/src/model and core/src/integrate/rk4.rs perform, in the same order
+ * (Gent's lock-up branch included), so the comparison is of the same work.
+ * One thing differs: the cube root. glibc's cbrt is 1 ulp off for about half
+ * its arguments, Rust's f64::cbrt is correctly rounded, so the final states
+ * agree to about 1e-13, not to the bit (tests/python_plant.rs meets the same
+ * difference). Build with -ffp-contract=off, as rustc never fuses a multiply
+ * and an add by itself: with -march=native GCC would otherwise contract into
+ * FMAs and compute something else.
  *
  * The parameters are read through volatile, as the Rust side reads the
  * model through black_box, so neither compiler folds them into constants.
