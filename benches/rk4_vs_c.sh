@@ -52,11 +52,11 @@ measure() {
     if [ "$event" = wall ]; then
       local t0 t1
       t0=$(date +%s%N)
-      state=$("$1")
+      state=$("$1" </dev/null)
       t1=$(date +%s%N)
       v=$(((t1 - t0) / 1000000))
     else
-      state=$(perf stat -x, -e "$event" -o "$out/perf.csv" -- "$1")
+      state=$(perf stat -x, -e "$event" -o "$out/perf.csv" -- "$1" </dev/null)
       v=$(awk -F, -v e="$event" '$3 == e { print $1 }' "$out/perf.csv")
       [ "$event" = cycles:u ] && v=$(awk -v c="$v" 'BEGIN { printf "%.0f", c / 1e6 }')
       v=${v%%.*}
@@ -91,7 +91,7 @@ PY
 build() {
   local dir=$1
   shift
-  env "$@" CARGO_TARGET_DIR="$dir" cargo build --release -q -p balloon-core --example rk4_coupled >&2
+  env "$@" CARGO_TARGET_DIR="$dir" cargo build --release -q -p balloon-core --example rk4_coupled </dev/null >&2
   echo "$dir/release/examples/rk4_coupled"
 }
 
@@ -111,8 +111,8 @@ fi
 base=(CARGO_PROFILE_RELEASE_DEBUG=1 CARGO_PROFILE_RELEASE_CODEGEN_UNITS=4
   CARGO_PROFILE_RELEASE_LTO=false CARGO_PROFILE_RELEASE_PANIC=unwind RUSTFLAGS=)
 while IFS='|' read -r label dir settings; do
-  # shellcheck disable=SC2086 # settings is a list of VAR=VALUE words
-  bin=$(build "$out/$dir" "${base[@]}" $settings)
+  IFS=';' read -ra vars <<<"$settings"
+  bin=$(build "$out/$dir" "${base[@]}" "${vars[@]}")
   row "$label" "$bin"
 done <<'EOF'
 debug = 1, codegen-units = 4 (before)|before|
@@ -121,6 +121,9 @@ lto = "thin"|thin|CARGO_PROFILE_RELEASE_LTO=thin
 lto = "fat"|fat|CARGO_PROFILE_RELEASE_LTO=fat
 panic = "abort"|abort|CARGO_PROFILE_RELEASE_PANIC=abort
 target-cpu=native|native|RUSTFLAGS=-Ctarget-cpu=native
-lto = "fat", codegen-units = 1, target-cpu=native|fat-cgu1-native|CARGO_PROFILE_RELEASE_LTO=fat CARGO_PROFILE_RELEASE_CODEGEN_UNITS=1 RUSTFLAGS=-Ctarget-cpu=native
+lto = "fat", codegen-units = 1, target-cpu=native|fat-cgu1-native|CARGO_PROFILE_RELEASE_LTO=fat;CARGO_PROFILE_RELEASE_CODEGEN_UNITS=1;RUSTFLAGS=-Ctarget-cpu=native
 -C no-vectorize-slp|noslp|RUSTFLAGS=-Cno-vectorize-slp
+-C no-vectorize-slp, codegen-units = 1|noslp-cgu1|RUSTFLAGS=-Cno-vectorize-slp;CARGO_PROFILE_RELEASE_CODEGEN_UNITS=1
+-C no-vectorize-slp, lto = "fat", codegen-units = 1|noslp-fat-cgu1|RUSTFLAGS=-Cno-vectorize-slp;CARGO_PROFILE_RELEASE_LTO=fat;CARGO_PROFILE_RELEASE_CODEGEN_UNITS=1
+-C no-vectorize-slp, target-cpu=native|noslp-native|RUSTFLAGS=-Cno-vectorize-slp -Ctarget-cpu=native
 EOF
