@@ -121,9 +121,7 @@ lto = "thin"|thin|CARGO_PROFILE_RELEASE_LTO=thin
 lto = "fat"|fat|CARGO_PROFILE_RELEASE_LTO=fat
 panic = "abort"|abort|CARGO_PROFILE_RELEASE_PANIC=abort
 target-cpu=native|native|RUSTFLAGS=-Ctarget-cpu=native
-lto = "fat", codegen-units = 1, target-cpu=native|fat-cgu1-native|CARGO_PROFILE_RELEASE_LTO=fat;CARGO_PROFILE_RELEASE_CODEGEN_UNITS=1;RUSTFLAGS=-Ctarget-cpu=native
 -C no-vectorize-slp|noslp|RUSTFLAGS=-Cno-vectorize-slp
 -C no-vectorize-slp, codegen-units = 1|noslp-cgu1|RUSTFLAGS=-Cno-vectorize-slp;CARGO_PROFILE_RELEASE_CODEGEN_UNITS=1
--C no-vectorize-slp, lto = "fat", codegen-units = 1|noslp-fat-cgu1|RUSTFLAGS=-Cno-vectorize-slp;CARGO_PROFILE_RELEASE_LTO=fat;CARGO_PROFILE_RELEASE_CODEGEN_UNITS=1
 -C no-vectorize-slp, target-cpu=native|noslp-native|RUSTFLAGS=-Cno-vectorize-slp -Ctarget-cpu=native
 EOF
