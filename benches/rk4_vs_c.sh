@@ -12,9 +12,11 @@
 #
 # Usage: benches/rk4_vs_c.sh [--options] [RUNS]
 #   without --options: the release profile as Cargo.toml (and .cargo/) has it
-#   --options: each profile option of docs/build-profile.md, every setting
-#              given explicitly (Cargo.toml's own is not read), each built in
-#              its own target directory under $CARGO_TARGET_DIR/rk4-vs-c/
+#   --options: each profile option of docs/build-profile.md, with debug,
+#              codegen-units, lto, panic and RUSTFLAGS given explicitly (so
+#              Cargo.toml's profile and .cargo/config.toml's flags do not
+#              enter), each built in its own target directory under
+#              $CARGO_TARGET_DIR/rk4-vs-c/
 set -euo pipefail
 cd "$(dirname "$0")/.."
 target=${CARGO_TARGET_DIR:-target}
