@@ -1,6 +1,6 @@
 //! A CSV file that reaches the disk whole lines at a time, written by a
-//! thread of its own so that the thread building the rows (the plant's tick)
-//! never makes a `write(2)`.
+//! thread of its own: the thread building the rows (the plant's tick) makes
+//! no `write(2)`, and in the steady state no system call at all, for it.
 //!
 //! Each row is formatted into a line buffer and appended whole to a block of
 //! [`BLOCK_BYTES`]; a block that has no room for the next row, and on
@@ -9,11 +9,12 @@
 //! only ever holds whole rows, so the kernel is only ever passed whole lines:
 //! a process killed outright (SIGKILL) leaves every row it wrote complete,
 //! never half of one (formatting straight into a buffered file would let a
-//! full buffer cut a row in the middle). What is lost is what had not reached
-//! the writer yet — the block being filled, and any block still queued for it
-//! — since the kernel never saw it. (The kernel itself could still stop a
-//! write that spans pages at a page boundary if the process dies inside that
-//! very call, as it could with any buffered file.)
+//! full buffer cut a row in the middle). What is lost is what the kernel had
+//! not been given yet: the block being filled, and the blocks handed over
+//! that the writer had not picked up (it looks every [`WRITER_POLL`]). (The
+//! kernel itself could still stop a write that spans pages at a page
+//! boundary if the process died inside that very call, as it could with any
+//! buffered file.)
 //!
 //! The hand-off is two wait-free single-producer single-consumer rings from
 //! the `rtrb` crate: full blocks to the writer, written ones back, so the
@@ -22,11 +23,12 @@
 //! built from): their send takes a mutex to wake a sleeping receiver, so the
 //! tick thread could wait on the writer's lock; a push on an `rtrb` ring is a
 //! few atomic operations, it has no dependencies, and it is made for this (a
-//! realtime thread feeding a non-realtime one). The writer sleeps in
-//! [`std::thread::park`] while it has nothing to write and is woken by
-//! `unpark` once per block handed over: an atomic swap, and a futex wake only
-//! if it was asleep — a system call that never waits, about once per 500 rows
-//! instead of a write every 60.
+//! realtime thread feeding a non-realtime one). Handing a block over makes
+//! no system call at all: the writer is not woken for it, it looks at its
+//! ring every [`WRITER_POLL`] by itself. (Waking it per block with
+//! `Thread::unpark`, a futex wake, measured a worse p99.9 for the row
+//! builder: the woken writer can take the CPU from the tick thread right
+//! then.) Only the cold paths wake it: a flush, the end, and waiting for it.
 //!
 //! When the writer falls behind (the disk stalls), up to [`BLOCKS`] blocks
 //! (2 MiB) wait for it; only when all of them are full does the thread
@@ -57,6 +59,11 @@ pub const BLOCK_BYTES: usize = 64 * 1024;
 /// Blocks a file may have at most: the one being filled and those waiting
 /// for, or being written by, the writer.
 pub const BLOCKS: usize = 32;
+
+/// How often the writer looks for blocks to write: far sooner than the
+/// blocks can fill up (2 MiB at a few MB/s of rows), and 100 wake-ups a
+/// second of next to nothing while there are none.
+pub const WRITER_POLL: Duration = Duration::from_millis(10);
 
 /// How often a thread waiting for the writer looks again (a full set of
 /// blocks, or a flush).
@@ -144,15 +151,14 @@ impl CsvFile {
         // Cannot fail: the ring has room for every block.
         self.to_write
             .push(full)
-            .map_err(|_| io::Error::other("the writer's ring is full"))?;
-        self.wake();
-        Ok(())
+            .map_err(|_| io::Error::other("the writer's ring is full"))
     }
 
     /// Hand over what is built and wait until the writer has passed every
     /// row to the kernel; the writer's error, if it stopped on one.
     pub fn flush(&mut self) -> io::Result<()> {
         self.hand_off()?;
+        self.wake();
         while self.written.slots() + 1 < self.blocks {
             self.running()?;
             thread::sleep(WAIT_POLL);
@@ -180,6 +186,7 @@ impl CsvFile {
                     (BLOCKS * BLOCK_BYTES) >> 20
                 );
             }
+            self.wake();
             thread::sleep(WAIT_POLL);
             self.running()?;
         }
@@ -251,9 +258,9 @@ fn write_blocks(mut file: File, mut pending: Consumer<Vec<u8>>, mut done: Produc
                 // Cannot fail: the ring has room for every block.
                 let _ = done.push(block);
             }
-            // `unpark` before `park` is not lost: a block handed over since
-            // the pop above wakes it at once.
-            Err(_) => thread::park(),
+            // An `unpark` since the pop above (a flush, the end) is not
+            // lost: it ends this wait at once.
+            Err(_) => thread::park_timeout(WRITER_POLL),
         }
     }
 }
