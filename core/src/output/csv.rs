@@ -310,7 +310,7 @@ mod tests {
         csv.end_row().unwrap();
         drop(csv);
         assert_eq!(std::fs::read_to_string(&path).unwrap(), expected + "end\n");
-        let _ = std::fs::remove_file(&path);
+        let _ = std::fs::remove_dir_all(path.parent().unwrap());
     }
 
     #[test]
@@ -324,7 +324,7 @@ mod tests {
         csv.end_row().unwrap();
         csv.flush().unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), format!("h\n{long}\nshort\n"));
-        let _ = std::fs::remove_file(&path);
+        let _ = std::fs::remove_dir_all(path.parent().unwrap());
     }
 
     #[test]
@@ -378,6 +378,6 @@ mod tests {
         csv.flush().unwrap();
         drop(csv);
         assert_eq!(reader.join().unwrap(), expected);
-        let _ = std::fs::remove_file(&fifo);
+        let _ = std::fs::remove_dir_all(fifo.parent().unwrap());
     }
 }
