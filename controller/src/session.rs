@@ -15,8 +15,8 @@ use balloon_core::control::{ControlTerms, Controller, Sample};
 use balloon_core::output::ControllerStats;
 use balloon_core::scene::{DerivativeSource, LoopMode, Scene};
 use balloon_core::wire::{
-    CommandMsg, SampleMsg, APPLIED_NONE, COMMAND_SAFE, PLAN_TICKS, SAMPLE_END, SAMPLE_OUTAGE, SAMPLE_STALE,
-    WIRE_VERSION,
+    CommandMsg, SampleMsg, APPLIED_NONE, COMMAND_FROZEN, COMMAND_SAFE, PLAN_TICKS, SAMPLE_END, SAMPLE_OUTAGE,
+    SAMPLE_STALE, WIRE_VERSION,
 };
 use std::time::Duration;
 
@@ -231,7 +231,10 @@ pub fn answer(
         stale: msg.flags & SAMPLE_STALE != 0,
     };
     let terms = law.command(&sample);
-    let command = CommandMsg::from_terms(msg.seq, msg.t, &terms);
+    let mut command = CommandMsg::from_terms(msg.seq, msg.t, &terms);
+    if !learn {
+        command.flags |= COMMAND_FROZEN;
+    }
     if !plan {
         return command;
     }
@@ -349,18 +352,20 @@ mod tests {
     fn joining_a_run_mid_way_freezes_learning_for_a_period() {
         let mut s = session();
         let cmd = command(s.on_sample(&sample(7000, 0)));
-        // Answered by the law, not learned.
-        assert_eq!((cmd.seq, cmd.flags & COMMAND_SAFE), (7000, 0));
+        // Answered by the law, not learned, and the command says so.
+        assert_eq!((cmd.seq, cmd.flags), (7000, COMMAND_FROZEN));
         assert_eq!(learned(&s, 7000), 0.0);
         assert_eq!(s.frozen_until, Some(7000 + PERIOD));
-        command(s.on_sample(&sample(7000 + PERIOD - 1, 0)));
+        let cmd = command(s.on_sample(&sample(7000 + PERIOD - 1, 0)));
         assert_eq!(
             learned(&s, 7000 + PERIOD - 1),
             0.0,
             "the period's last tick is frozen too"
         );
-        command(s.on_sample(&sample(7000 + PERIOD, 0)));
+        assert_eq!(cmd.flags, COMMAND_FROZEN);
+        let cmd = command(s.on_sample(&sample(7000 + PERIOD, 0)));
         assert_ne!(learned(&s, 7000 + PERIOD), 0.0, "learning resumes a period later");
+        assert_eq!(cmd.flags, 0);
         assert_eq!(counters(&s), (3, 0, 0));
     }
 

@@ -10,6 +10,8 @@ use balloon_core::control::ControlTerms;
 use balloon_core::model::State;
 use balloon_core::tick::{self, Between, Observer, Outcome, Record, RunError, Schedule, Served, SourceStop};
 use balloon_core::units::Scales;
+#[cfg(doc)]
+use balloon_core::wire::COMMAND_FROZEN;
 use balloon_core::wire::{Applied, SampleMsg, SAMPLE_STALE};
 
 /// What the plant applies over a tick, and how it came by it.
@@ -29,6 +31,39 @@ pub trait Exchanger {
     /// Send tick `sample.seq`'s sample (as it goes on the wire, without the
     /// link's own flags); what to apply over the tick.
     fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop>;
+    /// The link's figures after the last exchange, for the telemetry.
+    fn figures(&self) -> LinkFigures {
+        LinkFigures::default()
+    }
+}
+
+/// What the link knows after a tick's exchange: what the telemetry shows
+/// live (summary.json has the whole run's figures at the end).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LinkFigures {
+    /// Answers so far: on time, late, missing (realtime: closed samples).
+    pub on_time: u64,
+    pub late: u64,
+    pub missing: u64,
+    /// How late this tick started against its schedule, ns (realtime).
+    pub lateness_ns: Option<u64>,
+    /// This tick's sample → answer, ns, if it was answered in time.
+    pub round_trip_ns: Option<u64>,
+    /// Commands from another controller process than before, so far.
+    pub restarts: u64,
+    /// The outage going on: since when, and whether the safe voltage is on.
+    pub outage: Option<(f64, bool)>,
+    /// Outages recorded so far.
+    pub faults: u64,
+    /// The controller learned nothing from the sample the applied command
+    /// answered ([`COMMAND_FROZEN`]).
+    pub frozen: bool,
+}
+
+/// Who watches the cycle live: each tick's record, how its reading was, and
+/// the link's figures (the plant's [`Telemetry`](crate::telemetry::Telemetry)).
+pub trait Watcher {
+    fn tick(&mut self, record: &Record, stale: bool, dropped_readings: u64, link: &LinkFigures);
 }
 
 /// How a run through a driver ended.
@@ -62,11 +97,11 @@ pub fn run<D: Driver, X: Exchanger, O: Observer>(
     driver: &mut D,
     link: &mut X,
     observer: &mut O,
-    mut log: Option<&mut DriverLog>,
+    mut sides: Sides<'_>,
     plan: &Plan,
 ) -> Finished<O::Error> {
     let mut dropped = 0;
-    let mut outcome = ticks(driver, link, observer, &mut log, &mut dropped, plan);
+    let mut outcome = ticks(driver, link, observer, &mut sides, &mut dropped, plan);
     let safe_volts = plan.safe_volts;
     let deactivated = driver.deactivate();
     let left_volts = deactivated.as_ref().ok().copied();
@@ -91,11 +126,19 @@ pub fn run<D: Driver, X: Exchanger, O: Observer>(
     }
 }
 
+/// What else a cycle feeds besides its observer: the driver's log, the
+/// telemetry.
+#[derive(Default)]
+pub struct Sides<'a> {
+    pub log: Option<&'a mut DriverLog>,
+    pub watcher: Option<&'a mut dyn Watcher>,
+}
+
 fn ticks<D: Driver, X: Exchanger, O: Observer>(
     driver: &mut D,
     link: &mut X,
     observer: &mut O,
-    log: &mut Option<&mut DriverLog>,
+    sides: &mut Sides<'_>,
     dropped: &mut u64,
     plan: &Plan,
 ) -> Outcome<O::Error> {
@@ -187,8 +230,11 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         if let Err(error) = recorded {
             return stop(n, Some((n, t, state)), RunError::Observer { t, error });
         }
-        if let Some(log) = log.as_deref_mut() {
+        if let Some(log) = sides.log.as_deref_mut() {
             log.row(&reading, commanded, volts);
+        }
+        if let Some(watcher) = sides.watcher.as_deref_mut() {
+            watcher.tick(&record, stale, *dropped, &link.figures());
         }
         last = Some((n, t, state));
     }
@@ -343,7 +389,7 @@ mod tests {
 
     fn cycle<D: Driver>(driver: &mut D, link: &mut FakeLink) -> (Finished<Infallible>, u64) {
         let mut count = Count::default();
-        let finished = run(driver, link, &mut count, None, &PLAN);
+        let finished = run(driver, link, &mut count, Sides::default(), &PLAN);
         (finished, count.0)
     }
 

@@ -27,6 +27,11 @@ pub trait Port {
     fn recv_until(&mut self, deadline: Instant) -> Result<Option<CommandMsg>, SourceStop>;
     /// The oldest command waiting, without waiting.
     fn try_recv(&mut self) -> Result<Option<CommandMsg>, SourceStop>;
+    /// How often the commands came from another controller process than
+    /// before (a restart).
+    fn peer_restarts(&self) -> u64 {
+        0
+    }
 }
 
 /// The real port: the plant's iceoryx2 link and the wall clock.
@@ -86,6 +91,10 @@ impl Port for Exchange<'_> {
     fn try_recv(&mut self) -> Result<Option<CommandMsg>, SourceStop> {
         self.link.try_recv().map_err(lost)
     }
+
+    fn peer_restarts(&self) -> u64 {
+        self.link.peer_changes()
+    }
 }
 
 /// Publishes samples and collects their answers, measuring round trips in
@@ -95,6 +104,8 @@ pub struct Answers {
     pub round_trips: Latency,
     /// Commands that could not be applied (non-finite voltage).
     pub refused: u64,
+    /// The last sample's round trip, ns, if it was answered in time.
+    pub last_round_trip: Option<u64>,
     published_at: Option<Instant>,
 }
 
@@ -103,6 +114,7 @@ impl Answers {
         Self {
             round_trips: Latency::new(),
             refused: 0,
+            last_round_trip: None,
             published_at: None,
         }
     }
@@ -114,6 +126,7 @@ impl Answers {
             sample.flags |= SAMPLE_OUTAGE;
         }
         self.published_at = Some(port.now());
+        self.last_round_trip = None;
         port.publish(sample)
     }
 
@@ -142,7 +155,9 @@ impl Answers {
                 continue;
             }
             if let Some(at) = self.published_at {
-                self.round_trips.record(port.now().duration_since(at).as_nanos() as u64);
+                let ns = port.now().duration_since(at).as_nanos() as u64;
+                self.round_trips.record(ns);
+                self.last_round_trip = Some(ns);
             }
             return Ok(Some(cmd));
         }

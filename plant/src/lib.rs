@@ -16,6 +16,7 @@ mod ledger;
 mod lockstep;
 mod realtime;
 mod select;
+pub mod telemetry;
 mod watchdog;
 
 use balloon_core::ipc::{self, LinkError, PeerWait};
@@ -23,10 +24,12 @@ use balloon_core::job::{self, JobError};
 use balloon_core::output::{IpcStats, LoopStats, Summary};
 use balloon_core::scene::{DriverKind, LoopMode, Scene};
 use balloon_core::wire::ServiceNames;
+use cycle::Sides;
 use driver_log::DriverLog;
 use exchange::Exchange;
 use std::path::PathBuf;
 use std::time::Duration;
+use telemetry::{Ending, Telemetry};
 
 /// What the plant is asked to do.
 #[derive(Debug, Clone)]
@@ -85,22 +88,28 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
         return Err(PlantError::Interrupted);
     }
     tracing::info!(instance = %options.instance, mode = ?scene.run.mode, "controller connected");
-    let summary = job::record(scene, &start, &options.out, |recorder| {
+    let node_name = format!("{}-plant-telemetry", options.instance.replace('/', "-"));
+    let mut telemetry = Telemetry::start(scene, &start, &names.telemetry, &node_name);
+    let recorded = job::record(scene, &start, &options.out, |recorder| {
         let mut log = match scene.plant.driver {
             DriverKind::Model => None,
             _ => Some(
                 DriverLog::create(&options.out).map_err(|e| JobError::output(&options.out.join("driver.csv"), e))?,
             ),
         };
+        let sides = Sides {
+            log: log.as_mut(),
+            watcher: Some(&mut telemetry),
+        };
         let (report, driver, stats) = match scene.run.mode {
             LoopMode::Lockstep => {
                 let mut link = lockstep::Lockstep::new(exchange, scene);
-                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, log.as_mut());
+                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, sides);
                 (report, driver, link.finish())
             }
             LoopMode::Realtime => {
                 let mut link = realtime::Realtime::new(exchange, scene);
-                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, log.as_mut());
+                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, sides);
                 (report, driver, link.finish())
             }
         };
@@ -124,6 +133,20 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             plant_max_rss_kib: balloon_core::usage::max_rss_kib(),
         };
         Ok((report, Some(loop_stats)))
-    })?;
-    Ok(summary)
+    });
+    let ending = match &recorded {
+        Ok(summary) => Ending {
+            text: match &summary.error {
+                None => format!("the run is complete (exit {})", summary.exit_code),
+                Some(e) => format!("the run stopped: {e} (exit {})", summary.exit_code),
+            },
+            summary: Some(summary.clone()),
+        },
+        Err(e) => Ending {
+            text: format!("the run failed: {}", balloon_core::daemon::Chain(e)),
+            summary: None,
+        },
+    };
+    telemetry.end(ending);
+    Ok(recorded?)
 }

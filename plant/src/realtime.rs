@@ -12,7 +12,7 @@
 //! Everything here sees the clock and the link through a [`Port`]: the unit
 //! tests below drive it with a fake clock and a scripted controller.
 
-use crate::cycle::{Exchanger, TickCommand};
+use crate::cycle::{Exchanger, LinkFigures, TickCommand};
 use crate::exchange::{Answers, Port};
 use crate::ledger::Ledger;
 use crate::watchdog::Watchdog;
@@ -21,7 +21,7 @@ use balloon_core::output::{Fault, IpcStats, Latency, RealtimeStats};
 use balloon_core::scene::Scene;
 use balloon_core::tick::{Served, SourceStop};
 use balloon_core::usage::cpu_time;
-use balloon_core::wire::{CommandMsg, SampleMsg};
+use balloon_core::wire::{CommandMsg, SampleMsg, COMMAND_FROZEN};
 use std::time::{Duration, Instant};
 
 pub struct Realtime<P> {
@@ -39,8 +39,9 @@ pub struct Realtime<P> {
     ledger: Ledger,
     /// The command applied last (its plan covers the ticks after it).
     applied: Option<CommandMsg>,
-    /// How late each tick started against its schedule.
+    /// How late each tick started against its schedule (the last one's, ns).
     lateness: Latency,
+    last_lateness: u64,
     /// Ticks in a row without a fresh command, now and at most.
     gap: (u64, u64),
     last: Option<SampleMsg>,
@@ -71,6 +72,7 @@ impl<P: Port> Realtime<P> {
             ledger: Ledger::default(),
             applied: None,
             lateness: Latency::new(),
+            last_lateness: 0,
             gap: (0, 0),
             last: None,
         }
@@ -126,8 +128,23 @@ impl<P: Port> Exchanger for Realtime<P> {
         let scheduled = self.scheduled(n);
         self.port.sleep_until(scheduled)?;
         let late = self.port.now().saturating_duration_since(scheduled);
-        self.lateness.record(late.as_nanos() as u64);
+        self.last_lateness = late.as_nanos() as u64;
+        self.lateness.record(self.last_lateness);
         Ok(())
+    }
+
+    fn figures(&self) -> LinkFigures {
+        LinkFigures {
+            on_time: self.ledger.on_time,
+            late: self.ledger.late,
+            missing: self.ledger.missing,
+            lateness_ns: Some(self.last_lateness),
+            round_trip_ns: self.answers.last_round_trip,
+            restarts: self.port.peer_restarts(),
+            outage: self.watchdog.outage(),
+            faults: self.watchdog.faults(),
+            frozen: self.applied.is_some_and(|c| c.flags & COMMAND_FROZEN != 0),
+        }
     }
 
     fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop> {

@@ -1,10 +1,9 @@
 //! `plant.driver` → the driver the scene asks for, run through the [`cycle`](crate::cycle).
 
-use crate::cycle::{self, Exchanger, Finished};
+use crate::cycle::{self, Exchanger, Finished, Sides};
 use crate::driver::mock_rig::{Imperfections, MockRig};
 use crate::driver::model::ModelDriver;
 use crate::driver::replay::Replay;
-use crate::driver_log::DriverLog;
 use balloon_core::integrate::{Integrator, StepCounts};
 use balloon_core::job::{self, Report, Start};
 use balloon_core::model::Dynamics;
@@ -47,7 +46,7 @@ pub fn run<X: Exchanger>(
     prepared: Prepared,
     link: &mut X,
     recorder: &mut Recorder,
-    log: Option<&mut DriverLog>,
+    sides: Sides<'_>,
 ) -> (Report<std::io::Error>, DriverStats) {
     let started = Instant::now();
     let (scales, safe) = boundary(scene);
@@ -56,7 +55,7 @@ pub fn run<X: Exchanger>(
         start,
         link,
         recorder,
-        log,
+        sides,
         scales,
         safe,
     };
@@ -79,29 +78,29 @@ pub fn run<X: Exchanger>(
     (report, stats)
 }
 
-struct Context<'a, X> {
+struct Context<'a, 's, X> {
     scene: &'a Scene,
     start: &'a Start,
     link: &'a mut X,
     recorder: &'a mut Recorder,
-    log: Option<&'a mut DriverLog>,
+    sides: Sides<'s>,
     scales: Scales,
     /// The safe voltage, V.
     safe: f64,
 }
 
-impl<X: Exchanger> Context<'_, X> {
+impl<X: Exchanger> Context<'_, '_, X> {
     fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> Finished<std::io::Error> {
         let plan = cycle::Plan {
             schedule: job::schedule(self.scene),
             scales: self.scales,
             safe_volts: self.safe,
         };
-        cycle::run(driver, self.link, self.recorder, self.log, &plan)
+        cycle::run(driver, self.link, self.recorder, self.sides, &plan)
     }
 }
 
-impl<X: Exchanger> SceneVisitor for Context<'_, X> {
+impl<X: Exchanger> SceneVisitor for Context<'_, '_, X> {
     type Output = (Finished<std::io::Error>, StepCounts, f64);
 
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, integrator: I) -> Self::Output {

@@ -58,6 +58,17 @@ impl Watchdog {
         self.outage.is_some()
     }
 
+    /// The outage going on, once it is one (two silent ticks): when it
+    /// began, and whether the safe voltage is on.
+    pub fn outage(&self) -> Option<(f64, bool)> {
+        self.outage.filter(|_| self.silent_ticks >= MIN_OUTAGE_TICKS)
+    }
+
+    /// The outages recorded so far (listed or only counted).
+    pub fn faults(&self) -> u64 {
+        self.faults.len() as u64 + self.unlisted
+    }
+
     /// Whether the safe voltage is on: the samples then are flagged, and the
     /// controller learns nothing from them or the transient after.
     pub fn safe_applied(&self) -> bool {

@@ -6,8 +6,11 @@
 //! an event service of the same name whose notifications wake a reader that
 //! blocks. How a side waits is a [`WaitStrategy`].
 
+pub mod telemetry;
+
 use crate::output::{Latency, Percentiles};
 use crate::scene::WaitStrategy;
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -174,6 +177,10 @@ pub struct Link<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend + '
     notify: bool,
     /// Polls of the spinning waits so far (see [`SIGNAL_CHECK_POLLS`]).
     polls: std::cell::Cell<u32>,
+    /// The publisher of the last message received, and how often it changed:
+    /// another peer process (a restarted controller).
+    peer: std::cell::Cell<Option<UniquePublisherId>>,
+    peer_changes: std::cell::Cell<u64>,
 }
 
 fn pubsub<T: Debug + ZeroCopySend>(
@@ -265,6 +272,8 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             events: [tx_event, rx_event],
             notify,
             polls: std::cell::Cell::new(0),
+            peer: std::cell::Cell::new(None),
+            peer_changes: std::cell::Cell::new(0),
         })
     }
 
@@ -303,7 +312,21 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
 
     /// The oldest message waiting, if any, copied out of shared memory.
     pub fn try_recv(&self) -> Result<Option<Rx>, LinkError> {
-        Ok(self.subscriber.receive().map_err(transfer("receive"))?.map(|s| *s))
+        let Some(sample) = self.subscriber.receive().map_err(transfer("receive"))? else {
+            return Ok(None);
+        };
+        let origin = sample.origin();
+        if self.peer.get().is_some_and(|p| p != origin) {
+            self.peer_changes.set(self.peer_changes.get() + 1);
+        }
+        self.peer.set(Some(origin));
+        Ok(Some(*sample))
+    }
+
+    /// How often the messages received came from another publisher than the
+    /// ones before: the peer was restarted (a new process).
+    pub fn peer_changes(&self) -> u64 {
+        self.peer_changes.get()
     }
 
     /// Wait up to `timeout` for a message, the way `strategy` says.

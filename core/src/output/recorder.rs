@@ -59,7 +59,7 @@ impl Tracking {
     }
 
     /// `(λ1d, λ1d − λ1)` of the sample, counted in the metrics.
-    fn track(&mut self, s: &Record) -> (f64, f64) {
+    pub fn track(&mut self, s: &Record) -> (f64, f64) {
         let (lambda_d, _) = self.reference.at(s.t);
         let error = lambda_d - s.state[0];
         self.errors.record(s.t, error);

@@ -7,6 +7,8 @@
 //! service by the same name and layout is accepted by iceoryx2. All
 //! quantities are dimensionless (time in t0, voltage in Φ0).
 
+pub mod telemetry;
+
 use crate::control::ControlTerms;
 use iceoryx2::prelude::ZeroCopySend;
 
@@ -39,6 +41,10 @@ pub const PLAN_TICKS: usize = 128;
 
 /// Command flag: the voltage is the safe voltage, not a control law's output.
 pub const COMMAND_SAFE: u32 = 1;
+/// Command flag: the law learned nothing from the sample this answers (an
+/// outage, the period after one, a dropped reading); telemetry shows a
+/// learning law as frozen then.
+pub const COMMAND_FROZEN: u32 = 2;
 
 /// Plant → controller, once per tick.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -94,7 +100,7 @@ pub struct CommandMsg {
     pub phi_pd: f64,
     /// learned feed-forward term.
     pub phi_ilc: f64,
-    /// [`COMMAND_SAFE`] and future flags; unknown bits are ignored.
+    /// [`COMMAND_SAFE`], [`COMMAND_FROZEN`]; unknown bits are ignored.
     pub flags: u32,
     /// How many of `plan` are set (0 to [`PLAN_TICKS`]).
     pub plan_len: u32,
@@ -204,14 +210,17 @@ pub struct ServiceNames {
     pub sample: String,
     /// Controller → plant commands.
     pub command: String,
+    /// Plant → any reader: the loop's telemetry ([`telemetry`]).
+    pub telemetry: String,
 }
 
 impl ServiceNames {
-    /// `<instance>/sample` and `<instance>/command`.
+    /// `<instance>/sample`, `<instance>/command` and `<instance>/telemetry`.
     pub fn new(instance: &str) -> Self {
         Self {
             sample: format!("{instance}/sample"),
             command: format!("{instance}/command"),
+            telemetry: format!("{instance}/telemetry"),
         }
     }
 }

@@ -1,0 +1,498 @@
+//! The plant's telemetry on `<instance>/telemetry`: every tick's record,
+//! the faults and restarts as they come, and the loop's status, for any
+//! reader (`balloon monitor`).
+//!
+//! The tick's part is one push onto a wait-free ring (a copy of the record
+//! and of the link's figures, no system call, no lock): the loop never
+//! waits for telemetry, and with the ring full the record is dropped and
+//! counted. A thread of its own drains the ring every few milliseconds,
+//! keeps the books a watcher wants — the recorder's own [`Tracking`] (so a
+//! record's λ1d and error are `trace.csv`'s), the latency histograms — and
+//! publishes a message when it holds [`TELEMETRY_RECORDS`] ticks or
+//! [`FLUSH_EVERY`] has passed. Readers never reach the tick thread at all.
+
+use crate::cycle::{LinkFigures, Watcher};
+use balloon_core::control::{LearningSchedule, Reference};
+use balloon_core::ipc::{self, telemetry::TelemetryPublisher};
+use balloon_core::job::Start;
+use balloon_core::output::{Latency, Percentiles, Summary, Tracking};
+use balloon_core::scene::{ControlKind, LoopMode, Scene, WaitStrategy};
+use balloon_core::tick::{Record, Served};
+use balloon_core::usage::cpu_time;
+use balloon_core::wire::telemetry::*;
+use std::collections::VecDeque;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime};
+
+/// A message goes out at least this often while ticks come.
+pub const FLUSH_EVERY: Duration = Duration::from_millis(20);
+/// The status's percentiles are recomputed at most this often (a quantile
+/// of the histogram walks its buckets: tens of µs, off the tick).
+const PERCENTILES_EVERY: Duration = Duration::from_millis(100);
+/// How long the thread sleeps when the ring is empty.
+const IDLE: Duration = Duration::from_millis(2);
+/// Ticks the ring holds: 50 ms of a lockstep run at full speed.
+const RING: usize = 1 << 14;
+
+/// One tick, as the cycle handed it over.
+#[derive(Debug, Clone, Copy)]
+pub struct TickEntry {
+    pub record: Record,
+    pub stale: bool,
+    pub dropped_readings: u64,
+    pub link: LinkFigures,
+    /// Ticks the ring had no room for before this one.
+    pub lost: u64,
+}
+
+enum Entry {
+    Tick(TickEntry),
+    /// The run is over: how it ended, and the final figures.
+    End(Box<Ending>),
+}
+
+/// How the run ended, for the last message.
+#[derive(Debug, Clone)]
+pub struct Ending {
+    pub text: String,
+    pub summary: Option<Summary>,
+}
+
+/// The tick thread's end: hands each tick to the telemetry thread.
+pub struct Telemetry {
+    tx: rtrb::Producer<Entry>,
+    lost: u64,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Telemetry {
+    /// Start the telemetry of `scene`'s run on the service `name`. A service
+    /// that cannot be opened is logged and leaves the loop without telemetry.
+    pub fn start(scene: &Scene, start: &Start, name: &str, node_name: &str) -> Self {
+        let (tx, rx) = rtrb::RingBuffer::new(RING);
+        let books = Books::new(scene, start);
+        let (name, node_name) = (name.to_string(), node_name.to_string());
+        let thread =
+            std::thread::Builder::new()
+                .name("telemetry".into())
+                .spawn(move || match open(&name, &node_name) {
+                    Ok((_node, publisher)) => serve(rx, books, |msg| {
+                        if let Err(e) = publisher.send(msg) {
+                            tracing::debug!("telemetry message lost: {e}");
+                        }
+                    }),
+                    Err(e) => tracing::warn!("no telemetry for this run: {}", balloon_core::daemon::Chain(&e)),
+                });
+        let thread = match thread {
+            Ok(t) => Some(t),
+            Err(e) => {
+                tracing::warn!("no telemetry for this run: cannot start its thread: {e}");
+                None
+            }
+        };
+        Self { tx, lost: 0, thread }
+    }
+
+    /// End the telemetry: the last message says how the run ended, with the
+    /// figures of its summary.
+    pub fn end(mut self, ending: Ending) {
+        self.finish(ending);
+    }
+
+    fn finish(&mut self, ending: Ending) {
+        let Some(thread) = self.thread.take() else {
+            return;
+        };
+        let mut entry = Entry::End(Box::new(ending));
+        // The thread drains the ring within milliseconds; the end waits for room.
+        loop {
+            match self.tx.push(entry) {
+                Ok(()) => break,
+                Err(rtrb::PushError::Full(e)) if !thread.is_finished() => {
+                    entry = e;
+                    std::thread::sleep(IDLE);
+                }
+                Err(_) => break,
+            }
+        }
+        let _ = thread.join();
+    }
+}
+
+impl Drop for Telemetry {
+    fn drop(&mut self) {
+        self.finish(Ending {
+            text: "the plant stopped".into(),
+            summary: None,
+        });
+    }
+}
+
+impl Watcher for Telemetry {
+    fn tick(&mut self, record: &Record, stale: bool, dropped_readings: u64, link: &LinkFigures) {
+        let entry = Entry::Tick(TickEntry {
+            record: *record,
+            stale,
+            dropped_readings,
+            link: *link,
+            lost: self.lost,
+        });
+        if self.tx.push(entry).is_err() {
+            self.lost += 1;
+        }
+    }
+}
+
+fn open(
+    name: &str,
+    node_name: &str,
+) -> Result<
+    (
+        iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+        TelemetryPublisher,
+    ),
+    ipc::LinkError,
+> {
+    let node = ipc::node(node_name)?;
+    let publisher = TelemetryPublisher::open(&node, name)?;
+    Ok((node, publisher))
+}
+
+/// Drain `rx` into `books` and publish through `send` until the run ends
+/// (or the plant is gone without saying so).
+fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&TelemetryMsg)) {
+    let mut last_flush = Instant::now();
+    loop {
+        let mut got = false;
+        while let Ok(entry) = rx.pop() {
+            got = true;
+            match entry {
+                Entry::Tick(tick) => {
+                    if books.tick(&tick) {
+                        books.flush(Instant::now(), &mut send);
+                        last_flush = Instant::now();
+                    }
+                }
+                Entry::End(ending) => return books.end(&ending, &mut send),
+            }
+        }
+        let now = Instant::now();
+        if now.duration_since(last_flush) >= FLUSH_EVERY && books.pending() {
+            books.flush(now, &mut send);
+            last_flush = now;
+        }
+        if rx.is_abandoned() && rx.is_empty() {
+            let ending = Ending {
+                text: "the plant stopped".into(),
+                summary: None,
+            };
+            return books.end(&ending, &mut send);
+        }
+        if !got {
+            std::thread::sleep(IDLE);
+        }
+    }
+}
+
+/// The books the telemetry keeps, and the message being filled: pure, fed
+/// ticks and told when to flush (the unit tests below drive it directly).
+pub struct Books {
+    msg: Box<TelemetryMsg>,
+    tracking: Option<Tracking>,
+    learning: Option<LearningSchedule>,
+    lateness: Latency,
+    round_trip: Latency,
+    /// Events not yet in a message (more than a message holds).
+    events: VecDeque<EventMsg>,
+    /// The link's figures at the last tick, to see what changed.
+    last: LinkFigures,
+    last_t: f64,
+    realtime: bool,
+    started: Option<(Instant, std::time::Duration)>,
+    percentiles_at: Option<Instant>,
+}
+
+impl Books {
+    pub fn new(scene: &Scene, start: &Start) -> Self {
+        let closed = scene.control.kind != ControlKind::None;
+        let tracking = match (closed, start.lambda_eq()) {
+            (true, Some(lambda_eq)) => Some(Tracking::new(
+                Reference::of(scene, lambda_eq),
+                scene.load.period(),
+                scene.whole_periods(),
+                scene.steady_periods(),
+            )),
+            _ => None,
+        };
+        let mut status = StatusMsg::new(&scene_line(scene));
+        let realtime = scene.run.mode == LoopMode::Realtime;
+        status.tick = scene.run.tick;
+        status.period = scene.load.period();
+        status.duration = scene.run.duration;
+        status.tick_hz = if realtime {
+            1.0 / scene.realtime_period_seconds()
+        } else {
+            0.0
+        };
+        if closed {
+            status.amplitude = scene.control.amplitude;
+            status.bound = scene.control.amplitude;
+        }
+        let learning = (scene.control.kind == ControlKind::IlcPd).then_some(LearningSchedule {
+            start: scene.control.ilc_start,
+            ramp: scene.control.ilc_ramp,
+        });
+        let run = SystemTime::now()
+            .duration_since(SystemTime::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
+        Self {
+            msg: Box::new(TelemetryMsg::new(run, 0, status)),
+            tracking,
+            learning,
+            lateness: Latency::new(),
+            round_trip: Latency::new(),
+            events: VecDeque::new(),
+            last: LinkFigures::default(),
+            last_t: 0.0,
+            realtime,
+            started: None,
+            percentiles_at: None,
+        }
+    }
+
+    /// Take one tick; `true` when the message is full and must go out.
+    pub fn tick(&mut self, e: &TickEntry) -> bool {
+        let r = &e.record;
+        self.started.get_or_insert_with(|| (Instant::now(), cpu_time()));
+        let (lambda_d, error) = match &mut self.tracking {
+            Some(tracking) => tracking.track(r),
+            None => (f64::NAN, f64::NAN),
+        };
+        let mut flags = match r.served {
+            Served::Fresh => 0,
+            Served::Late => RECORD_LATE,
+            Served::Planned | Served::Held => RECORD_HELD,
+            Served::Safe => RECORD_SAFE,
+        };
+        if e.stale {
+            flags |= RECORD_STALE;
+        }
+        let half_tick = 0.5e9 * self.msg.status.tick_hz.recip();
+        let behind = self.realtime && e.link.lateness_ns.is_some_and(|ns| ns as f64 > half_tick);
+        if behind {
+            flags |= RECORD_BEHIND;
+        }
+        let control = r.control.as_ref();
+        self.msg.push_record(RecordMsg {
+            seq: r.n,
+            t: r.t,
+            lambda1: r.state[0],
+            lambda1_dot: r.state[1],
+            voltage: r.voltage,
+            lambda_d,
+            error,
+            phi_pd: control.map_or(f64::NAN, |c| c.phi_pd),
+            phi_ilc: control.map_or(f64::NAN, |c| c.phi_ilc),
+            flags,
+            reserved: 0,
+        });
+        if let Some(ns) = e.link.lateness_ns {
+            self.lateness.record(ns);
+        }
+        if let Some(ns) = e.link.round_trip_ns {
+            self.round_trip.record(ns);
+        }
+        self.events_of(r.t, &e.link);
+        let s = &mut self.msg.status;
+        s.ticks += 1;
+        s.behind += u64::from(behind);
+        s.dropped_readings = e.dropped_readings;
+        s.records_dropped = e.lost;
+        s.on_time_commands = e.link.on_time;
+        s.late_commands = e.link.late;
+        s.missing_commands = e.link.missing;
+        s.restarts = e.link.restarts;
+        s.faults = e.link.faults + u64::from(e.link.outage.is_some());
+        if let Some(t) = &self.tracking {
+            let c = t.served;
+            (s.fresh, s.late, s.planned, s.held, s.safe) = (c.fresh, c.late, c.planned, c.held, c.safe);
+        }
+        s.k_ilc = self.learning.map_or(0.0, |l| l.gain(r.t));
+        s.ilc = match self.learning {
+            None => ILC_OFF,
+            Some(_) if e.stale || e.link.frozen || e.link.outage.is_some_and(|(_, safe)| safe) => ILC_FROZEN,
+            Some(_) if s.k_ilc == 0.0 => ILC_OFF,
+            Some(_) if s.k_ilc < 0.99 => ILC_RAMPING,
+            Some(_) => ILC_LEARNING,
+        };
+        self.last = e.link;
+        self.last_t = r.t;
+        self.msg.records_len as usize >= TELEMETRY_RECORDS
+    }
+
+    /// The faults and restarts that `link` shows against the tick before.
+    fn events_of(&mut self, t: f64, link: &LinkFigures) {
+        if link.restarts > self.last.restarts {
+            let text = format!("controller restarted ({} so far)", link.restarts);
+            self.events
+                .push_back(EventMsg::new(EVENT_CONTROLLER_RESTART, t, None, &text));
+        }
+        match (self.last.outage, link.outage) {
+            (None, Some((since, safe))) => {
+                let text = "controller-silent: applying the last command's plan";
+                self.events
+                    .push_back(EventMsg::new(EVENT_FAULT_START, since, None, text));
+                if safe {
+                    self.safe_voltage(t, since);
+                }
+            }
+            (Some((_, false)), Some((since, true))) => self.safe_voltage(t, since),
+            (Some((since, safe)), None) => {
+                let text = if safe {
+                    "controller-silent: answering again (the safe voltage was applied)"
+                } else {
+                    "controller-silent: answering again"
+                };
+                self.events
+                    .push_back(EventMsg::new(EVENT_FAULT_END, t, Some(since), text));
+            }
+            _ => {}
+        }
+    }
+
+    fn safe_voltage(&mut self, t: f64, since: f64) {
+        let text = "controller-silent: safe voltage applied (safety.command_timeout)";
+        self.events
+            .push_back(EventMsg::new(EVENT_FAULT_START, t, Some(since), text));
+    }
+
+    /// Whether there is anything to publish.
+    pub fn pending(&self) -> bool {
+        self.msg.records_len > 0 || !self.events.is_empty()
+    }
+
+    /// Publish the message through `send` with the status as of now, and
+    /// start the next one.
+    pub fn flush(&mut self, now: Instant, send: &mut impl FnMut(&TelemetryMsg)) {
+        self.take_events();
+        self.refresh(now);
+        send(&self.msg);
+        self.msg.batch += 1;
+        self.msg.records_len = 0;
+        self.msg.events_len = 0;
+    }
+
+    fn take_events(&mut self) {
+        while (self.msg.events_len as usize) < TELEMETRY_EVENTS {
+            let Some(e) = self.events.pop_front() else { break };
+            self.msg.push_event(e);
+        }
+    }
+
+    /// The figures that cost more to compute than a tick should pay: the
+    /// periods' errors, the rate, the CPU share, and now and then the percentiles.
+    fn refresh(&mut self, now: Instant) {
+        let s = &mut self.msg.status;
+        if let Some(t) = &self.tracking {
+            set_periods(s, &t.errors.max_error);
+        }
+        if let Some((origin, cpu)) = self.started {
+            let wall = now.duration_since(origin).as_secs_f64();
+            if wall > 0.0 {
+                s.cpu_share = cpu_time().saturating_sub(cpu).as_secs_f64() / wall;
+                if !self.realtime {
+                    s.tick_hz = s.ticks as f64 / wall;
+                }
+            }
+        }
+        if self
+            .percentiles_at
+            .is_none_or(|at| now.duration_since(at) >= PERCENTILES_EVERY)
+        {
+            s.lateness_ns = percentiles(&self.lateness.percentiles());
+            s.round_trip_ns = percentiles(&self.round_trip.percentiles());
+            self.percentiles_at = Some(now);
+        }
+    }
+
+    /// The last message: the run's end, with the summary's figures where
+    /// there is one (so the last status says what summary.json says).
+    pub fn end(&mut self, ending: &Ending, send: &mut impl FnMut(&TelemetryMsg)) {
+        let end = EventMsg::new(EVENT_RUN_END, self.last_t, None, &ending.text);
+        self.events.push_back(end);
+        // Events that do not fit go out in messages before the last.
+        while self.events.len() > TELEMETRY_EVENTS {
+            self.flush(Instant::now(), send);
+        }
+        self.take_events();
+        self.percentiles_at = None;
+        self.refresh(Instant::now());
+        if let Some(summary) = &ending.summary {
+            let s = &mut self.msg.status;
+            if let Some(stats) = &summary.loop_stats {
+                s.round_trip_ns = percentiles(&stats.ipc.round_trip_ns);
+                s.faults = stats.faults.len() as u64 + stats.faults_unlisted;
+                s.dropped_readings = stats.driver.dropped_readings;
+                if let Some(rt) = &stats.realtime {
+                    s.on_time_commands = rt.on_time_commands;
+                    s.late_commands = rt.late_commands;
+                    s.missing_commands = rt.missing_commands;
+                    s.lateness_ns = percentiles(&rt.lateness_ns);
+                    s.cpu_share = rt.cpu_share;
+                }
+            }
+            if let Some(errors) = &summary.period_max_error {
+                set_periods(s, errors);
+            }
+        }
+        self.msg.flags |= TELEMETRY_ENDED;
+        send(&self.msg);
+    }
+}
+
+/// The last [`TELEMETRY_PERIODS`] of `errors` (max |e| by period) into `s`.
+fn set_periods(s: &mut StatusMsg, errors: &[f64]) {
+    let first = errors.len().saturating_sub(TELEMETRY_PERIODS);
+    let shown = &errors[first..];
+    s.period_max_error[..shown.len()].copy_from_slice(shown);
+    s.periods_len = shown.len() as u32;
+    s.first_period = first as u64 + 1;
+}
+
+fn percentiles(p: &Percentiles) -> PercentilesMsg {
+    PercentilesMsg {
+        p50: p.p50,
+        p99: p.p99,
+        p999: p.p999,
+        max: p.max,
+    }
+}
+
+/// The scene in one line: law, G, gains, mode, tick rate, wait, driver.
+pub fn scene_line(scene: &Scene) -> String {
+    let c = &scene.control;
+    let law = match c.kind {
+        ControlKind::None => "open loop".to_string(),
+        ControlKind::Pd => format!("PD Kp={} Kd={}", c.kp, c.kd),
+        ControlKind::IlcPd => format!("ILC-PD Kp={} Kd={}", c.kp, c.kd),
+    };
+    let mode = match scene.run.mode {
+        LoopMode::Lockstep => "lockstep".to_string(),
+        LoopMode::Realtime => format!("realtime {:.0} Hz", 1.0 / scene.realtime_period_seconds()),
+    };
+    let wait = match scene.realtime.wait {
+        WaitStrategy::Block => "block",
+        WaitStrategy::Spin => "spin",
+        WaitStrategy::Hybrid => "hybrid",
+        WaitStrategy::Paced => "paced",
+    };
+    let layer = if scene.passive.enabled {
+        format!("G={}", scene.passive.g)
+    } else {
+        "no layer".to_string()
+    };
+    format!(
+        "{law} · {layer} · {mode} · wait {wait} · driver {}",
+        scene.plant.driver.name()
+    )
+}
