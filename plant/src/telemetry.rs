@@ -496,3 +496,184 @@ pub fn scene_line(scene: &Scene) -> String {
         scene.plant.driver.name()
     )
 }
+
+#[cfg(test)]
+mod tests {
+    //! The books by plain calls: what each message carries for known ticks.
+
+    use super::*;
+    use balloon_core::control::ControlTerms;
+    use balloon_core::job;
+    use balloon_core::model::State;
+    use balloon_core::scene::RawScene;
+
+    /// ILC-PD at G = 5 (Table 1's gains), realtime at 1 kHz-ish, tick 0.5.
+    fn scene() -> Scene {
+        let mut raw = RawScene::default();
+        raw.passive.g = 5.0;
+        raw.control.kind = ControlKind::IlcPd;
+        raw.control.kp = 2.0;
+        raw.control.kd = 8.0;
+        raw.run.tick = 0.5;
+        raw.run.mode = LoopMode::Realtime;
+        raw.realtime.time_scale = 1.0;
+        raw.validate().unwrap()
+    }
+
+    fn record(n: u64, served: Served) -> Record {
+        let t = n as f64 * 0.5;
+        Record {
+            n,
+            t,
+            state: State::new(1.5 + 1e-3 * n as f64, -0.25),
+            voltage: 0.1,
+            control: Some(ControlTerms {
+                voltage: 0.1,
+                phi_pd: 0.01 * n as f64,
+                phi_ilc: 0.02,
+                ..ControlTerms::safe(0.0)
+            }),
+            served,
+        }
+    }
+
+    fn entry(n: u64, served: Served, link: LinkFigures) -> TickEntry {
+        TickEntry {
+            record: record(n, served),
+            stale: n == 7,
+            dropped_readings: u64::from(n >= 7),
+            link,
+            lost: 0,
+        }
+    }
+
+    fn feed(books: &mut Books, entries: impl IntoIterator<Item = TickEntry>) -> Vec<TelemetryMsg> {
+        let mut sent = Vec::new();
+        let mut send = |m: &TelemetryMsg| sent.push(*m);
+        for e in entries {
+            if books.tick(&e) {
+                books.flush(Instant::now(), &mut send);
+            }
+        }
+        if books.pending() {
+            books.flush(Instant::now(), &mut send);
+        }
+        sent
+    }
+
+    #[test]
+    fn records_carry_the_tick_and_the_scenes_reference() {
+        let scene = scene();
+        let start = job::start(&scene).unwrap();
+        let lambda_eq = start.lambda_eq().unwrap();
+        let mut books = Books::new(&scene, &start);
+        let served = |n: u64| match n % 5 {
+            0 => Served::Late,
+            1 => Served::Planned,
+            2 => Served::Safe,
+            _ => Served::Fresh,
+        };
+        let sent = feed(&mut books, (0..150).map(|n| entry(n, served(n), LinkFigures::default())));
+        // 150 ticks: two full messages and the rest, numbered in order.
+        let lens: Vec<_> = sent.iter().map(|m| (m.batch, m.records_len)).collect();
+        assert_eq!(lens, [(0, 64), (1, 64), (2, 22)]);
+        let records: Vec<RecordMsg> = sent.iter().flat_map(|m| m.records().to_vec()).collect();
+        assert!(records.iter().enumerate().all(|(n, r)| r.seq == n as u64));
+        // λ1d = λ_eq + A·sin(Ωt), worked out here from the scene's numbers.
+        let r = &records[100];
+        let lambda_d = lambda_eq + 0.05 * (scene.load.omega * 50.0).sin();
+        assert!((r.lambda_d - lambda_d).abs() < 1e-15, "{} vs {lambda_d}", r.lambda_d);
+        assert!((r.error - (lambda_d - 1.6)).abs() < 1e-12);
+        assert_eq!((r.t, r.lambda1_dot, r.phi_pd, r.phi_ilc), (50.0, -0.25, 1.0, 0.02));
+        assert_eq!(records[100].flags, RECORD_LATE);
+        assert_eq!(records[101].flags, RECORD_HELD);
+        assert_eq!(records[102].flags, RECORD_SAFE);
+        assert_eq!(records[7].flags, RECORD_SAFE | RECORD_STALE);
+        let s = &sent[2].status;
+        assert_eq!((s.ticks, s.fresh, s.late, s.planned, s.held, s.safe), (150, 60, 30, 30, 0, 30));
+        assert_eq!(s.dropped_readings, 1);
+        // A tick is 0.5 t0 of the balloon's own time: 1/(0.5 · 1.215 ms).
+        assert!((s.tick_hz - 1.0 / (0.5 * scene.time_unit_seconds())).abs() < 1e-9);
+        assert_eq!(s.scene(), "ILC-PD Kp=2 Kd=8 · G=5 · realtime 1646 Hz · wait hybrid · driver model");
+        // One period (50 t0) is 100 ticks: period 1 closed, period 2 open.
+        assert_eq!((s.first_period, s.periods_len), (1, 2));
+        let max1 = records[..=100].iter().map(|r| r.error.abs()).fold(0.0, f64::max);
+        assert_eq!(s.period_max_error[0], max1);
+        // K_ILC is 0 until T = 100 (tick 200): learning is off.
+        assert_eq!((s.ilc, s.k_ilc), (ILC_OFF, 0.0));
+    }
+
+    #[test]
+    fn outages_and_restarts_become_events_with_their_times() {
+        let scene = scene();
+        let mut books = Books::new(&scene, &job::start(&scene).unwrap());
+        let link = |n: u64| LinkFigures {
+            outage: match n {
+                10..=14 => Some((4.5, false)),
+                15..=19 => Some((4.5, true)),
+                _ => None,
+            },
+            faults: u64::from(n >= 20),
+            restarts: u64::from(n >= 18),
+            on_time: n,
+            ..LinkFigures::default()
+        };
+        let sent = feed(&mut books, (0..30).map(|n| entry(n, Served::Fresh, link(n))));
+        let events: Vec<(u32, f64, String)> = sent
+            .iter()
+            .flat_map(|m| m.events().iter().map(|e| (e.kind, e.t, e.text().to_string())))
+            .collect();
+        let kinds: Vec<u32> = events.iter().map(|e| e.0).collect();
+        assert_eq!(
+            kinds,
+            [EVENT_FAULT_START, EVENT_FAULT_START, EVENT_CONTROLLER_RESTART, EVENT_FAULT_END]
+        );
+        assert_eq!((events[0].1, events[1].1, events[2].1, events[3].1), (4.5, 7.5, 9.0, 10.0));
+        assert!(events[1].2.contains("safe voltage applied"), "{}", events[1].2);
+        let end = sent.iter().flat_map(|m| m.events()).find(|e| e.kind == EVENT_FAULT_END).unwrap();
+        assert_eq!(end.since, 4.5);
+        let s = &sent.last().unwrap().status;
+        assert_eq!((s.faults, s.restarts, s.on_time_commands), (1, 1, 29));
+    }
+
+    #[test]
+    fn the_ilc_state_follows_the_ramp_and_freezes_when_nothing_is_learned() {
+        let scene = scene();
+        let mut books = Books::new(&scene, &job::start(&scene).unwrap());
+        let state = |books: &mut Books, n: u64, link: LinkFigures| {
+            let mut e = entry(n, Served::Fresh, link);
+            e.stale = false;
+            books.tick(&e);
+            (books.msg.status.ilc, books.msg.status.k_ilc)
+        };
+        let quiet = LinkFigures::default();
+        // T = 125: K_ILC = tanh(0.5).
+        assert_eq!(state(&mut books, 250, quiet), (ILC_RAMPING, 0.5f64.tanh()));
+        assert_eq!(state(&mut books, 600, quiet).0, ILC_LEARNING);
+        let frozen = LinkFigures { frozen: true, ..quiet };
+        assert_eq!(state(&mut books, 601, frozen).0, ILC_FROZEN);
+        let safe = LinkFigures {
+            outage: Some((300.0, true)),
+            ..quiet
+        };
+        assert_eq!(state(&mut books, 602, safe).0, ILC_FROZEN);
+    }
+
+    #[test]
+    fn the_last_message_says_the_run_ended_with_the_summarys_figures() {
+        let scene = scene();
+        let mut books = Books::new(&scene, &job::start(&scene).unwrap());
+        let mut sent = Vec::new();
+        books.tick(&entry(0, Served::Fresh, LinkFigures::default()));
+        let ending = Ending {
+            text: "the run is complete (exit 0)".into(),
+            summary: None,
+        };
+        books.end(&ending, &mut |m: &TelemetryMsg| sent.push(*m));
+        let last = sent.last().unwrap();
+        assert!(last.ended());
+        assert_eq!(last.records_len, 1);
+        let end = last.events().last().unwrap();
+        assert_eq!((end.kind, end.text()), (EVENT_RUN_END, "the run is complete (exit 0)"));
+    }
+}

@@ -1,0 +1,148 @@
+//! The plant's telemetry read by a real subscriber during a real launch:
+//! the records are the trace's rows, the last status is summary.json's, and
+//! a monitored lockstep trace is byte for byte the unmonitored one.
+
+mod common;
+
+use balloon::ipc::telemetry::{AttachError, TelemetryReader};
+use balloon::wire::telemetry::{StatusMsg, TelemetryMsg, EVENT_RUN_END};
+use balloon::wire::ServiceNames;
+use common::bins::{bin, instance, run, summary, Csv};
+use common::scratch;
+use std::collections::BTreeMap;
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+/// `balloon launch` started in the background.
+fn spawn_launch(instance: &str, dir: &std::path::Path, args: &[&str]) -> Child {
+    Command::new(bin("balloon"))
+        .args(["launch", "--instance", instance, "--out", dir.to_str().unwrap()])
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .spawn()
+        .unwrap()
+}
+
+/// Everything one reader got of a run, until its last message.
+struct Read {
+    messages: Vec<TelemetryMsg>,
+}
+
+/// Attach to `instance`'s telemetry (waiting for the loop to start) and
+/// read until the run's last message.
+fn read_all(instance: &str) -> Read {
+    let node = balloon::ipc::node(&format!("{instance}-reader")).unwrap();
+    let name = ServiceNames::new(instance).telemetry;
+    let started = Instant::now();
+    let reader = loop {
+        match TelemetryReader::open(&node, &name) {
+            Ok(r) => break r,
+            Err(AttachError::NoLoop(_)) if started.elapsed() < Duration::from_secs(60) => {
+                std::thread::sleep(Duration::from_millis(5))
+            }
+            Err(e) => panic!("{e}"),
+        }
+    };
+    let mut messages = Vec::new();
+    loop {
+        match reader.try_recv().unwrap() {
+            Some(m) => {
+                let ended = m.ended();
+                messages.push(m);
+                if ended {
+                    return Read { messages };
+                }
+            }
+            None => {
+                assert!(started.elapsed() < Duration::from_secs(120), "no end of the run");
+                std::thread::sleep(Duration::from_micros(200));
+            }
+        }
+    }
+}
+
+impl Read {
+    fn last_status(&self) -> &StatusMsg {
+        &self.messages.last().unwrap().status
+    }
+}
+
+#[test]
+fn a_read_lockstep_run_sends_the_trace_and_the_summary_and_is_undisturbed() {
+    let instance = instance("telemetry-lockstep");
+    let dir = scratch("telemetry-lockstep");
+    let scene = "config/fig4-ilc-g5.toml";
+    let mut launch = spawn_launch(&instance, &dir, &["--scene", scene, "--mode", "lockstep"]);
+    let read = read_all(&instance);
+    assert!(launch.wait().unwrap().success());
+
+    // Every record received is the trace's row for its tick, exactly.
+    let trace = Csv::read(&dir.join("trace.csv"));
+    let columns = ["t", "lambda1", "lambda1_dot", "voltage", "lambda_d", "error", "phi_pd", "phi_ilc"];
+    let rows: Vec<Vec<f64>> = columns.iter().map(|c| trace.column(c)).collect();
+    let mut received = BTreeMap::new();
+    for m in &read.messages {
+        for r in m.records() {
+            let sent = [r.t, r.lambda1, r.lambda1_dot, r.voltage, r.lambda_d, r.error, r.phi_pd, r.phi_ilc];
+            let n = r.seq as usize;
+            for (c, v) in columns.iter().zip(sent) {
+                let i = columns.iter().position(|x| x == c).unwrap();
+                assert_eq!(v, rows[i][n], "tick {n}: {c}");
+            }
+            received.insert(r.seq, ());
+        }
+    }
+    // Within a message and across messages in sequence, no tick is skipped
+    // unless the plant counted it dropped.
+    for pair in read.messages.windows(2) {
+        let (a, b) = (&pair[0], &pair[1]);
+        if b.batch == a.batch + 1 && b.status.records_dropped == a.status.records_dropped {
+            if let (Some(x), Some(y)) = (a.records().last(), b.records().first()) {
+                assert_eq!(y.seq, x.seq + 1, "batches {} and {}", a.batch, b.batch);
+            }
+        }
+        assert!(b.records().windows(2).all(|w| w[1].seq == w[0].seq + 1));
+    }
+    let ticks = rows[0].len();
+    assert!(
+        received.len() * 2 > ticks,
+        "a reader that keeps polling gets most of the run: {} of {ticks}",
+        received.len()
+    );
+
+    // The last status says what summary.json says.
+    let s = summary(&dir);
+    let status = read.last_status();
+    assert_eq!(status.ticks as usize, ticks);
+    let served = &s["served"];
+    assert_eq!(
+        [status.fresh, status.late, status.planned, status.held, status.safe],
+        ["fresh", "late", "planned", "held", "safe"].map(|k| served[k].as_u64().unwrap())
+    );
+    let periods: Vec<f64> = s["period_max_error"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(periods.len(), 20);
+    assert_eq!(status.periods().map(|(_, e)| e).collect::<Vec<_>>(), periods);
+    assert_eq!(
+        status.round_trip_ns.p99,
+        s["ipc"]["round_trip_ns"]["p99"].as_u64().unwrap()
+    );
+    assert_eq!((status.faults, status.restarts, status.dropped_readings), (0, 0, 0));
+    assert!(status.scene().starts_with("ILC-PD Kp=2 Kd=8 · G=5 · lockstep"), "{}", status.scene());
+    let end = read.messages.last().unwrap().events().last().copied().unwrap();
+    assert_eq!((end.kind, end.text()), (EVENT_RUN_END, "the run is complete (exit 0)"));
+
+    // Read or not, the lockstep trace is simulate's, byte for byte.
+    let single = scratch("telemetry-lockstep-simulate");
+    let sim = run("balloon", &["simulate", "--scene", scene, "--out", single.to_str().unwrap()]);
+    assert!(sim.status.success());
+    assert!(
+        std::fs::read(dir.join("trace.csv")).unwrap() == std::fs::read(single.join("trace.csv")).unwrap(),
+        "the read lockstep trace differs from simulate's"
+    );
+    common::bins::assert_nothing_left(&instance);
+}
