@@ -78,12 +78,30 @@ fn a_read_lockstep_run_sends_the_trace_and_the_summary_and_is_undisturbed() {
 
     // Every record received is the trace's row for its tick, exactly.
     let trace = Csv::read(&dir.join("trace.csv"));
-    let columns = ["t", "lambda1", "lambda1_dot", "voltage", "lambda_d", "error", "phi_pd", "phi_ilc"];
+    let columns = [
+        "t",
+        "lambda1",
+        "lambda1_dot",
+        "voltage",
+        "lambda_d",
+        "error",
+        "phi_pd",
+        "phi_ilc",
+    ];
     let rows: Vec<Vec<f64>> = columns.iter().map(|c| trace.column(c)).collect();
     let mut received = BTreeMap::new();
     for m in &read.messages {
         for r in m.records() {
-            let sent = [r.t, r.lambda1, r.lambda1_dot, r.voltage, r.lambda_d, r.error, r.phi_pd, r.phi_ilc];
+            let sent = [
+                r.t,
+                r.lambda1,
+                r.lambda1_dot,
+                r.voltage,
+                r.lambda_d,
+                r.error,
+                r.phi_pd,
+                r.phi_ilc,
+            ];
             let n = r.seq as usize;
             for (c, v) in columns.iter().zip(sent) {
                 let i = columns.iter().position(|x| x == c).unwrap();
@@ -132,13 +150,20 @@ fn a_read_lockstep_run_sends_the_trace_and_the_summary_and_is_undisturbed() {
         s["ipc"]["round_trip_ns"]["p99"].as_u64().unwrap()
     );
     assert_eq!((status.faults, status.restarts, status.dropped_readings), (0, 0, 0));
-    assert!(status.scene().starts_with("ILC-PD Kp=2 Kd=8 · G=5 · lockstep"), "{}", status.scene());
+    assert!(
+        status.scene().starts_with("ILC-PD Kp=2 Kd=8 · G=5 · lockstep"),
+        "{}",
+        status.scene()
+    );
     let end = read.messages.last().unwrap().events().last().copied().unwrap();
     assert_eq!((end.kind, end.text()), (EVENT_RUN_END, "the run is complete (exit 0)"));
 
     // Read or not, the lockstep trace is simulate's, byte for byte.
     let single = scratch("telemetry-lockstep-simulate");
-    let sim = run("balloon", &["simulate", "--scene", scene, "--out", single.to_str().unwrap()]);
+    let sim = run(
+        "balloon",
+        &["simulate", "--scene", scene, "--out", single.to_str().unwrap()],
+    );
     assert!(sim.status.success());
     assert!(
         std::fs::read(dir.join("trace.csv")).unwrap() == std::fs::read(single.join("trace.csv")).unwrap(),

@@ -89,7 +89,10 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
     }
     tracing::info!(instance = %options.instance, mode = ?scene.run.mode, "controller connected");
     let node_name = format!("{}-plant-telemetry", options.instance.replace('/', "-"));
-    let mut telemetry = Telemetry::start(scene, &start, &names.telemetry, &node_name);
+    let mut telemetry = scene
+        .ipc
+        .telemetry
+        .then(|| Telemetry::start(scene, &start, &names.telemetry, &node_name));
     let recorded = job::record(scene, &start, &options.out, |recorder| {
         let mut log = match scene.plant.driver {
             DriverKind::Model => None,
@@ -99,7 +102,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
         };
         let sides = Sides {
             log: log.as_mut(),
-            watcher: Some(&mut telemetry),
+            watcher: telemetry.as_mut().map(|t| t as &mut dyn cycle::Watcher),
         };
         let (report, driver, stats) = match scene.run.mode {
             LoopMode::Lockstep => {
@@ -134,7 +137,15 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
         };
         Ok((report, Some(loop_stats)))
     });
-    let ending = match &recorded {
+    if let Some(telemetry) = telemetry {
+        telemetry.end(ending(&recorded));
+    }
+    Ok(recorded?)
+}
+
+/// How the run ended, as the telemetry's last message says it.
+fn ending(recorded: &Result<Summary, JobError>) -> Ending {
+    match recorded {
         Ok(summary) => Ending {
             text: match &summary.error {
                 None => format!("the run is complete (exit {})", summary.exit_code),
@@ -146,7 +157,5 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             text: format!("the run failed: {}", balloon_core::daemon::Chain(e)),
             summary: None,
         },
-    };
-    telemetry.end(ending);
-    Ok(recorded?)
+    }
 }

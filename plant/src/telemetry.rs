@@ -31,8 +31,10 @@ pub const FLUSH_EVERY: Duration = Duration::from_millis(20);
 const PERCENTILES_EVERY: Duration = Duration::from_millis(100);
 /// How long the thread sleeps when the ring is empty.
 const IDLE: Duration = Duration::from_millis(2);
-/// Ticks the ring holds: 50 ms of a lockstep run at full speed.
-const RING: usize = 1 << 14;
+/// Ticks the ring holds: 13 ms of a lockstep run at full speed (300 000
+/// ticks/s), six times the thread's idle sleep; small enough (about 1 MB)
+/// to stay in cache.
+pub const RING: usize = 1 << 12;
 
 /// One tick, as the cycle handed it over.
 #[derive(Debug, Clone, Copy)]
@@ -45,6 +47,9 @@ pub struct TickEntry {
     pub lost: u64,
 }
 
+// The ring's slots are sized for ticks, its common entry; boxing a tick
+// would allocate on the tick thread.
+#[allow(clippy::large_enum_variant)]
 enum Entry {
     Tick(TickEntry),
     /// The run is over: how it ended, and the final figures.
@@ -72,17 +77,9 @@ impl Telemetry {
         let (tx, rx) = rtrb::RingBuffer::new(RING);
         let books = Books::new(scene, start);
         let (name, node_name) = (name.to_string(), node_name.to_string());
-        let thread =
-            std::thread::Builder::new()
-                .name("telemetry".into())
-                .spawn(move || match open(&name, &node_name) {
-                    Ok((_node, publisher)) => serve(rx, books, |msg| {
-                        if let Err(e) = publisher.send(msg) {
-                            tracing::debug!("telemetry message lost: {e}");
-                        }
-                    }),
-                    Err(e) => tracing::warn!("no telemetry for this run: {}", balloon_core::daemon::Chain(&e)),
-                });
+        let thread = std::thread::Builder::new()
+            .name("telemetry".into())
+            .spawn(move || publish(rx, books, &name, &node_name));
         let thread = match thread {
             Ok(t) => Some(t),
             Err(e) => {
@@ -143,6 +140,27 @@ impl Watcher for Telemetry {
     }
 }
 
+/// The telemetry thread: open the service, serve the run, say what it cost.
+fn publish(rx: rtrb::Consumer<Entry>, books: Books, name: &str, node_name: &str) {
+    let (_node, publisher) = match open(name, node_name) {
+        Ok(opened) => opened,
+        Err(e) => return tracing::warn!("no telemetry for this run: {}", balloon_core::daemon::Chain(&e)),
+    };
+    let ticks = serve(rx, books, |msg| {
+        if let Err(e) = publisher.send(msg) {
+            tracing::debug!("telemetry message lost: {e}");
+        }
+    });
+    let cpu = thread_cpu().as_secs_f64();
+    tracing::info!(
+        ticks,
+        readers = publisher.readers(),
+        "telemetry thread: {:.1} ms of CPU, {:.0} ns per tick",
+        1e3 * cpu,
+        1e9 * cpu / ticks.max(1) as f64
+    );
+}
+
 fn open(
     name: &str,
     node_name: &str,
@@ -158,9 +176,15 @@ fn open(
     Ok((node, publisher))
 }
 
+/// The CPU time this thread has used.
+fn thread_cpu() -> Duration {
+    use nix::time::{clock_gettime, ClockId};
+    clock_gettime(ClockId::CLOCK_THREAD_CPUTIME_ID).map_or(Duration::ZERO, Duration::from)
+}
+
 /// Drain `rx` into `books` and publish through `send` until the run ends
-/// (or the plant is gone without saying so).
-fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&TelemetryMsg)) {
+/// (or the plant is gone without saying so); the ticks taken.
+fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&TelemetryMsg)) -> u64 {
     let mut last_flush = Instant::now();
     loop {
         let mut got = false;
@@ -173,7 +197,10 @@ fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&
                         last_flush = Instant::now();
                     }
                 }
-                Entry::End(ending) => return books.end(&ending, &mut send),
+                Entry::End(ending) => {
+                    books.end(&ending, &mut send);
+                    return books.msg.status.ticks;
+                }
             }
         }
         let now = Instant::now();
@@ -186,7 +213,8 @@ fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&
                 text: "the plant stopped".into(),
                 summary: None,
             };
-            return books.end(&ending, &mut send);
+            books.end(&ending, &mut send);
+            return books.msg.status.ticks;
         }
         if !got {
             std::thread::sleep(IDLE);
@@ -573,7 +601,10 @@ mod tests {
             2 => Served::Safe,
             _ => Served::Fresh,
         };
-        let sent = feed(&mut books, (0..150).map(|n| entry(n, served(n), LinkFigures::default())));
+        let sent = feed(
+            &mut books,
+            (0..150).map(|n| entry(n, served(n), LinkFigures::default())),
+        );
         // 150 ticks: two full messages and the rest, numbered in order.
         let lens: Vec<_> = sent.iter().map(|m| (m.batch, m.records_len)).collect();
         assert_eq!(lens, [(0, 64), (1, 64), (2, 22)]);
@@ -590,11 +621,17 @@ mod tests {
         assert_eq!(records[102].flags, RECORD_SAFE);
         assert_eq!(records[7].flags, RECORD_SAFE | RECORD_STALE);
         let s = &sent[2].status;
-        assert_eq!((s.ticks, s.fresh, s.late, s.planned, s.held, s.safe), (150, 60, 30, 30, 0, 30));
+        assert_eq!(
+            (s.ticks, s.fresh, s.late, s.planned, s.held, s.safe),
+            (150, 60, 30, 30, 0, 30)
+        );
         assert_eq!(s.dropped_readings, 1);
         // A tick is 0.5 t0 of the balloon's own time: 1/(0.5 · 1.215 ms).
         assert!((s.tick_hz - 1.0 / (0.5 * scene.time_unit_seconds())).abs() < 1e-9);
-        assert_eq!(s.scene(), "ILC-PD Kp=2 Kd=8 · G=5 · realtime 1646 Hz · wait hybrid · driver model");
+        assert_eq!(
+            s.scene(),
+            "ILC-PD Kp=2 Kd=8 · G=5 · realtime 1646 Hz · wait hybrid · driver model"
+        );
         // One period (50 t0) is 100 ticks: period 1 closed, period 2 open.
         assert_eq!((s.first_period, s.periods_len), (1, 2));
         let max1 = records[..=100].iter().map(|r| r.error.abs()).fold(0.0, f64::max);
@@ -626,11 +663,23 @@ mod tests {
         let kinds: Vec<u32> = events.iter().map(|e| e.0).collect();
         assert_eq!(
             kinds,
-            [EVENT_FAULT_START, EVENT_FAULT_START, EVENT_CONTROLLER_RESTART, EVENT_FAULT_END]
+            [
+                EVENT_FAULT_START,
+                EVENT_FAULT_START,
+                EVENT_CONTROLLER_RESTART,
+                EVENT_FAULT_END
+            ]
         );
-        assert_eq!((events[0].1, events[1].1, events[2].1, events[3].1), (4.5, 7.5, 9.0, 10.0));
+        assert_eq!(
+            (events[0].1, events[1].1, events[2].1, events[3].1),
+            (4.5, 7.5, 9.0, 10.0)
+        );
         assert!(events[1].2.contains("safe voltage applied"), "{}", events[1].2);
-        let end = sent.iter().flat_map(|m| m.events()).find(|e| e.kind == EVENT_FAULT_END).unwrap();
+        let end = sent
+            .iter()
+            .flat_map(|m| m.events())
+            .find(|e| e.kind == EVENT_FAULT_END)
+            .unwrap();
         assert_eq!(end.since, 4.5);
         let s = &sent.last().unwrap().status;
         assert_eq!((s.faults, s.restarts, s.on_time_commands), (1, 1, 29));

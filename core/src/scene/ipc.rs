@@ -10,11 +10,17 @@ pub struct Ipc {
     /// Seconds a daemon waits for its peer (to connect, or to answer in
     /// lockstep) before it gives up.
     pub timeout: f64,
+    /// Whether the plant publishes `<instance>/telemetry` (docs/wire.md):
+    /// off, its thread and its ring are not there at all.
+    pub telemetry: bool,
 }
 
 impl Default for Ipc {
     fn default() -> Self {
-        Self { timeout: 5.0 }
+        Self {
+            timeout: 5.0,
+            telemetry: true,
+        }
     }
 }
 
@@ -39,8 +45,12 @@ mod tests {
 
     #[test]
     fn the_timeout_is_at_most_an_hour() {
-        assert_eq!(Ipc { timeout: 3600.0 }.validate(), Ok(()));
-        assert_refused(Ipc { timeout: 0.0 }.validate(), "ipc.timeout");
-        assert_refused(Ipc { timeout: 3601.0 }.validate(), "ipc.timeout");
+        let ipc = |timeout| Ipc {
+            timeout,
+            ..Ipc::default()
+        };
+        assert_eq!(ipc(3600.0).validate(), Ok(()));
+        assert_refused(ipc(0.0).validate(), "ipc.timeout");
+        assert_refused(ipc(3601.0).validate(), "ipc.timeout");
     }
 }
