@@ -8,6 +8,7 @@
 //! - [`tradeoff`]: the speed-against-accuracy tables.
 //! - [`analysis`]: Lyapunov exponents, the 0-1 test, classification, bifurcation diagrams.
 //! - [`launch`]: the supervisor of the two daemons.
+//! - [`monitor`]: the live dashboard of a running loop's telemetry.
 //! - [`cli`]: the `balloon` command line.
 //!
 //! The daemons (`balloon-plant`, `balloon-controller`) link the core only.
@@ -17,6 +18,7 @@ pub use balloon_core::{control, daemon, exit, integrate, ipc, job, model, output
 pub mod analysis;
 pub mod cli;
 pub mod launch;
+pub mod monitor;
 pub mod plot;
 pub mod simulate;
 pub mod stability;
