@@ -2,5 +2,7 @@
 //! (`<instance>/telemetry`).
 //!
 //! - [`model`]: the state built from the messages (pure).
+//! - [`view`]: the dashboard drawn from it (pure, rendered by `TestBackend` in tests).
 
 pub mod model;
+pub mod view;
