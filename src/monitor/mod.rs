@@ -3,6 +3,8 @@
 //!
 //! - [`model`]: the state built from the messages (pure).
 //! - [`view`]: the dashboard drawn from it (pure, rendered by `TestBackend` in tests).
+//! - [`snapshot`]: the JSON of `--once`.
 
 pub mod model;
+pub mod snapshot;
 pub mod view;
