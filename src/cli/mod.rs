@@ -4,6 +4,7 @@ mod analyze;
 mod bifurcation;
 mod equilibrium;
 mod launch;
+mod monitor;
 mod scene;
 mod simulate;
 mod sweep;
@@ -52,6 +53,24 @@ pub enum Command {
     /// Sweep one numeric scene key and analyse every value in parallel: a
     /// bifurcation diagram of the Poincaré λ1, with exponents and K.
     Bifurcation(BifurcationArgs),
+    /// Watch a running loop live: a terminal dashboard of its telemetry
+    /// (`q` quits, `p` pauses, `+`/`-` change the time window), or with
+    /// `--once` its latest status as JSON.
+    Monitor(MonitorArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct MonitorArgs {
+    /// The loop's instance (the prefix of its service names); the monitor
+    /// waits for it to start.
+    #[arg(long, value_name = "NAME", default_value = "balloon")]
+    pub instance: String,
+    /// Print the latest status as JSON and exit, instead of the dashboard.
+    #[arg(long)]
+    pub once: bool,
+    /// With --once: how long to wait for the loop and its first message.
+    #[arg(long, value_name = "SECONDS", default_value_t = 5.0, requires = "once")]
+    pub wait: f64,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -133,6 +152,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Scene(args) => scene::run(&args),
         Command::Analyze(args) => analyze::run(&args),
         Command::Bifurcation(args) => bifurcation::run(&args),
+        Command::Monitor(args) => monitor::run(&args),
     }
 }
 
