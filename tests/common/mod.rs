@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod bins;
+pub mod tmux;
 
 use balloon::model::State;
 use balloon::scene::Scene;
