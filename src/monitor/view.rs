@@ -239,21 +239,25 @@ fn error_title<'a>(s: &StatusMsg, e: &[(f64, f64)]) -> Vec<Span<'a>> {
     };
     let mut title = vec![
         Span::styled("max|e|", Style::new().green()),
-        Span::raw(format!(" periods {}–{}, log", first.0, last.0)),
+        Span::raw(format!(" periods {}–{} (log)", first.0, last.0)),
     ];
     if s.bound.is_finite() {
-        title.push(Span::styled(format!(", bound {:.1e}", s.bound), Style::new().red()));
+        title.push(Span::styled(" vs bound", Style::new().red()));
     }
     title
 }
 
-/// The open period's max error so far, against the bound.
-fn last_period(s: &StatusMsg) -> String {
-    match s.periods().last().filter(|(_, e)| e.is_finite()) {
-        Some((k, e)) if s.bound.is_finite() => format!("period {k} max|e| {e:.2e}, bound {:.2e}", s.bound),
-        Some((k, e)) => format!("period {k} max|e| {e:.2e}"),
-        None => "no period error yet".to_string(),
-    }
+/// The open period's max error so far, and the bound it is judged against.
+fn last_period(s: &StatusMsg) -> [String; 2] {
+    let last = match s.periods().last().filter(|(_, e)| e.is_finite()) {
+        Some((k, e)) => format!("max|e| period {k}: {e:.2e}"),
+        None => "max|e|: none yet".to_string(),
+    };
+    let bound = match s.bound {
+        b if b.is_finite() => format!("bound (A)        {b:.2e}"),
+        _ => "bound: none, open loop".to_string(),
+    };
+    [last, bound]
 }
 
 /// A chart whose y values are log10, labelled as powers of ten.
@@ -264,15 +268,21 @@ fn log_chart<'a>(title: Vec<Span<'a>>, sets: Vec<Dataset<'a>>, x: [f64; 2], y: [
         .y_axis(
             Axis::default()
                 .bounds(y)
-                .labels([format!("1e{}", y[0]), format!("1e{}", y[1])])
+                .labels([format!("1e{}", y[0] as i32), format!("1e{}", y[1] as i32)])
                 .style(Style::new().dark_gray()),
         )
         .legend_position(None)
 }
 
-/// Nanoseconds as µs with one decimal, right-aligned in 7.
+/// Nanoseconds as µs in 7 columns, a space first: one decimal below
+/// 1 ms, whole µs above (up to a second).
 fn us(ns: u64) -> String {
-    format!("{:>7.1}", ns as f64 / 1000.0)
+    let us = ns as f64 / 1000.0;
+    if us < 999.95 {
+        format!(" {us:>6.1}")
+    } else {
+        format!(" {us:>6.0}")
+    }
 }
 
 fn percentiles_row(label: &str, p: &PercentilesMsg) -> String {
@@ -285,6 +295,7 @@ fn figures_panel<'a>(model: &Model) -> Paragraph<'a> {
     let Some(s) = model.status.as_ref() else {
         return Paragraph::new("no status yet").block(block);
     };
+    let [last, bound] = last_period(s);
     let lines = vec![
         format!("ticks {}  at {:.0}/s", s.ticks, s.tick_hz),
         format!("served fresh {} late {} planned {}", s.fresh, s.late, s.planned),
@@ -301,7 +312,8 @@ fn figures_panel<'a>(model: &Model) -> Paragraph<'a> {
             model.messages_lost, s.records_dropped
         ),
         format!("ILC {}  K_ILC {:.3}", ilc_name(s.ilc), s.k_ilc),
-        last_period(s),
+        last,
+        bound,
         format!("{:<10}{:>7}{:>7}{:>7}{:>7}", "µs", "p50", "p99", "p99.9", "max"),
         percentiles_row("lateness", &s.lateness_ns),
         percentiles_row("round trip", &s.round_trip_ns),
@@ -397,8 +409,8 @@ pub(crate) mod tests {
             s.round_trip_ns = PercentilesMsg {
                 p50: 2_100,
                 p99: 3_200,
-                p999: 4_300,
-                max: 9_900,
+                p999: 5_488_600,
+                max: 29_786_100,
             };
             s.cpu_share = 0.125;
             s.ilc = ILC_RAMPING;
@@ -440,15 +452,20 @@ pub(crate) mod tests {
             assert_shows(&s, "ticks 4321  at 1000/s");
             assert_shows(&s, "cmds on time 4301 late 17 missing 3");
             assert_shows(&s, "lateness     12.3   45.6   78.9  123.4");
-            assert_shows(&s, "round trip    2.1    3.2    4.3    9.9");
+            // Above a millisecond in whole µs, the columns still apart.
+            assert_shows(&s, "round trip    2.1    3.2   5489  29786");
             assert_shows(&s, "CPU 12.5 %");
             assert_shows(&s, "lost 1 msgs here, 0 records plant");
             assert_shows(&s, "ILC ramping  K_ILC 0.750");
             assert_shows(&s, "t    26.000 fault     sensor-dropout: holding λ1");
             assert_shows(&s, "λ1 λ1d");
             assert_shows(&s, "periods 4–6");
-            assert_shows(&s, "periods 4–6, log, bound 5.0e-2");
-            assert_shows(&s, "period 6 max|e| 2.00e-3, bound 5.00e-2");
+            assert_shows(&s, "max|e| periods 4–6 (log) vs bound");
+            assert_shows(&s, "max|e| period 6: 2.00e-3");
+            assert_shows(&s, "bound (A)        5.00e-2");
+            // Decades around the errors (2e-3..0.2) and the bound.
+            assert_shows(&s, "1e-3");
+            assert_shows(&s, "1e0");
             assert_shows(&s, "window 3 periods (30.0 t0)");
             assert!(!s.iter().any(|l| l.contains("PAUSED")));
         }
@@ -488,6 +505,7 @@ pub(crate) mod tests {
         open.apply(&msg(5, 0, 0, 64));
         let s = screen(&open, &view(false), 80, 24);
         assert_shows(&s, "max |e| per period: open loop");
+        assert_shows(&s, "bound: none, open loop");
         assert!(!s.iter().any(|l| l.contains("λ1d")), "{}", s.join("\n"));
         open.set_plant(Some(false));
         assert_shows(&screen(&open, &view(false), 80, 24), "the loop is gone");
