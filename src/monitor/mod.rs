@@ -53,6 +53,8 @@ pub struct Feed<A> {
     attach: A,
     reader: Option<TelemetryReader>,
     next_try: Instant,
+    /// When the last message came (or the reader attached).
+    last_message: Instant,
 }
 
 impl<A: FnMut() -> Result<TelemetryReader, AttachError>> Feed<A> {
@@ -61,6 +63,7 @@ impl<A: FnMut() -> Result<TelemetryReader, AttachError>> Feed<A> {
             attach,
             reader: None,
             next_try: Instant::now(),
+            last_message: Instant::now(),
         }
     }
 
@@ -70,7 +73,10 @@ impl<A: FnMut() -> Result<TelemetryReader, AttachError>> Feed<A> {
         if self.reader.is_none() && now >= self.next_try {
             self.next_try = now + RETRY;
             match (self.attach)() {
-                Ok(reader) => self.reader = Some(reader),
+                Ok(reader) => {
+                    self.reader = Some(reader);
+                    self.last_message = now;
+                }
                 Err(AttachError::NoLoop(_)) => {}
                 Err(AttachError::Link(e)) => return Err(e),
             }
@@ -84,7 +90,11 @@ impl<A: FnMut() -> Result<TelemetryReader, AttachError>> Feed<A> {
             model.apply(&msg);
             any = true;
         }
+        if any {
+            self.last_message = now;
+        }
         model.set_plant(Some(reader.plant_attached()));
+        model.set_silence(now.saturating_duration_since(self.last_message));
         Ok(any)
     }
 

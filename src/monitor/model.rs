@@ -17,6 +17,9 @@ pub const MAX_WINDOW_PERIODS: u32 = 32;
 pub const MAX_POINTS: usize = 1 << 15;
 /// Events kept in the log; older ones scroll away.
 pub const EVENT_LOG: usize = 256;
+/// A ticking plant publishes at least every 20 ms; this long without a
+/// message, the loop is said to be silent.
+pub const SILENT: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// One tick as the charts draw it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -87,6 +90,10 @@ pub enum LoopState {
     /// Attached; no message yet (the plant sends once it ticks).
     Attached,
     Running,
+    /// No message for [`SILENT`] or more, and no last message: the plant
+    /// stalled (waiting for its controller) or died without its node being
+    /// cleaned up yet (then the publisher still counts). How long, seconds.
+    Silent(u64),
     /// The last message came (`TELEMETRY_ENDED`); how the run ended.
     Ended(String),
     /// No publisher any more, and no last message: the plant died.
@@ -112,6 +119,8 @@ pub struct Model {
     ended: Option<String>,
     /// `None` while no reader is attached; then whether a publisher is there.
     plant: Option<bool>,
+    /// How long since the last message (the feed's clock).
+    silence: std::time::Duration,
 }
 
 impl Model {
@@ -170,12 +179,18 @@ impl Model {
         self.plant = plant;
     }
 
+    /// How long since the last message came.
+    pub fn set_silence(&mut self, silence: std::time::Duration) {
+        self.silence = silence;
+    }
+
     pub fn state(&self) -> LoopState {
         match (&self.ended, self.plant, &self.status) {
             (Some(text), _, _) => LoopState::Ended(text.clone()),
             (None, None, _) => LoopState::Waiting,
             (None, Some(false), Some(_)) => LoopState::Gone,
             (None, Some(_), None) => LoopState::Attached,
+            (None, Some(true), Some(_)) if self.silence >= SILENT => LoopState::Silent(self.silence.as_secs()),
             (None, Some(true), Some(_)) => LoopState::Running,
         }
     }
@@ -348,6 +363,10 @@ pub(crate) mod tests {
             }
             m.apply(&x);
         }
+        assert_eq!(m.state(), LoopState::Running);
+        m.set_silence(std::time::Duration::from_millis(2500));
+        assert_eq!(m.state(), LoopState::Silent(2));
+        m.set_silence(std::time::Duration::from_millis(20));
         assert_eq!(m.state(), LoopState::Running);
         assert_eq!(m.events().len(), EVENT_LOG);
         assert_eq!(m.events().last().unwrap().text, "fault 99.3");

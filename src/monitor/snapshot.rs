@@ -11,8 +11,8 @@ pub struct Snapshot {
     pub instance: String,
     /// The plant run (ns since the Unix epoch at its start).
     pub run: Option<u64>,
-    /// `running`, `ended`, `gone` (no publisher, no last message) or
-    /// `attached` (no message yet).
+    /// `running`, `ended`, `gone` (no publisher, no last message),
+    /// `silent` (no message for a second) or `attached` (no message yet).
     pub state: &'static str,
     pub scene: String,
     /// The last record's t, t0.
@@ -93,6 +93,7 @@ impl Snapshot {
             LoopState::Ended(text) => ("ended", Some(text)),
             LoopState::Gone => ("gone", None),
             LoopState::Running => ("running", None),
+            LoopState::Silent(_) => ("silent", None),
             LoopState::Attached | LoopState::Waiting => ("attached", None),
         };
         Some(Self {

@@ -101,6 +101,7 @@ fn header_lines<'a>(model: &Model, view: &View) -> Paragraph<'a> {
             Color::Yellow,
         ),
         LoopState::Running => ("running".to_string(), Color::Green),
+        LoopState::Silent(secs) => (format!("silent for {secs} s (the plant stalled or died)"), Color::Red),
         LoopState::Ended(text) if text.is_empty() => ("ended".to_string(), Color::Cyan),
         LoopState::Ended(text) => (format!("ended: {text}"), Color::Cyan),
         LoopState::Gone => (
@@ -507,6 +508,8 @@ pub(crate) mod tests {
         assert_shows(&s, "max |e| per period: open loop");
         assert_shows(&s, "bound: none, open loop");
         assert!(!s.iter().any(|l| l.contains("λ1d")), "{}", s.join("\n"));
+        open.set_silence(std::time::Duration::from_secs(4));
+        assert_shows(&screen(&open, &view(false), 80, 24), "silent for 4 s");
         open.set_plant(Some(false));
         assert_shows(&screen(&open, &view(false), 80, 24), "the loop is gone");
         assert_shows(
