@@ -10,7 +10,7 @@ mod common;
 use balloon::ipc::telemetry::TelemetryPublisher;
 use balloon::wire::telemetry::*;
 use balloon::wire::ServiceNames;
-use common::bins::{bin, instance};
+use common::bins::{bin, instance, spawn_launch};
 use common::tmux;
 use std::f64::consts::TAU;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -309,4 +309,73 @@ fn bad_input_is_refused_naming_the_value() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--once"));
+}
+
+/// The dashboard on a real loop: a realtime launch at the balloon's own time
+/// (1646 ticks/s, 12 s), watched in an 80×24 terminal.
+#[test]
+fn the_dashboard_follows_a_real_realtime_launch_and_quits_on_q() {
+    let instance = instance("monitor-live");
+    let dir = common::scratch("monitor-live");
+    let mut launch = spawn_launch(
+        &instance,
+        &dir,
+        &["--scene", "config/rig-realtime-g5.toml", "--set", "run.duration=10000"],
+    );
+    let tm = tmux::monitor(&instance, 80, 24);
+    let live = |s: &str| s.contains("running") && s.contains("ticks ") && number_after(s, "ticks ") > 0;
+    let first = tm.wait_for(Duration::from_secs(30), live);
+    assert!(
+        first.contains("ILC-PD Kp=2 Kd=8 · G=5 · realtime 1646 Hz · wait hybrid · driver model"),
+        "{first}"
+    );
+    let ticks = number_after(&first, "ticks ");
+    std::thread::sleep(Duration::from_secs(1));
+    let second = tm.wait_for(Duration::from_secs(10), |s| {
+        live(s) && number_after(s, "ticks ") > ticks
+    });
+    // A second of a 1646 Hz loop, give or take the captures' own timing.
+    let more = number_after(&second, "ticks ") - ticks;
+    assert!(
+        (800..=4000).contains(&more),
+        "{more} ticks in about a second:\n{second}"
+    );
+    assert!(number_after(&second, "ticks ") <= 20_001);
+    tm.send("q");
+    assert_eq!(tm.wait_exit(Duration::from_secs(10)), 0);
+    assert!(launch.wait().unwrap().success());
+    assert_eq!(common::bins::summary(&dir)["ticks"], 20_000);
+}
+
+/// A monitor killed outright (SIGKILL) while attached to a lockstep loop:
+/// the loop runs on to its end, and its trace is still `simulate`'s, byte
+/// for byte.
+#[test]
+fn a_monitor_killed_outright_leaves_a_lockstep_loop_undisturbed() {
+    let instance = instance("monitor-kill");
+    let dir = common::scratch("monitor-kill");
+    let set = ["--set", "run.duration=4000", "--set", "output.decimate=10"];
+    let scene = ["--scene", "config/fig4-ilc-g5.toml"];
+    let args: Vec<&str> = scene
+        .iter()
+        .chain(&set)
+        .chain(&["--mode", "lockstep"])
+        .copied()
+        .collect();
+    let mut launch = spawn_launch(&instance, &dir, &args);
+    let tm = tmux::monitor(&instance, 80, 24);
+    tm.wait_for(Duration::from_secs(30), |s| {
+        s.contains("running") && s.contains("lockstep") && number_after(s, "ticks ") > 0
+    });
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(tm.pid()), nix::sys::signal::Signal::SIGKILL).unwrap();
+    assert_eq!(tm.wait_exit(Duration::from_secs(10)), 128 + 9);
+    assert!(launch.wait().unwrap().success());
+    let single = common::scratch("monitor-kill-simulate");
+    let mut sim = vec!["simulate", "--out", single.to_str().unwrap()];
+    sim.extend(scene.iter().chain(&set));
+    assert!(common::bins::run("balloon", &sim).status.success());
+    assert!(
+        std::fs::read(dir.join("trace.csv")).unwrap() == std::fs::read(single.join("trace.csv")).unwrap(),
+        "the lockstep trace with a monitor killed mid-run differs from simulate's"
+    );
 }

@@ -7,21 +7,10 @@ mod common;
 use balloon::ipc::telemetry::{AttachError, TelemetryReader};
 use balloon::wire::telemetry::{StatusMsg, TelemetryMsg, EVENT_RUN_END};
 use balloon::wire::ServiceNames;
-use common::bins::{bin, instance, run, summary, Csv};
+use common::bins::{instance, run, spawn_launch, summary, Csv};
 use common::scratch;
 use std::collections::BTreeMap;
-use std::process::{Child, Command};
 use std::time::{Duration, Instant};
-
-/// `balloon launch` started in the background.
-fn spawn_launch(instance: &str, dir: &std::path::Path, args: &[&str]) -> Child {
-    Command::new(bin("balloon"))
-        .args(["launch", "--instance", instance, "--out", dir.to_str().unwrap()])
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .spawn()
-        .unwrap()
-}
 
 /// Everything one reader got of a run, until its last message.
 struct Read {
@@ -110,27 +99,49 @@ fn a_read_lockstep_run_sends_the_trace_and_the_summary_and_is_undisturbed() {
             received.insert(r.seq, ());
         }
     }
-    // Within a message and across messages in sequence, no tick is skipped
-    // unless the plant counted it dropped.
+    // Every tick is accounted for: received, dropped by the plant (its
+    // telemetry thread fell behind: it yields to the loop) or in a message
+    // this reader lost; the gaps between records received in messages in
+    // sequence are the drops counted meanwhile.
+    let ticks = rows[0].len();
+    let status = read.last_status();
+    let mut batches_lost = 0;
+    let mut gaps = 0;
     for pair in read.messages.windows(2) {
         let (a, b) = (&pair[0], &pair[1]);
-        if b.batch == a.batch + 1 && b.status.records_dropped == a.status.records_dropped {
-            if let (Some(x), Some(y)) = (a.records().last(), b.records().first()) {
-                assert_eq!(y.seq, x.seq + 1, "batches {} and {}", a.batch, b.batch);
-            }
+        batches_lost += b.batch - a.batch - 1;
+        if b.batch == a.batch + 1 {
+            let dropped = b.status.records_dropped - a.status.records_dropped;
+            let seqs: Vec<u64> = a
+                .records()
+                .last()
+                .into_iter()
+                .chain(b.records())
+                .map(|r| r.seq)
+                .collect();
+            let skipped: u64 = seqs.windows(2).map(|w| w[1] - w[0] - 1).sum();
+            assert!(
+                skipped <= dropped,
+                "batch {}: {skipped} ticks skipped, {dropped} dropped",
+                b.batch
+            );
+            gaps += skipped;
         }
-        assert!(b.records().windows(2).all(|w| w[1].seq == w[0].seq + 1));
     }
-    let ticks = rows[0].len();
-    assert!(
-        received.len() * 2 > ticks,
-        "a reader that keeps polling gets most of the run: {} of {ticks}",
-        received.len()
+    let received = received.len() as u64;
+    if batches_lost == 0 && read.messages[0].batch == 0 {
+        assert_eq!(received + status.records_dropped, ticks as u64);
+        assert_eq!(gaps, status.records_dropped);
+    } else {
+        assert!(received + status.records_dropped <= ticks as u64);
+    }
+    eprintln!(
+        "received {received} of {ticks} ticks, {} dropped by the plant, {batches_lost} messages lost",
+        status.records_dropped
     );
 
     // The last status says what summary.json says.
     let s = summary(&dir);
-    let status = read.last_status();
     assert_eq!(status.ticks as usize, ticks);
     let served = &s["served"];
     assert_eq!(

@@ -53,7 +53,7 @@ pub struct TickEntry {
 enum Entry {
     Tick(TickEntry),
     /// The run is over: how it ended, and the final figures.
-    End(Box<Ending>),
+    End(Box<Ending>, Handed),
 }
 
 /// How the run ended, for the last message.
@@ -63,10 +63,18 @@ pub struct Ending {
     pub summary: Option<Summary>,
 }
 
+/// What the tick thread handed over in all: the ticks recorded, and those
+/// the ring had no room for (the last ones among them, too).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Handed {
+    pub ticks: u64,
+    pub lost: u64,
+}
+
 /// The tick thread's end: hands each tick to the telemetry thread.
 pub struct Telemetry {
     tx: rtrb::Producer<Entry>,
-    lost: u64,
+    handed: Handed,
     thread: Option<JoinHandle<()>>,
 }
 
@@ -87,7 +95,11 @@ impl Telemetry {
                 None
             }
         };
-        Self { tx, lost: 0, thread }
+        Self {
+            tx,
+            handed: Handed::default(),
+            thread,
+        }
     }
 
     /// End the telemetry: the last message says how the run ended, with the
@@ -100,7 +112,7 @@ impl Telemetry {
         let Some(thread) = self.thread.take() else {
             return;
         };
-        let mut entry = Entry::End(Box::new(ending));
+        let mut entry = Entry::End(Box::new(ending), self.handed);
         // The thread drains the ring within milliseconds; the end waits for room.
         loop {
             match self.tx.push(entry) {
@@ -132,26 +144,33 @@ impl Watcher for Telemetry {
             stale,
             dropped_readings,
             link: *link,
-            lost: self.lost,
+            lost: self.handed.lost,
         });
+        self.handed.ticks = record.n + 1;
         if self.tx.push(entry).is_err() {
-            self.lost += 1;
+            self.handed.lost += 1;
         }
     }
 }
 
 /// The telemetry thread: open the service, serve the run, say what it cost.
 fn publish(rx: rtrb::Consumer<Entry>, books: Books, name: &str, node_name: &str) {
+    yield_to_the_loop();
     let (_node, publisher) = match open(name, node_name) {
         Ok(opened) => opened,
         Err(e) => return tracing::warn!("no telemetry for this run: {}", balloon_core::daemon::Chain(&e)),
     };
+    let opened = thread_cpu();
     let ticks = serve(rx, books, |msg| {
         if let Err(e) = publisher.send(msg) {
             tracing::debug!("telemetry message lost: {e}");
         }
     });
-    let cpu = thread_cpu().as_secs_f64();
+    let cpu = thread_cpu().saturating_sub(opened).as_secs_f64();
+    tracing::info!(
+        "telemetry thread: {:.1} ms of CPU to open the service",
+        1e3 * opened.as_secs_f64()
+    );
     tracing::info!(
         ticks,
         readers = publisher.readers(),
@@ -176,6 +195,21 @@ fn open(
     Ok((node, publisher))
 }
 
+/// Give this thread the lowest priority (nice 19): on a machine whose cores
+/// the daemons keep busy (lockstep polls without pause) the telemetry then
+/// takes only what they leave, and drops ticks (counted) rather than slow
+/// the loop. Best effort: a refusal is logged and changes nothing else.
+fn yield_to_the_loop() {
+    // SAFETY: plain system calls on this thread's own id, no memory passed.
+    let done = unsafe { libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, 19) };
+    if done != 0 {
+        tracing::debug!(
+            "telemetry thread left at its priority: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
 /// The CPU time this thread has used.
 fn thread_cpu() -> Duration {
     use nix::time::{clock_gettime, ClockId};
@@ -197,8 +231,8 @@ fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&
                         last_flush = Instant::now();
                     }
                 }
-                Entry::End(ending) => {
-                    books.end(&ending, &mut send);
+                Entry::End(ending, handed) => {
+                    books.end(&ending, handed, &mut send);
                     return books.msg.status.ticks;
                 }
             }
@@ -213,7 +247,12 @@ fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&
                 text: "the plant stopped".into(),
                 summary: None,
             };
-            books.end(&ending, &mut send);
+            let status = &books.msg.status;
+            let handed = Handed {
+                ticks: status.ticks,
+                lost: status.records_dropped,
+            };
+            books.end(&ending, handed, &mut send);
             return books.msg.status.ticks;
         }
         if !got {
@@ -332,7 +371,8 @@ impl Books {
         }
         self.events_of(r.t, &e.link);
         let s = &mut self.msg.status;
-        s.ticks += 1;
+        // The loop's ticks, also those the ring had no room for.
+        s.ticks = r.n + 1;
         s.behind += u64::from(behind);
         s.dropped_readings = e.dropped_readings;
         s.records_dropped = e.lost;
@@ -445,7 +485,7 @@ impl Books {
 
     /// The last message: the run's end, with the summary's figures where
     /// there is one (so the last status says what summary.json says).
-    pub fn end(&mut self, ending: &Ending, send: &mut impl FnMut(&TelemetryMsg)) {
+    pub fn end(&mut self, ending: &Ending, handed: Handed, send: &mut impl FnMut(&TelemetryMsg)) {
         let end = EventMsg::new(EVENT_RUN_END, self.last_t, None, &ending.text);
         self.events.push_back(end);
         // Events that do not fit go out in messages before the last.
@@ -455,6 +495,8 @@ impl Books {
         self.take_events();
         self.percentiles_at = None;
         self.refresh(Instant::now());
+        self.msg.status.ticks = handed.ticks;
+        self.msg.status.records_dropped = handed.lost;
         if let Some(summary) = &ending.summary {
             let s = &mut self.msg.status;
             if let Some(stats) = &summary.loop_stats {
@@ -471,6 +513,9 @@ impl Books {
             }
             if let Some(errors) = &summary.period_max_error {
                 set_periods(s, errors);
+            }
+            if let Some(c) = summary.served {
+                (s.fresh, s.late, s.planned, s.held, s.safe) = (c.fresh, c.late, c.planned, c.held, c.safe);
             }
         }
         self.msg.flags |= TELEMETRY_ENDED;
@@ -718,9 +763,12 @@ mod tests {
             text: "the run is complete (exit 0)".into(),
             summary: None,
         };
-        books.end(&ending, &mut |m: &TelemetryMsg| sent.push(*m));
+        let handed = Handed { ticks: 3, lost: 2 };
+        books.end(&ending, handed, &mut |m: &TelemetryMsg| sent.push(*m));
         let last = sent.last().unwrap();
         assert!(last.ended());
+        // The last ticks may not have fitted in the ring: the end counts them.
+        assert_eq!((last.status.ticks, last.status.records_dropped), (3, 2));
         assert_eq!(last.records_len, 1);
         let end = last.events().last().unwrap();
         assert_eq!((end.kind, end.text()), (EVENT_RUN_END, "the run is complete (exit 0)"));

@@ -67,6 +67,17 @@ pub fn launch(test: &str, scene: &str, extra: &[&str]) -> (String, PathBuf, Outp
     (instance, dir, out)
 }
 
+/// `balloon launch --instance INSTANCE --out DIR ARGS` started in the
+/// background, from the repository root.
+pub fn spawn_launch(instance: &str, dir: &Path, args: &[&str]) -> std::process::Child {
+    Command::new(bin("balloon"))
+        .args(["launch", "--instance", instance, "--out", dir.to_str().unwrap()])
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .spawn()
+        .unwrap()
+}
+
 pub fn summary(dir: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }

@@ -129,7 +129,9 @@ pub struct StatusMsg {
     pub k_ilc: f64,
     /// Share of a core the plant used since its first tick.
     pub cpu_share: f64,
-    /// Ticks recorded, and ticks by how their command was served.
+    /// Ticks recorded (the last one's n + 1), and ticks by how their
+    /// command was served — of the records the telemetry took, if it had to
+    /// drop some (`records_dropped`), until the last message has the run's.
     pub ticks: u64,
     pub fresh: u64,
     pub late: u64,
