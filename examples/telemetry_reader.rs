@@ -6,7 +6,7 @@
 //!
 //! Usage: `telemetry_reader INSTANCE`
 
-use balloon::ipc::telemetry::{AttachError, TelemetryReader};
+use balloon::ipc::telemetry::TelemetryReader;
 use balloon::wire::ServiceNames;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -32,15 +32,7 @@ fn read(instance: &str) -> Result<String, Box<dyn std::error::Error>> {
     let node = balloon::ipc::node(&format!("{}-reader-{}", instance.replace('/', "-"), std::process::id()))?;
     let name = ServiceNames::new(instance).telemetry;
     let started = Instant::now();
-    let reader = loop {
-        match TelemetryReader::open(&node, &name) {
-            Ok(r) => break r,
-            Err(AttachError::NoLoop(_)) if started.elapsed() < Duration::from_secs(60) => {
-                std::thread::sleep(Duration::from_millis(2))
-            }
-            Err(e) => return Err(e.into()),
-        }
-    };
+    let reader = TelemetryReader::open_waiting(&node, &name, Duration::from_secs(60))?;
     let (mut messages, mut records, mut gaps, mut last_batch) = (0u64, 0u64, 0u64, None::<u64>);
     loop {
         let Some(m) = reader.try_recv()? else {

@@ -4,7 +4,7 @@
 
 mod common;
 
-use balloon::ipc::telemetry::{AttachError, TelemetryReader};
+use balloon::ipc::telemetry::TelemetryReader;
 use balloon::wire::telemetry::{StatusMsg, TelemetryMsg, EVENT_RUN_END};
 use balloon::wire::ServiceNames;
 use common::bins::{instance, run, spawn_launch, summary, Csv};
@@ -23,15 +23,7 @@ fn read_all(instance: &str) -> Read {
     let node = balloon::ipc::node(&format!("{instance}-reader")).unwrap();
     let name = ServiceNames::new(instance).telemetry;
     let started = Instant::now();
-    let reader = loop {
-        match TelemetryReader::open(&node, &name) {
-            Ok(r) => break r,
-            Err(AttachError::NoLoop(_)) if started.elapsed() < Duration::from_secs(60) => {
-                std::thread::sleep(Duration::from_millis(5))
-            }
-            Err(e) => panic!("{e}"),
-        }
-    };
+    let reader = TelemetryReader::open_waiting(&node, &name, Duration::from_secs(60)).unwrap();
     let mut messages = Vec::new();
     loop {
         match reader.try_recv().unwrap() {

@@ -220,6 +220,21 @@ impl<D: VoltageSource, O: Observer> SceneVisitor for Job<'_, D, O> {
     }
 }
 
+/// Closed loop: the tracking of the scene's reference about λ_eq, as the
+/// recorder (and the plant's telemetry) measure the error.
+pub fn tracking(scene: &Scene, start: &Start) -> Option<Tracking> {
+    let closed_loop = scene.control.kind != ControlKind::None;
+    match (closed_loop, start.lambda_eq()) {
+        (true, Some(lambda_eq)) => Some(Tracking::new(
+            Reference::of(scene, lambda_eq),
+            scene.load.period(),
+            scene.whole_periods(),
+            scene.steady_periods(),
+        )),
+        _ => None,
+    }
+}
+
 /// Create `dir`, run `run` with a [`Recorder`] streaming into it, then write
 /// `summary.json` (with the loop's own figures, if any). The
 /// caller checks the scene can start from `start` before calling, so that
@@ -230,16 +245,7 @@ where
 {
     std::fs::create_dir_all(dir).map_err(|e| JobError::output(dir, e))?;
     let closed_loop = scene.control.kind != ControlKind::None;
-    let tracking = match (closed_loop, start.lambda_eq()) {
-        (true, Some(lambda_eq)) => Some(Tracking::new(
-            Reference::of(scene, lambda_eq),
-            scene.load.period(),
-            scene.whole_periods(),
-            scene.steady_periods(),
-        )),
-        _ => None,
-    };
-    let mut recorder = Recorder::create(dir, scene.output.decimate, scene.run.ticks(), tracking)
+    let mut recorder = Recorder::create(dir, scene.output.decimate, scene.run.ticks(), tracking(scene, start))
         .map_err(|e| JobError::output(dir, e))?;
     let result = run(&mut recorder);
     // Whatever happened, what was recorded reaches the disk.

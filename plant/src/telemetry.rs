@@ -12,9 +12,9 @@
 //! [`FLUSH_EVERY`] has passed. Readers never reach the tick thread at all.
 
 use crate::cycle::{LinkFigures, Watcher};
-use balloon_core::control::{LearningSchedule, Reference};
+use balloon_core::control::LearningSchedule;
 use balloon_core::ipc::{self, telemetry::TelemetryPublisher};
-use balloon_core::job::Start;
+use balloon_core::job::{self, Start};
 use balloon_core::output::{Latency, Percentiles, Summary, Tracking};
 use balloon_core::scene::{ControlKind, LoopMode, Scene, WaitStrategy};
 use balloon_core::tick::{Record, Served};
@@ -282,15 +282,7 @@ pub struct Books {
 impl Books {
     pub fn new(scene: &Scene, start: &Start) -> Self {
         let closed = scene.control.kind != ControlKind::None;
-        let tracking = match (closed, start.lambda_eq()) {
-            (true, Some(lambda_eq)) => Some(Tracking::new(
-                Reference::of(scene, lambda_eq),
-                scene.load.period(),
-                scene.whole_periods(),
-                scene.steady_periods(),
-            )),
-            _ => None,
-        };
+        let tracking = job::tracking(scene, start);
         let mut status = StatusMsg::new(&scene_line(scene));
         let realtime = scene.run.mode == LoopMode::Realtime;
         status.tick = scene.run.tick;

@@ -64,12 +64,12 @@ pub fn render(frame: &mut Frame, model: &Model, view: &View) {
     title.push(Span::raw(format!("  {span}")));
     let (x, y) = bounds(&points, &[&l1, &ld]);
     let sets = vec![line(&l1, Color::Cyan), line(&ld, Color::Yellow)];
-    frame.render_widget(chart(title, sets, x, y, 3), lambda);
+    frame.render_widget(chart(title, sets, x, y, linear(y)), lambda);
 
     let v = series(&points, width, |p| p.voltage);
     let (x, y) = bounds(&points, &[&v]);
     let title = vec![Span::styled("voltage", Style::new().magenta())];
-    frame.render_widget(chart(title, vec![line(&v, Color::Magenta)], x, y, 3), voltage);
+    frame.render_widget(chart(title, vec![line(&v, Color::Magenta)], x, y, linear(y)), voltage);
 
     match model.status.as_ref() {
         Some(s) => {
@@ -78,7 +78,7 @@ pub fn render(frame: &mut Frame, model: &Model, view: &View) {
             let (x, y) = log_bounds(&e, &bound);
             let title = error_title(s, &e);
             let sets = vec![line(&bound, Color::Red), line(&e, Color::Green)];
-            frame.render_widget(log_chart(title, sets, x, y), errors);
+            frame.render_widget(chart(title, sets, x, y, powers(y)), errors);
         }
         None => frame.render_widget(Paragraph::new("").block(titled("max |e| per period")), errors),
     }
@@ -179,19 +179,24 @@ fn line(data: &[(f64, f64)], color: Color) -> Dataset<'_> {
         .data(data)
 }
 
-/// A chart with y labels at its bounds (`digits` decimals) and no x axis:
-/// the title says the span, which keeps the rows for the curve.
-fn chart<'a>(title: Vec<Span<'a>>, sets: Vec<Dataset<'a>>, x: [f64; 2], y: [f64; 2], digits: usize) -> Chart<'a> {
+/// A chart with y labels at its bounds and no x axis: the title says the
+/// span, which keeps the rows for the curve.
+fn chart<'a>(title: Vec<Span<'a>>, sets: Vec<Dataset<'a>>, x: [f64; 2], y: [f64; 2], labels: [String; 2]) -> Chart<'a> {
     Chart::new(sets)
         .block(titled(Line::from(title)))
         .x_axis(Axis::default().bounds(x))
-        .y_axis(
-            Axis::default()
-                .bounds(y)
-                .labels([format!("{:.digits$}", y[0]), format!("{:.digits$}", y[1])])
-                .style(Style::new().dark_gray()),
-        )
+        .y_axis(Axis::default().bounds(y).labels(labels).style(Style::new().dark_gray()))
         .legend_position(None)
+}
+
+/// The bounds of a linear axis as labels, to 3 decimals.
+fn linear(y: [f64; 2]) -> [String; 2] {
+    [format!("{:.3}", y[0]), format!("{:.3}", y[1])]
+}
+
+/// The bounds of a log10 axis as powers of ten.
+fn powers(y: [f64; 2]) -> [String; 2] {
+    [format!("1e{}", y[0] as i32), format!("1e{}", y[1] as i32)]
 }
 
 /// `(k, log10 max |e|)` of the periods the status carries, where positive.
@@ -259,20 +264,6 @@ fn last_period(s: &StatusMsg) -> [String; 2] {
         _ => "bound: none, open loop".to_string(),
     };
     [last, bound]
-}
-
-/// A chart whose y values are log10, labelled as powers of ten.
-fn log_chart<'a>(title: Vec<Span<'a>>, sets: Vec<Dataset<'a>>, x: [f64; 2], y: [f64; 2]) -> Chart<'a> {
-    Chart::new(sets)
-        .block(titled(Line::from(title)))
-        .x_axis(Axis::default().bounds(x))
-        .y_axis(
-            Axis::default()
-                .bounds(y)
-                .labels([format!("1e{}", y[0] as i32), format!("1e{}", y[1] as i32)])
-                .style(Style::new().dark_gray()),
-        )
-        .legend_position(None)
 }
 
 /// Nanoseconds as µs in 7 columns, a space first: one decimal below

@@ -14,6 +14,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::time::{Duration, Instant};
 
 type Factory = PubSubFactory<ipc::Service, TelemetryMsg, ()>;
 
@@ -98,6 +99,20 @@ impl TelemetryReader {
             port_error("subscriber", name, taken, e)
         })?;
         Ok(Self { service, subscriber })
+    }
+
+    /// [`TelemetryReader::open`], waiting up to `timeout` for the loop to
+    /// start (polling every 2 ms).
+    pub fn open_waiting(node: &Node<ipc::Service>, name: &str, timeout: Duration) -> Result<Self, AttachError> {
+        let started = Instant::now();
+        loop {
+            match Self::open(node, name) {
+                Err(AttachError::NoLoop(_)) if started.elapsed() < timeout => {
+                    std::thread::sleep(Duration::from_millis(2))
+                }
+                other => return other,
+            }
+        }
     }
 
     /// The oldest message waiting, copied out.
