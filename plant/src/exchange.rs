@@ -5,12 +5,14 @@
 //! [`Port`], so that they run in unit tests against a fake clock and a
 //! scripted controller, with no process and no sleep.
 
+use crate::cycle::LinkFigures;
+use crate::watchdog::Watchdog;
 use balloon_core::control::ControlTerms;
 use balloon_core::ipc::{Link, LinkError, Pacer, PeerWait, Received, Wake};
 use balloon_core::output::Latency;
 use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
 use balloon_core::tick::SourceStop;
-use balloon_core::wire::{CommandMsg, SampleMsg, ServiceNames, SAMPLE_END, SAMPLE_OUTAGE};
+use balloon_core::wire::{CommandMsg, SampleMsg, ServiceNames, COMMAND_FROZEN, SAMPLE_END, SAMPLE_OUTAGE};
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 
@@ -191,6 +193,20 @@ impl Answers {
         if let Err(e) = port.publish(end) {
             tracing::warn!("could not tell the controller the run ended: {e}");
         }
+    }
+}
+
+/// The link's figures both pacings share: the last round trip, restarts,
+/// the watchdog's outage and faults, whether the applied command's law
+/// learned (the realtime pacing adds its schedule's figures).
+pub fn figures<P: Port>(port: &P, answers: &Answers, watchdog: &Watchdog, applied: Option<&CommandMsg>) -> LinkFigures {
+    LinkFigures {
+        round_trip_ns: answers.last_round_trip,
+        restarts: port.peer_restarts(),
+        outage: watchdog.outage(),
+        faults: watchdog.faults(),
+        frozen: applied.is_some_and(|c| c.flags & COMMAND_FROZEN != 0),
+        ..LinkFigures::default()
     }
 }
 

@@ -8,12 +8,12 @@
 //! full wait back.
 
 use crate::cycle::{Exchanger, LinkFigures, TickCommand};
-use crate::exchange::{Answers, Port};
+use crate::exchange::{self, Answers, Port};
 use crate::watchdog::Watchdog;
 use balloon_core::output::{Fault, IpcStats, RealtimeStats};
 use balloon_core::scene::Scene;
 use balloon_core::tick::{Served, SourceStop};
-use balloon_core::wire::{CommandMsg, SampleMsg, COMMAND_FROZEN};
+use balloon_core::wire::{CommandMsg, SampleMsg};
 use std::time::Duration;
 
 /// How long a lockstep plant waits for each answer during an outage.
@@ -65,14 +65,7 @@ impl<P: Port> Exchanger for Lockstep<P> {
     /// Lockstep keeps no schedule and counts no late answers: a tick waits
     /// for its own.
     fn figures(&self) -> LinkFigures {
-        LinkFigures {
-            round_trip_ns: self.answers.last_round_trip,
-            restarts: self.port.peer_restarts(),
-            outage: self.watchdog.outage(),
-            faults: self.watchdog.faults(),
-            frozen: self.applied.is_some_and(|c| c.flags & COMMAND_FROZEN != 0),
-            ..LinkFigures::default()
-        }
+        exchange::figures(&self.port, &self.answers, &self.watchdog, self.applied.as_ref())
     }
 
     fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop> {

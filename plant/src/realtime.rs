@@ -13,7 +13,7 @@
 //! tests below drive it with a fake clock and a scripted controller.
 
 use crate::cycle::{Exchanger, LinkFigures, TickCommand};
-use crate::exchange::{Answers, Port};
+use crate::exchange::{self, Answers, Port};
 use crate::ledger::Ledger;
 use crate::watchdog::Watchdog;
 use balloon_core::control::ControlTerms;
@@ -21,7 +21,7 @@ use balloon_core::output::{Fault, IpcStats, Latency, RealtimeStats};
 use balloon_core::scene::Scene;
 use balloon_core::tick::{Served, SourceStop};
 use balloon_core::usage::cpu_time;
-use balloon_core::wire::{CommandMsg, SampleMsg, COMMAND_FROZEN};
+use balloon_core::wire::{CommandMsg, SampleMsg};
 use std::time::{Duration, Instant};
 
 pub struct Realtime<P> {
@@ -139,11 +139,7 @@ impl<P: Port> Exchanger for Realtime<P> {
             late: self.ledger.late,
             missing: self.ledger.missing,
             lateness_ns: Some(self.last_lateness),
-            round_trip_ns: self.answers.last_round_trip,
-            restarts: self.port.peer_restarts(),
-            outage: self.watchdog.outage(),
-            faults: self.watchdog.faults(),
-            frozen: self.applied.is_some_and(|c| c.flags & COMMAND_FROZEN != 0),
+            ..exchange::figures(&self.port, &self.answers, &self.watchdog, self.applied.as_ref())
         }
     }
 

@@ -15,7 +15,7 @@ use crate::cycle::{LinkFigures, Watcher};
 use balloon_core::control::LearningSchedule;
 use balloon_core::ipc::{self, telemetry::TelemetryPublisher};
 use balloon_core::job::{self, Start};
-use balloon_core::output::{Latency, Percentiles, Summary, Tracking};
+use balloon_core::output::{Latency, Percentiles, ServedCounts, Summary, Tracking};
 use balloon_core::scene::{ControlKind, LoopMode, Scene, WaitStrategy};
 use balloon_core::tick::{Record, Served};
 use balloon_core::usage::cpu_time;
@@ -168,15 +168,12 @@ fn publish(rx: rtrb::Consumer<Entry>, books: Books, name: &str, node_name: &str)
     });
     let cpu = thread_cpu().saturating_sub(opened).as_secs_f64();
     tracing::info!(
-        "telemetry thread: {:.1} ms of CPU to open the service",
-        1e3 * opened.as_secs_f64()
-    );
-    tracing::info!(
         ticks,
         readers = publisher.readers(),
-        "telemetry thread: {:.1} ms of CPU, {:.0} ns per tick",
+        "telemetry thread: {:.1} ms of CPU, {:.0} ns per tick (and {:.1} ms to open the service)",
         1e3 * cpu,
-        1e9 * cpu / ticks.max(1) as f64
+        1e9 * cpu / ticks.max(1) as f64,
+        1e3 * opened.as_secs_f64()
     );
 }
 
@@ -297,10 +294,7 @@ impl Books {
             status.amplitude = scene.control.amplitude;
             status.bound = scene.control.amplitude;
         }
-        let learning = (scene.control.kind == ControlKind::IlcPd).then_some(LearningSchedule {
-            start: scene.control.ilc_start,
-            ramp: scene.control.ilc_ramp,
-        });
+        let learning = (scene.control.kind == ControlKind::IlcPd).then(|| LearningSchedule::of(scene));
         let run = SystemTime::now()
             .duration_since(SystemTime::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as u64);
@@ -374,8 +368,7 @@ impl Books {
         s.restarts = e.link.restarts;
         s.faults = e.link.faults + u64::from(e.link.outage.is_some());
         if let Some(t) = &self.tracking {
-            let c = t.served;
-            (s.fresh, s.late, s.planned, s.held, s.safe) = (c.fresh, c.late, c.planned, c.held, c.safe);
+            set_served(s, &t.served);
         }
         s.k_ilc = self.learning.map_or(0.0, |l| l.gain(r.t));
         s.ilc = match self.learning {
@@ -506,13 +499,18 @@ impl Books {
             if let Some(errors) = &summary.period_max_error {
                 set_periods(s, errors);
             }
-            if let Some(c) = summary.served {
-                (s.fresh, s.late, s.planned, s.held, s.safe) = (c.fresh, c.late, c.planned, c.held, c.safe);
+            if let Some(c) = &summary.served {
+                set_served(s, c);
             }
         }
         self.msg.flags |= TELEMETRY_ENDED;
         send(&self.msg);
     }
+}
+
+/// Ticks by how their command was served into `s`.
+fn set_served(s: &mut StatusMsg, c: &ServedCounts) {
+    (s.fresh, s.late, s.planned, s.held, s.safe) = (c.fresh, c.late, c.planned, c.held, c.safe);
 }
 
 /// The last [`TELEMETRY_PERIODS`] of `errors` (max |e| by period) into `s`.

@@ -26,6 +26,14 @@ pub struct LearningSchedule {
 }
 
 impl LearningSchedule {
+    /// The scene's `control.ilc_start` and `control.ilc_ramp`.
+    pub fn of(scene: &crate::scene::Scene) -> Self {
+        Self {
+            start: scene.control.ilc_start,
+            ramp: scene.control.ilc_ramp,
+        }
+    }
+
     /// `K_ILC(T)` (Eq. 19).
     pub fn gain(&self, t: f64) -> f64 {
         if t < self.start {

@@ -202,11 +202,8 @@ pub fn from_scene(scene: &Scene, lambda_eq: f64) -> Box<dyn Controller> {
         }),
         ControlLaw::Pd => Box::new(pd),
         ControlLaw::IlcPd { period_ticks } => {
-            let schedule = LearningSchedule {
-                start: c.ilc_start,
-                ramp: c.ilc_ramp,
-            };
-            let law = IlcPd::new(pd, schedule, period_ticks.get()).with_learning_gain(c.learning_gain);
+            let law =
+                IlcPd::new(pd, LearningSchedule::of(scene), period_ticks.get()).with_learning_gain(c.learning_gain);
             // Harmonic k of Ω is bin k of the period's FFT: the cut-off carries over as is.
             match c.q_filter {
                 Some(cutoff) => Box::new(law.with_q_filter(cutoff)),
