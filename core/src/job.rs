@@ -7,6 +7,7 @@ use crate::exit;
 use crate::integrate::{Integrator, StepCounts};
 use crate::model::equilibrium::{equilibria, Equilibrium};
 use crate::model::{Dynamics, Excitation, State};
+use crate::output::channels::LogClock;
 use crate::output::{write_json_atomic, LoopStats, Recorder, Summary, Tracking};
 use crate::scene::{dispatch, ControlKind, DerivativeSource, DriverKind, Scene, SceneError, SceneVisitor};
 use crate::tick::{self, ClosedLoop, Observer, OpenLoop, Schedule, SourceStop, VoltageSource};
@@ -245,8 +246,17 @@ where
 {
     std::fs::create_dir_all(dir).map_err(|e| JobError::output(dir, e))?;
     let closed_loop = scene.control.kind != ControlKind::None;
-    let mut recorder = Recorder::create(dir, scene.output.decimate, scene.run.ticks(), tracking(scene, start))
-        .map_err(|e| JobError::output(dir, e))?;
+    let mcap = scene.output.mcap.then_some(LogClock::Physical {
+        t0_seconds: scene.time_unit_seconds(),
+    });
+    let mut recorder = Recorder::create(
+        dir,
+        scene.output.decimate,
+        scene.run.ticks(),
+        tracking(scene, start),
+        mcap,
+    )
+    .map_err(|e| JobError::output(dir, e))?;
     let result = run(&mut recorder);
     // Whatever happened, what was recorded reaches the disk.
     recorder.finish().map_err(|e| JobError::output(dir, e))?;
@@ -303,5 +313,8 @@ where
     .with_counts(report.counts);
     let path = dir.join("summary.json");
     write_json_atomic(&path, &summary).map_err(|e| JobError::output(&path, e))?;
+    recorder
+        .close(&summary)
+        .map_err(|e| JobError::output(&dir.join("run.mcap"), e))?;
     Ok(summary)
 }

@@ -10,6 +10,7 @@ use balloon_core::control::ControlTerms;
 use balloon_core::model::State;
 use balloon_core::tick::{self, Between, Observer, Outcome, Record, RunError, Schedule, Served, SourceStop};
 use balloon_core::units::Scales;
+use balloon_core::wire::telemetry::{EventMsg, EVENT_CONTROLLER_RESTART, EVENT_FAULT_END, EVENT_FAULT_START};
 #[cfg(doc)]
 use balloon_core::wire::COMMAND_FROZEN;
 use balloon_core::wire::{Applied, SampleMsg, SAMPLE_STALE};
@@ -58,6 +59,39 @@ pub struct LinkFigures {
     /// The controller learned nothing from the sample the applied command
     /// answered ([`COMMAND_FROZEN`]).
     pub frozen: bool,
+}
+
+/// The faults and restarts that `now` shows against `before`, the link's
+/// figures a tick earlier, as events at `t`: for the telemetry and the
+/// recording (`run.mcap`), in the same words.
+pub fn events(before: &LinkFigures, now: &LinkFigures, t: f64, mut emit: impl FnMut(EventMsg)) {
+    if now.restarts > before.restarts {
+        let text = format!("controller restarted ({} so far)", now.restarts);
+        emit(EventMsg::new(EVENT_CONTROLLER_RESTART, t, None, &text));
+    }
+    let safe_voltage = |since: f64| {
+        let text = "controller-silent: safe voltage applied (safety.command_timeout)";
+        EventMsg::new(EVENT_FAULT_START, t, Some(since), text)
+    };
+    match (before.outage, now.outage) {
+        (None, Some((since, safe))) => {
+            let text = "controller-silent: applying the last command's plan";
+            emit(EventMsg::new(EVENT_FAULT_START, since, None, text));
+            if safe {
+                emit(safe_voltage(since));
+            }
+        }
+        (Some((_, false)), Some((since, true))) => emit(safe_voltage(since)),
+        (Some((since, safe)), None) => {
+            let text = if safe {
+                "controller-silent: answering again (the safe voltage was applied)"
+            } else {
+                "controller-silent: answering again"
+            };
+            emit(EventMsg::new(EVENT_FAULT_END, t, Some(since), text));
+        }
+        _ => {}
+    }
 }
 
 /// Who watches the cycle live: each tick's record, how its reading was, and
@@ -168,6 +202,7 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         return stop(0, None, device(0.0, e));
     }
     let mut next_strobe = 0u64;
+    let mut last_figures = LinkFigures::default();
     // Before tick 0 the driver holds what activation left: the safe voltage.
     let mut applied = Applied {
         seq: None,
@@ -216,6 +251,7 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         // Stroboscopic instants between ticks: where the driver can tell (a
         // simulated one), else at the next tick.
         let between = |dt| driver.truth_ahead(dt).map_or(Between::NextTick, Between::At);
+        let figures = link.figures();
         let recorded = observer.record(&record).and_then(|()| {
             tick::strobe_tick(
                 observer,
@@ -225,8 +261,16 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
                 &state,
                 n == schedule.ticks,
                 between,
-            )
+            )?;
+            let mut told = Ok(());
+            events(&last_figures, &figures, t, |e| {
+                if told.is_ok() {
+                    told = observer.event(&e);
+                }
+            });
+            told
         });
+        last_figures = figures;
         if let Err(error) = recorded {
             return stop(n, Some((n, t, state)), RunError::Observer { t, error });
         }
@@ -234,7 +278,7 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
             log.row(&reading, commanded, volts);
         }
         if let Some(watcher) = sides.watcher.as_deref_mut() {
-            watcher.tick(&record, stale, *dropped, &link.figures());
+            watcher.tick(&record, stale, *dropped, &figures);
         }
         last = Some((n, t, state));
     }

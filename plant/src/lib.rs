@@ -112,6 +112,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             }
             LoopMode::Realtime => {
                 let mut link = realtime::Realtime::new(exchange, scene);
+                recorder.start_wall_clock(1e9 * scene.time_unit_seconds() * scene.realtime.time_scale);
                 let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, sides);
                 (report, driver, link.finish())
             }

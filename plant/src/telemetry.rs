@@ -11,7 +11,7 @@
 //! publishes a message when it holds [`TELEMETRY_RECORDS`] ticks or
 //! [`FLUSH_EVERY`] has passed. Readers never reach the tick thread at all.
 
-use crate::cycle::{LinkFigures, Watcher};
+use crate::cycle::{self, LinkFigures, Watcher};
 use balloon_core::control::LearningSchedule;
 use balloon_core::ipc::{self, telemetry::TelemetryPublisher};
 use balloon_core::job::{self, Start};
@@ -355,7 +355,7 @@ impl Books {
         if let Some(ns) = e.link.round_trip_ns {
             self.round_trip.record(ns);
         }
-        self.events_of(r.t, &e.link);
+        cycle::events(&self.last, &e.link, r.t, |event| self.events.push_back(event));
         let s = &mut self.msg.status;
         // The loop's ticks, also those the ring had no room for.
         s.ticks = r.n + 1;
@@ -381,42 +381,6 @@ impl Books {
         self.last = e.link;
         self.last_t = r.t;
         self.msg.records_len as usize >= TELEMETRY_RECORDS
-    }
-
-    /// The faults and restarts that `link` shows against the tick before.
-    fn events_of(&mut self, t: f64, link: &LinkFigures) {
-        if link.restarts > self.last.restarts {
-            let text = format!("controller restarted ({} so far)", link.restarts);
-            self.events
-                .push_back(EventMsg::new(EVENT_CONTROLLER_RESTART, t, None, &text));
-        }
-        match (self.last.outage, link.outage) {
-            (None, Some((since, safe))) => {
-                let text = "controller-silent: applying the last command's plan";
-                self.events
-                    .push_back(EventMsg::new(EVENT_FAULT_START, since, None, text));
-                if safe {
-                    self.safe_voltage(t, since);
-                }
-            }
-            (Some((_, false)), Some((since, true))) => self.safe_voltage(t, since),
-            (Some((since, safe)), None) => {
-                let text = if safe {
-                    "controller-silent: answering again (the safe voltage was applied)"
-                } else {
-                    "controller-silent: answering again"
-                };
-                self.events
-                    .push_back(EventMsg::new(EVENT_FAULT_END, t, Some(since), text));
-            }
-            _ => {}
-        }
-    }
-
-    fn safe_voltage(&mut self, t: f64, since: f64) {
-        let text = "controller-silent: safe voltage applied (safety.command_timeout)";
-        self.events
-            .push_back(EventMsg::new(EVENT_FAULT_START, t, Some(since), text));
     }
 
     /// Whether there is anything to publish.

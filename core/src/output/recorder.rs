@@ -1,10 +1,13 @@
-//! The observer that streams a run to CSV and sums up its tracking error.
+//! The observer that streams a run to CSV (and MCAP) and sums up its
+//! tracking error.
 
-use super::CsvFile;
+use super::channels::{FaultMessage, LogClock, PoincareMessage, StateMessage};
+use super::{CsvFile, McapFile, Message, Summary};
 use crate::control::metrics::PeriodErrors;
 use crate::control::Reference;
 use crate::model::State;
 use crate::tick::{Observer, Record, Served};
+use crate::wire::telemetry::EventMsg;
 use serde::Serialize;
 use std::io;
 use std::path::Path;
@@ -79,13 +82,17 @@ impl Tracking {
     }
 }
 
-/// Streams `trace.csv` (every `decimate`-th tick and the last) and
-/// `poincare.csv`. The rows are built on the caller's thread (the plant's
-/// tick) and written by each file's own thread ([`CsvFile`]): recording
-/// makes no `write(2)` on the tick.
+/// Streams `trace.csv` (every `decimate`-th tick and the last),
+/// `poincare.csv` and, if asked, `run.mcap` (the same ticks and samples, and
+/// the faults as they start and end). The rows are built on the caller's
+/// thread (the plant's tick) and written by each file's own thread
+/// ([`CsvFile`], [`McapFile`]): recording makes no `write(2)` on the tick.
 pub struct Recorder {
     trace: CsvFile,
     poincare: CsvFile,
+    mcap: Option<McapFile>,
+    /// The MCAP messages' log times.
+    clock: LogClock,
     decimate: u64,
     last_tick: u64,
     /// λ1's range over the recorded samples.
@@ -95,9 +102,16 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Create both CSV files in `dir` with their header rows. With `tracking`
-    /// (closed loop) the trace gains the controller's columns.
-    pub fn create(dir: &Path, decimate: u64, last_tick: u64, tracking: Option<Tracking>) -> io::Result<Self> {
+    /// Create both CSV files in `dir` with their header rows, and `run.mcap`
+    /// with its channels if there is a `mcap` clock for its log times. With
+    /// `tracking` (closed loop) the trace gains the controller's columns.
+    pub fn create(
+        dir: &Path,
+        decimate: u64,
+        last_tick: u64,
+        tracking: Option<Tracking>,
+        mcap: Option<LogClock>,
+    ) -> io::Result<Self> {
         let control_columns = if tracking.is_some() {
             ",lambda_d,error,phi_pd,phi_ilc,safe"
         } else {
@@ -106,9 +120,13 @@ impl Recorder {
         let header = format!("t,lambda1,lambda1_dot,voltage{control_columns}");
         let trace = CsvFile::create(&dir.join("trace.csv"), &header)?;
         let poincare = CsvFile::create(&dir.join("poincare.csv"), "k,t,lambda1,lambda1_dot")?;
+        let clock = mcap.unwrap_or(LogClock::Physical { t0_seconds: 1.0 });
+        let mcap = mcap.map(|_| McapFile::create(&dir.join("run.mcap"))).transpose()?;
         Ok(Self {
             trace,
             poincare,
+            mcap,
+            clock,
             decimate,
             last_tick,
             lambda_range: None,
@@ -116,13 +134,38 @@ impl Recorder {
         })
     }
 
-    /// Write everything recorded to both files and wait for it (the first
-    /// error of either writer, also one from earlier in the run); call at the
+    /// Realtime: log the MCAP messages on the wall clock from now, the run's
+    /// start, at `ns_per_t0` nanoseconds of wall time per unit of `t`. Call
+    /// before the first tick.
+    pub fn start_wall_clock(&mut self, ns_per_t0: f64) {
+        if let LogClock::Physical { .. } = self.clock {
+            let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH);
+            self.clock = LogClock::Wall {
+                start_unix_ns: now.map_or(0, |d| d.as_nanos() as u64),
+                ns_per_t0,
+            };
+        }
+    }
+
+    /// Write everything recorded to every file and wait for it (the first
+    /// error of any writer, also one from earlier in the run); call at the
     /// end of a run, complete or not.
     pub fn finish(&mut self) -> io::Result<()> {
         let trace = self.trace.flush();
         let poincare = self.poincare.flush();
-        trace.and(poincare)
+        let mcap = self.mcap.as_mut().map_or(Ok(()), McapFile::flush);
+        trace.and(poincare).and(mcap)
+    }
+
+    /// Close `run.mcap`, if there is one, with the run's summary as its last
+    /// message (at the run's end time).
+    pub fn close(&mut self, summary: &Summary) -> io::Result<()> {
+        let Some(mcap) = self.mcap.as_mut() else {
+            return Ok(());
+        };
+        let text = serde_json::to_vec(summary).map_err(io::Error::other)?;
+        mcap.push(Message::Summary(text, self.clock.at(summary.t_end)))?;
+        mcap.close()
     }
 }
 
@@ -137,8 +180,10 @@ impl Observer for Recorder {
         if written {
             self.trace.push(format_args!("{},{},{},{}", s.t, l, v, s.voltage));
         }
+        let mut tracked = None;
         if let (Some(c), Some(tracking)) = (&s.control, &mut self.tracking) {
             let (lambda_d, error) = tracking.track(s);
+            tracked = Some((lambda_d, error));
             if written {
                 self.trace.push(format_args!(
                     ",{},{},{},{},{}",
@@ -152,6 +197,9 @@ impl Observer for Recorder {
         }
         if written {
             self.trace.end_row()?;
+            if let Some(mcap) = &mut self.mcap {
+                mcap.push(Message::State(StateMessage::of(s, tracked), self.clock.at(s.t)))?;
+            }
         }
         // Hand the rows to the writers now and then, not waiting for them: a
         // process killed outright (SIGKILL) loses at most the last
@@ -159,6 +207,9 @@ impl Observer for Recorder {
         if s.n.is_multiple_of(FLUSH_TICKS) {
             self.trace.hand_off()?;
             self.poincare.hand_off()?;
+            if let Some(mcap) = &mut self.mcap {
+                mcap.hand_off()?;
+            }
         }
         Ok(())
     }
@@ -166,7 +217,17 @@ impl Observer for Recorder {
     fn strobe(&mut self, k: u64, t: f64, x: &State) -> io::Result<()> {
         self.poincare.push(format_args!("{k},{t},{},{}", x[0], x[1]));
         self.poincare.end_row()?;
+        if let Some(mcap) = &mut self.mcap {
+            mcap.push(Message::Poincare(PoincareMessage::of(k, t, x), self.clock.at(t)))?;
+        }
         Ok(())
+    }
+
+    fn event(&mut self, e: &EventMsg) -> io::Result<()> {
+        match &mut self.mcap {
+            Some(mcap) => mcap.push(Message::Fault(FaultMessage::of_event(e), self.clock.at(e.t))),
+            None => Ok(()),
+        }
     }
 }
 
@@ -188,7 +249,7 @@ mod tests {
         std::os::unix::fs::symlink("/dev/full", dir.join("trace.csv")).unwrap();
         let scene = Scene::builtin(&["run.duration=1e4".into()]).unwrap();
         let ticks = scene.run.ticks();
-        let mut recorder = Recorder::create(&dir, 1, ticks, None).unwrap();
+        let mut recorder = Recorder::create(&dir, 1, ticks, None, None).unwrap();
         let report = job::observe_from(&scene, &job::start(&scene).unwrap(), &mut recorder).unwrap();
         let outcome = report.outcome;
         match &outcome.error {

@@ -8,11 +8,23 @@ use serde::{Deserialize, Serialize};
 pub struct Output {
     /// Write every Nth tick to `trace.csv` (the last tick always).
     pub decimate: u64,
+    /// Also write `run.mcap` (the same ticks, for Foxglove and the MCAP tools).
+    pub mcap: bool,
+    /// State messages per second of wall time over `balloon launch
+    /// --foxglove`: what a browser's plot can draw.
+    pub foxglove_rate: f64,
 }
+
+/// The most state messages a second `output.foxglove_rate` allows.
+pub const MAX_FOXGLOVE_RATE: f64 = 10_000.0;
 
 impl Default for Output {
     fn default() -> Self {
-        Self { decimate: 1 }
+        Self {
+            decimate: 1,
+            mcap: false,
+            foxglove_rate: 60.0,
+        }
     }
 }
 
@@ -23,6 +35,13 @@ impl Output {
                 "output.decimate",
                 0,
                 "must be a whole number ≥ 1 (1 writes every tick)",
+            ));
+        }
+        if !(self.foxglove_rate.is_finite() && self.foxglove_rate > 0.0 && self.foxglove_rate <= MAX_FOXGLOVE_RATE) {
+            return Err(SceneError::range(
+                "output.foxglove_rate",
+                self.foxglove_rate,
+                format!("must be a rate in (0, {MAX_FOXGLOVE_RATE}] messages per second"),
             ));
         }
         Ok(())
@@ -36,7 +55,23 @@ mod tests {
 
     #[test]
     fn decimation_keeps_at_least_every_tick() {
-        assert_eq!(Output { decimate: 100 }.validate(), Ok(()));
-        assert_refused(Output { decimate: 0 }.validate(), "output.decimate");
+        let output = |decimate| Output {
+            decimate,
+            ..Output::default()
+        };
+        assert_eq!(output(100).validate(), Ok(()));
+        assert_refused(output(0).validate(), "output.decimate");
+    }
+
+    #[test]
+    fn the_live_rate_is_a_positive_rate_a_browser_can_take() {
+        let output = |foxglove_rate| Output {
+            foxglove_rate,
+            ..Output::default()
+        };
+        assert_eq!(output(MAX_FOXGLOVE_RATE).validate(), Ok(()));
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY, 2.0 * MAX_FOXGLOVE_RATE] {
+            assert_refused(output(bad).validate(), "output.foxglove_rate");
+        }
     }
 }

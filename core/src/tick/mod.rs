@@ -127,6 +127,11 @@ pub trait Observer {
     fn record(&mut self, s: &Record) -> Result<(), Self::Error>;
     /// A stroboscopic sample at `t = k·period`.
     fn strobe(&mut self, k: u64, t: f64, x: &State) -> Result<(), Self::Error>;
+    /// Something the loop saw happen (a fault starting or ending, a
+    /// controller restart), after the record of the tick it was seen at.
+    fn event(&mut self, _event: &crate::wire::telemetry::EventMsg) -> Result<(), Self::Error> {
+        Ok(())
+    }
 }
 
 /// The timing of a run.
