@@ -10,7 +10,7 @@ mod common;
 use balloon::ipc::{self, Link, PeerWait, Received};
 use balloon::scene::WaitStrategy;
 use balloon::wire::{Applied, CommandMsg, SampleMsg, ServiceNames, COMMAND_SAFE};
-use common::bins::{bin, instance, summary};
+use common::bins::{await_start, await_trace_rows, bin, instance, pids, signal_all, summary};
 use common::scratch;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
@@ -64,34 +64,6 @@ fn start_launch(instance: &str, dir: &Path, mode: &[&str], sets: &[&str]) -> Chi
         .unwrap()
 }
 
-/// PIDs of `program` serving `instance`.
-fn pids(program: &str, instance: &str) -> Vec<i32> {
-    let mut found = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        if let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) {
-            let args: Vec<String> = cmdline
-                .split(|&b| b == 0)
-                .map(|a| String::from_utf8_lossy(a).into_owned())
-                .collect();
-            if args.first().is_some_and(|a| a.ends_with(program)) && args.iter().any(|a| a == instance) {
-                found.push(pid);
-            }
-        }
-    }
-    found
-}
-
-fn signal_all(program: &str, instance: &str, sig: Signal) -> usize {
-    let found = pids(program, instance);
-    for &pid in &found {
-        let _ = kill(Pid::from_raw(pid), sig);
-    }
-    found.len()
-}
-
 fn finish(child: Child) -> Output {
     child.wait_with_output().unwrap()
 }
@@ -110,31 +82,6 @@ fn assert_nothing_left(instance: &str) {
     }
     let services = ipc::services_with_prefix(instance).unwrap();
     assert!(services.is_empty(), "services left: {services:?}");
-}
-
-/// Wait until `program` serves `instance` (it has started), at most 10 s.
-fn await_start(program: &str, instance: &str) {
-    let started = Instant::now();
-    while pids(program, instance).is_empty() {
-        assert!(started.elapsed() < Duration::from_secs(10), "{program} did not start");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// Wait until the trace has `rows` rows on disk (it is flushed every 4096 ticks).
-fn await_trace_rows(dir: &Path, rows: usize) {
-    let started = Instant::now();
-    loop {
-        let n = std::fs::read_to_string(dir.join("trace.csv")).map_or(0, |t| t.lines().count());
-        if n > rows {
-            return;
-        }
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "the run did not reach {rows} ticks"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
 }
 
 #[test]

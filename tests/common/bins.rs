@@ -1,8 +1,11 @@
 //! The workspace's binaries as the tests run them, and their output files.
 
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::time::{Duration, Instant};
 
 /// A binary of the workspace (`balloon`, `balloon-plant`, `balloon-controller`).
 pub fn bin(name: &str) -> PathBuf {
@@ -113,5 +116,58 @@ impl Csv {
     /// One column, as numbers.
     pub fn column(&self, name: &str) -> Vec<f64> {
         self.text(name).iter().map(|v| v.parse().unwrap()).collect()
+    }
+}
+
+/// PIDs of `program` serving `instance`.
+pub fn pids(program: &str, instance: &str) -> Vec<i32> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        if let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) {
+            let args: Vec<String> = cmdline
+                .split(|&b| b == 0)
+                .map(|a| String::from_utf8_lossy(a).into_owned())
+                .collect();
+            if args.first().is_some_and(|a| a.ends_with(program)) && args.iter().any(|a| a == instance) {
+                found.push(pid);
+            }
+        }
+    }
+    found
+}
+
+pub fn signal_all(program: &str, instance: &str, sig: Signal) -> usize {
+    let found = pids(program, instance);
+    for &pid in &found {
+        let _ = kill(Pid::from_raw(pid), sig);
+    }
+    found.len()
+}
+
+/// Wait until `program` serves `instance` (it has started), at most 10 s.
+pub fn await_start(program: &str, instance: &str) {
+    let started = Instant::now();
+    while pids(program, instance).is_empty() {
+        assert!(started.elapsed() < Duration::from_secs(10), "{program} did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Wait until the trace has `rows` rows on disk (it is flushed every 4096 ticks).
+pub fn await_trace_rows(dir: &Path, rows: usize) {
+    let started = Instant::now();
+    loop {
+        let n = std::fs::read_to_string(dir.join("trace.csv")).map_or(0, |t| t.lines().count());
+        if n > rows {
+            return;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "the run did not reach {rows} ticks"
+        );
+        std::thread::sleep(Duration::from_millis(10));
     }
 }

@@ -9,10 +9,21 @@ pub struct Output {
     /// Write every Nth tick to `trace.csv` (the last tick always).
     pub decimate: u64,
     /// Also write `run.mcap` (the same ticks, for Foxglove and the MCAP tools).
+    /// Left out of `summary.json`'s scene when off, as the rate at its
+    /// default: a scene without them resolves to what it did before them.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub mcap: bool,
     /// State messages per second of wall time over `balloon launch
     /// --foxglove`: what a browser's plot can draw.
+    #[serde(skip_serializing_if = "is_default_rate")]
     pub foxglove_rate: f64,
+}
+
+/// `output.foxglove_rate`'s default, messages per second.
+const DEFAULT_FOXGLOVE_RATE: f64 = 60.0;
+
+fn is_default_rate(rate: &f64) -> bool {
+    *rate == DEFAULT_FOXGLOVE_RATE
 }
 
 /// The most state messages a second `output.foxglove_rate` allows.
@@ -23,7 +34,7 @@ impl Default for Output {
         Self {
             decimate: 1,
             mcap: false,
-            foxglove_rate: 60.0,
+            foxglove_rate: DEFAULT_FOXGLOVE_RATE,
         }
     }
 }
