@@ -17,7 +17,7 @@ use nix::unistd::Pid;
 use serde_json::Value;
 use std::path::Path;
 use std::process::{Child, Command, Output};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Realtime runs are timed: one at a time, so that they do not share the
 /// two cores with each other.
