@@ -9,6 +9,7 @@
 //! - [`analysis`]: Lyapunov exponents, the 0-1 test, classification, bifurcation diagrams.
 //! - [`launch`]: the supervisor of the two daemons.
 //! - [`monitor`]: the live dashboard of a running loop's telemetry.
+//! - [`live`]: `balloon launch --foxglove`, the running loop served to Foxglove.
 //! - [`cli`]: the `balloon` command line.
 //!
 //! The daemons (`balloon-plant`, `balloon-controller`) link the core only.
@@ -18,6 +19,7 @@ pub use balloon_core::{control, daemon, exit, integrate, ipc, job, model, output
 pub mod analysis;
 pub mod cli;
 pub mod launch;
+pub mod live;
 pub mod monitor;
 pub mod plot;
 pub mod simulate;

@@ -4,6 +4,7 @@ use super::{fail, Chain, LaunchArgs};
 use crate::exit;
 use crate::job;
 use crate::launch::{launch, Ended, Launch};
+use crate::live::Live;
 use crate::output::{write_json_atomic, ControllerStats, Daemons, Fault, Percentiles, Summary};
 use crate::scene::{ControlKind, Scene};
 
@@ -82,6 +83,19 @@ pub fn run(args: &LaunchArgs) -> u8 {
     if let Err(code) = preflight(&bin_dir, args) {
         return code;
     }
+    // Listen before anything starts: an address that cannot be bound stops here.
+    let mut live = match args
+        .foxglove
+        .as_deref()
+        .map(|addr| Live::start(addr, &scene, &args.instance))
+    {
+        None => None,
+        Some(Ok(live)) => {
+            eprintln!("Foxglove live view on {} (docs/foxglove.md)", live.url);
+            Some(live)
+        }
+        Some(Err(e)) => return fail(Chain(&e), e.exit_code()),
+    };
     let job = Launch {
         scene,
         instance: args.instance.clone(),
@@ -92,6 +106,9 @@ pub fn run(args: &LaunchArgs) -> u8 {
         Ok(ended) => ended,
         Err(e) => return fail(Chain(&e), e.exit_code()),
     };
+    if let Some(live) = &mut live {
+        live.end_of_run();
+    }
     let path = job.out.join("summary.json");
     let Some(mut summary) = read_json::<Summary>(&path) else {
         eprintln!("error: the plant left no summary in {}", job.out.display());
@@ -106,6 +123,9 @@ pub fn run(args: &LaunchArgs) -> u8 {
     });
     if let Err(e) = write_json_atomic(&path, &summary) {
         return fail(format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
+    }
+    if let (Some(live), Ok(json)) = (&mut live, std::fs::read(&path)) {
+        live.publish_summary(&json);
     }
     print_table(&job.scene, &summary, &ended);
     // The plant links no plotting: its run's plots are drawn here, from its files.

@@ -88,6 +88,11 @@ pub struct LaunchArgs {
     /// Output folder (created if missing).
     #[arg(long, value_name = "DIR", default_value = "out/launch")]
     pub out: PathBuf,
+    /// Serve the running loop to Foxglove over its WebSocket protocol on
+    /// ADDR (host:port; without a value 127.0.0.1:8765): the channels of
+    /// run.mcap, read-only, no authentication (docs/foxglove.md).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::live::DEFAULT_ADDR)]
+    pub foxglove: Option<String>,
 }
 
 #[derive(Debug, Clone, Args)]
