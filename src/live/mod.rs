@@ -33,18 +33,16 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime};
 
-/// How often the telemetry is drained (the reader's buffer holds 64
-/// messages: over a second of a 1.6 kHz loop, 40 ms of a lockstep one at
-/// full speed).
-pub const DRAIN: Duration = Duration::from_millis(2);
+/// How often the telemetry is drained, and the loop looked for until it is
+/// there (the reader's buffer holds 64 messages: over a second of a 1.6 kHz
+/// loop, 40 ms of a lockstep one at full speed; a reader that attaches
+/// late gets the last 64 at once).
+pub const DRAIN: Duration = Duration::from_millis(10);
 /// How long the clients get to receive the summary before the server stops.
 pub const LINGER: Duration = Duration::from_millis(200);
-/// How long an attach attempt waits for the loop before looking whether
-/// the launch is over.
-const ATTACH: Duration = Duration::from_millis(100);
 /// How long the server's shutdown may take (a stalled client's connection
 /// is then dropped).
-const SHUTDOWN: Duration = Duration::from_secs(1);
+const SHUTDOWN: Duration = Duration::from_millis(500);
 
 /// Why `--foxglove` cannot serve.
 #[derive(Debug, thiserror::Error)]
@@ -294,9 +292,9 @@ fn follow(
         if stop.load(Ordering::Relaxed) {
             return Ok(());
         }
-        match TelemetryReader::open_waiting(&node, name, ATTACH) {
+        match TelemetryReader::open(&node, name) {
             Ok(reader) => break reader,
-            Err(AttachError::NoLoop(_)) => {}
+            Err(AttachError::NoLoop(_)) => std::thread::sleep(DRAIN),
             Err(AttachError::Link(e)) => return Err(e),
         }
     };
