@@ -12,7 +12,9 @@
 # an answer), and the CPU of the live view's two threads (`foxglove-feed`,
 # which reads the telemetry, and `foxglove`, the server's runtime) from
 # /proc/<pid>/task/<tid>/schedstat over the launch, per second of the run.
-# The clients start 0.7 s before the launch (Python's start-up is then over).
+# The clients start 0.7 s before the launch (Python's start-up is then over)
+# and run at nice 19, as a viewer on another machine would not take the
+# rig's cores.
 # Usage: benches/foxglove.sh [OUT_DIR] [REPS] [LONG_REPS]   (prints Markdown tables)
 # BALLOON_PYTHON: a Python with `websockets` (default target/python/bin/python,
 # which scripts/test sets up).

@@ -12,7 +12,7 @@ use common::bins::{assert_nothing_left, bin, instance, run, summary, Csv};
 use common::scratch;
 use serde_json::Value;
 use std::net::TcpListener;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -32,16 +32,45 @@ fn free_port() -> u16 {
     TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
-/// `balloon launch` in the background, its output captured.
-fn start_launch(instance: &str, dir: &Path, args: &[&str]) -> Child {
-    Command::new(bin("balloon"))
-        .args(["launch", "--instance", instance, "--out", dir.to_str().unwrap()])
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+/// A test's served launch of the rig: its instance, folder and address.
+struct Served {
+    instance: String,
+    dir: PathBuf,
+    addr: String,
+}
+
+impl Served {
+    fn new(test: &str) -> Self {
+        Self {
+            instance: instance(test),
+            dir: scratch(test),
+            addr: format!("127.0.0.1:{}", free_port()),
+        }
+    }
+
+    fn url(&self) -> String {
+        format!("ws://{}", self.addr)
+    }
+
+    /// `balloon launch --scene RIG --set SET… --foxglove ADDR` in the
+    /// background, its output captured.
+    fn start(&self, sets: &[&str]) -> Child {
+        Command::new(bin("balloon"))
+            .args([
+                "launch",
+                "--instance",
+                &self.instance,
+                "--out",
+                self.dir.to_str().unwrap(),
+            ])
+            .args(["--scene", RIG, "--foxglove", &self.addr])
+            .args(sets.iter().flat_map(|s| ["--set", s]))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    }
 }
 
 /// tests/foxglove_client.py on `url` with `args`, its JSON on stdout
@@ -121,39 +150,26 @@ fn check_handshake(got: &Value) {
 #[test]
 fn a_client_gets_the_channels_and_the_runs_values_during_a_realtime_launch() {
     let _serial = serial();
-    let instance = instance("foxglove-read");
-    let dir = scratch("foxglove-read");
-    let addr = format!("127.0.0.1:{}", free_port());
+    let served = Served::new("foxglove-read");
     let started = Instant::now();
     // The rig slowed 20×: 12 ms ticks, 401 of them (4 periods) in about 5 s.
     // At 1.6 kHz (and at 410 Hz) this VM stalls the controller for two ticks
     // in a row (a "controller-silent" fault) several times a run, with or
     // without the live view (docs/foxglove.md, "Cost"); over 12 ms ticks it
     // does not, so a fault here would be the live view's.
-    let client = start_client(&format!("ws://{addr}"), &["read"]);
+    let client = start_client(&served.url(), &["read"]);
     let_clients_start();
-    let launch = start_launch(
-        &instance,
-        &dir,
-        &[
-            "--scene",
-            RIG,
-            "--set",
-            "realtime.time_scale=20",
-            "--set",
-            "run.duration=200",
-            "--set",
-            "metrics.steady_periods=[3, 4]",
-            "--foxglove",
-            &addr,
-        ],
-    );
+    let launch = served.start(&[
+        "realtime.time_scale=20",
+        "run.duration=200",
+        "metrics.steady_periods=[3, 4]",
+    ]);
     let launched = finished(launch, "balloon launch");
     let got = client_json(&finished(client, "the client"));
     eprintln!("launch and client: {:.1} s", started.elapsed().as_secs_f64());
     let stderr = String::from_utf8_lossy(&launched.stderr);
     assert!(
-        stderr.contains(&format!("Foxglove live view on ws://{addr}")),
+        stderr.contains(&format!("Foxglove live view on {}", served.url())),
         "{stderr}"
     );
     assert_eq!(got["subprotocol"], "foxglove.sdk.v1");
@@ -161,7 +177,7 @@ fn a_client_gets_the_channels_and_the_runs_values_during_a_realtime_launch() {
     assert_eq!(got["legacy_status"], 400);
     check_handshake(&got);
 
-    let s = summary(&dir);
+    let s = summary(&served.dir);
     assert_eq!(s["faults"].as_array().map(Vec::len), Some(0), "{}", s["faults"]);
     let ticks = s["ticks"].as_u64().unwrap();
     let (lo, hi) = (s["lambda1_min"].as_f64().unwrap(), s["lambda1_max"].as_f64().unwrap());
@@ -206,7 +222,7 @@ fn a_client_gets_the_channels_and_the_runs_values_during_a_realtime_launch() {
 
     // Poincaré: every k·period of this scene falls on a tick (100 ticks a
     // period), so the live samples are poincare.csv's rows exactly.
-    let csv = Csv::read(&dir.join("poincare.csv"));
+    let csv = Csv::read(&served.dir.join("poincare.csv"));
     let rows: Vec<[f64; 3]> = (0..csv.rows.len())
         .map(|i| ["t", "lambda1", "lambda1_dot"].map(|c| csv.column(c)[i]))
         .collect();
@@ -234,44 +250,27 @@ fn a_client_gets_the_channels_and_the_runs_values_during_a_realtime_launch() {
     assert_eq!(summaries.len(), 1);
     assert_eq!(summaries[0]["ticks"].as_u64(), Some(ticks));
     assert_eq!(summaries[0], s);
-    assert_nothing_left(&instance);
+    assert_nothing_left(&served.instance);
 }
 
-/// Late answers per tick the rig may have on this VM without the live view:
-/// twice the most of docs/foxglove.md's "Cost" table without --foxglove
-/// (LATE_OFF late answers in a run of LATE_OFF_TICKS ticks), since its
-/// spread is the VM's and moves from day to day (docs/loop-bench.md measured
-/// 0–29 in 2001 ticks on another day).
-const LATE_OFF: f64 = 50.0;
-const LATE_OFF_TICKS: f64 = 2001.0;
+/// Late answers the rig has on this VM without the live view, at most:
+/// the most benches/foxglove.sh measured without --foxglove in the stall
+/// test's run (docs/foxglove.md, "Cost": 26–640 in 20 001 ticks over three
+/// runs of the bench an evening; the spread is the VM's, not the loop's).
+const LATE_OFF: f64 = 640.0;
+const LATE_OFF_TICKS: f64 = 20_001.0;
 
 #[test]
 fn a_client_that_never_reads_slows_neither_the_loop_nor_the_other_client() {
     let _serial = serial();
-    let instance = instance("foxglove-stall");
-    let dir = scratch("foxglove-stall");
-    let addr = format!("127.0.0.1:{}", free_port());
-    let url = format!("ws://{addr}");
+    let served = Served::new("foxglove-stall");
     // Every tick (10 000 a second allowed, 1 640 come) for 20 001 ticks,
     // about 12 s: 5 MB to each client, more than the kernel buffers of the
     // stalled one's connection (4 MB here) and the server's queue hold.
-    let mut stalled = start_client(&url, &["stall"]);
-    let reader = start_client(&url, &["read"]);
+    let mut stalled = start_client(&served.url(), &["stall"]);
+    let reader = start_client(&served.url(), &["read"]);
     let_clients_start();
-    let launch = start_launch(
-        &instance,
-        &dir,
-        &[
-            "--scene",
-            RIG,
-            "--set",
-            "output.foxglove_rate=10000",
-            "--set",
-            "run.duration=10000",
-            "--foxglove",
-            &addr,
-        ],
-    );
+    let launch = served.start(&["output.foxglove_rate=10000", "run.duration=10000"]);
     let started = Instant::now();
     finished(launch, "balloon launch");
     let launch_seconds = started.elapsed().as_secs_f64();
@@ -282,10 +281,10 @@ fn a_client_that_never_reads_slows_neither_the_loop_nor_the_other_client() {
     check_handshake(&stall);
     assert!(stall["rcvbuf"].as_u64().unwrap() <= 16384, "{}", stall["rcvbuf"]);
 
-    let s = summary(&dir);
+    let s = summary(&served.dir);
     let ticks = s["ticks"].as_u64().unwrap();
     let late = s["realtime"]["late_commands"].as_u64().unwrap();
-    let bound = (2.0 * LATE_OFF / LATE_OFF_TICKS * ticks as f64).ceil() as u64;
+    let bound = (LATE_OFF / LATE_OFF_TICKS * (ticks + 1) as f64).ceil() as u64;
     let n: Vec<u64> = messages(&got, "/balloon/state")
         .iter()
         .map(|m| m["n"].as_u64().unwrap())
@@ -309,7 +308,7 @@ fn a_client_that_never_reads_slows_neither_the_loop_nor_the_other_client() {
     assert!(n.windows(2).all(|w| w[0] < w[1]));
     assert_eq!(messages(&got, "/balloon/faults").last().unwrap()["event"], "run-end");
     assert_eq!(messages(&got, "/balloon/summary").len(), 1);
-    assert_nothing_left(&instance);
+    assert_nothing_left(&served.instance);
 }
 
 #[test]
@@ -360,14 +359,8 @@ fn an_address_that_cannot_be_bound_starts_nothing() {
 #[test]
 fn sigint_still_stops_a_served_launch() {
     let _serial = serial();
-    let instance = instance("foxglove-sigint");
-    let dir = scratch("foxglove-sigint");
-    let addr = format!("127.0.0.1:{}", free_port());
-    let launch = start_launch(
-        &instance,
-        &dir,
-        &["--scene", RIG, "--set", "run.duration=20000", "--foxglove", &addr],
-    );
+    let served = Served::new("foxglove-sigint");
+    let launch = served.start(&["run.duration=20000"]);
     std::thread::sleep(Duration::from_secs(2));
     let pid = nix::unistd::Pid::from_raw(launch.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).unwrap();
@@ -379,10 +372,10 @@ fn sigint_still_stops_a_served_launch() {
         started.elapsed()
     );
     let _ = out;
-    let s = summary(&dir);
+    let s = summary(&served.dir);
     assert_eq!(s["daemons"]["signal"], "SIGINT");
     assert!(s["ticks"].as_u64().unwrap() < 40_000, "the run went to its end");
-    assert_nothing_left(&instance);
+    assert_nothing_left(&served.instance);
 }
 
 /// Every message path a panel of `config` names.

@@ -13,9 +13,14 @@ stops reading: its socket has a 4 KiB receive buffer (SO_RCVBUF, set before
 connecting) and the library's queue one frame, so the server's sends to it
 back up at once; told to go on, it reads what got through. It prints one
 JSON object on stdout: what came.
+
+It runs at nice 19: on the rig's two cores it stands for a viewer on
+another machine, and its JSON decoding is not to be counted as the
+server's cost to the loop.
 """
 
 import json
+import os
 import socket
 import struct
 import sys
@@ -127,6 +132,7 @@ def stall(url):
 
 
 def main():
+    os.nice(19)
     url, mode = sys.argv[1], sys.argv[2]
     out = read(url) if mode == "read" else stall(url)
     json.dump(out, sys.stdout)

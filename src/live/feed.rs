@@ -171,14 +171,13 @@ impl Feed {
         self.ended = msg.ended();
     }
 
-    /// The state messages whose slots are open at `now` (after the run's end:
-    /// its last tick, slot or not).
+    /// The state messages whose slots are open at `now` (after the run's end
+    /// its last tick at least, slot or not).
     pub fn due(&mut self, now: Instant, out: &mut Vec<Outgoing>) {
-        let n = if self.ended {
-            self.pending.len().min(1)
-        } else {
-            self.throttle.take(now, self.pending.len())
-        };
+        let mut n = self.throttle.take(now, self.pending.len());
+        if self.ended && n == 0 {
+            n = self.pending.len().min(1);
+        }
         if n == 0 {
             return;
         }
@@ -293,6 +292,7 @@ mod tests {
         assert_eq!(states(&out), [65]);
         // Nothing after the end.
         out.clear();
+        feed.due(t0 + Duration::from_secs(1), &mut out);
         feed.take(&message(7, 4, 66..67), &mut out);
         feed.due(t0 + Duration::from_secs(1), &mut out);
         assert!(out.is_empty());
@@ -325,7 +325,12 @@ mod tests {
             all.take(&message(1, b, b * 32..(b + 1) * 32), &mut out);
             all.due(t0 + Duration::from_millis(20 * b), &mut out);
         }
-        assert_eq!(states(&out), (0..50 * 32).collect::<Vec<_>>());
+        // The last message too, whole, though the run ends with it.
+        let mut last = message(1, 50, 50 * 32..51 * 32);
+        last.flags = TELEMETRY_ENDED;
+        all.take(&last, &mut out);
+        all.due(t0 + Duration::from_millis(1000), &mut out);
+        assert_eq!(states(&out), (0..51 * 32).collect::<Vec<_>>());
     }
 
     #[test]
