@@ -11,6 +11,7 @@ use balloon::output::channels::CHANNELS;
 use common::bins::{assert_nothing_left, bin, instance, run, summary, Csv};
 use common::scratch;
 use serde_json::Value;
+use std::collections::HashMap;
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -53,7 +54,8 @@ impl Served {
     }
 
     /// `balloon launch --scene RIG --set SET… --foxglove ADDR` in the
-    /// background, its output captured.
+    /// background, its stderr to a file beside the folder (the plant logs
+    /// every fault: more than a pipe holds).
     fn start(&self, sets: &[&str]) -> Child {
         Command::new(bin("balloon"))
             .args([
@@ -66,10 +68,40 @@ impl Served {
             .args(["--scene", RIG, "--foxglove", &self.addr])
             .args(sets.iter().flat_map(|s| ["--set", s]))
             .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(self.stderr_path()).unwrap())
             .spawn()
             .unwrap()
+    }
+
+    fn stderr_path(&self) -> PathBuf {
+        self.dir.with_extension("stderr")
+    }
+
+    fn stderr(&self) -> String {
+        std::fs::read_to_string(self.stderr_path()).unwrap()
+    }
+
+    /// Wait for `launch` to exit 0, sampling the CPU time of its live view's
+    /// threads (`foxglove`, `foxglove-feed`) every 20 ms: those seconds.
+    fn wait(&self, mut launch: Child) -> f64 {
+        let task = format!("/proc/{}/task", launch.id());
+        let mut cpu: HashMap<String, u64> = HashMap::new();
+        let status = loop {
+            for t in std::fs::read_dir(&task).into_iter().flatten().flatten() {
+                let read = |f: &str| std::fs::read_to_string(t.path().join(f)).unwrap_or_default();
+                if read("comm").starts_with("foxglove") {
+                    let ns = read("schedstat").split(' ').next().and_then(|v| v.parse().ok());
+                    cpu.insert(t.file_name().to_string_lossy().into_owned(), ns.unwrap_or(0));
+                }
+            }
+            if let Some(status) = launch.try_wait().unwrap() {
+                break status;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        assert!(status.success(), "balloon launch: {status:?}\n{}", self.stderr());
+        cpu.values().sum::<u64>() as f64 * 1e-9
     }
 }
 
@@ -164,10 +196,10 @@ fn a_client_gets_the_channels_and_the_runs_values_during_a_realtime_launch() {
         "run.duration=200",
         "metrics.steady_periods=[3, 4]",
     ]);
-    let launched = finished(launch, "balloon launch");
+    served.wait(launch);
     let got = client_json(&finished(client, "the client"));
     eprintln!("launch and client: {:.1} s", started.elapsed().as_secs_f64());
-    let stderr = String::from_utf8_lossy(&launched.stderr);
+    let stderr = served.stderr();
     assert!(
         stderr.contains(&format!("Foxglove live view on {}", served.url())),
         "{stderr}"
@@ -253,10 +285,11 @@ fn a_client_gets_the_channels_and_the_runs_values_during_a_realtime_launch() {
     assert_nothing_left(&served.instance);
 }
 
-/// Late answers the rig has on this VM without the live view, at most:
-/// the most benches/foxglove.sh measured without --foxglove in the stall
-/// test's run (docs/foxglove.md, "Cost": 26–640 in 20 001 ticks over three
-/// runs of the bench an evening; the spread is the VM's, not the loop's).
+/// Late answers the stall test's run may have: twice the most that
+/// benches/foxglove.sh measured without --foxglove in that run (640 in
+/// 20 001 ticks, docs/foxglove.md "Cost"). The spread is the VM's, and it
+/// moves by that much from one run of the bench to the next (the most
+/// without --foxglove in five runs one evening: 640, 307, 82, 570, 215).
 const LATE_OFF: f64 = 640.0;
 const LATE_OFF_TICKS: f64 = 20_001.0;
 
@@ -272,7 +305,7 @@ fn a_client_that_never_reads_slows_neither_the_loop_nor_the_other_client() {
     let_clients_start();
     let launch = served.start(&["output.foxglove_rate=10000", "run.duration=10000"]);
     let started = Instant::now();
-    finished(launch, "balloon launch");
+    let live_cpu = served.wait(launch);
     let launch_seconds = started.elapsed().as_secs_f64();
     // Now it reads what got through.
     drop(stalled.stdin.take());
@@ -284,19 +317,23 @@ fn a_client_that_never_reads_slows_neither_the_loop_nor_the_other_client() {
     let s = summary(&served.dir);
     let ticks = s["ticks"].as_u64().unwrap();
     let late = s["realtime"]["late_commands"].as_u64().unwrap();
-    let bound = (LATE_OFF / LATE_OFF_TICKS * (ticks + 1) as f64).ceil() as u64;
+    let bound = (2.0 * LATE_OFF / LATE_OFF_TICKS * (ticks + 1) as f64).ceil() as u64;
     let n: Vec<u64> = messages(&got, "/balloon/state")
         .iter()
         .map(|m| m["n"].as_u64().unwrap())
         .collect();
     let through = stall["states"].as_array().unwrap().len();
+    let share = live_cpu / s["wall_seconds"].as_f64().unwrap();
     eprintln!(
         "{ticks} ticks: {late} late (bound {bound}), {} missing; launch {launch_seconds:.1} s; \
-         the reader got {} states, the stalled client {through}",
+         the reader got {} states, the stalled client {through}; the live view took {:.1} % of a core",
         s["realtime"]["missing_commands"],
-        n.len()
+        n.len(),
+        100.0 * share
     );
     assert!(late <= bound, "{late} late answers, more than {bound}");
+    // Nothing spins on the stalled connection (the bench: 2–4 % of a core).
+    assert!(share < 0.10, "the live view took {:.1} % of a core", 100.0 * share);
     // The stalled client did stall: the server dropped what it could not send it.
     assert!(
         (through as u64) < ticks * 9 / 10,
@@ -365,13 +402,13 @@ fn sigint_still_stops_a_served_launch() {
     let pid = nix::unistd::Pid::from_raw(launch.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).unwrap();
     let started = Instant::now();
-    let out = finished(launch, "balloon launch after SIGINT");
+    // Exit 0: a forwarded signal is a clean stop.
+    served.wait(launch);
     assert!(
         started.elapsed() < Duration::from_secs(8),
         "{:?} to stop",
         started.elapsed()
     );
-    let _ = out;
     let s = summary(&served.dir);
     assert_eq!(s["daemons"]["signal"], "SIGINT");
     assert!(s["ticks"].as_u64().unwrap() < 40_000, "the run went to its end");

@@ -23,7 +23,9 @@ pub use addr::{ListenAddr, DEFAULT_ADDR};
 use crate::exit;
 use crate::ipc::telemetry::{AttachError, TelemetryReader};
 use crate::ipc::LinkError;
-use crate::output::channels::{LogClock, CHANNELS, MESSAGE_ENCODING, SCHEMA_ENCODING};
+use crate::output::channels::{
+    Channel, LogClock, CHANNELS, FAULTS, MESSAGE_ENCODING, POINCARE, SCHEMA_ENCODING, STATE, SUMMARY,
+};
 use crate::scene::{LoopMode, Scene};
 use crate::wire::ServiceNames;
 use feed::{Feed, Outgoing};
@@ -99,7 +101,7 @@ impl LiveClock {
     }
 }
 
-/// The channels, in [`CHANNELS`]' order.
+/// The SDK's channels, in [`CHANNELS`]' order.
 struct Channels {
     raw: Vec<Arc<RawChannel>>,
     clock: LiveClock,
@@ -121,21 +123,23 @@ impl Channels {
         Ok(Self { raw, clock })
     }
 
-    /// Channel `index` of [`CHANNELS`] gets `payload`, about time `t`.
-    fn log(&self, index: usize, payload: &[u8], t: f64) {
-        self.raw[index].log_with_meta(payload, PartialMetadata::with_log_time(self.clock.at(t)));
+    /// `channel` (one of [`CHANNELS`]) gets `payload`, about time `t`.
+    fn log(&self, channel: Channel, payload: &[u8], t: f64) {
+        if let Some(raw) = CHANNELS.iter().position(|c| *c == channel).map(|i| &self.raw[i]) {
+            raw.log_with_meta(payload, PartialMetadata::with_log_time(self.clock.at(t)));
+        }
     }
 
     fn publish(&self, message: &Outgoing, json: &mut Vec<u8>) {
         json.clear();
-        let (index, printed) = match message {
-            Outgoing::State(m) => (0, serde_json::to_writer(&mut *json, m)),
-            Outgoing::Poincare(m) => (1, serde_json::to_writer(&mut *json, m)),
-            Outgoing::Fault(m) => (2, serde_json::to_writer(&mut *json, m)),
+        let (channel, printed) = match message {
+            Outgoing::State(m) => (STATE, serde_json::to_writer(&mut *json, m)),
+            Outgoing::Poincare(m) => (POINCARE, serde_json::to_writer(&mut *json, m)),
+            Outgoing::Fault(m) => (FAULTS, serde_json::to_writer(&mut *json, m)),
         };
         // Structs of numbers and strings: printing cannot fail.
         if printed.is_ok() {
-            self.log(index, json, message.t());
+            self.log(channel, json, message.t());
         }
     }
 }
@@ -252,7 +256,7 @@ impl Live {
             .ok()
             .and_then(|v| v["t_end"].as_f64())
             .unwrap_or(0.0);
-        self.channels.log(3, json, t_end);
+        self.channels.log(SUMMARY, json, t_end);
         self.summary_at = Some(Instant::now());
     }
 }
