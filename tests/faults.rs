@@ -374,7 +374,9 @@ fn a_second_controller_is_refused_and_the_loop_is_undisturbed() {
         &["run.duration=2000", "metrics.steady_periods=[15, 20]"],
     );
     await_start("balloon-controller", &instance);
-    std::thread::sleep(Duration::from_millis(300));
+    // The first controller serves once the trace grows (a fixed wait was
+    // too short on a busy machine: the second one then took the loop).
+    await_trace_rows(&dir, 4096);
     let second = Command::new(bin("balloon-controller"))
         .args(["--scene", "config/fig4-ilc-g5.toml", "--instance", &instance])
         .current_dir(env!("CARGO_MANIFEST_DIR"))
