@@ -19,8 +19,7 @@
 
 use super::blocks::{Blocks, Sink};
 use super::channels::{
-    FaultMessage, PoincareMessage, StateMessage, CHANNELS, FAULTS, MESSAGE_ENCODING, POINCARE, SCHEMA_ENCODING, STATE,
-    SUMMARY,
+    FaultMessage, LogClock, PoincareMessage, StateMessage, CHANNELS, MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
@@ -36,24 +35,39 @@ const LEVEL: u32 = 1;
 /// Messages in a block: one chunk of about 100 KiB of JSON.
 pub const BLOCK_MESSAGES: usize = 512;
 
-/// A message on its way to the writer, with its log time (ns).
+/// A message on its way to the writer.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Message {
-    State(StateMessage, u64),
-    Poincare(PoincareMessage, u64),
-    Fault(FaultMessage, u64),
+    State(StateMessage),
+    Poincare(PoincareMessage),
+    Fault(FaultMessage),
     /// The summary, as summary.json prints it.
-    Summary(Vec<u8>, u64),
+    Summary(Vec<u8>),
+}
+
+impl Message {
+    /// Its channel's place in [`CHANNELS`].
+    fn channel(&self) -> usize {
+        match self {
+            Message::State(_) => 0,
+            Message::Poincare(_) => 1,
+            Message::Fault(_) => 2,
+            Message::Summary(_) => 3,
+        }
+    }
 }
 
 /// `run.mcap` while a run writes it.
 pub struct McapFile {
-    blocks: Blocks<Message>,
+    /// The messages with their log times (ns).
+    blocks: Blocks<(Message, u64)>,
+    clock: LogClock,
 }
 
 impl McapFile {
-    /// Create `path` with its channels and schemas, and its writer thread.
-    pub fn create(path: &Path) -> io::Result<Self> {
+    /// Create `path` with its channels and schemas, and its writer thread;
+    /// the messages are logged on `clock`.
+    pub fn create(path: &Path, clock: LogClock) -> io::Result<Self> {
         // Unbuffered: the writer hands the file whole chunks (it builds each in
         // memory), and each block's chunk must reach the kernel at once.
         let file = File::create(path)?;
@@ -85,12 +99,26 @@ impl McapFile {
         };
         Ok(Self {
             blocks: Blocks::spawn("run.mcap".into(), BLOCK_MESSAGES, sink)?,
+            clock,
         })
     }
 
-    /// Add a message (handing the block to the writer first if it is full).
-    pub fn push(&mut self, message: Message) -> io::Result<()> {
-        self.blocks.room_for(1)?.push(message);
+    /// Realtime: log on the wall clock from now, the run's start, at
+    /// `ns_per_t0` nanoseconds of wall time per unit of `t`. Call before the
+    /// first tick.
+    pub fn start_wall_clock(&mut self, ns_per_t0: f64) {
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH);
+        self.clock = LogClock::Wall {
+            start_unix_ns: now.map_or(0, |d| d.as_nanos() as u64),
+            ns_per_t0,
+        };
+    }
+
+    /// Add a message about time `t` of the run (handing the block to the
+    /// writer first if it is full).
+    pub fn push(&mut self, message: Message, t: f64) -> io::Result<()> {
+        let log_time = self.clock.at(t);
+        self.blocks.room_for(1)?.push((message, log_time));
         Ok(())
     }
 
@@ -134,25 +162,17 @@ impl Channels {
     }
 }
 
-/// A channel's place in [`CHANNELS`].
-fn index(topic: &str) -> usize {
-    CHANNELS.iter().position(|c| c.topic == topic).unwrap_or_default()
-}
-
-impl Sink<Message> for Channels {
-    fn write(&mut self, block: &[Message]) -> io::Result<()> {
-        for m in block {
+impl Sink<(Message, u64)> for Channels {
+    fn write(&mut self, block: &[(Message, u64)]) -> io::Result<()> {
+        for (m, log_time) in block {
             self.json.clear();
-            let (channel, log_time) = match m {
-                Message::State(s, at) => (index(STATE.topic), print(&mut self.json, s, *at)?),
-                Message::Poincare(p, at) => (index(POINCARE.topic), print(&mut self.json, p, *at)?),
-                Message::Fault(f, at) => (index(FAULTS.topic), print(&mut self.json, f, *at)?),
-                Message::Summary(text, at) => {
-                    self.json.extend_from_slice(text);
-                    (index(SUMMARY.topic), *at)
-                }
-            };
-            self.message(channel, log_time)?;
+            match m {
+                Message::State(s) => print(&mut self.json, s)?,
+                Message::Poincare(p) => print(&mut self.json, p)?,
+                Message::Fault(f) => print(&mut self.json, f)?,
+                Message::Summary(text) => self.json.extend_from_slice(text),
+            }
+            self.message(m.channel(), *log_time)?;
         }
         // One block, one chunk, in the kernel's hands before the next.
         self.writer.flush().map_err(mcap_error)
@@ -163,14 +183,57 @@ impl Sink<Message> for Channels {
     }
 }
 
-fn print(json: &mut Vec<u8>, message: &impl serde::Serialize, log_time: u64) -> io::Result<u64> {
-    serde_json::to_writer(&mut *json, message).map_err(io::Error::other)?;
-    Ok(log_time)
+fn print(json: &mut Vec<u8>, message: &impl serde::Serialize) -> io::Result<()> {
+    serde_json::to_writer(&mut *json, message).map_err(io::Error::other)
 }
 
 fn mcap_error(e: mcap::McapError) -> io::Error {
     match e {
         mcap::McapError::Io(e) => e,
         other => io::Error::other(other.to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::output::channels::{FAULTS, POINCARE, STATE, SUMMARY};
+
+    #[test]
+    fn each_message_goes_to_its_channel() {
+        let f = FaultMessage {
+            t: 0.0,
+            event: "fault-start",
+            since: None,
+            text: String::new(),
+        };
+        let cases = [
+            (Message::State(StateMessage::of_telemetry(&open_loop_record())), STATE),
+            (
+                Message::Poincare(PoincareMessage::of(0, 0.0, &crate::model::State::new(1.0, 0.0))),
+                POINCARE,
+            ),
+            (Message::Fault(f), FAULTS),
+            (Message::Summary(Vec::new()), SUMMARY),
+        ];
+        for (m, c) in cases {
+            assert_eq!(CHANNELS[m.channel()], c);
+        }
+    }
+
+    fn open_loop_record() -> crate::wire::telemetry::RecordMsg {
+        crate::wire::telemetry::RecordMsg {
+            seq: 0,
+            t: 0.0,
+            lambda1: 1.0,
+            lambda1_dot: 0.0,
+            voltage: 0.0,
+            lambda_d: f64::NAN,
+            error: f64::NAN,
+            phi_pd: f64::NAN,
+            phi_ilc: f64::NAN,
+            flags: 0,
+            reserved: 0,
+        }
     }
 }

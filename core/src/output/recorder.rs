@@ -91,8 +91,6 @@ pub struct Recorder {
     trace: CsvFile,
     poincare: CsvFile,
     mcap: Option<McapFile>,
-    /// The MCAP messages' log times.
-    clock: LogClock,
     decimate: u64,
     last_tick: u64,
     /// λ1's range over the recorded samples.
@@ -120,13 +118,13 @@ impl Recorder {
         let header = format!("t,lambda1,lambda1_dot,voltage{control_columns}");
         let trace = CsvFile::create(&dir.join("trace.csv"), &header)?;
         let poincare = CsvFile::create(&dir.join("poincare.csv"), "k,t,lambda1,lambda1_dot")?;
-        let clock = mcap.unwrap_or(LogClock::Physical { t0_seconds: 1.0 });
-        let mcap = mcap.map(|_| McapFile::create(&dir.join("run.mcap"))).transpose()?;
+        let mcap = mcap
+            .map(|clock| McapFile::create(&dir.join("run.mcap"), clock))
+            .transpose()?;
         Ok(Self {
             trace,
             poincare,
             mcap,
-            clock,
             decimate,
             last_tick,
             lambda_range: None,
@@ -138,12 +136,8 @@ impl Recorder {
     /// start, at `ns_per_t0` nanoseconds of wall time per unit of `t`. Call
     /// before the first tick.
     pub fn start_wall_clock(&mut self, ns_per_t0: f64) {
-        if let LogClock::Physical { .. } = self.clock {
-            let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH);
-            self.clock = LogClock::Wall {
-                start_unix_ns: now.map_or(0, |d| d.as_nanos() as u64),
-                ns_per_t0,
-            };
+        if let Some(mcap) = &mut self.mcap {
+            mcap.start_wall_clock(ns_per_t0);
         }
     }
 
@@ -164,7 +158,7 @@ impl Recorder {
             return Ok(());
         };
         let text = serde_json::to_vec(summary).map_err(io::Error::other)?;
-        mcap.push(Message::Summary(text, self.clock.at(summary.t_end)))?;
+        mcap.push(Message::Summary(text), summary.t_end)?;
         mcap.close()
     }
 }
@@ -198,7 +192,7 @@ impl Observer for Recorder {
         if written {
             self.trace.end_row()?;
             if let Some(mcap) = &mut self.mcap {
-                mcap.push(Message::State(StateMessage::of(s, tracked), self.clock.at(s.t)))?;
+                mcap.push(Message::State(StateMessage::of(s, tracked)), s.t)?;
             }
         }
         // Hand the rows to the writers now and then, not waiting for them: a
@@ -218,14 +212,14 @@ impl Observer for Recorder {
         self.poincare.push(format_args!("{k},{t},{},{}", x[0], x[1]));
         self.poincare.end_row()?;
         if let Some(mcap) = &mut self.mcap {
-            mcap.push(Message::Poincare(PoincareMessage::of(k, t, x), self.clock.at(t)))?;
+            mcap.push(Message::Poincare(PoincareMessage::of(k, t, x)), t)?;
         }
         Ok(())
     }
 
     fn event(&mut self, e: &EventMsg) -> io::Result<()> {
         match &mut self.mcap {
-            Some(mcap) => mcap.push(Message::Fault(FaultMessage::of_event(e), self.clock.at(e.t))),
+            Some(mcap) => mcap.push(Message::Fault(FaultMessage::of_event(e)), e.t),
             None => Ok(()),
         }
     }
