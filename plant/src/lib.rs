@@ -49,7 +49,7 @@ pub enum PlantError {
     #[error(transparent)]
     Link(#[from] LinkError),
     #[error(transparent)]
-    Replay(#[from] driver::replay::ReplayError),
+    Prepare(#[from] select::PrepareError),
     #[error("interrupted before the controller connected")]
     Interrupted,
 }
@@ -60,7 +60,7 @@ impl PlantError {
         match self {
             Self::Job(e) => e.exit_code(),
             Self::Link(_) => balloon_core::exit::LOOP,
-            Self::Replay(_) => balloon_core::exit::BAD_INPUT,
+            Self::Prepare(_) => balloon_core::exit::BAD_INPUT,
             Self::Interrupted => balloon_core::exit::OK,
         }
     }

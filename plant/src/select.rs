@@ -2,6 +2,7 @@
 
 use crate::cycle::{self, Exchanger, Finished, Sides};
 use crate::driver::mock_rig::{Imperfections, MockRig};
+use crate::driver::modbus::ModbusDriver;
 use crate::driver::model::ModelDriver;
 use crate::driver::replay::Replay;
 use balloon_core::integrate::{Integrator, StepCounts};
@@ -18,6 +19,17 @@ pub enum Prepared {
     /// The model is built when the run starts.
     Model,
     Replay(Replay),
+    /// Connected, its registers read once.
+    Modbus(Box<ModbusDriver>),
+}
+
+/// A driver's input that cannot be used: exit 2, before anything runs.
+#[derive(Debug, thiserror::Error)]
+pub enum PrepareError {
+    #[error(transparent)]
+    Replay(#[from] crate::driver::replay::ReplayError),
+    #[error("{key}: {message}")]
+    Modbus { key: &'static str, message: String },
 }
 
 /// The scene's unit scales and its safe voltage in volts: what every driver
@@ -27,12 +39,20 @@ fn boundary(scene: &Scene) -> (Scales, f64) {
     (scales, scales.to_volts(scene.safety.safe_voltage))
 }
 
-/// Open what `scene.plant` needs; a replay file is read and checked here.
-pub fn prepare(scene: &Scene) -> Result<Prepared, crate::driver::replay::ReplayError> {
+/// Open what `scene.plant` needs; a replay file is read and checked here,
+/// a DAQ box connected to and its registers read once.
+pub fn prepare(scene: &Scene) -> Result<Prepared, PrepareError> {
     match scene.plant_driver() {
         PlantDriver::Replay { trace } => {
             let (scales, safe) = boundary(scene);
-            Replay::open(trace, scene.run.tick, scene.run.ticks(), scales, safe).map(Prepared::Replay)
+            Ok(Replay::open(trace, scene.run.tick, scene.run.ticks(), scales, safe).map(Prepared::Replay)?)
+        }
+        PlantDriver::Modbus(cfg) => {
+            let (_, safe) = boundary(scene);
+            let tick = std::time::Duration::from_secs_f64(scene.realtime_period_seconds());
+            ModbusDriver::connect(cfg, safe, tick)
+                .map(|d| Prepared::Modbus(Box::new(d)))
+                .map_err(|(key, message)| PrepareError::Modbus { key, message })
         }
         PlantDriver::Model | PlantDriver::MockRig => Ok(Prepared::Model),
     }
@@ -61,6 +81,7 @@ pub fn run<X: Exchanger>(
     };
     let (finished, counts, stretch_limit) = match prepared {
         Prepared::Replay(mut replay) => (context.cycle(&mut replay), StepCounts::default(), f64::INFINITY),
+        Prepared::Modbus(mut daq) => (context.cycle(daq.as_mut()), StepCounts::default(), f64::INFINITY),
         Prepared::Model => dispatch(scene, context),
     };
     let stats = DriverStats {

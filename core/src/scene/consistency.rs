@@ -9,7 +9,7 @@
 
 use super::checks::{at_least, finite, positive};
 use super::run::MAX_TICKS;
-use super::{ControlKind, ControlLaw, DerivativeSource, DriverKind, Law, RawScene, SceneError};
+use super::{ControlKind, ControlLaw, DerivativeSource, DriverKind, Law, LoopMode, RawScene, SceneError};
 use crate::model::law::gent_limit_stretch;
 use std::num::NonZeroUsize;
 
@@ -240,6 +240,23 @@ fn driver(s: &RawScene) -> Result<(), SceneError> {
                 format!("{key} is an imperfection of the mock rig: set plant.driver = \"mock-rig\" or leave {key} out"),
             ));
         }
+    }
+    if p.driver == DriverKind::Modbus && s.run.mode == LoopMode::Lockstep {
+        return Err(SceneError::range(
+            "plant.driver",
+            "modbus",
+            "the hardware runs in its own time, not in lockstep: set run.mode = \"realtime\"",
+        ));
+    }
+    if p.driver == DriverKind::Modbus
+        && s.control.derivative == DerivativeSource::Measured
+        && p.modbus.as_ref().is_none_or(|m| m.rate.is_none())
+    {
+        return Err(SceneError::range(
+            "control.derivative",
+            "measured",
+            "the DAQ box reads λ1 only: set control.derivative = \"estimated\", or give plant.modbus.rate",
+        ));
     }
     if p.driver != DriverKind::Model && s.control.kind == ControlKind::None {
         return Err(SceneError::range(

@@ -1,6 +1,7 @@
 //! `[plant]`: what the plant daemon drives.
 
 use super::checks::positive;
+use super::modbus::Modbus;
 use super::SceneError;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -18,6 +19,9 @@ pub enum DriverKind {
     MockRig,
     /// The `lambda1`, `lambda1_dot` columns of a recorded `trace.csv`.
     Replay,
+    /// A DAQ box on Modbus TCP: the sensor on an ADC, the amplifier on a DAC
+    /// (`[plant.modbus]`).
+    Modbus,
 }
 
 impl DriverKind {
@@ -27,6 +31,7 @@ impl DriverKind {
             Self::Model => "model",
             Self::MockRig => "mock-rig",
             Self::Replay => "replay",
+            Self::Modbus => "modbus",
         }
     }
 }
@@ -59,6 +64,9 @@ pub struct Plant {
     /// The recorded `trace.csv` that `replay` plays.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub replay: Option<PathBuf>,
+    /// The DAQ box that `modbus` drives.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub modbus: Option<Modbus>,
 }
 
 impl Default for Plant {
@@ -73,6 +81,7 @@ impl Default for Plant {
             slew_kv_per_s: None,
             seed: 1,
             replay: None,
+            modbus: None,
         }
     }
 }
@@ -115,16 +124,27 @@ impl Plant {
         if let Some(v) = self.slew_kv_per_s {
             positive("plant.slew_kv_per_s", v)?;
         }
+        if let Some(m) = &self.modbus {
+            if self.driver != DriverKind::Modbus {
+                return Err(SceneError::range(
+                    "plant.modbus",
+                    "(set)",
+                    "is the DAQ box of plant.driver = \"modbus\" only",
+                ));
+            }
+            m.validate()?;
+        }
         match (self.driver, &self.replay) {
             (DriverKind::Model, None) => Ok(PlantDriver::Model),
             (DriverKind::MockRig, None) => Ok(PlantDriver::MockRig),
+            (DriverKind::Modbus, None) => Ok(PlantDriver::Modbus(Box::new(self.modbus.clone().unwrap_or_default()))),
             (DriverKind::Replay, Some(trace)) => Ok(PlantDriver::Replay { trace: trace.clone() }),
             (DriverKind::Replay, None) => Err(SceneError::range(
                 "plant.replay",
                 "(absent)",
                 "plant.driver = \"replay\" needs plant.replay, the path of a recorded trace.csv",
             )),
-            (DriverKind::Model | DriverKind::MockRig, Some(path)) => Err(SceneError::range(
+            (DriverKind::Model | DriverKind::MockRig | DriverKind::Modbus, Some(path)) => Err(SceneError::range(
                 "plant.replay",
                 path.display(),
                 "is played only by plant.driver = \"replay\"",
@@ -135,10 +155,12 @@ impl Plant {
 
 /// The driver of a validated scene, with what it needs: a replay's trace
 /// comes with it, so the plant never meets a replay without one.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum PlantDriver {
     Model,
     MockRig,
+    /// Drives the DAQ box of `[plant.modbus]` (defaults where it is absent).
+    Modbus(Box<Modbus>),
     /// Plays `trace`, the recorded `trace.csv` of `plant.replay`.
     Replay {
         trace: PathBuf,

@@ -12,6 +12,7 @@
 //! to write one for a real rig.
 
 pub mod mock_rig;
+pub mod modbus;
 pub mod model;
 pub mod replay;
 

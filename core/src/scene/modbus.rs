@@ -1,0 +1,273 @@
+//! `[plant.modbus]`: a DAQ box on Modbus TCP (LabJack T4/T7, Advantech
+//! ADAM-6000, WAGO): where the stretch sensor and the amplifier sit in its
+//! registers, and how their values map to λ1 and to volts at the balloon.
+//! The driver is `plant/src/driver/modbus.rs`; docs/drivers.md has a LabJack
+//! T7 and a 16-bit module as examples.
+
+use super::checks::{finite, positive};
+use super::SceneError;
+use serde::{Deserialize, Serialize};
+
+/// Which register table a value is read from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RegisterKind {
+    /// Holding registers (function code 3; LabJack's whole map).
+    Holding,
+    /// Input registers (function code 4; read-only inputs of many modules).
+    Input,
+}
+
+/// How a value is laid out in registers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RegisterFormat {
+    /// IEEE 754 single in two registers, high word first (LabJack, most devices).
+    F32,
+    /// IEEE 754 single in two registers, low word first ("word swapped").
+    F32Swapped,
+    /// One register, two's complement.
+    I16,
+    /// One register, unsigned.
+    U16,
+}
+
+impl RegisterFormat {
+    /// Registers the value takes.
+    pub fn words(self) -> u16 {
+        match self {
+            Self::F32 | Self::F32Swapped => 2,
+            Self::I16 | Self::U16 => 1,
+        }
+    }
+
+    /// The value of `words` (as many as [`RegisterFormat::words`]).
+    pub fn decode(self, words: &[u16]) -> Option<f64> {
+        match (self, words) {
+            (Self::F32, [hi, lo]) => Some(f32::from_bits(u32::from(*hi) << 16 | u32::from(*lo)) as f64),
+            (Self::F32Swapped, [lo, hi]) => Some(f32::from_bits(u32::from(*hi) << 16 | u32::from(*lo)) as f64),
+            (Self::I16, [w]) => Some(*w as i16 as f64),
+            (Self::U16, [w]) => Some(*w as f64),
+            _ => None,
+        }
+    }
+
+    /// `value` in registers, if the format holds it (rounded to the nearest
+    /// whole number for the 16-bit formats).
+    pub fn encode(self, value: f64) -> Option<Vec<u16>> {
+        if !value.is_finite() {
+            return None;
+        }
+        let bits = (value as f32).to_bits();
+        let (hi, lo) = ((bits >> 16) as u16, bits as u16);
+        match self {
+            Self::F32 => Some(vec![hi, lo]),
+            Self::F32Swapped => Some(vec![lo, hi]),
+            Self::I16 => {
+                let v = value.round();
+                (f64::from(i16::MIN)..=f64::from(i16::MAX))
+                    .contains(&v)
+                    .then(|| vec![v as i16 as u16])
+            }
+            Self::U16 => {
+                let v = value.round();
+                (0.0..=f64::from(u16::MAX)).contains(&v).then(|| vec![v as u16])
+            }
+        }
+    }
+}
+
+/// A measured value: its registers and the linear map `value = scale · raw + offset`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Input {
+    /// The first register's address (0-based, as on the wire).
+    pub register: u16,
+    pub kind: RegisterKind,
+    pub format: RegisterFormat,
+    pub scale: f64,
+    pub offset: f64,
+}
+
+impl Default for Input {
+    fn default() -> Self {
+        Self {
+            register: 0,
+            kind: RegisterKind::Holding,
+            format: RegisterFormat::F32,
+            scale: 1.0,
+            offset: 0.0,
+        }
+    }
+}
+
+/// The amplifier's input: a DAC register, the DAC volts per register unit
+/// and the amplifier's gain (volts at the balloon per DAC volt).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Output {
+    pub register: u16,
+    pub format: RegisterFormat,
+    /// DAC volts per register unit (1 for a float register in volts).
+    pub volts_per_unit: f64,
+    /// Volts at the balloon per DAC volt (e.g. 1000 for a 1 kV/V amplifier).
+    pub gain: f64,
+    /// Read the register back after the safe voltage is written at the end.
+    pub read_back: bool,
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Self {
+            register: 1000,
+            format: RegisterFormat::F32,
+            volts_per_unit: 1.0,
+            gain: 1000.0,
+            read_back: true,
+        }
+    }
+}
+
+impl Output {
+    /// The register value that makes `volts` at the balloon.
+    pub fn units(&self, volts: f64) -> f64 {
+        volts / self.gain / self.volts_per_unit
+    }
+
+    /// The volts at the balloon that register value `units` makes.
+    pub fn volts(&self, units: f64) -> f64 {
+        units * self.volts_per_unit * self.gain
+    }
+}
+
+/// `[plant.modbus]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Modbus {
+    /// The server, `host:port`.
+    pub address: String,
+    /// The unit id (slave id) of the device.
+    pub unit: u8,
+    /// How long one request may take, s, before it counts as timed out.
+    pub timeout: f64,
+    /// Consecutive timeouts that end the run as a lost device.
+    pub max_timeouts: u32,
+    /// The stretch sensor: its value mapped to λ1.
+    pub sensor: Input,
+    /// Readings outside `[lo, hi]` (λ1) are a device fault, not a stretch.
+    pub stretch_range: [f64; 2],
+    /// A second sensor for dλ1/dt in 1/s, where the hardware has one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rate: Option<Input>,
+    /// The amplifier.
+    pub amplifier: Output,
+}
+
+impl Default for Modbus {
+    fn default() -> Self {
+        Self {
+            address: "127.0.0.1:502".into(),
+            unit: 1,
+            timeout: 0.05,
+            max_timeouts: 3,
+            sensor: Input::default(),
+            stretch_range: [0.5, 20.0],
+            rate: None,
+            amplifier: Output::default(),
+        }
+    }
+}
+
+impl Modbus {
+    /// Check every key; the address is checked for its form here and
+    /// connected to when the plant starts.
+    pub(super) fn validate(&self) -> Result<(), SceneError> {
+        let (host, port) = self.address.rsplit_once(':').unwrap_or(("", ""));
+        if host.is_empty() || port.parse::<u16>().map_or(true, |p| p == 0) {
+            return Err(SceneError::range(
+                "plant.modbus.address",
+                &self.address,
+                "must be host:port, e.g. 192.168.1.207:502",
+            ));
+        }
+        if !(1e-4..=10.0).contains(&self.timeout) {
+            return Err(SceneError::range(
+                "plant.modbus.timeout",
+                self.timeout,
+                "must lie in [1e-4, 10] s",
+            ));
+        }
+        if !(1..=1000).contains(&self.max_timeouts) {
+            return Err(SceneError::range(
+                "plant.modbus.max_timeouts",
+                self.max_timeouts,
+                "must be a whole number in [1, 1000]",
+            ));
+        }
+        input("plant.modbus.sensor", &self.sensor)?;
+        if let Some(rate) = &self.rate {
+            input("plant.modbus.rate", rate)?;
+        }
+        let [lo, hi] = self.stretch_range;
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo < hi) {
+            return Err(SceneError::range(
+                "plant.modbus.stretch_range",
+                format!("[{lo}, {hi}]"),
+                "must be [lo, hi] with 0 < lo < hi, finite",
+            ));
+        }
+        positive("plant.modbus.amplifier.volts_per_unit", self.amplifier.volts_per_unit)?;
+        positive("plant.modbus.amplifier.gain", self.amplifier.gain)?;
+        Ok(())
+    }
+}
+
+fn input(section: &str, i: &Input) -> Result<(), SceneError> {
+    let scale = format!("{section}.scale");
+    finite(&scale, i.scale)?;
+    if i.scale == 0.0 {
+        return Err(SceneError::range(&scale, 0, "must not be 0"));
+    }
+    finite(&format!("{section}.offset"), i.offset)?;
+    if u32::from(i.register) + u32::from(i.format.words()) > 65_536 {
+        return Err(SceneError::range(
+            &format!("{section}.register"),
+            i.register,
+            "the value must end within the 65 536 registers",
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn formats_round_trip_and_refuse_what_they_cannot_hold() {
+        for f in [RegisterFormat::F32, RegisterFormat::F32Swapped] {
+            let words = f.encode(2.5).unwrap();
+            assert_eq!(f.decode(&words), Some(2.5));
+        }
+        // LabJack's 2.5 V on AIN0: 0x4020 0x0000, high word first.
+        assert_eq!(RegisterFormat::F32.encode(2.5), Some(vec![0x4020, 0]));
+        assert_eq!(RegisterFormat::F32Swapped.encode(2.5), Some(vec![0, 0x4020]));
+        assert_eq!(RegisterFormat::I16.decode(&[0xFFFF]), Some(-1.0));
+        assert_eq!(RegisterFormat::U16.decode(&[0xFFFF]), Some(65535.0));
+        assert_eq!(RegisterFormat::U16.encode(-1.0), None);
+        assert_eq!(RegisterFormat::I16.encode(40000.0), None);
+        assert_eq!(RegisterFormat::U16.encode(f64::NAN), None);
+        assert_eq!(RegisterFormat::U16.encode(4094.6), Some(vec![4095]));
+    }
+
+    #[test]
+    fn the_amplifier_maps_volts_both_ways() {
+        let out = Output {
+            format: RegisterFormat::U16,
+            volts_per_unit: 10.0 / 4095.0,
+            ..Output::default()
+        };
+        assert!((out.volts(out.units(5000.0)) - 5000.0).abs() < 1e-9);
+        assert!((out.units(10_000.0) - 4095.0).abs() < 1e-9);
+    }
+}

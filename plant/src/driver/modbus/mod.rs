@@ -1,0 +1,389 @@
+//! `plant.driver = "modbus"`: a DAQ box on Modbus TCP (LabJack T4/T7,
+//! Advantech ADAM-6000, WAGO) with the stretch sensor on an ADC input and
+//! the high-voltage amplifier on a DAC output (`[plant.modbus]`).
+//!
+//! A round trip to such a box takes a quarter of a millisecond on loopback
+//! and milliseconds on a network, longer than a tick at the balloon's own
+//! time scale, so the tick loop never waits for the network: an I/O thread
+//! owns the connection. Each `write` hands it the new setpoint and wakes it;
+//! it writes the DAC register, then reads the sensor, and leaves the newest
+//! reading in a slot. `read` takes what is there: a reading the thread has
+//! not replaced since the last tick comes back flagged `Dropped`, as the
+//! mock rig flags a lost one, and its timestamp says how old it is.
+//!
+//! A lost connection, `max_timeouts` timeouts in a row, an exception from
+//! the device or a reading outside `stretch_range` is a device fault: the
+//! next `read` or `write` fails, and the loop stops (exit 5). `deactivate`
+//! then makes one attempt to write the safe voltage, and reads it back
+//! where `amplifier.read_back` says the register allows. A real amplifier
+//! needs its own hardware interlock as well (docs/drivers.md).
+
+mod link;
+
+pub use link::{Link, LinkError};
+
+use super::{Driver, DriverError, ReadStatus, Reading};
+use balloon_core::scene::{Modbus, RegisterFormat};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// One sensor reading: λ1, dλ1/dt in 1/s if there is a rate register, and
+/// when the request went out (s since activation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Sample {
+    stretch: f64,
+    rate: Option<f64>,
+    time: f64,
+}
+
+/// What the tick loop and the I/O thread share.
+#[derive(Default)]
+struct Slot {
+    /// Readings taken so far; the newest is `sample`.
+    taken: u64,
+    sample: Option<Sample>,
+    /// The DAC words to write next, if the loop wrote since.
+    setpoint: Option<Vec<u16>>,
+    /// The loop asked for an exchange.
+    nudged: bool,
+    stop: bool,
+    /// Why the device cannot go on.
+    fault: Option<String>,
+    /// The connection, handed back when the thread ends.
+    link: Option<Link>,
+}
+
+struct Shared {
+    slot: Mutex<Slot>,
+    wake: Condvar,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, Slot> {
+        // A panic in the I/O thread poisons the lock; the slot stays usable.
+        self.slot.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// The driver of a DAQ box on Modbus TCP.
+pub struct ModbusDriver {
+    cfg: Modbus,
+    safe_volts: f64,
+    timeout: Duration,
+    tick: Duration,
+    link: Option<Link>,
+    shared: Arc<Shared>,
+    io: Option<JoinHandle<()>>,
+    origin: Instant,
+    last: Reading,
+    seen: u64,
+}
+
+impl ModbusDriver {
+    /// Connect to the box and read the sensor and the DAC register once, so
+    /// that an address nothing listens on or a register the device does not
+    /// have is found before the loop starts. `tick` is the loop's period.
+    pub fn connect(cfg: &Modbus, safe_volts: f64, tick: Duration) -> Result<Self, (&'static str, String)> {
+        let timeout = Duration::from_secs_f64(cfg.timeout);
+        let mut link = Link::connect(&cfg.address, cfg.unit, timeout).map_err(|e| {
+            (
+                "plant.modbus.address",
+                format!("cannot connect to {}: {e}", cfg.address),
+            )
+        })?;
+        let origin = Instant::now();
+        let sample = read_sample(&mut link, cfg, origin).map_err(|e| ("plant.modbus.sensor.register", e))?;
+        if cfg.amplifier.read_back {
+            link.read(
+                balloon_core::scene::RegisterKind::Holding,
+                cfg.amplifier.register,
+                cfg.amplifier.format.words(),
+            )
+            .map_err(|e| {
+                (
+                    "plant.modbus.amplifier.register",
+                    format!("{}: holding register {}: {e}", cfg.address, cfg.amplifier.register),
+                )
+            })?;
+        }
+        Ok(Self {
+            cfg: cfg.clone(),
+            safe_volts,
+            timeout,
+            tick,
+            link: Some(link),
+            shared: Arc::new(Shared {
+                slot: Mutex::new(Slot::default()),
+                wake: Condvar::new(),
+            }),
+            io: None,
+            origin,
+            last: Reading {
+                stretch: sample.stretch,
+                stretch_rate: sample.rate,
+                time: 0.0,
+                status: ReadStatus::Fresh,
+            },
+            seen: 0,
+        })
+    }
+
+    /// The DAC words for `volts` at the balloon, saturated to what the
+    /// register holds, and the volts they make.
+    fn setpoint(&self, volts: f64) -> (Vec<u16>, f64) {
+        let amp = &self.cfg.amplifier;
+        let units = amp.units(volts);
+        let units = match amp.format {
+            RegisterFormat::I16 => units.clamp(f64::from(i16::MIN), f64::from(i16::MAX)),
+            RegisterFormat::U16 => units.clamp(0.0, f64::from(u16::MAX)),
+            RegisterFormat::F32 | RegisterFormat::F32Swapped => units.clamp(-f64::from(f32::MAX), f64::from(f32::MAX)),
+        };
+        // Always encodable once clamped and finite (volts are checked finite by the loop).
+        let words = amp
+            .format
+            .encode(units)
+            .unwrap_or_else(|| vec![0; usize::from(amp.format.words())]);
+        let applied = amp.format.decode(&words).map_or(0.0, |u| amp.volts(u));
+        (words, applied)
+    }
+
+    fn fault(&self) -> Result<(), DriverError> {
+        match &self.shared.lock().fault {
+            Some(f) => Err(DriverError::Device(f.clone())),
+            None => Ok(()),
+        }
+    }
+
+    /// Stop the I/O thread and take the connection back, if it still has one.
+    fn stop_io(&mut self) {
+        if let Some(io) = self.io.take() {
+            self.shared.lock().stop = true;
+            self.shared.wake.notify_all();
+            let _ = io.join();
+            self.link = self.shared.lock().link.take();
+        }
+    }
+}
+
+/// Read the sensor (and the rate register) once, mapped and range-checked.
+fn read_sample(link: &mut Link, cfg: &Modbus, origin: Instant) -> Result<Sample, String> {
+    let time = origin.elapsed().as_secs_f64();
+    let value = |link: &mut Link, input: &balloon_core::scene::Input| {
+        let words = link
+            .read(input.kind, input.register, input.format.words())
+            .map_err(|e| format!("{}: register {}: {e}", cfg.address, input.register))?;
+        let raw = input.format.decode(&words).unwrap_or(f64::NAN);
+        Ok::<f64, String>(input.scale * raw + input.offset)
+    };
+    let stretch = value(link, &cfg.sensor)?;
+    let [lo, hi] = cfg.stretch_range;
+    if !(stretch.is_finite() && (lo..=hi).contains(&stretch)) {
+        return Err(format!(
+            "{}: the sensor reads λ1 = {stretch}, outside plant.modbus.stretch_range [{lo}, {hi}]",
+            cfg.address
+        ));
+    }
+    let rate = match &cfg.rate {
+        Some(r) => {
+            let v = value(link, r)?;
+            if !v.is_finite() {
+                return Err(format!("{}: the rate register reads {v}", cfg.address));
+            }
+            Some(v)
+        }
+        None => None,
+    };
+    Ok(Sample { stretch, rate, time })
+}
+
+/// The I/O thread: one exchange (setpoint, then sensor) each time the loop
+/// wakes it, until told to stop or the device fails.
+fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, origin: Instant, idle: Duration) {
+    let mut timeouts = 0u32;
+    loop {
+        let setpoint = {
+            let mut slot = shared.lock();
+            while !slot.stop && !slot.nudged {
+                slot = shared
+                    .wake
+                    .wait_timeout(slot, idle)
+                    .map_or_else(|p| p.into_inner().0, |(s, _)| s);
+            }
+            if slot.stop {
+                slot.link = Some(link);
+                return;
+            }
+            slot.nudged = false;
+            slot.setpoint.take()
+        };
+        let written = match &setpoint {
+            Some(words) => link
+                .write(cfg.amplifier.register, words)
+                .map_err(|e| (e, cfg.amplifier.register)),
+            None => Ok(()),
+        };
+        let result = written
+            .map_err(|(e, r)| classify(&cfg, e, r))
+            .and_then(|()| read_sample(&mut link, &cfg, origin).map_err(Failure::Fatal));
+        let failure = match result {
+            Ok(sample) => {
+                timeouts = 0;
+                let mut slot = shared.lock();
+                slot.taken += 1;
+                slot.sample = Some(sample);
+                continue;
+            }
+            Err(f) => f,
+        };
+        match failure {
+            Failure::Timeout => {
+                timeouts += 1;
+                if setpoint.is_some() {
+                    // Not known to be applied: write it again next time,
+                    // unless the loop has a newer one.
+                    let mut slot = shared.lock();
+                    if slot.setpoint.is_none() {
+                        slot.setpoint = setpoint;
+                    }
+                }
+                // The late answer may still come, and some servers (pymodbus)
+                // then stamp two answers with the newer transaction id: only
+                // a new connection is surely in step.
+                let reconnect =
+                    Link::connect(&cfg.address, cfg.unit, Duration::from_secs_f64(cfg.timeout)).map(|l| link = l);
+                let why = match reconnect {
+                    Err(e) => Some(format!("lost the connection to {}: {e}", cfg.address)),
+                    Ok(()) if timeouts >= cfg.max_timeouts => Some(format!(
+                        "no answer from {} to {timeouts} requests in a row (plant.modbus.timeout = {} s)",
+                        cfg.address, cfg.timeout
+                    )),
+                    Ok(()) => None,
+                };
+                if let Some(why) = why {
+                    shared.lock().fault = Some(why);
+                    return;
+                }
+            }
+            Failure::Fatal(why) => {
+                shared.lock().fault = Some(why);
+                return;
+            }
+        }
+    }
+}
+
+enum Failure {
+    Timeout,
+    Fatal(String),
+}
+
+fn classify(cfg: &Modbus, e: LinkError, register: u16) -> Failure {
+    match e {
+        LinkError::Timeout(_) => Failure::Timeout,
+        LinkError::Lost(e) => Failure::Fatal(format!("lost the connection to {}: {e}", cfg.address)),
+        LinkError::Refused(e) => Failure::Fatal(format!("{}: register {register}: {e}", cfg.address)),
+    }
+}
+
+impl Driver for ModbusDriver {
+    fn activate(&mut self) -> Result<(), DriverError> {
+        let (words, _) = self.setpoint(self.safe_volts);
+        let link = self
+            .link
+            .as_mut()
+            .ok_or_else(|| DriverError::Device(format!("{}: not connected", self.cfg.address)))?;
+        link.write(self.cfg.amplifier.register, &words)
+            .map_err(|e| DriverError::Device(format!("{}: writing the safe voltage: {e}", self.cfg.address)))?;
+        self.origin = Instant::now();
+        let sample = read_sample(link, &self.cfg, self.origin).map_err(DriverError::Device)?;
+        self.last = Reading {
+            stretch: sample.stretch,
+            stretch_rate: sample.rate,
+            time: sample.time,
+            status: ReadStatus::Fresh,
+        };
+        let Some(link) = self.link.take() else {
+            return Err(DriverError::Device(format!("{}: not connected", self.cfg.address)));
+        };
+        let (cfg, shared, origin) = (self.cfg.clone(), Arc::clone(&self.shared), self.origin);
+        // The thread sleeps between exchanges; the idle wait only bounds how
+        // long it takes to notice a stop if the loop never writes.
+        let idle = self.tick.max(Duration::from_millis(1)) * 4;
+        self.io = Some(
+            std::thread::Builder::new()
+                .name("modbus-io".into())
+                .spawn(move || serve(link, cfg, shared, origin, idle))
+                .map_err(|e| DriverError::Device(format!("cannot start the Modbus I/O thread: {e}")))?,
+        );
+        Ok(())
+    }
+
+    fn read(&mut self) -> Result<Reading, DriverError> {
+        self.fault()?;
+        let slot = self.shared.lock();
+        match slot.sample {
+            Some(s) if slot.taken > self.seen => {
+                self.seen = slot.taken;
+                self.last = Reading {
+                    stretch: s.stretch,
+                    stretch_rate: s.rate,
+                    time: s.time,
+                    status: ReadStatus::Fresh,
+                };
+                Ok(self.last)
+            }
+            // Nothing new since the last tick: the last reading again, flagged.
+            _ => Ok(Reading {
+                status: ReadStatus::Dropped,
+                ..self.last
+            }),
+        }
+    }
+
+    fn write(&mut self, volts: f64) -> Result<f64, DriverError> {
+        self.fault()?;
+        let (words, applied) = self.setpoint(volts);
+        let mut slot = self.shared.lock();
+        slot.setpoint = Some(words);
+        slot.nudged = true;
+        drop(slot);
+        self.shared.wake.notify_one();
+        Ok(applied)
+    }
+
+    fn deactivate(&mut self) -> Result<f64, DriverError> {
+        self.stop_io();
+        let (words, _) = self.setpoint(self.safe_volts);
+        let device = |what: &str, e: LinkError| DriverError::Device(format!("{}: {what}: {e}", self.cfg.address));
+        // One attempt: on the link the thread handed back, or a new one.
+        let mut link = match self.link.take() {
+            Some(l) if !l.broken() => l,
+            _ => Link::connect(&self.cfg.address, self.cfg.unit, self.timeout)
+                .map_err(|e| device("reconnecting to write the safe voltage", e))?,
+        };
+        link.write(self.cfg.amplifier.register, &words)
+            .map_err(|e| device("writing the safe voltage", e))?;
+        let amp = &self.cfg.amplifier;
+        let left = if amp.read_back {
+            let back = link
+                .read(
+                    balloon_core::scene::RegisterKind::Holding,
+                    amp.register,
+                    amp.format.words(),
+                )
+                .map_err(|e| device("reading the safe voltage back", e))?;
+            amp.format.decode(&back).map_or(f64::NAN, |u| amp.volts(u))
+        } else {
+            amp.format.decode(&words).map_or(f64::NAN, |u| amp.volts(u))
+        };
+        self.link = Some(link);
+        Ok(left)
+    }
+}
+
+impl Drop for ModbusDriver {
+    fn drop(&mut self) {
+        self.stop_io();
+    }
+}
