@@ -152,7 +152,7 @@ fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
     let dir = scratch("modbus-kill-run");
     let instance = instance("modbus-kill");
     let set = format!("plant.modbus.address=\"{}\"", daq.address);
-    let mut launch = Command::new(common::bins::bin("balloon"))
+    let launch = Command::new(common::bins::bin("balloon"))
         .args([
             "launch",
             "--scene",
@@ -177,7 +177,7 @@ fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
     assert!(error.contains(&daq.address), "{error}");
     let trace = Csv::read(&dir.join("trace.csv"));
     assert!(trace.rows.len() >= 500, "{} rows", trace.rows.len());
-    let _ = launch.kill();
+
 }
 
 #[test]

@@ -143,10 +143,20 @@ async def serve(args):
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
     task = asyncio.create_task(server.serve_forever())
+
+    async def follow():
+        # Keep the balloon near the present, so that no request has to
+        # integrate a long idle stretch before it answers.
+        while True:
+            box.advance()
+            await asyncio.sleep(0.0005)
+
+    follower = asyncio.create_task(follow())
     await asyncio.sleep(0.2)
     with open(args.ready, "w") as f:
         f.write(f"{os.getpid()}\n")
     await stop.wait()
+    follower.cancel()
     await server.shutdown()
     task.cancel()
 
