@@ -76,9 +76,12 @@ class Box:
         eq = plant.lambda_eq(self.model, scene["load"]["v_dc"])
         self.l, self.v = scene["initial"].get("lambda1", eq), scene["initial"]["lambda1_dot"]
         self.h = scene["run"]["tick"] / scene["run"]["substeps"]
-        # The DAC starts at the safe voltage's register value.
+        # The DAC starts at the DC voltage's register value, which holds the
+        # balloon at rest at λ_eq until the plant takes over (as a rig is
+        # readied before a run); the plant's activate then writes the safe
+        # voltage, and the first command follows a tick later.
         amp = self.cfg["amplifier"]
-        self.dac_units = scene["safety"]["safe_voltage"] * self.phi0 / amp["gain"] / amp["volts_per_unit"]
+        self.dac_units = scene["load"]["v_dc"] * self.phi0 / amp["gain"] / amp["volts_per_unit"]
         self.last = time.monotonic()
         self.requests = 0
         self.slow_every, self.slow_seconds = slow_every, slow_seconds
