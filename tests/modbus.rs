@@ -177,7 +177,6 @@ fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
     assert!(error.contains(&daq.address), "{error}");
     let trace = Csv::read(&dir.join("trace.csv"));
     assert!(trace.rows.len() >= 500, "{} rows", trace.rows.len());
-
 }
 
 #[test]
