@@ -77,6 +77,19 @@ impl RegisterFormat {
     }
 }
 
+/// How a tick's setpoint and reading go over the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Exchange {
+    /// Write the DAC (function 16), then read the sensor (3 or 4): two round
+    /// trips. Every Modbus device does this (LabJack, ADAM-6000).
+    Separate,
+    /// Both in one request, function 23 (read/write multiple registers): one
+    /// round trip, the write applied before the read. WAGO and many PLCs
+    /// have it; LabJack and ADAM-6000 do not. Holding registers only.
+    ReadWrite,
+}
+
 /// A measured value: its registers and the linear map `value = scale · raw + offset`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -152,6 +165,8 @@ pub struct Modbus {
     pub timeout: f64,
     /// Consecutive timeouts that end the run as a lost device.
     pub max_timeouts: u32,
+    /// Two requests a tick, or one (function 23).
+    pub exchange: Exchange,
     /// The stretch sensor: its value mapped to λ1.
     pub sensor: Input,
     /// Readings outside `[lo, hi]` (λ1) are a device fault, not a stretch.
@@ -170,6 +185,7 @@ impl Default for Modbus {
             unit: 1,
             timeout: 0.05,
             max_timeouts: 3,
+            exchange: Exchange::Separate,
             sensor: Input::default(),
             stretch_range: [0.5, 20.0],
             rate: None,
@@ -218,6 +234,13 @@ impl Modbus {
         }
         positive("plant.modbus.amplifier.volts_per_unit", self.amplifier.volts_per_unit)?;
         positive("plant.modbus.amplifier.gain", self.amplifier.gain)?;
+        if self.exchange == Exchange::ReadWrite && self.sensor.kind == RegisterKind::Input {
+            return Err(SceneError::range(
+                "plant.modbus.exchange",
+                "read-write",
+                "function 23 reads holding registers only: plant.modbus.sensor.kind = \"input\" needs exchange = \"separate\"",
+            ));
+        }
         Ok(())
     }
 }
@@ -258,6 +281,25 @@ mod tests {
         assert_eq!(RegisterFormat::I16.encode(40000.0), None);
         assert_eq!(RegisterFormat::U16.encode(f64::NAN), None);
         assert_eq!(RegisterFormat::U16.encode(4094.6), Some(vec![4095]));
+    }
+
+    #[test]
+    fn function_23_is_refused_for_input_registers() {
+        let m = Modbus {
+            exchange: Exchange::ReadWrite,
+            sensor: Input {
+                kind: RegisterKind::Input,
+                ..Input::default()
+            },
+            ..Modbus::default()
+        };
+        let e = m.validate().unwrap_err().to_string();
+        assert!(e.contains("plant.modbus.exchange"), "{e}");
+        let m = Modbus {
+            exchange: Exchange::ReadWrite,
+            ..Modbus::default()
+        };
+        assert!(m.validate().is_ok());
     }
 
     #[test]

@@ -11,6 +11,20 @@ use std::io::{self, Read, Write};
 use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
 use std::time::{Duration, Instant};
 
+/// Modbus's "read/write multiple registers".
+const READ_WRITE_MULTIPLE: u8 = 0x17;
+
+/// The name of a Modbus exception code, as rmodbus spells those it parses.
+fn exception(code: u8) -> &'static str {
+    match code {
+        1 => "IllegalFunction",
+        2 => "IllegalDataAddress",
+        3 => "IllegalDataValue",
+        4 => "ServerDeviceFailure",
+        _ => "unknown",
+    }
+}
+
 /// Why a request failed.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
@@ -106,6 +120,56 @@ impl Link {
             .map_err(|e| LinkError::Refused(format!("{e:?}")))?;
         let answer = self.exchange(&req, &frame)?;
         req.parse_ok(&answer).map_err(|e| LinkError::Refused(format!("{e:?}")))
+    }
+
+    /// Write `words` to the holding registers from `write_at` and read
+    /// `count` holding registers from `read_at`, in one request (function
+    /// 23, the write done first). rmodbus has no builder for it: the frame
+    /// is laid out here, the answer checked as rmodbus checks its own.
+    pub fn write_read(
+        &mut self,
+        write_at: u16,
+        words: &[u16],
+        read_at: u16,
+        count: u16,
+    ) -> Result<Vec<u16>, LinkError> {
+        let req = self.request();
+        let pdu_len = 10 + 2 * words.len();
+        let mut frame = Vec::with_capacity(7 + pdu_len);
+        frame.extend(req.tr_id.to_be_bytes());
+        frame.extend([0, 0]);
+        frame.extend(u16::try_from(1 + pdu_len).unwrap_or(u16::MAX).to_be_bytes());
+        frame.push(self.unit);
+        frame.push(READ_WRITE_MULTIPLE);
+        frame.extend(read_at.to_be_bytes());
+        frame.extend(count.to_be_bytes());
+        frame.extend(write_at.to_be_bytes());
+        frame.extend(u16::try_from(words.len()).unwrap_or(u16::MAX).to_be_bytes());
+        frame.push(u8::try_from(2 * words.len()).unwrap_or(u8::MAX));
+        for w in words {
+            frame.extend(w.to_be_bytes());
+        }
+        let answer = self.exchange(&req, &frame)?;
+        // MBAP (7 bytes), function, then a byte count and the registers, or
+        // function | 0x80 and an exception code.
+        match answer.get(7..) {
+            Some([f, code, ..]) if *f == READ_WRITE_MULTIPLE | 0x80 => Err(LinkError::Refused(format!(
+                "exception {code} ({}) to function 23",
+                exception(*code)
+            ))),
+            Some([f, n, data @ ..]) if *f == READ_WRITE_MULTIPLE && usize::from(*n) == data.len() => {
+                let words: Vec<u16> = data.chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]])).collect();
+                if words.len() == usize::from(count) {
+                    Ok(words)
+                } else {
+                    Err(LinkError::Refused(format!(
+                        "{} registers for {count} asked",
+                        words.len()
+                    )))
+                }
+            }
+            _ => Err(LinkError::Refused("a malformed answer to function 23".into())),
+        }
     }
 
     /// Send `frame` and read frames until the one answering `req` (older

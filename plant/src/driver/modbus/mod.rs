@@ -23,7 +23,7 @@ mod link;
 pub use link::{Link, LinkError};
 
 use super::{Driver, DriverError, ReadStatus, Reading};
-use balloon_core::scene::{Modbus, RegisterFormat};
+use balloon_core::scene::{Modbus, ModbusExchange, RegisterFormat};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -94,20 +94,24 @@ impl ModbusDriver {
         })?;
         let origin = Instant::now();
         let sample = read_sample(&mut link, cfg, origin).map_err(|e| ("plant.modbus.sensor.register", e))?;
-        if cfg.amplifier.read_back {
-            link.read(
-                balloon_core::scene::RegisterKind::Holding,
-                cfg.amplifier.register,
-                cfg.amplifier.format.words(),
-            )
-            .map_err(|e| {
-                (
-                    "plant.modbus.amplifier.register",
-                    format!("{}: holding register {}: {e}", cfg.address, cfg.amplifier.register),
+        let held = if cfg.amplifier.read_back {
+            Some(
+                link.read(
+                    balloon_core::scene::RegisterKind::Holding,
+                    cfg.amplifier.register,
+                    cfg.amplifier.format.words(),
                 )
-            })?;
-        }
-        Ok(Self {
+                .map_err(|e| {
+                    (
+                        "plant.modbus.amplifier.register",
+                        format!("{}: holding register {}: {e}", cfg.address, cfg.amplifier.register),
+                    )
+                })?,
+            )
+        } else {
+            None
+        };
+        let mut driver = Self {
             cfg: cfg.clone(),
             safe_volts,
             timeout,
@@ -126,7 +130,22 @@ impl ModbusDriver {
                 status: ReadStatus::Fresh,
             },
             seen: 0,
-        })
+        };
+        if cfg.exchange == ModbusExchange::ReadWrite {
+            // Try function 23 now, writing what the DAC holds (or, unread,
+            // the safe voltage), so that a device without it is found before
+            // the loop starts.
+            let words = held.unwrap_or_else(|| driver.setpoint(safe_volts).0);
+            if let Some(link) = driver.link.as_mut() {
+                write_read_sample(link, cfg, &words, origin).map_err(|e| {
+                    (
+                        "plant.modbus.exchange",
+                        format!("{}: read-write (function 23): {e}", cfg.address),
+                    )
+                })?;
+            }
+        }
+        Ok(driver)
     }
 
     /// The DAC words for `volts` at the balloon, saturated to what the
@@ -169,14 +188,29 @@ impl ModbusDriver {
 /// Read the sensor (and the rate register) once, mapped and range-checked.
 fn read_sample(link: &mut Link, cfg: &Modbus, origin: Instant) -> Result<Sample, String> {
     let time = origin.elapsed().as_secs_f64();
-    let value = |link: &mut Link, input: &balloon_core::scene::Input| {
-        let words = link
-            .read(input.kind, input.register, input.format.words())
-            .map_err(|e| format!("{}: register {}: {e}", cfg.address, input.register))?;
-        let raw = input.format.decode(&words).unwrap_or(f64::NAN);
-        Ok::<f64, String>(input.scale * raw + input.offset)
+    let s = &cfg.sensor;
+    let words = link
+        .read(s.kind, s.register, s.format.words())
+        .map_err(|e| format!("{}: register {}: {e}", cfg.address, s.register))?;
+    sample(link, cfg, &words, time)
+}
+
+/// Write the DAC and read the sensor in one request (function 23), then
+/// the rate register if there is one.
+fn write_read_sample(link: &mut Link, cfg: &Modbus, setpoint: &[u16], origin: Instant) -> Result<Sample, LinkError> {
+    let time = origin.elapsed().as_secs_f64();
+    let s = &cfg.sensor;
+    let words = link.write_read(cfg.amplifier.register, setpoint, s.register, s.format.words())?;
+    sample(link, cfg, &words, time).map_err(LinkError::Refused)
+}
+
+/// The sensor's `words` as λ1, range-checked, with the rate register read
+/// if there is one; `time` is when the request went out.
+fn sample(link: &mut Link, cfg: &Modbus, words: &[u16], time: f64) -> Result<Sample, String> {
+    let map = |input: &balloon_core::scene::Input, words: &[u16]| {
+        input.scale * input.format.decode(words).unwrap_or(f64::NAN) + input.offset
     };
-    let stretch = value(link, &cfg.sensor)?;
+    let stretch = map(&cfg.sensor, words);
     let [lo, hi] = cfg.stretch_range;
     if !(stretch.is_finite() && (lo..=hi).contains(&stretch)) {
         return Err(format!(
@@ -186,7 +220,10 @@ fn read_sample(link: &mut Link, cfg: &Modbus, origin: Instant) -> Result<Sample,
     }
     let rate = match &cfg.rate {
         Some(r) => {
-            let v = value(link, r)?;
+            let words = link
+                .read(r.kind, r.register, r.format.words())
+                .map_err(|e| format!("{}: register {}: {e}", cfg.address, r.register))?;
+            let v = map(r, &words);
             if !v.is_finite() {
                 return Err(format!("{}: the rate register reads {v}", cfg.address));
             }
@@ -217,15 +254,16 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, origin: Instant, idle
             slot.nudged = false;
             slot.setpoint.take()
         };
-        let written = match &setpoint {
-            Some(words) => link
+        let result = match (&setpoint, cfg.exchange) {
+            (Some(words), ModbusExchange::ReadWrite) => {
+                write_read_sample(&mut link, &cfg, words, origin).map_err(|e| classify(&cfg, e, cfg.amplifier.register))
+            }
+            (Some(words), ModbusExchange::Separate) => link
                 .write(cfg.amplifier.register, words)
-                .map_err(|e| (e, cfg.amplifier.register)),
-            None => Ok(()),
+                .map_err(|e| classify(&cfg, e, cfg.amplifier.register))
+                .and_then(|()| read_sample(&mut link, &cfg, origin).map_err(Failure::Fatal)),
+            (None, _) => read_sample(&mut link, &cfg, origin).map_err(Failure::Fatal),
         };
-        let result = written
-            .map_err(|(e, r)| classify(&cfg, e, r))
-            .and_then(|()| read_sample(&mut link, &cfg, origin).map_err(Failure::Fatal));
         let failure = match result {
             Ok(sample) => {
                 timeouts = 0;
