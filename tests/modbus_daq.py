@@ -15,12 +15,13 @@ last request to now under the voltage the DAC held, in steps of at most
 
 `SCENE.toml` is the scene as `balloon scene` resolves it (every key spelled
 out). The server writes FILE once it listens. With --slow-every N every N-th
-request is answered S seconds late (a slow or busy box). It stops on
+reading is answered S seconds late (a slow or busy box). It stops on
 SIGTERM or SIGINT.
 """
 
 import argparse
 import asyncio
+import gc
 import importlib.util
 import math
 import os
@@ -108,9 +109,11 @@ class Box:
         return words(s["format"], raw)
 
     async def action(self, fc, start, address, count, registers, set_values):
-        self.requests += 1
-        if self.slow_every and self.requests % self.slow_every == 0:
-            await asyncio.sleep(self.slow_seconds)
+        if set_values is None:
+            # A reading (function 3, or 23's read after its write).
+            self.requests += 1
+            if self.slow_every and self.requests % self.slow_every == 0:
+                await asyncio.sleep(self.slow_seconds)
         self.advance()
         amp = self.cfg["amplifier"]
         if set_values is not None and address <= amp["register"] < address + count:
@@ -148,14 +151,20 @@ async def serve(args):
     task = asyncio.create_task(server.serve_forever())
 
     async def follow():
-        # Keep the balloon near the present, so that no request has to
-        # integrate a long idle stretch before it answers.
+        # Keep the balloon near the present while no requests come, so
+        # that the first one need not integrate a long idle stretch (a
+        # request advances it too, so this waits long between its steps).
         while True:
             box.advance()
-            await asyncio.sleep(0.0005)
+            await asyncio.sleep(0.005)
 
     follower = asyncio.create_task(follow())
     await asyncio.sleep(0.2)
+    # A collection of the older generations stops the box for milliseconds,
+    # several ticks: the server allocates little, so it goes without.
+    gc.collect()
+    gc.freeze()
+    gc.disable()
     with open(args.ready, "w") as f:
         f.write(f"{os.getpid()}\n")
     await stop.wait()
