@@ -152,9 +152,8 @@ fn ilc_pd_through_the_registers_tracks_as_on_the_model() {
     let sim = summary(&sim_dir);
     let sim_pct = sim["steady_max_error_pct"].as_f64().unwrap();
     // The PD phase (period 2, before learning starts at T = 100).
-    let pd_phase = |s: &serde_json::Value| {
-        s["period_max_error"][1].as_f64().unwrap() / s["amplitude"].as_f64().unwrap() * 100.0
-    };
+    let pd_phase =
+        |s: &serde_json::Value| s["period_max_error"][1].as_f64().unwrap() / s["amplitude"].as_f64().unwrap() * 100.0;
     let (pd, sim_pd) = (pd_phase(&s), pd_phase(&sim));
     let dropped = s["driver"]["dropped_readings"].as_u64().unwrap();
     let ticks = s["ticks"].as_u64().unwrap();
@@ -164,7 +163,10 @@ fn ilc_pd_through_the_registers_tracks_as_on_the_model() {
     );
     // PD alone does what it does on the model: the registers carry λ1 and
     // the volts at their scale (a wrong gain or map would move it far).
-    assert!((pd - sim_pd).abs() < 0.2 * sim_pd, "PD phase {pd} % of A, {sim_pd} % on the model");
+    assert!(
+        (pd - sim_pd).abs() < 0.2 * sim_pd,
+        "PD phase {pd} % of A, {sim_pd} % on the model"
+    );
     // Learning through the link: the ticks without a new reading (a random
     // pattern, which no period repeats) and the reading's age of about a
     // tick are what it cannot learn away; the mock rig with one tick of
@@ -179,8 +181,14 @@ fn ilc_pd_through_the_registers_tracks_as_on_the_model() {
         .collect();
     periods.sort_by(f64::total_cmp);
     let median = periods[periods.len() / 2];
-    eprintln!("periods 10–20: median {median:.2} % of A, worst {:.2} %", periods[periods.len() - 1]);
-    assert!(median < 25.0 && median < 0.5 * pd, "median {median} % of A (PD phase {pd} %, model driver {sim_pct} %)");
+    eprintln!(
+        "periods 10–20: median {median:.2} % of A, worst {:.2} %",
+        periods[periods.len() - 1]
+    );
+    assert!(
+        median < 25.0 && median < 0.5 * pd,
+        "median {median} % of A (PD phase {pd} %, model driver {sim_pct} %)"
+    );
     assert!(pct < 200.0, "{pct} % of A: the learning diverged");
     assert!(dropped < ticks / 2, "{dropped} of {ticks} ticks without a new reading");
     let trace = Csv::read(&dir.join("trace.csv"));
@@ -222,7 +230,11 @@ fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
     let trace = Csv::read(&dir.join("trace.csv"));
     let ticks = s["ticks"].as_u64().unwrap() as usize;
     assert!(trace.rows.len() >= 500, "{} rows", trace.rows.len());
-    assert!((ticks..=ticks + 1).contains(&trace.rows.len()), "{} rows, {ticks} ticks", trace.rows.len());
+    assert!(
+        (ticks..=ticks + 1).contains(&trace.rows.len()),
+        "{} rows, {ticks} ticks",
+        trace.rows.len()
+    );
     let log = Csv::read(&dir.join("driver.csv"));
     assert_eq!(log.rows.len(), trace.rows.len());
     eprintln!("killed: {error}; driver at the end: {}", s["driver"]);
@@ -243,10 +255,7 @@ fn a_slow_server_gives_dropped_readings_and_the_loop_goes_on() {
     // Stalls: three or more ticks in a row without a new reading, which the
     // link alone gives about once a run.
     let flags = Csv::read(&dir.join("driver.csv")).column("dropped");
-    let stalls = flags
-        .split(|&d| d == 0.0)
-        .filter(|run| run.len() >= 3)
-        .count();
+    let stalls = flags.split(|&d| d == 0.0).filter(|run| run.len() >= 3).count();
     eprintln!("slow server: {stalls} stalls, {dropped} ticks without a new reading, {pct:.2} % of A");
     assert!(stalls >= 10, "{stalls} stalls");
     assert_eq!(flags.iter().filter(|&&d| d == 1.0).count() as u64, dropped);

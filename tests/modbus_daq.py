@@ -73,7 +73,10 @@ class Box:
         self.scene = scene
         self.cfg = scene["plant"]["modbus"]
         self.model = plant.Balloon(scene)
-        self.t0, self.phi0 = plant.units(scene)
+        t0, self.phi0 = plant.units(scene)
+        # Seconds of wall clock per unit of the balloon's time: the plant's
+        # realtime.time_scale slows the balloon as it slows the loop.
+        self.t0 = t0 * scene["realtime"]["time_scale"]
         eq = plant.lambda_eq(self.model, scene["load"]["v_dc"])
         self.l, self.v = scene["initial"].get("lambda1", eq), scene["initial"]["lambda1_dot"]
         self.h = scene["run"]["tick"] / scene["run"]["substeps"]

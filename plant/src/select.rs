@@ -79,15 +79,21 @@ pub fn run<X: Exchanger>(
         scales,
         safe,
     };
+    let mut request_ns = None;
     let (finished, counts, stretch_limit) = match prepared {
         Prepared::Replay(mut replay) => (context.cycle(&mut replay), StepCounts::default(), f64::INFINITY),
-        Prepared::Modbus(mut daq) => (context.cycle(daq.as_mut()), StepCounts::default(), f64::INFINITY),
+        Prepared::Modbus(mut daq) => {
+            let finished = context.cycle(daq.as_mut());
+            request_ns = Some(daq.request_latency());
+            (finished, StepCounts::default(), f64::INFINITY)
+        }
         Prepared::Model => dispatch(scene, context),
     };
     let stats = DriverStats {
         kind: scene.plant.driver,
         dropped_readings: finished.dropped,
         volts_after_stop: finished.left_volts,
+        request_ns,
     };
     let report = Report {
         equilibria: start.equilibria.clone(),

@@ -220,6 +220,10 @@ pub struct DriverStats {
     /// The voltage left applied when the driver was deactivated, V; null if
     /// its deactivation failed.
     pub volts_after_stop: Option<f64>,
+    /// A device on a network: how long each tick's exchange with it took
+    /// (setpoint written and sensor read), ns.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub request_ns: Option<Percentiles>,
 }
 
 impl Summary {

@@ -23,6 +23,7 @@ mod link;
 pub use link::{Link, LinkError};
 
 use super::{Driver, DriverError, ReadStatus, Reading};
+use balloon_core::output::{Latency, Percentiles};
 use balloon_core::scene::{Modbus, ModbusExchange, RegisterFormat};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -52,6 +53,8 @@ struct Slot {
     fault: Option<String>,
     /// The connection, handed back when the thread ends.
     link: Option<Link>,
+    /// How long each exchange that got a reading took.
+    latency: Latency,
 }
 
 struct Shared {
@@ -174,6 +177,11 @@ impl ModbusDriver {
         }
     }
 
+    /// How long the run's exchanges took (setpoint and reading), ns.
+    pub fn request_latency(&self) -> Percentiles {
+        self.shared.lock().latency.percentiles()
+    }
+
     /// Stop the I/O thread and take the connection back, if it still has one.
     fn stop_io(&mut self) {
         if let Some(io) = self.io.take() {
@@ -254,6 +262,7 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, origin: Instant, idle
             slot.nudged = false;
             slot.setpoint.take()
         };
+        let began = Instant::now();
         let result = match (&setpoint, cfg.exchange) {
             (Some(words), ModbusExchange::ReadWrite) => {
                 write_read_sample(&mut link, &cfg, words, origin).map_err(|e| classify(&cfg, e, cfg.amplifier.register))
@@ -267,9 +276,11 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, origin: Instant, idle
         let failure = match result {
             Ok(sample) => {
                 timeouts = 0;
+                let took = u64::try_from(began.elapsed().as_nanos()).unwrap_or(u64::MAX);
                 let mut slot = shared.lock();
                 slot.taken += 1;
                 slot.sample = Some(sample);
+                slot.latency.record(took);
                 continue;
             }
             Err(f) => f,
