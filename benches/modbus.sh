@@ -20,7 +20,7 @@ cd "$(dirname "$0")/.."
 out=${1:-out/bench-modbus}
 reps=${2:-3}
 python=${BALLOON_PYTHON:-target/python/bin/python}
-bin=target/release/balloon
+bin=${CARGO_TARGET_DIR:-target}/release/balloon
 scene=config/rig-modbus-labjack.toml
 cargo build --release --workspace -q
 rm -rf "$out"

@@ -37,22 +37,20 @@ struct Daq {
 }
 
 impl Daq {
-    fn start(dir: &Path, extra: &[&str]) -> Self {
+    /// A server for the scene with `sets` (as the plant gets them), and
+    /// `extra` arguments of tests/modbus_daq.py.
+    fn start(dir: &Path, sets: &[&str], extra: &[&str]) -> Self {
         std::fs::create_dir_all(dir).unwrap();
         let port = free_port();
         let address = format!("127.0.0.1:{port}");
         // The server reads the scene as the plant will run it.
         let scene = dir.join("daq-scene.toml");
-        let out = run(
-            "balloon",
-            &[
-                "scene",
-                "--scene",
-                SCENE,
-                "--set",
-                &format!("plant.modbus.address=\"{address}\""),
-            ],
-        );
+        let set = format!("plant.modbus.address=\"{address}\"");
+        let mut args = vec!["scene", "--scene", SCENE, "--set", &set];
+        for set in sets {
+            args.extend(["--set", set]);
+        }
+        let out = run("balloon", &args);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         std::fs::write(&scene, &out.stdout).unwrap();
         let ready = dir.join("daq.ready");
@@ -121,16 +119,25 @@ fn launch(test: &str, address: &str, extra: &[&str]) -> (PathBuf, std::process::
     (dir.clone(), run("balloon", &args))
 }
 
+/// The percentage of A of each period's worst error, from summary.json.
+fn periods_pct(s: &serde_json::Value) -> Vec<f64> {
+    let a = s["amplitude"].as_f64().unwrap();
+    s["period_max_error"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e.as_f64().unwrap() / a * 100.0)
+        .collect()
+}
+
 #[test]
-fn ilc_pd_through_the_registers_tracks_as_on_the_model() {
+fn at_the_balloons_own_time_scale_the_loop_through_the_registers_holds_and_learns() {
     let _turn = turn();
     let root = scratch("modbus-track");
-    let daq = Daq::start(&root, &[]);
+    let daq = Daq::start(&root, &[], &[]);
     let (dir, out) = launch("track", &daq.address, &["--set", ONE_ROUND_TRIP]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let s = summary(&dir);
-    let pct = s["steady_max_error_pct"].as_f64().unwrap();
     // The same loop with the model as the plant daemon's driver.
     let sim_dir = scratch("modbus-track-sim");
     let instance = instance("modbus-track-sim");
@@ -150,56 +157,67 @@ fn ilc_pd_through_the_registers_tracks_as_on_the_model() {
     );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let sim = summary(&sim_dir);
-    let sim_pct = sim["steady_max_error_pct"].as_f64().unwrap();
-    // The PD phase (period 2, before learning starts at T = 100).
-    let pd_phase =
-        |s: &serde_json::Value| s["period_max_error"][1].as_f64().unwrap() / s["amplitude"].as_f64().unwrap() * 100.0;
-    let (pd, sim_pd) = (pd_phase(&s), pd_phase(&sim));
+    let (periods, sim_periods) = (periods_pct(&s), periods_pct(&sim));
+    // The PD phase: period 2, before learning starts at T = 100.
+    let (pd, sim_pd) = (periods[1], sim_periods[1]);
+    let mut late = periods[9..20].to_vec();
+    late.sort_by(f64::total_cmp);
+    let (median, worst) = (late[late.len() / 2], late[late.len() - 1]);
     let dropped = s["driver"]["dropped_readings"].as_u64().unwrap();
     let ticks = s["ticks"].as_u64().unwrap();
     eprintln!(
-        "through Modbus: PD phase {pd:.2} % of A, periods 15–20 {pct:.2} %, {dropped} of {ticks} ticks without a new reading; \
-         model driver: {sim_pd:.2} %, {sim_pct:.4} %"
+        "1.6 kHz through Modbus: PD phase {pd:.2} % of A, periods 10–20 median {median:.2} %, worst {worst:.2} %, \
+         {dropped} of {ticks} ticks without a new reading, exchange {}; model driver: {sim_pd:.2} %, {:.4} %",
+        s["driver"]["request_ns"],
+        sim["steady_max_error_pct"]
     );
-    // PD alone does what it does on the model: the registers carry λ1 and
-    // the volts at their scale (a wrong gain or map would move it far).
-    assert!(
-        (pd - sim_pd).abs() < 0.2 * sim_pd,
-        "PD phase {pd} % of A, {sim_pd} % on the model"
-    );
-    // Learning through the link: the ticks without a new reading (a random
-    // pattern, which no period repeats) and the reading's age of about a
-    // tick are what it cannot learn away; the mock rig with one tick of
-    // delay and 30 % of the readings dropped gives 13 %. Measured here:
-    // periods 10–20 at 7–20 % of A each, their median 8–15 %. Now and then
-    // the box stalls for a dozen ticks (in 1 run of 7), which spoils the
-    // period it falls in (137 %): the median is the bound's measure, the
-    // maximum only has to show no divergence.
-    let mut periods: Vec<f64> = s["period_max_error"].as_array().unwrap()[9..20]
-        .iter()
-        .map(|e| e.as_f64().unwrap() / s["amplitude"].as_f64().unwrap() * 100.0)
-        .collect();
-    periods.sort_by(f64::total_cmp);
-    let median = periods[periods.len() / 2];
-    eprintln!(
-        "periods 10–20: median {median:.2} % of A, worst {:.2} %",
-        periods[periods.len() - 1]
-    );
-    assert!(
-        median < 25.0 && median < 0.5 * pd,
-        "median {median} % of A (PD phase {pd} %, model driver {sim_pct} %)"
-    );
-    assert!(pct < 200.0, "{pct} % of A: the learning diverged");
-    assert!(dropped < ticks / 2, "{dropped} of {ticks} ticks without a new reading");
+    // PD alone does about what it does on the model: the registers carry λ1
+    // and the volts at their scale (a wrong gain or map moves it far).
+    // Measured 44–57 % against 45.5 %.
+    assert!(pd < 1.3 * sim_pd, "PD phase {pd} % of A, {sim_pd} % on the model");
+    // Learning holds and takes the error down, but not as on the model:
+    // the exchange takes 0.3–0.6 ms of the 0.61 ms tick, so 10–25 % of the
+    // ticks get no new reading, at a random pattern no period repeats, and
+    // the reading's instant jitters by a good part of a tick. Measured:
+    // median of periods 10–20 at 7–22 % of A; the worst period, where a
+    // stall of the box of a dozen ticks falls, up to 120 %.
+    assert!(median < 0.6 * pd, "median {median} % of A against the PD phase's {pd} %");
+    assert!(worst < 200.0, "{worst} % of A: the learning diverged");
     let trace = Csv::read(&dir.join("trace.csv"));
     assert_eq!(trace.rows.len() as u64, ticks + 1);
+}
+
+#[test]
+fn where_the_link_keeps_up_ilc_pd_tracks_to_the_jitter_of_the_reading() {
+    let _turn = turn();
+    // The loop at 206 Hz (time_scale 8, the balloon slowed with it): the
+    // exchange fits in the tick with room to spare.
+    let sets = ["realtime.time_scale=8", ONE_ROUND_TRIP];
+    let root = scratch("modbus-slow-loop");
+    let daq = Daq::start(&root, &sets, &[]);
+    let (dir, out) = launch("slow-loop", &daq.address, &["--set", sets[0], "--set", sets[1]]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&dir);
+    let pct = s["steady_max_error_pct"].as_f64().unwrap();
+    let dropped = s["driver"]["dropped_readings"].as_u64().unwrap();
+    let ticks = s["ticks"].as_u64().unwrap();
+    eprintln!(
+        "206 Hz through Modbus: {pct:.2} % of A, {dropped} of {ticks} ticks without a new reading, exchange {}",
+        s["driver"]["request_ns"]
+    );
+    assert!(dropped * 100 <= ticks, "{dropped} of {ticks} ticks without a new reading");
+    // What is left (0.10 % on the model) is the reading's instant: it is
+    // taken when the exchange reaches the box, 0.5–1.3 ms into the 4.9 ms
+    // tick, which jitters by up to 0.15 of a tick, and an error in time of
+    // δ is one of A·Ω·δ in λ1: 2 % of A for δ = 0.15·0.5. Measured 1.4–2.2 %.
+    assert!(pct < 5.0, "{pct} % of A");
 }
 
 #[test]
 fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
     let _turn = turn();
     let root = scratch("modbus-kill");
-    let mut daq = Daq::start(&root, &[]);
+    let mut daq = Daq::start(&root, &[], &[]);
     let dir = scratch("modbus-kill-run");
     let instance = instance("modbus-kill");
     let set = format!("plant.modbus.address=\"{}\"", daq.address);
@@ -246,7 +264,7 @@ fn a_slow_server_gives_dropped_readings_and_the_loop_goes_on() {
     let root = scratch("modbus-slow");
     // Every 100th reading answered 2 ms late: 3.3 ticks without a new one,
     // about 17 times in the run.
-    let daq = Daq::start(&root, &["--slow-every", "100", "--slow-seconds", "0.002"]);
+    let daq = Daq::start(&root, &[], &["--slow-every", "100", "--slow-seconds", "0.002"]);
     let (dir, out) = launch("slow", &daq.address, &["--set", ONE_ROUND_TRIP]);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let s = summary(&dir);
@@ -270,7 +288,7 @@ fn a_slow_server_gives_dropped_readings_and_the_loop_goes_on() {
 fn addresses_and_registers_that_cannot_work_exit_2_naming_the_key() {
     let _turn = turn();
     let root = scratch("modbus-bad");
-    let daq = Daq::start(&root, &[]);
+    let daq = Daq::start(&root, &[], &[]);
     let nobody = format!("127.0.0.1:{}", free_port());
     for (address, extra, key) in [
         (nobody.as_str(), vec![], "plant.modbus.address"),

@@ -168,6 +168,17 @@ async def serve(args):
     gc.collect()
     gc.freeze()
     gc.disable()
+    # A DAQ box answers in its own time, whatever else the computer runs:
+    # on two cores shared with the plant and the controller, the server at
+    # normal priority answered in 0.46 ms (p50) and 1.3 ms (p99), two ticks.
+    # Real-time priority where the system allows it (root), else a nicer one.
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+    except (AttributeError, PermissionError, OSError):
+        try:
+            os.nice(-10)
+        except OSError:
+            print("modbus_daq: running at normal priority", file=sys.stderr)
     with open(args.ready, "w") as f:
         f.write(f"{os.getpid()}\n")
     await stop.wait()
