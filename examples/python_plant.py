@@ -72,14 +72,14 @@ class Failure(Exception):
 # alignment when a port opens a service another process created.
 # --------------------------------------------------------------------------
 
-WIRE_VERSION = 3  # Sample.version
+WIRE_VERSION = 4  # Sample.version
 SAMPLE_END = 1  # Sample.flags bit 0: the run is over, answer nothing
 SAMPLE_OUTAGE = 2  # bit 1: the plant applies the safe voltage, do not learn
 APPLIED_NONE = 2**64 - 1  # applied_seq: the previous tick's voltage answered no sample
 
 
 class Sample(ctypes.Structure):
-    """Plant -> controller, 56 bytes (wire version 3)."""
+    """Plant -> controller, 64 bytes (wire version 4)."""
 
     _fields_ = [
         ("seq", ctypes.c_uint64),
@@ -92,6 +92,8 @@ class Sample(ctypes.Structure):
         # controller learns from what the balloon received, not from its own answer.
         ("applied_seq", ctypes.c_uint64),
         ("applied_voltage", ctypes.c_double),
+        # When lambda1 was measured: t, for this plant reads the model at the tick.
+        ("measured_t", ctypes.c_double),
     ]
 
     @staticmethod
@@ -103,7 +105,7 @@ PLAN_TICKS = 128  # VoltageCommand.plan: the voltages planned for the ticks afte
 
 
 class VoltageCommand(ctypes.Structure):
-    """Controller -> plant, 1088 bytes (wire version 3). This lockstep plant applies
+    """Controller -> plant, 1088 bytes (wire version 4). This lockstep plant applies
     the command's own voltage; a realtime plant applies `plan` when answers are late."""
 
     _fields_ = [
@@ -554,7 +556,7 @@ class Link:
         None for the safe voltage; its voltage)."""
         applied_seq, applied_voltage = applied
         seq_field = APPLIED_NONE if applied_seq is None else applied_seq
-        payload = Sample(seq, t, lambda1, lambda1_dot, flags, WIRE_VERSION, seq_field, applied_voltage)
+        payload = Sample(seq, t, lambda1, lambda1_dot, flags, WIRE_VERSION, seq_field, applied_voltage, t)
         sample = self.publisher.loan_uninit()
         sample.write_payload(payload).send()
         if self.notify:

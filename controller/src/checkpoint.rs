@@ -318,6 +318,7 @@ mod tests {
             law.command(&Sample {
                 n,
                 t,
+                measured_t: t,
                 lambda1: 1.8 + 0.01 * (t * 0.3).sin(),
                 lambda1_dot: Some(0.0),
                 learn: true,

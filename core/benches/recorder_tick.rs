@@ -46,6 +46,7 @@ fn record(c: &mut Criterion) {
                             n,
                             t,
                             state: State::new(1.8 + 0.05 * t.sin(), 0.05 * t.cos()),
+                            state_t: t,
                             voltage: 0.1 + 1e-3 * t.sin(),
                             control: Some(ControlTerms {
                                 phi_pd: 1e-3 * t.cos(),

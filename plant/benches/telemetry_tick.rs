@@ -43,6 +43,7 @@ fn push(c: &mut Criterion) {
                         n,
                         t: n as f64 * 0.01,
                         state: State::new(1.8, 0.0),
+                        state_t: n as f64 * 0.01,
                         voltage: 0.1,
                         control: Some(ControlTerms::safe(0.1)),
                         served: Served::Fresh,

@@ -221,7 +221,13 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         let stale = reading.status == ReadStatus::Dropped;
         let rate = reading.stretch_rate.map(|r| scales.rate_from_si(r));
         let flags = if stale { SAMPLE_STALE } else { 0 };
-        let sample = SampleMsg::new(n, t, reading.stretch, rate, flags, applied);
+        // When the stretch was measured, in t0: the tick's own instant, bit
+        // for bit, for a device read at the tick (the model: its time is
+        // `to_seconds(t)` exactly, so the age is 0), earlier for an older
+        // reading (a sensor's delay, a DAQ box's round trip).
+        let age = scales.to_seconds(t) - reading.time;
+        let measured_t = t - age / scales.seconds;
+        let sample = SampleMsg::new(n, t, reading.stretch, rate, flags, applied).measured_at(measured_t);
         *dropped += u64::from(stale);
         let command = match link.exchange(&sample) {
             Ok(command) => command,
@@ -236,14 +242,17 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
             seq: command.seq,
             voltage: scales.from_volts(volts),
         };
-        // A real device knows only its readings; a driver without λ1' records 0.
-        let state = driver
-            .truth()
-            .unwrap_or_else(|| State::new(sample.lambda1, rate.unwrap_or(0.0)));
+        // A real device knows only its readings, of when they were taken; a
+        // driver without λ1' records 0.
+        let (state, state_t) = match driver.truth() {
+            Some(truth) => (truth, t),
+            None => (State::new(sample.lambda1, rate.unwrap_or(0.0)), measured_t),
+        };
         let record = Record {
             n,
             t,
             state,
+            state_t,
             voltage: applied.voltage,
             control: Some(command.terms),
             served: command.served,

@@ -553,6 +553,7 @@ mod tests {
             n,
             t,
             state: State::new(1.5 + 1e-3 * n as f64, -0.25),
+            state_t: t,
             voltage: 0.1,
             control: Some(ControlTerms {
                 voltage: 0.1,

@@ -275,6 +275,7 @@ mod tests {
             n: 7,
             t: 0.07,
             state: State::new(1.25, -0.5),
+            state_t: 0.07,
             voltage: 0.3,
             control: Some(ControlTerms {
                 voltage: 0.3,

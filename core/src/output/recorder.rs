@@ -63,7 +63,7 @@ impl Tracking {
 
     /// `(λ1d, λ1d − λ1)` of the sample, counted in the metrics.
     pub fn track(&mut self, s: &Record) -> (f64, f64) {
-        let (lambda_d, _) = self.reference.at(s.t);
+        let (lambda_d, _) = self.reference.at(s.state_t);
         let error = lambda_d - s.state[0];
         self.errors.record(s.t, error);
         let counter = match s.served {

@@ -74,6 +74,7 @@ impl<C: Controller> VoltageSource for ClosedLoop<C> {
         let sample = Sample {
             n,
             t,
+            measured_t: t,
             lambda1: x[0],
             lambda1_dot: self.measured_rate.then(|| self.scales.rate_round_trip(x[1])),
             learn: true,
@@ -111,6 +112,10 @@ pub struct Record {
     pub n: u64,
     pub t: f64,
     pub state: State,
+    /// When `state` was there: `t` for a simulated device's exact state, the
+    /// instant it was measured for a real device's reading (older than the
+    /// tick). The tracking error compares it with the reference there.
+    pub state_t: f64,
     /// The voltage applied at `t`.
     pub voltage: f64,
     /// The controller's terms (closed loop only): what it computed for the
@@ -325,6 +330,7 @@ where
             n,
             t,
             state: x,
+            state_t: t,
             voltage: law.at(t),
             control,
             served: Served::Fresh,

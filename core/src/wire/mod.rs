@@ -16,8 +16,11 @@ use iceoryx2::prelude::ZeroCopySend;
 /// 2 added what the plant applied over the previous tick (a version-1 peer's
 /// 40-byte sample is refused by iceoryx2 itself: another payload size); 3
 /// renamed the sample's type (`balloon::Sample`) and service (`<instance>/sample`)
-/// with the layout unchanged, so a version-2 peer is refused by name.
-pub const WIRE_VERSION: u32 = 3;
+/// with the layout unchanged, so a version-2 peer is refused by name; 4 added
+/// when the stretch was measured (a reading older than its tick: a sensor's
+/// delay, a network's round trip), so a version-3 peer's 56-byte sample is
+/// refused by iceoryx2 (another payload size).
+pub const WIRE_VERSION: u32 = 4;
 
 /// [`SampleMsg::applied_seq`] when the previous tick's voltage answered no
 /// sample: the safe voltage (or, at tick 0, the driver's start-up voltage).
@@ -70,6 +73,13 @@ pub struct SampleMsg {
     pub applied_seq: u64,
     /// The voltage applied over the previous tick, as the driver reported it.
     pub applied_voltage: f64,
+    /// When `lambda1` was measured: `t` for a device read at the tick,
+    /// earlier for one whose reading is older (a sensor's delay, a DAQ
+    /// box's round trip). A controller compares the stretch with its
+    /// reference at this instant, not at `t`: with a reading a tick old,
+    /// comparing it with the reference at `t` is an error of A·Ω·tick that
+    /// no feedback or learning removes.
+    pub measured_t: f64,
 }
 
 /// What the plant applied over a tick: the command's `seq` (`None`: the safe
@@ -131,7 +141,13 @@ impl SampleMsg {
             version: WIRE_VERSION,
             applied_seq: applied.seq.unwrap_or(APPLIED_NONE),
             applied_voltage: applied.voltage,
+            measured_t: t,
         }
+    }
+
+    /// The same sample, its stretch measured at `measured_t`.
+    pub fn measured_at(self, measured_t: f64) -> Self {
+        Self { measured_t, ..self }
     }
 
     /// The measured rate, if the source measured one.
@@ -233,7 +249,7 @@ mod tests {
     /// The layout documented in docs/wire.md.
     #[test]
     fn layout_is_as_documented() {
-        assert_eq!(size_of::<SampleMsg>(), 56);
+        assert_eq!(size_of::<SampleMsg>(), 64);
         assert_eq!(
             [
                 offset_of!(SampleMsg, seq),
@@ -248,9 +264,10 @@ mod tests {
                 offset_of!(SampleMsg, flags),
                 offset_of!(SampleMsg, version),
                 offset_of!(SampleMsg, applied_seq),
-                offset_of!(SampleMsg, applied_voltage)
+                offset_of!(SampleMsg, applied_voltage),
+                offset_of!(SampleMsg, measured_t)
             ],
-            [24, 32, 36, 40, 48]
+            [24, 32, 36, 40, 48, 56]
         );
         assert_eq!(size_of::<CommandMsg>(), 64 + 8 * PLAN_TICKS);
         assert_eq!(

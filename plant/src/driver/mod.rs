@@ -36,8 +36,10 @@ pub struct Reading {
     pub stretch: f64,
     /// dλ1/dt in 1/s, when the device measures it.
     pub stretch_rate: Option<f64>,
-    /// When the measured stretch was there, s since activation (a sensor's
-    /// delay shows as a timestamp older than the tick).
+    /// When the measured stretch was there, s of the balloon's time since
+    /// tick 0 (tick n is at `n·tick·t0`; a sensor's delay or a network's
+    /// round trip shows as a timestamp older than the tick). The controller
+    /// compares the stretch with its reference at this instant.
     pub time: f64,
     pub status: ReadStatus,
 }

@@ -78,6 +78,11 @@ impl Link {
         })
     }
 
+    /// How long each request may take from now on.
+    pub fn set_timeout(&mut self, timeout: Duration) {
+        self.timeout = timeout;
+    }
+
     /// Whether a timeout left the stream out of frame (connect again).
     pub fn broken(&self) -> bool {
         self.broken

@@ -30,13 +30,19 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 /// One sensor reading: λ1, dλ1/dt in 1/s if there is a rate register, and
-/// when the request went out (s since activation).
+/// when the box took it: the middle of the request's round trip (the box
+/// reads its input when the request arrives; on a symmetric link that is
+/// half the round trip after it went out).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Sample {
     stretch: f64,
     rate: Option<f64>,
-    time: f64,
+    at: Instant,
 }
+
+/// How long the probes of [`ModbusDriver::connect`] may take: nothing runs
+/// yet, so a busy box or network is not a fault there.
+const PROBE_TIMEOUT: Duration = Duration::from_secs(1);
 
 /// What the tick loop and the I/O thread share.
 #[derive(Default)]
@@ -78,25 +84,33 @@ pub struct ModbusDriver {
     link: Option<Link>,
     shared: Arc<Shared>,
     io: Option<JoinHandle<()>>,
-    origin: Instant,
-    last: Reading,
+    /// Reads so far: the next one is tick `reads`.
+    reads: u64,
+    /// Wall seconds per second of the balloon's time (`realtime.time_scale`).
+    time_scale: f64,
+    last: Sample,
     seen: u64,
 }
 
 impl ModbusDriver {
     /// Connect to the box and read the sensor and the DAC register once, so
     /// that an address nothing listens on or a register the device does not
-    /// have is found before the loop starts. `tick` is the loop's period.
-    pub fn connect(cfg: &Modbus, safe_volts: f64, tick: Duration) -> Result<Self, (&'static str, String)> {
+    /// have is found before the loop starts. `tick` is the loop's period,
+    /// `time_scale` its wall seconds per second of the balloon's time.
+    pub fn connect(
+        cfg: &Modbus,
+        safe_volts: f64,
+        tick: Duration,
+        time_scale: f64,
+    ) -> Result<Self, (&'static str, String)> {
         let timeout = Duration::from_secs_f64(cfg.timeout);
-        let mut link = Link::connect(&cfg.address, cfg.unit, timeout).map_err(|e| {
+        let mut link = Link::connect(&cfg.address, cfg.unit, PROBE_TIMEOUT.max(timeout)).map_err(|e| {
             (
                 "plant.modbus.address",
                 format!("cannot connect to {}: {e}", cfg.address),
             )
         })?;
-        let origin = Instant::now();
-        let sample = read_sample(&mut link, cfg, origin).map_err(|e| ("plant.modbus.sensor.register", e))?;
+        let sample = read_sample(&mut link, cfg).map_err(|f| ("plant.modbus.sensor.register", f.message()))?;
         let held = if cfg.amplifier.read_back {
             Some(
                 link.read(
@@ -125,13 +139,9 @@ impl ModbusDriver {
                 wake: Condvar::new(),
             }),
             io: None,
-            origin,
-            last: Reading {
-                stretch: sample.stretch,
-                stretch_rate: sample.rate,
-                time: 0.0,
-                status: ReadStatus::Fresh,
-            },
+            reads: 0,
+            time_scale,
+            last: sample,
             seen: 0,
         };
         if cfg.exchange == ModbusExchange::ReadWrite {
@@ -140,13 +150,16 @@ impl ModbusDriver {
             // the loop starts.
             let words = held.unwrap_or_else(|| driver.setpoint(safe_volts).0);
             if let Some(link) = driver.link.as_mut() {
-                write_read_sample(link, cfg, &words, origin).map_err(|e| {
+                write_read_sample(link, cfg, &words).map_err(|f| {
                     (
                         "plant.modbus.exchange",
-                        format!("{}: read-write (function 23): {e}", cfg.address),
+                        format!("read-write (function 23): {}", f.message()),
                     )
                 })?;
             }
+        }
+        if let Some(link) = driver.link.as_mut() {
+            link.set_timeout(timeout);
         }
         Ok(driver)
     }
@@ -193,28 +206,33 @@ impl ModbusDriver {
     }
 }
 
+/// `request`'s answer and the middle of its round trip.
+fn timed<T>(request: impl FnOnce() -> T) -> (T, Instant) {
+    let sent = Instant::now();
+    let answer = request();
+    (answer, sent + sent.elapsed() / 2)
+}
+
 /// Read the sensor (and the rate register) once, mapped and range-checked.
-fn read_sample(link: &mut Link, cfg: &Modbus, origin: Instant) -> Result<Sample, String> {
-    let time = origin.elapsed().as_secs_f64();
+fn read_sample(link: &mut Link, cfg: &Modbus) -> Result<Sample, Failure> {
     let s = &cfg.sensor;
-    let words = link
-        .read(s.kind, s.register, s.format.words())
-        .map_err(|e| format!("{}: register {}: {e}", cfg.address, s.register))?;
-    sample(link, cfg, &words, time)
+    let (words, at) = timed(|| link.read(s.kind, s.register, s.format.words()));
+    let words = words.map_err(|e| classify(cfg, e, s.register))?;
+    sample(link, cfg, &words, at).map_err(Failure::Fatal)
 }
 
 /// Write the DAC and read the sensor in one request (function 23), then
 /// the rate register if there is one.
-fn write_read_sample(link: &mut Link, cfg: &Modbus, setpoint: &[u16], origin: Instant) -> Result<Sample, LinkError> {
-    let time = origin.elapsed().as_secs_f64();
+fn write_read_sample(link: &mut Link, cfg: &Modbus, setpoint: &[u16]) -> Result<Sample, Failure> {
     let s = &cfg.sensor;
-    let words = link.write_read(cfg.amplifier.register, setpoint, s.register, s.format.words())?;
-    sample(link, cfg, &words, time).map_err(LinkError::Refused)
+    let (words, at) = timed(|| link.write_read(cfg.amplifier.register, setpoint, s.register, s.format.words()));
+    let words = words.map_err(|e| classify(cfg, e, s.register))?;
+    sample(link, cfg, &words, at).map_err(Failure::Fatal)
 }
 
 /// The sensor's `words` as λ1, range-checked, with the rate register read
-/// if there is one; `time` is when the request went out.
-fn sample(link: &mut Link, cfg: &Modbus, words: &[u16], time: f64) -> Result<Sample, String> {
+/// if there is one; `at` is when the box took the reading.
+fn sample(link: &mut Link, cfg: &Modbus, words: &[u16], at: Instant) -> Result<Sample, String> {
     let map = |input: &balloon_core::scene::Input, words: &[u16]| {
         input.scale * input.format.decode(words).unwrap_or(f64::NAN) + input.offset
     };
@@ -239,12 +257,12 @@ fn sample(link: &mut Link, cfg: &Modbus, words: &[u16], time: f64) -> Result<Sam
         }
         None => None,
     };
-    Ok(Sample { stretch, rate, time })
+    Ok(Sample { stretch, rate, at })
 }
 
 /// The I/O thread: one exchange (setpoint, then sensor) each time the loop
 /// wakes it, until told to stop or the device fails.
-fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, origin: Instant, idle: Duration) {
+fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, idle: Duration) {
     let mut timeouts = 0u32;
     loop {
         let setpoint = {
@@ -264,14 +282,12 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, origin: Instant, idle
         };
         let began = Instant::now();
         let result = match (&setpoint, cfg.exchange) {
-            (Some(words), ModbusExchange::ReadWrite) => {
-                write_read_sample(&mut link, &cfg, words, origin).map_err(|e| classify(&cfg, e, cfg.amplifier.register))
-            }
+            (Some(words), ModbusExchange::ReadWrite) => write_read_sample(&mut link, &cfg, words),
             (Some(words), ModbusExchange::Separate) => link
                 .write(cfg.amplifier.register, words)
                 .map_err(|e| classify(&cfg, e, cfg.amplifier.register))
-                .and_then(|()| read_sample(&mut link, &cfg, origin).map_err(Failure::Fatal)),
-            (None, _) => read_sample(&mut link, &cfg, origin).map_err(Failure::Fatal),
+                .and_then(|()| read_sample(&mut link, &cfg)),
+            (None, _) => read_sample(&mut link, &cfg),
         };
         let failure = match result {
             Ok(sample) => {
@@ -286,7 +302,7 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, origin: Instant, idle
             Err(f) => f,
         };
         match failure {
-            Failure::Timeout => {
+            Failure::Timeout(_) => {
                 timeouts += 1;
                 if setpoint.is_some() {
                     // Not known to be applied: write it again next time,
@@ -322,14 +338,24 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, origin: Instant, idle
     }
 }
 
+/// Why an exchange failed: a timeout (the I/O thread tries again, up to
+/// `max_timeouts` in a row) or anything else (the run stops).
 enum Failure {
-    Timeout,
+    Timeout(String),
     Fatal(String),
+}
+
+impl Failure {
+    fn message(self) -> String {
+        match self {
+            Self::Timeout(m) | Self::Fatal(m) => m,
+        }
+    }
 }
 
 fn classify(cfg: &Modbus, e: LinkError, register: u16) -> Failure {
     match e {
-        LinkError::Timeout(_) => Failure::Timeout,
+        LinkError::Timeout(_) => Failure::Timeout(format!("{}: register {register}: {e}", cfg.address)),
         LinkError::Lost(e) => Failure::Fatal(format!("lost the connection to {}: {e}", cfg.address)),
         LinkError::Refused(e) => Failure::Fatal(format!("{}: register {register}: {e}", cfg.address)),
     }
@@ -344,25 +370,18 @@ impl Driver for ModbusDriver {
             .ok_or_else(|| DriverError::Device(format!("{}: not connected", self.cfg.address)))?;
         link.write(self.cfg.amplifier.register, &words)
             .map_err(|e| DriverError::Device(format!("{}: writing the safe voltage: {e}", self.cfg.address)))?;
-        self.origin = Instant::now();
-        let sample = read_sample(link, &self.cfg, self.origin).map_err(DriverError::Device)?;
-        self.last = Reading {
-            stretch: sample.stretch,
-            stretch_rate: sample.rate,
-            time: sample.time,
-            status: ReadStatus::Fresh,
-        };
+        self.last = read_sample(link, &self.cfg).map_err(|f| DriverError::Device(f.message()))?;
         let Some(link) = self.link.take() else {
             return Err(DriverError::Device(format!("{}: not connected", self.cfg.address)));
         };
-        let (cfg, shared, origin) = (self.cfg.clone(), Arc::clone(&self.shared), self.origin);
+        let (cfg, shared) = (self.cfg.clone(), Arc::clone(&self.shared));
         // The thread sleeps between exchanges; the idle wait only bounds how
         // long it takes to notice a stop if the loop never writes.
         let idle = self.tick.max(Duration::from_millis(1)) * 4;
         self.io = Some(
             std::thread::Builder::new()
                 .name("modbus-io".into())
-                .spawn(move || serve(link, cfg, shared, origin, idle))
+                .spawn(move || serve(link, cfg, shared, idle))
                 .map_err(|e| DriverError::Device(format!("cannot start the Modbus I/O thread: {e}")))?,
         );
         Ok(())
@@ -370,24 +389,34 @@ impl Driver for ModbusDriver {
 
     fn read(&mut self) -> Result<Reading, DriverError> {
         self.fault()?;
-        let slot = self.shared.lock();
-        match slot.sample {
-            Some(s) if slot.taken > self.seen => {
-                self.seen = slot.taken;
-                self.last = Reading {
-                    stretch: s.stretch,
-                    stretch_rate: s.rate,
-                    time: s.time,
-                    status: ReadStatus::Fresh,
-                };
-                Ok(self.last)
+        // The loop reads at its tick: this read is tick n, at n·tick of the
+        // balloon's time, and the reading is as old as the time since the
+        // box took it (in the balloon's seconds), so the controller compares
+        // it with its reference where it was taken. (A tick the loop starts
+        // late makes the reading look that much older than it is.)
+        let now = Instant::now();
+        let n = self.reads;
+        self.reads += 1;
+        let status = {
+            let slot = self.shared.lock();
+            match slot.sample {
+                Some(s) if slot.taken > self.seen => {
+                    self.seen = slot.taken;
+                    self.last = s;
+                    ReadStatus::Fresh
+                }
+                // Nothing new since the last tick: the last reading again, flagged.
+                _ => ReadStatus::Dropped,
             }
-            // Nothing new since the last tick: the last reading again, flagged.
-            _ => Ok(Reading {
-                status: ReadStatus::Dropped,
-                ..self.last
-            }),
-        }
+        };
+        let age = now.saturating_duration_since(self.last.at).as_secs_f64();
+        let tick = self.tick.as_secs_f64();
+        Ok(Reading {
+            stretch: self.last.stretch,
+            stretch_rate: self.last.rate,
+            time: (n as f64 * tick - age) / self.time_scale,
+            status,
+        })
     }
 
     fn write(&mut self, volts: f64) -> Result<f64, DriverError> {
