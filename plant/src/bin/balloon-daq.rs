@@ -1,0 +1,60 @@
+//! `balloon-daq`: serve a scene's `[plant.modbus]` registers with the balloon
+//! behind them (balloon_plant::daq_emulator), until stopped.
+
+use balloon_core::daemon::SceneArgs;
+use balloon_plant::daq_emulator::{self, Options};
+use clap::Parser;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// A DAQ box in software: the Modbus TCP registers of the scene's
+/// `[plant.modbus]`, with the scene's balloon behind them in real time
+/// (slowed by `realtime.time_scale`). Rehearse a rig's scene against it:
+/// `balloon-daq --scene S --listen 127.0.0.1:1502`, then `balloon launch
+/// --scene S --set plant.modbus.address='"127.0.0.1:1502"'`.
+#[derive(Debug, Parser)]
+#[command(name = "balloon-daq", version, about)]
+struct Args {
+    #[command(flatten)]
+    scene: SceneArgs,
+    /// Listen here (`host:port`, port 0 for any) instead of at the scene's
+    /// `plant.modbus.address`.
+    #[arg(long, value_name = "ADDRESS")]
+    listen: Option<String>,
+    /// Write the address listened on to FILE once the box is up.
+    #[arg(long, value_name = "FILE")]
+    ready: Option<PathBuf>,
+    /// Answer every N-th reading late (a busy box); 0 for never.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    slow_every: u64,
+    /// How late, in milliseconds.
+    #[arg(long, value_name = "MS", default_value_t = 0.0)]
+    slow_ms: f64,
+}
+
+fn main() -> ExitCode {
+    balloon_core::daemon::init_logging();
+    let args = Args::parse();
+    let scene = match args.scene.load() {
+        Ok(s) => s,
+        Err(e) => return balloon_core::daemon::report_failure(&e, balloon_core::exit::BAD_INPUT),
+    };
+    if !(args.slow_ms.is_finite() && args.slow_ms >= 0.0) {
+        eprintln!(
+            "error: --slow-ms {}: must be a finite number of milliseconds ≥ 0",
+            args.slow_ms
+        );
+        return ExitCode::from(balloon_core::exit::BAD_INPUT);
+    }
+    let options = Options {
+        listen: args.listen,
+        ready: args.ready,
+        slow_every: args.slow_every,
+        slow_by: Duration::from_secs_f64(args.slow_ms / 1000.0),
+    };
+    match daq_emulator::serve(&scene, &options) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => balloon_core::daemon::report_failure(&e, balloon_core::exit::BAD_INPUT),
+    }
+}
