@@ -126,7 +126,7 @@ class VoltageCommand(ctypes.Structure):
         return "balloon::VoltageCommand"
 
 
-assert ctypes.sizeof(Sample) == 56 and ctypes.sizeof(VoltageCommand) == 64 + 8 * PLAN_TICKS
+assert ctypes.sizeof(Sample) == 64 and ctypes.sizeof(VoltageCommand) == 64 + 8 * PLAN_TICKS
 
 
 # --------------------------------------------------------------------------

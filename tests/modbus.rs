@@ -230,7 +230,7 @@ fn assert_error_is_the_readings(dir: &Path, s: &serde_json::Value) {
 }
 
 #[test]
-fn at_the_balloons_time_scale_ilc_pd_tracks_through_the_registers() {
+fn at_206_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
     let _turn = turn();
     // The LabJack scene at 206 Hz ([`SLOWED`]; its own 1.6 kHz is
     // benches/modbus.sh's), through either exchange (function 23 in one
