@@ -286,7 +286,8 @@ fn at_206_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
             // reaches the box 0.1–0.3 ms into the tick, and 0.2–6 % of the
             // ticks get no new reading, at random, which no period repeats.
             // Measured in runs that kept their deadlines: the median of
-            // periods 10–20 at 1.4–2.6 % of A (both exchanges).
+            // periods 10–20 at 1.29–1.35 % of A with either exchange
+            // (benches/modbus.sh), 4.1 % in a busier one.
             assert!(median < 5.0, "{exchange}: median of periods 10–20 {median} % of A");
             assert!(
                 median < pd / 8.0,

@@ -11,8 +11,8 @@
 //! `amplifier.volts(setpoint)`. Any other address is an exception
 //! (illegal data address), as on a device. The balloon runs in the box's own
 //! thread — its firmware — which advances it to the present on every request
-//! and every 5 ms between them, in steps of at most one tick, under the
-//! setpoint held since the last write; the wall clock is slowed by
+//! and every 5 ms between them, in steps of at most an eighth of a tick,
+//! under the setpoint held since the last write; the wall clock is slowed by
 //! `realtime.time_scale` as the loop is. Before the plant takes over, the DAC
 //! holds the DC voltage, so the balloon rests at λ_eq, as a rig is readied
 //! before a run.
@@ -335,7 +335,9 @@ struct Balloon<M, I> {
 }
 
 impl<M: Dynamics, I: Integrator> Balloon<M, I> {
-    /// Integrate from `t` to the present, in steps of at most one tick.
+    /// Integrate from `t` to the present, with the scene's integrator in steps of at most an eighth
+    /// of a tick: the box's balloon stands for a continuous one, and where
+    /// the requests split its steps must not show.
     fn follow(&mut self, fw: &Firmware) {
         let now = Instant::now();
         let mut left = now.duration_since(self.last).as_secs_f64() / fw.wall_per_unit;
@@ -343,7 +345,7 @@ impl<M: Dynamics, I: Integrator> Balloon<M, I> {
         let phi = fw.scales.from_volts(fw.cfg.amplifier.volts(self.setpoint));
         while left > 0.0 {
             let Ok(x) = self.x else { return };
-            let step = left.min(fw.tick);
+            let step = left.min(fw.tick / 8.0);
             self.x = tick::advance(&self.model, &mut self.integrator, Held(phi), self.t, x, step).map_err(|stop| {
                 tracing::warn!("the balloon behind the box: {stop}");
             });
