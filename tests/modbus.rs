@@ -184,21 +184,10 @@ fn late_periods(s: &serde_json::Value) -> (f64, f64) {
 /// ILC-PD on the model driver, in real time: what the loop through the
 /// registers is measured against (PD phase, % of A; steady error, % of A).
 fn on_the_model() -> (f64, f64) {
-    let dir = scratch("modbus-track-model");
-    let instance = instance("modbus-track-model");
-    let out = run(
-        "balloon",
-        &[
-            "launch",
-            "--scene",
-            "config/rig-realtime-g5.toml",
-            "--set",
-            "control.derivative=\"estimated\"",
-            "--instance",
-            &instance,
-            "--out",
-            dir.to_str().unwrap(),
-        ],
+    let (_, dir, out) = common::bins::launch(
+        "modbus-track-model",
+        "config/rig-realtime-g5.toml",
+        &["--set", "control.derivative=\"estimated\""],
     );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let s = summary(&dir);
@@ -314,17 +303,12 @@ fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
     let dir = scratch("modbus-kill-run");
     let instance = instance("modbus-kill");
     let set = format!("plant.modbus.address=\"{}\"", daq.address);
-    let launch = Command::new(common::bins::bin("balloon"))
-        .args([
-            "launch",
+    let mut launch = common::bins::spawn_launch(
+        &instance,
+        &dir,
+        &[
             "--scene",
             SCENE,
-            "--instance",
-            &instance,
-            "--out",
-            dir.to_str().unwrap(),
-        ])
-        .args([
             "--set",
             &set,
             "--set",
@@ -333,18 +317,14 @@ fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
             SLOWED,
             "--set",
             "run.duration=100000",
-        ])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+        ],
+    );
     common::bins::await_trace_rows(&dir, 500);
     daq.kill();
-    let out = launch.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(5), "{stderr}");
+    let status = launch.wait().unwrap();
     let s = summary(&dir);
     let error = s["error"].as_str().unwrap_or("");
+    assert_eq!(status.code(), Some(5), "{error}");
     assert!(error.contains(&daq.address), "{error}");
     // Everything up to the fault is kept: a row per tick run, in both files.
     let trace = Csv::read(&dir.join("trace.csv"));
