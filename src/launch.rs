@@ -44,6 +44,55 @@ pub struct Ended {
     pub signal: Option<Signal>,
     /// What the supervisor did about daemons that died.
     pub restarts: Vec<Restart>,
+    /// The last lines the daemons printed, as forwarded (for a report).
+    pub log_tail: Vec<String>,
+}
+
+/// How many of the daemons' last lines [`Ended::log_tail`] keeps.
+const TAIL_LINES: usize = 200;
+
+/// The daemons' last lines, shared by the tasks that forward them.
+#[derive(Debug, Default)]
+struct LogTail {
+    lines: std::sync::Arc<std::sync::Mutex<std::collections::VecDeque<String>>>,
+    /// The forwarding tasks: a daemon's last lines are in only when its
+    /// task has read to the end of its output.
+    forwarders: std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>,
+}
+
+impl LogTail {
+    /// Forward `name`'s `lines`, prefixed with its name, to stderr and keep
+    /// the last of them.
+    fn forward(&self, name: &str, mut lines: tokio::io::Lines<std::pin::Pin<Box<dyn tokio::io::AsyncBufRead + Send>>>) {
+        let (name, kept) = (name.to_string(), std::sync::Arc::clone(&self.lines));
+        let task = tokio::spawn(async move {
+            while let Ok(Some(line)) = lines.next_line().await {
+                let line = format!("[{name}] {line}");
+                eprintln!("{line}");
+                let mut kept = kept.lock().unwrap_or_else(|p| p.into_inner());
+                if kept.len() == TAIL_LINES {
+                    kept.pop_front();
+                }
+                kept.push_back(line);
+            }
+        });
+        self.forwarders.lock().unwrap_or_else(|p| p.into_inner()).push(task);
+    }
+
+    /// The lines kept, once every forwarder has read to the end (or, for one
+    /// whose output stays open, a grace period later).
+    async fn lines(&self) -> Vec<String> {
+        let tasks: Vec<_> = std::mem::take(&mut *self.forwarders.lock().unwrap_or_else(|p| p.into_inner()));
+        for task in tasks {
+            let _ = tokio::time::timeout(GRACE, task).await;
+        }
+        self.lines
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter()
+            .cloned()
+            .collect()
+    }
 }
 
 impl Ended {
@@ -111,7 +160,7 @@ fn output_error(path: &Path, source: std::io::Error) -> LaunchError {
     }
 }
 
-fn spawn(bin_dir: &Path, name: &str, args: &[&str]) -> Result<Child, LaunchError> {
+fn spawn(bin_dir: &Path, name: &str, args: &[&str], tail: &LogTail) -> Result<Child, LaunchError> {
     let path = bin_dir.join(name);
     let mut command = Command::new(&path);
     // Should the supervisor die (even by SIGKILL), its daemons get SIGTERM:
@@ -136,17 +185,12 @@ fn spawn(bin_dir: &Path, name: &str, args: &[&str]) -> Result<Child, LaunchError
     .into_iter()
     .flatten()
     {
-        let name = name.to_string();
-        tokio::spawn(async move {
-            let mut lines = match stream {
-                Stream::Out(s) => Box::pin(BufReader::new(s)) as std::pin::Pin<Box<dyn tokio::io::AsyncBufRead + Send>>,
-                Stream::Err(s) => Box::pin(BufReader::new(s)),
-            }
-            .lines();
-            while let Ok(Some(line)) = lines.next_line().await {
-                eprintln!("[{name}] {line}");
-            }
-        });
+        let lines = match stream {
+            Stream::Out(s) => Box::pin(BufReader::new(s)) as std::pin::Pin<Box<dyn tokio::io::AsyncBufRead + Send>>,
+            Stream::Err(s) => Box::pin(BufReader::new(s)),
+        }
+        .lines();
+        tail.forward(name, lines);
     }
     Ok(child)
 }
@@ -201,6 +245,7 @@ fn describe(status: std::io::Result<std::process::ExitStatus>) -> (Option<i32>, 
 
 async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchError> {
     let started = std::time::Instant::now();
+    let tail = LogTail::default();
     let scene_arg = scene_path.to_string_lossy().into_owned();
     let out_arg = launch.out.to_string_lossy().into_owned();
     let checkpoint = launch.out.join("ilc-checkpoint.json");
@@ -217,9 +262,9 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
     plant_args.extend(["--out", out_arg.as_str()]);
     let mut sigint = signal(SignalKind::interrupt()).map_err(LaunchError::Runtime)?;
     let mut sigterm = signal(SignalKind::terminate()).map_err(LaunchError::Runtime)?;
-    let mut controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args)?);
+    let mut controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args, &tail)?);
     let mut controller_code = None;
-    let mut plant = spawn(&launch.bin_dir, "balloon-plant", &plant_args)?;
+    let mut plant = spawn(&launch.bin_dir, "balloon-plant", &plant_args, &tail)?;
     // A controller left alone when its plant ended is noticed by the
     // controller within ipc.timeout at the latest.
     let peer_grace = Duration::from_secs_f64(launch.scene.ipc.timeout) + GRACE;
@@ -233,7 +278,7 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                 if let Some(mut c) = controller.take() {
                     controller_code = reap(&mut c, peer_grace).await;
                 }
-                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen, restarts });
+                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen, restarts, log_tail: tail.lines().await });
             }
             status = wait_for(&mut controller) => {
                 controller = None;
@@ -254,7 +299,7 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                 let backoff = Duration::from_secs_f64(policy.backoff * 2f64.powi(count as i32));
                 tracing::warn!("balloon-controller {ended}: restarting in {backoff:?} ({} of {})", count + 1, policy.max_restarts);
                 tokio::time::sleep(backoff).await;
-                controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args)?);
+                controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args, &tail)?);
                 let action = format!("restarted after {:.3} s ({} of {})", backoff.as_secs_f64(), count + 1, policy.max_restarts);
                 restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, action });
             }

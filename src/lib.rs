@@ -19,6 +19,7 @@ pub use balloon_core::{control, daemon, exit, integrate, ipc, job, model, output
 
 pub mod analysis;
 pub mod cli;
+pub mod junit;
 pub mod launch;
 pub mod live;
 pub mod monitor;
@@ -27,4 +28,5 @@ pub mod simulate;
 pub mod stability;
 pub mod study;
 pub mod sweep;
+pub mod testing;
 pub mod tradeoff;

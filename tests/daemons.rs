@@ -1,32 +1,41 @@
 //! The two daemons as separate processes under `balloon launch`: lockstep
 //! traces equal `balloon simulate`'s bit for bit and meet the controller
-//! issue's error bounds; a realtime run completes with its lateness figures;
+//! issue's error bounds (both runs through `balloon::testing`, the harness
+//! users' tests take); a realtime run completes with its lateness figures;
 //! nothing is left behind.
 
 mod common;
 
+use balloon::testing::Scenario;
 use common::bins::{assert_nothing_left, instance, launch, run, summary};
 use common::scratch;
 
 fn lockstep_equals_simulate(test: &str, scene: &str, expected_pct: f64, tolerance: f64) {
-    let (instance, dir, out) = launch(test, scene, &["--mode", "lockstep"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let s = summary(&dir);
-    let pct = s["steady_max_error_pct"].as_f64().unwrap();
+    let dir = scratch(&format!("launch-{test}"));
+    let launched = Scenario::new(scene)
+        .set("run.mode=\"lockstep\"")
+        .out(&dir)
+        .launch()
+        .unwrap();
+    assert_eq!(launched.exit_code, 0, "{scene}: {:?}", launched.summary.error);
+    let s = &launched.summary;
+    let pct = s.steady_max_error_pct.unwrap();
     assert!(
         (pct - expected_pct).abs() < tolerance,
         "{scene}: {pct} % vs {expected_pct} %"
     );
-    assert_eq!(s["daemons"]["plant_exit_code"], 0);
-    assert_eq!(s["daemons"]["controller_exit_code"], 0);
-    assert!(s["ipc"]["round_trip_ns"]["p50"].as_u64().unwrap() > 0);
-    assert!(s["ipc"]["ticks_per_second"].as_f64().unwrap() > 1000.0);
-    let single = scratch(&format!("simulate-{test}"));
-    let sim = run(
-        "balloon",
-        &["simulate", "--scene", scene, "--out", single.to_str().unwrap()],
+    let daemons = s.daemons.as_ref().unwrap();
+    assert_eq!(
+        (daemons.plant_exit_code, daemons.controller_exit_code),
+        (Some(0), Some(0))
     );
-    assert!(sim.status.success());
+    let ipc = &s.loop_stats.as_ref().unwrap().ipc;
+    assert!(ipc.round_trip_ns.p50 > 0);
+    assert!(ipc.ticks_per_second > 1000.0);
+    let instance = launched.instance.unwrap();
+    let single = scratch(&format!("simulate-{test}"));
+    let sim = Scenario::new(scene).out(&single).simulate().unwrap();
+    assert_eq!(sim.exit_code, 0);
     let (a, b) = (
         std::fs::read(dir.join("trace.csv")).unwrap(),
         std::fs::read(single.join("trace.csv")).unwrap(),

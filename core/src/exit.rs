@@ -14,3 +14,6 @@ pub const OUTPUT: u8 = 4;
 /// The two-process loop failed: a daemon lost its peer or the link broke.
 /// The outputs hold everything up to that point.
 pub const LOOP: u8 = 5;
+/// The run finished but missed an expectation of the scene's `[expect]`;
+/// `summary.json`'s `expectations` says which.
+pub const EXPECTATION: u8 = 6;

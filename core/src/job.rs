@@ -293,6 +293,7 @@ where
         t_end: outcome.t,
         lambda1_min: recorder.lambda_range.map(|r| r.0),
         lambda1_max: recorder.lambda_range.map(|r| r.1),
+        voltage_max: recorder.voltage_max,
         amplitude,
         period_max_error: tracking.map(|t| t.errors.max_error.clone()),
         steady_periods: closed_loop.then_some([first, last]),
@@ -308,6 +309,7 @@ where
         voltage_unit_volts: scene.voltage_unit_volts(),
         loop_stats,
         daemons: None,
+        expectations: None,
         scene: scene.clone(),
     }
     .with_counts(report.counts);

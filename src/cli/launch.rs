@@ -5,7 +5,7 @@ use crate::exit;
 use crate::job;
 use crate::launch::{launch, Ended, Launch};
 use crate::live::Live;
-use crate::output::{write_json_atomic, ControllerStats, Daemons, Fault, Percentiles, Summary};
+use crate::output::{expectations, write_json_atomic, ControllerStats, Daemons, Fault, Percentiles, Summary};
 use crate::scene::{ControlKind, Scene};
 
 /// The main job's built-in scene: ILC-PD at G = 5 with Table 1's gains, lockstep.
@@ -121,6 +121,15 @@ pub fn run(args: &LaunchArgs) -> u8 {
         signal: ended.signal.map(|s| s.as_str().to_string()),
         controller: read_json::<ControllerStats>(&job.out.join(crate::launch::CONTROLLER_STATS)),
     });
+    // The expectations are evaluated if the plant ran to the end (its own
+    // code 0), also when the controller died on the way: a missed one is
+    // exit 6, and a launch that failed otherwise keeps its code (a dead
+    // controller is exit 5 even if every bound held).
+    expectations::apply(&job.scene, &mut summary);
+    let code = match (summary.exit_code, ended.exit_code()) {
+        (6, _) => exit::EXPECTATION,
+        (_, launched) => launched,
+    };
     if let Err(e) = write_json_atomic(&path, &summary) {
         return fail(format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
     }
@@ -128,16 +137,30 @@ pub fn run(args: &LaunchArgs) -> u8 {
         live.publish_summary(&json);
     }
     print_table(&job.scene, &summary, &ended);
+    super::print_expectations(&summary);
     // The plant links no plotting: its run's plots are drawn here, from its files.
     if let Err(e) = crate::plot::draw_run(&job.out) {
-        let code = fail(format!("cannot draw the plots: {e}"), exit::OUTPUT);
-        return if ended.exit_code() == exit::OK {
-            code
+        let failed = fail(format!("cannot draw the plots: {e}"), exit::OUTPUT);
+        let code = if code == exit::OK || code == exit::EXPECTATION {
+            failed
         } else {
-            ended.exit_code()
+            code
         };
+        return super::write_junit(
+            args.junit.as_deref(),
+            args.scene.scene.as_deref(),
+            &summary,
+            &ended.log_tail,
+            code,
+        );
     }
-    ended.exit_code()
+    super::write_junit(
+        args.junit.as_deref(),
+        args.scene.scene.as_deref(),
+        &summary,
+        &ended.log_tail,
+        code,
+    )
 }
 
 /// A JSON file a daemon wrote, typed; `None` if it is missing or unreadable

@@ -98,6 +98,10 @@ pub struct LaunchArgs {
     /// run.mcap, read-only, no authentication (docs/foxglove.md).
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::live::DEFAULT_ADDR)]
     pub foxglove: Option<String>,
+    /// Also write a JUnit XML report of the scene's `[expect]` to FILE, the
+    /// daemons' last lines in its system-err.
+    #[arg(long, value_name = "FILE")]
+    pub junit: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -211,6 +215,9 @@ pub struct SimulateArgs {
     /// Output folder (created if missing).
     #[arg(long, value_name = "DIR", default_value = "out/simulate")]
     pub out: PathBuf,
+    /// Also write a JUnit XML report of the scene's `[expect]` to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub junit: Option<PathBuf>,
 }
 
 /// Parse the process's arguments, set up logging, run the command.
@@ -236,6 +243,38 @@ pub fn run(cli: Cli) -> u8 {
 }
 
 /// Load a scene or report why not.
+/// A line per expectation of the scene's `[expect]` (none without one).
+fn print_expectations(summary: &crate::output::Summary) {
+    for e in summary.expectations.iter().flatten() {
+        println!("  expect {}", e.line());
+    }
+}
+
+/// Write `--junit FILE` if asked; exit 4 if it cannot be written (the run's
+/// own code otherwise).
+fn write_junit(
+    junit: Option<&std::path::Path>,
+    scene: Option<&std::path::Path>,
+    summary: &crate::output::Summary,
+    log: &[String],
+    code: u8,
+) -> u8 {
+    let Some(path) = junit else {
+        return code;
+    };
+    match crate::junit::write(path, &crate::junit::scene_name(scene), summary, log, code) {
+        Ok(()) => code,
+        Err(e) => {
+            let failed = fail(format!("--junit {}: {e}", path.display()), exit::OUTPUT);
+            if code == exit::OK || code == exit::EXPECTATION {
+                failed
+            } else {
+                code
+            }
+        }
+    }
+}
+
 fn load_scene(args: &SceneArgs) -> Result<Scene, u8> {
     args.load().map_err(|e| fail(e, exit::BAD_INPUT))
 }

@@ -1,7 +1,8 @@
 //! `balloon simulate`.
 
-use super::{fail, load_scene, Chain, SimulateArgs};
+use super::{fail, load_scene, print_expectations, write_junit, Chain, SimulateArgs};
 use crate::exit;
+use crate::output::{expectations, write_json_atomic};
 
 pub fn run(args: &SimulateArgs) -> u8 {
     let scene = match load_scene(&args.scene) {
@@ -9,7 +10,14 @@ pub fn run(args: &SimulateArgs) -> u8 {
         Err(code) => return code,
     };
     match crate::simulate::simulate(&scene, &args.out) {
-        Ok(summary) => {
+        Ok(mut summary) => {
+            expectations::apply(&scene, &mut summary);
+            if summary.expectations.is_some() {
+                let path = args.out.join("summary.json");
+                if let Err(e) = write_json_atomic(&path, &summary) {
+                    return fail(format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
+                }
+            }
             let lambda_eq = summary.lambda_eq.map_or("none".into(), |l| format!("{l:.6}"));
             let range = match (summary.lambda1_min, summary.lambda1_max) {
                 (Some(lo), Some(hi)) => format!("[{lo:.4}, {hi:.4}]"),
@@ -22,10 +30,14 @@ pub fn run(args: &SimulateArgs) -> u8 {
                 summary.wall_seconds,
                 args.out.display()
             );
+            print_expectations(&summary);
+            let mut log = Vec::new();
             if let Some(e) = &summary.error {
                 eprintln!("error: {e}");
+                log.push(format!("error: {e}"));
             }
-            u8::try_from(summary.exit_code).unwrap_or(exit::INTERNAL)
+            let code = u8::try_from(summary.exit_code).unwrap_or(exit::INTERNAL);
+            write_junit(args.junit.as_deref(), args.scene.scene.as_deref(), &summary, &log, code)
         }
         Err(e) => fail(Chain(&e), e.exit_code()),
     }

@@ -6,6 +6,7 @@
 mod blocks;
 pub mod channels;
 mod csv;
+pub mod expectations;
 mod mcap;
 mod recorder;
 mod summary;

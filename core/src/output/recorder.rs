@@ -95,6 +95,8 @@ pub struct Recorder {
     last_tick: u64,
     /// λ1's range over the recorded samples.
     pub lambda_range: Option<(f64, f64)>,
+    /// The largest voltage applied over the recorded samples.
+    pub voltage_max: Option<f64>,
     /// Closed loop: the tracking error per period and how ticks were served.
     pub tracking: Option<Tracking>,
 }
@@ -128,6 +130,7 @@ impl Recorder {
             decimate,
             last_tick,
             lambda_range: None,
+            voltage_max: None,
             tracking,
         })
     }
@@ -170,6 +173,7 @@ impl Observer for Recorder {
         let (l, v) = (s.state[0], s.state[1]);
         let (lo, hi) = self.lambda_range.unwrap_or((l, l));
         self.lambda_range = Some((lo.min(l), hi.max(l)));
+        self.voltage_max = Some(self.voltage_max.map_or(s.voltage, |m| m.max(s.voltage)));
         let written = s.n.is_multiple_of(self.decimate) || s.n == self.last_tick;
         if written {
             self.trace.push(format_args!("{},{},{},{}", s.t, l, v, s.voltage));

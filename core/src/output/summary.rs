@@ -30,6 +30,10 @@ pub struct Summary {
     /// λ1's range over the recorded ticks (null if none was recorded).
     pub lambda1_min: Option<f64>,
     pub lambda1_max: Option<f64>,
+    /// The largest voltage applied over the recorded ticks, Φ0 (null if none
+    /// was recorded).
+    #[serde(default)]
+    pub voltage_max: Option<f64>,
     /// Closed loop: A of the desired trajectory.
     pub amplitude: Option<f64>,
     /// Closed loop: max |e| in each whole period k = 1..n reached.
@@ -59,6 +63,9 @@ pub struct Summary {
     /// How the daemons ended (`balloon launch` only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub daemons: Option<Daemons>,
+    /// The scene's `[expect]`, key by key (absent without the section).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expectations: Option<Vec<super::expectations::Expectation>>,
     pub scene: Scene,
 }
 

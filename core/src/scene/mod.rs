@@ -19,6 +19,7 @@ mod checks;
 mod consistency;
 mod control;
 mod error;
+mod expect;
 mod geometry;
 mod initial;
 mod ipc;
@@ -40,6 +41,7 @@ pub use analysis::{Analysis, AnalysisPeriods, AnalysisSpan, MIN_ANALYSIS_PERIODS
 pub use assemble::{dispatch, SceneVisitor};
 pub use control::{Control, ControlKind, ControlLaw, DerivativeSource};
 pub use error::SceneError;
+pub use expect::Expect;
 pub use geometry::Geometry;
 pub use initial::Initial;
 pub use ipc::Ipc;
@@ -82,6 +84,9 @@ pub struct RawScene {
     pub units: Units,
     pub plant: Plant,
     pub analysis: Analysis,
+    /// The bounds the run must meet (exit 6 if it finishes and misses one).
+    #[serde(skip_serializing_if = "Expect::is_empty")]
+    pub expect: Expect,
 }
 
 impl RawScene {
@@ -108,6 +113,7 @@ impl RawScene {
         self.output.validate()?;
         self.units.validate()?;
         self.analysis.validate()?;
+        self.expect.validate()?;
         let driver = self.plant.validate()?;
         let law = consistency::check(&self)?;
         Ok(Scene { raw: self, law, driver })

@@ -1,0 +1,145 @@
+//! A scene's `[expect]` checked against what its run measured: one
+//! [`Expectation`] per key the scene states, in `summary.json`'s
+//! `expectations`, a line each in the printed table, and exit 6
+//! ([`crate::exit::EXPECTATION`]) for a run that finished but missed one. A
+//! run that failed for another reason keeps its own code, and its
+//! expectations are reported as not evaluated (`met: null`), never as met.
+
+use super::Summary;
+use crate::scene::Expect;
+use serde::{Deserialize, Serialize};
+
+/// A bound, or what was measured against it: one number, or a range.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Value {
+    One(f64),
+    Range([f64; 2]),
+}
+
+impl std::fmt::Display for Value {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::One(v) => write!(f, "{v}"),
+            Self::Range([lo, hi]) => write!(f, "[{lo}, {hi}]"),
+        }
+    }
+}
+
+/// One key of `[expect]`, and how the run did against it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Expectation {
+    /// The key, e.g. `steady_max_error_pct`.
+    pub key: String,
+    /// The bound the scene states: an upper bound, or `[lo, hi]`.
+    pub bound: Value,
+    /// What the run measured; null if it measures no such thing (an open
+    /// loop has no steady error, a lockstep run no late commands).
+    pub measured: Option<Value>,
+    /// Whether the bound was met; null if it was not evaluated (the run
+    /// failed for another reason).
+    pub met: Option<bool>,
+}
+
+impl Expectation {
+    /// `key: measured against bound — met / MISSED / not evaluated`, for the
+    /// printed table.
+    pub fn line(&self) -> String {
+        let measured = self.measured.map_or("not measured".to_string(), |m| m.to_string());
+        let verdict = match self.met {
+            Some(true) => "met",
+            Some(false) => "MISSED",
+            None => "not evaluated (the run failed)",
+        };
+        let relation = if matches!(self.bound, Value::Range(_)) {
+            "within"
+        } else {
+            "≤"
+        };
+        format!(
+            "{}: {measured}, expected {relation} {}: {verdict}",
+            self.key, self.bound
+        )
+    }
+}
+
+/// The expectations of `expect` against `summary` (its `exit_code` says
+/// whether the run finished: only then are they evaluated).
+pub fn evaluate(expect: &Expect, summary: &Summary) -> Vec<Expectation> {
+    let realtime = summary.loop_stats.as_ref().and_then(|l| l.realtime.as_ref());
+    let faults = summary
+        .loop_stats
+        .as_ref()
+        .map_or(0, |l| l.faults.len() as u64 + l.faults_unlisted);
+    let restarts = summary.loop_stats.as_ref().map_or(0, |l| {
+        l.faults.iter().filter(|f| f.kind.ends_with("-exit")).count() as u64
+    });
+    let upper = |key: &str, bound: Option<f64>, measured: Option<f64>| {
+        bound.map(|b| {
+            (
+                key.to_string(),
+                Value::One(b),
+                measured.map(Value::One),
+                measured.map(|m| m <= b),
+            )
+        })
+    };
+    let count = |key: &str, bound: Option<u64>, measured: Option<u64>| {
+        upper(key, bound.map(|b| b as f64), measured.map(|m| m as f64))
+    };
+    let late_fraction = realtime.map(|r| r.late_commands as f64 / r.ticks.max(1) as f64);
+    let range = expect.lambda1_range.map(|[lo, hi]| {
+        let measured = summary.lambda1_min.zip(summary.lambda1_max);
+        (
+            "lambda1_range".to_string(),
+            Value::Range([lo, hi]),
+            measured.map(|(a, b)| Value::Range([a, b])),
+            measured.map(|(a, b)| lo <= a && b <= hi),
+        )
+    });
+    let finished = summary.exit_code == 0;
+    [
+        upper(
+            "steady_max_error_pct",
+            expect.steady_max_error_pct,
+            summary.steady_max_error_pct,
+        ),
+        upper("steady_max_error", expect.steady_max_error, summary.steady_max_error),
+        upper("max_late_fraction", expect.max_late_fraction, late_fraction),
+        count("max_missing", expect.max_missing, realtime.map(|r| r.missing_commands)),
+        count("max_faults", expect.max_faults, Some(faults)),
+        count("max_restarts", expect.max_restarts, Some(restarts)),
+        range,
+        upper("max_voltage", expect.max_voltage, summary.voltage_max),
+        upper("max_wall_seconds", expect.max_wall_seconds, Some(summary.wall_seconds)),
+    ]
+    .into_iter()
+    .flatten()
+    .map(|(key, bound, measured, met)| Expectation {
+        key,
+        bound,
+        measured,
+        // Not measured is not met: a bound the run cannot show it kept.
+        met: finished.then_some(met.unwrap_or(false)),
+    })
+    .collect()
+}
+
+/// Whether a finished run missed any of `expectations`.
+pub fn missed(expectations: &[Expectation]) -> bool {
+    expectations.iter().any(|e| e.met == Some(false))
+}
+
+/// Check `scene`'s `[expect]` against `summary` and record the result in it:
+/// `expectations` (none for a scene without the section), and exit 6 for a
+/// finished run that missed one.
+pub fn apply(scene: &crate::scene::Scene, summary: &mut Summary) {
+    if scene.expect.is_empty() {
+        return;
+    }
+    let expectations = evaluate(&scene.expect, summary);
+    if summary.exit_code == 0 && missed(&expectations) {
+        summary.exit_code = i32::from(crate::exit::EXPECTATION);
+    }
+    summary.expectations = Some(expectations);
+}

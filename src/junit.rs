@@ -1,0 +1,167 @@
+//! `--junit FILE`: a run's expectations as a JUnit XML report, the format
+//! GitLab, Jenkins and GitHub Actions read. One test suite named after the
+//! scene; one test case per key of its `[expect]` (a failure when the run
+//! missed it, an error when it was not evaluated), and one, `run`, that is
+//! an error unless the run itself ended cleanly (exit 0, or 6 for a missed
+//! bound), so that a report never passes on a run that failed; the run's
+//! log tail in `system-err`.
+
+use crate::output::expectations::Expectation;
+use crate::output::Summary;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The report of `summary`'s run of scene `name`, which exited with `code`,
+/// with `log` (the last lines the run printed) as its `system-err`.
+pub fn report(name: &str, summary: &Summary, log: &[String], code: u8) -> String {
+    let mut cases = vec![Case::run(summary, code)];
+    cases.extend(summary.expectations.iter().flatten().map(|e| Case::of(e, summary)));
+    let failures = cases
+        .iter()
+        .filter(|c| matches!(c.outcome, Outcome::Failure(_)))
+        .count();
+    let errors = cases.iter().filter(|c| matches!(c.outcome, Outcome::Error(_))).count();
+    let (name, time) = (escape(name), summary.wall_seconds);
+    let mut xml = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+    let _ = writeln!(
+        xml,
+        "<testsuites name=\"balloon\" tests=\"{}\" failures=\"{failures}\" errors=\"{errors}\" time=\"{time}\">",
+        cases.len()
+    );
+    let _ = writeln!(
+        xml,
+        "  <testsuite name=\"{name}\" tests=\"{}\" failures=\"{failures}\" errors=\"{errors}\" time=\"{time}\">",
+        cases.len()
+    );
+    for case in &cases {
+        let _ = write!(
+            xml,
+            "    <testcase classname=\"{name}\" name=\"{}\" time=\"0\"",
+            escape(&case.key)
+        );
+        match &case.outcome {
+            Outcome::Passed => xml.push_str("/>\n"),
+            Outcome::Failure(message) => {
+                let m = escape(message);
+                let _ = writeln!(
+                    xml,
+                    ">\n      <failure type=\"expectation\" message=\"{m}\">{m}</failure>\n    </testcase>"
+                );
+            }
+            Outcome::Error(message) => {
+                let m = escape(message);
+                let _ = writeln!(
+                    xml,
+                    ">\n      <error type=\"run\" message=\"{m}\">{m}</error>\n    </testcase>"
+                );
+            }
+        }
+    }
+    let _ = writeln!(xml, "    <system-err>{}</system-err>", escape(&log.join("\n")));
+    xml.push_str("  </testsuite>\n</testsuites>\n");
+    xml
+}
+
+/// Write [`report`] to `path`.
+pub fn write(path: &Path, name: &str, summary: &Summary, log: &[String], code: u8) -> std::io::Result<()> {
+    std::fs::write(path, report(name, summary, log, code))
+}
+
+/// The scene's name in the report: its file's stem, or `builtin`.
+pub fn scene_name(scene: Option<&Path>) -> String {
+    scene
+        .and_then(|p| p.file_stem())
+        .map_or("builtin".to_string(), |s| s.to_string_lossy().into_owned())
+}
+
+struct Case {
+    key: String,
+    outcome: Outcome,
+}
+
+enum Outcome {
+    Passed,
+    Failure(String),
+    Error(String),
+}
+
+impl Case {
+    fn of(e: &Expectation, summary: &Summary) -> Self {
+        let outcome = match e.met {
+            Some(true) => Outcome::Passed,
+            Some(false) => Outcome::Failure(e.line()),
+            None => Outcome::Error(format!("{} ({})", e.line(), ran(summary))),
+        };
+        Self {
+            key: e.key.clone(),
+            outcome,
+        }
+    }
+
+    fn run(summary: &Summary, code: u8) -> Self {
+        let outcome = match code {
+            crate::exit::OK | crate::exit::EXPECTATION => Outcome::Passed,
+            _ => Outcome::Error(match &summary.error {
+                Some(e) => format!("exit {code}: {e}"),
+                None => format!("exit {code}"),
+            }),
+        };
+        Self {
+            key: "run".into(),
+            outcome,
+        }
+    }
+}
+
+/// How the run ended, for a message.
+fn ran(summary: &Summary) -> String {
+    match &summary.error {
+        Some(e) => format!("exit {}: {e}", summary.exit_code),
+        None => format!("exit {}", summary.exit_code),
+    }
+}
+
+/// `text` as XML character data or an attribute value: the five special
+/// characters escaped, a terminal's colour codes (a daemon's log) dropped,
+/// and the other control characters XML 1.0 does not allow with them.
+fn escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        match c {
+            '\u{1b}' => {
+                // ESC [ parameters final-letter: a colour or style.
+                if chars.peek() == Some(&'[') {
+                    for d in chars.by_ref() {
+                        if d.is_ascii_alphabetic() {
+                            break;
+                        }
+                    }
+                }
+            }
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            '\t' | '\n' | '\r' => out.push(c),
+            c if (c as u32) < 0x20 => {}
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn special_and_control_characters_are_escaped_or_dropped() {
+        assert_eq!(
+            escape("a<b & \"c\" 'd'>"),
+            "a&lt;b &amp; &quot;c&quot; &apos;d&apos;&gt;"
+        );
+        assert_eq!(escape("\u{1b}[2mlog\u{1b}[0m\n\u{7}"), "log\n");
+    }
+}

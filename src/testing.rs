@@ -1,0 +1,231 @@
+//! A harness for a lab's own integration tests: run a scene (in this
+//! process, or as the two daemons under `balloon launch`), wait for its
+//! summary with a timeout, get it typed, and assert the scene's `[expect]`
+//! with a message that says which bound was missed and by how much.
+//!
+//! ```no_run
+//! use balloon::testing::Scenario;
+//! let run = Scenario::new("config/my-rig.toml").set("run.tick=0.05").launch().unwrap();
+//! run.assert_expectations();
+//! assert!(run.summary.steady_max_error_pct.unwrap() < 0.05);
+//! ```
+//!
+//! `launch` runs the `balloon` binary found next to the test binary (a
+//! workspace's `target/<profile>/`, where cargo puts it) or else on `PATH`;
+//! the daemons are found next to it, as `balloon launch` finds them.
+
+use crate::output::expectations::Expectation;
+use crate::output::Summary;
+use crate::scene::Scene;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// What a scenario could not do.
+#[derive(Debug, thiserror::Error)]
+pub enum HarnessError {
+    #[error("the scene cannot be used: {0}")]
+    Scene(#[from] crate::scene::SceneError),
+    #[error("the run could not start: {0}")]
+    Job(#[from] crate::job::JobError),
+    #[error("cannot run {binary}: {source}")]
+    Spawn { binary: PathBuf, source: std::io::Error },
+    #[error("no summary in {dir} after {seconds} s (the run was stopped)")]
+    Timeout { dir: PathBuf, seconds: f64 },
+    #[error("{path}: {message}")]
+    Summary { path: PathBuf, message: String },
+}
+
+/// A scene to run, with overrides, an output folder and a time limit.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    scene: Option<PathBuf>,
+    sets: Vec<String>,
+    out: Option<PathBuf>,
+    timeout: Duration,
+}
+
+/// A finished run: its folder, its exit code and its typed summary.
+#[derive(Debug, Clone)]
+pub struct Run {
+    pub dir: PathBuf,
+    /// The command's exit code (`balloon launch`), or the summary's (in process).
+    pub exit_code: i32,
+    pub summary: Summary,
+    /// The iceoryx2 instance the daemons ran on (`launch` only).
+    pub instance: Option<String>,
+}
+
+impl Scenario {
+    /// The scene file at `path` (relative to the working directory).
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        Self {
+            scene: Some(path.into()),
+            sets: Vec::new(),
+            out: None,
+            timeout: Duration::from_secs(600),
+        }
+    }
+
+    /// The built-in scene.
+    pub fn builtin() -> Self {
+        Self {
+            scene: None,
+            ..Self::new("")
+        }
+    }
+
+    /// Override a key, as `--set` does.
+    pub fn set(mut self, key_value: &str) -> Self {
+        self.sets.push(key_value.to_string());
+        self
+    }
+
+    /// Where the run's files go (a temporary folder of its own otherwise).
+    pub fn out(mut self, dir: impl Into<PathBuf>) -> Self {
+        self.out = Some(dir.into());
+        self
+    }
+
+    /// How long `launch` waits for the summary before it stops the run.
+    pub fn timeout(mut self, limit: Duration) -> Self {
+        self.timeout = limit;
+        self
+    }
+
+    /// The output folder: the one asked for, or a new one under the
+    /// system's temporary folder.
+    fn dir(&self) -> PathBuf {
+        self.out.clone().unwrap_or_else(|| {
+            let name = self
+                .scene
+                .as_deref()
+                .and_then(Path::file_stem)
+                .map_or("builtin".into(), |s| s.to_string_lossy().into_owned());
+            std::env::temp_dir().join(format!("balloon-testing-{name}-{}-{}", std::process::id(), unique()))
+        })
+    }
+
+    /// Run the scene in this process (`balloon simulate`: the model only),
+    /// its expectations evaluated.
+    pub fn simulate(&self) -> Result<Run, HarnessError> {
+        let scene = match &self.scene {
+            Some(path) => Scene::load(path, &self.sets)?,
+            None => Scene::builtin(&self.sets)?,
+        };
+        let dir = self.dir();
+        let mut summary = crate::simulate::simulate(&scene, &dir)?;
+        crate::output::expectations::apply(&scene, &mut summary);
+        Ok(Run {
+            dir,
+            exit_code: summary.exit_code,
+            summary,
+            instance: None,
+        })
+    }
+
+    /// Run the scene as the two daemons under `balloon launch`, on an
+    /// iceoryx2 instance of its own; stopped (SIGKILL) if it has not ended
+    /// within the timeout.
+    pub fn launch(&self) -> Result<Run, HarnessError> {
+        let binary = balloon_binary();
+        let dir = self.dir();
+        let instance = format!("balloon-testing-{}-{}", std::process::id(), unique());
+        let mut command = Command::new(&binary);
+        command
+            .arg("launch")
+            .arg("--out")
+            .arg(&dir)
+            .args(["--instance", &instance]);
+        if let Some(scene) = &self.scene {
+            command.arg("--scene").arg(scene);
+        }
+        for set in &self.sets {
+            command.args(["--set", set]);
+        }
+        let spawn_error = |source| HarnessError::Spawn {
+            binary: binary.clone(),
+            source,
+        };
+        let mut child = command.stdout(Stdio::null()).spawn().map_err(spawn_error)?;
+        let started = Instant::now();
+        let status = loop {
+            if let Some(status) = child.try_wait().map_err(spawn_error)? {
+                break status;
+            }
+            if started.elapsed() > self.timeout {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(HarnessError::Timeout {
+                    dir,
+                    seconds: self.timeout.as_secs_f64(),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let path = dir.join("summary.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| HarnessError::Summary {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        let summary: Summary = serde_json::from_str(&text).map_err(|e| HarnessError::Summary {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        Ok(Run {
+            dir,
+            exit_code: status.code().unwrap_or(-1),
+            summary,
+            instance: Some(instance),
+        })
+    }
+}
+
+impl Run {
+    /// The expectations the run missed, or did not evaluate.
+    pub fn unmet(&self) -> Vec<&Expectation> {
+        self.summary
+            .expectations
+            .iter()
+            .flatten()
+            .filter(|e| e.met != Some(true))
+            .collect()
+    }
+
+    /// Panic, with a line per bound, unless the run finished and met every
+    /// bound of its scene's `[expect]`.
+    pub fn assert_expectations(&self) {
+        let unmet = self.unmet();
+        let finished = self.exit_code == 0 || self.exit_code == i32::from(crate::exit::EXPECTATION);
+        if finished && unmet.is_empty() {
+            return;
+        }
+        let mut message = format!("{}: exit {}", self.dir.display(), self.exit_code);
+        if let Some(e) = &self.summary.error {
+            message.push_str(&format!(" ({e})"));
+        }
+        for e in unmet {
+            message.push_str(&format!("\n  {}", e.line()));
+        }
+        panic!("{message}");
+    }
+}
+
+/// `balloon` next to the running test binary (cargo puts test binaries in
+/// `target/<profile>/deps/`, the workspace's binaries one folder up), or on
+/// `PATH`.
+pub fn balloon_binary() -> PathBuf {
+    let beside = std::env::current_exe().ok().and_then(|exe| {
+        let dir = exe.parent()?;
+        [dir.join("balloon"), dir.parent()?.join("balloon")]
+            .into_iter()
+            .find(|p| p.is_file())
+    });
+    beside.unwrap_or_else(|| PathBuf::from("balloon"))
+}
+
+/// A number no other scenario of this process has had.
+fn unique() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+}

@@ -1,0 +1,349 @@
+//! A scene's `[expect]`: each key met and missed in `balloon simulate` and
+//! `balloon launch` (the exit code, `summary.json`'s `expectations`, the
+//! printed line), bounds out of range refused, a run that fails otherwise
+//! keeping its code with nothing evaluated, a killed controller with
+//! `max_faults = 0` exiting 6 with the fault counted, and the `--junit`
+//! report read by junitparser with a failure per missed bound.
+
+mod common;
+
+use common::bins::{instance, run, summary};
+use common::scratch;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Output;
+
+/// ILC-PD at G = 5 with Table 1's gains, at tick 0.05 (20 periods in 20 000
+/// ticks: a second in this process).
+const ILC: [&str; 8] = [
+    "--set",
+    "control.kind=ilc-pd",
+    "--set",
+    "control.kp=2",
+    "--set",
+    "control.kd=8",
+    "--set",
+    "run.tick=0.05",
+];
+
+fn simulate(test: &str, sets: &[String]) -> (PathBuf, Output) {
+    let dir = scratch(&format!("expect-{test}"));
+    let mut args = vec!["simulate", "--out", dir.to_str().unwrap()];
+    args.extend(ILC);
+    for s in sets {
+        args.extend(["--set", s]);
+    }
+    let out = run("balloon", &args);
+    (dir, out)
+}
+
+/// The expectation of `key` in `summary.json`.
+fn expectation<'a>(s: &'a Value, key: &str) -> &'a Value {
+    s["expectations"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no expectations in {s}"))
+        .iter()
+        .find(|e| e["key"] == key)
+        .unwrap_or_else(|| panic!("no expectation {key}"))
+}
+
+/// What the run measured for each key, from summary.json's own fields.
+fn measured(s: &Value, key: &str) -> f64 {
+    match key {
+        "steady_max_error_pct" | "steady_max_error" | "voltage_max" | "wall_seconds" => s[key].as_f64().unwrap(),
+        other => panic!("{other}"),
+    }
+}
+
+#[test]
+fn each_bound_met_and_missed_in_simulate_sets_the_exit_code_the_summary_and_the_line() {
+    let (dir, out) = simulate("none", &[]);
+    assert_eq!(out.status.code(), Some(0));
+    let plain = summary(&dir);
+    assert!(plain.get("expectations").is_none(), "no [expect], no expectations");
+    // Bounds half and one and a half times what the run measures.
+    for (key, field) in [
+        ("steady_max_error_pct", "steady_max_error_pct"),
+        ("steady_max_error", "steady_max_error"),
+        ("max_voltage", "voltage_max"),
+    ] {
+        let value = measured(&plain, field);
+        assert!(value > 0.0, "{field} = {value}");
+        for (factor, met) in [(1.5, true), (0.5, false)] {
+            let bound = factor * value;
+            let (dir, out) = simulate(&format!("{key}-{met}"), &[format!("expect.{key}={bound}")]);
+            let stdout = String::from_utf8_lossy(&out.stdout);
+            assert_eq!(
+                out.status.code(),
+                Some(if met { 0 } else { 6 }),
+                "{key} ≤ {bound}: {stdout}"
+            );
+            let s = summary(&dir);
+            assert_eq!(s["exit_code"], if met { 0 } else { 6 });
+            let e = expectation(&s, key);
+            assert_eq!(e["bound"].as_f64(), Some(bound), "{e}");
+            // What the expectation measured is the run's own figure, bit for bit
+            // (the run is deterministic: the same as the run without [expect]).
+            assert_eq!(e["measured"].as_f64(), Some(value), "{e}");
+            assert_eq!(e["met"], met, "{e}");
+            let verdict = if met { "met" } else { "MISSED" };
+            assert!(
+                stdout
+                    .lines()
+                    .any(|l| l.contains(&format!("expect {key}:")) && l.ends_with(verdict)),
+                "{stdout}"
+            );
+        }
+    }
+    // λ1's range: the run's own, widened and narrowed.
+    let (lo, hi) = (
+        plain["lambda1_min"].as_f64().unwrap(),
+        plain["lambda1_max"].as_f64().unwrap(),
+    );
+    for (range, met) in [([lo - 0.01, hi + 0.01], true), ([lo + 0.01, hi + 0.01], false)] {
+        let set = format!("expect.lambda1_range=[{}, {}]", range[0], range[1]);
+        let (dir, out) = simulate(&format!("range-{met}"), &[set]);
+        assert_eq!(out.status.code(), Some(if met { 0 } else { 6 }));
+        let e = expectation(&summary(&dir), "lambda1_range").clone();
+        assert_eq!(e["measured"], serde_json::json!([lo, hi]));
+        assert_eq!(e["met"], met);
+    }
+    // Wall time: no run takes 0 s, and none of these takes an hour.
+    for (bound, met) in [(3600.0, true), (0.0, false)] {
+        let (dir, out) = simulate(&format!("wall-{met}"), &[format!("expect.max_wall_seconds={bound}")]);
+        assert_eq!(out.status.code(), Some(if met { 0 } else { 6 }));
+        let s = summary(&dir);
+        let e = expectation(&s, "max_wall_seconds");
+        assert_eq!(e["measured"], s["wall_seconds"]);
+        assert_eq!(e["met"], met);
+    }
+    // A run in this process has no faults and no restarts; it measures no
+    // late commands, and a bound it cannot show it kept is not met.
+    let (dir, out) = simulate(
+        "counts",
+        &["expect.max_faults=0".into(), "expect.max_restarts=0".into()],
+    );
+    assert_eq!(out.status.code(), Some(0));
+    let s = summary(&dir);
+    assert_eq!(expectation(&s, "max_faults")["measured"], 0.0);
+    assert_eq!(expectation(&s, "max_restarts")["met"], true);
+    let (dir, out) = simulate("late", &["expect.max_late_fraction=1".into()]);
+    assert_eq!(out.status.code(), Some(6));
+    let e = expectation(&summary(&dir), "max_late_fraction").clone();
+    assert_eq!(
+        (e["measured"].clone(), e["met"].clone()),
+        (Value::Null, Value::Bool(false))
+    );
+}
+
+#[test]
+fn bounds_out_of_range_are_refused_with_exit_2_naming_the_key() {
+    for (set, key) in [
+        ("expect.steady_max_error_pct=-1", "expect.steady_max_error_pct"),
+        ("expect.max_late_fraction=1.5", "expect.max_late_fraction"),
+        ("expect.lambda1_range=[2.0, 1.0]", "expect.lambda1_range"),
+        ("expect.max_missing=-3", "expect.max_missing"),
+        ("expect.no_such_bound=1", "no_such_bound"),
+    ] {
+        let (dir, out) = simulate("bad", &[set.into()]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{set}: {err}");
+        assert!(
+            err.trim_end().lines().last().unwrap_or("").contains(key),
+            "{set}: {err}"
+        );
+        assert!(!dir.join("summary.json").exists(), "{set}: nothing is written");
+    }
+}
+
+#[test]
+fn a_run_that_fails_otherwise_keeps_its_code_and_evaluates_nothing() {
+    // Thrown at the Gent limit with a large rate and a coarse tick: RK4
+    // overshoots and the run stops diverged (exit 3, as tests/suite/cli.rs).
+    let dir = scratch("expect-diverged");
+    let out = run(
+        "balloon",
+        &[
+            "simulate",
+            "--out",
+            dir.to_str().unwrap(),
+            "--set",
+            "initial.lambda1=7.0",
+            "--set",
+            "initial.lambda1_dot=3",
+            "--set",
+            "run.tick=0.15",
+            "--set",
+            "expect.max_wall_seconds=3600",
+            "--junit",
+            dir.join("report.xml").to_str().unwrap(),
+        ],
+    );
+    assert_eq!(out.status.code(), Some(3), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&dir);
+    assert_eq!(expectation(&s, "max_wall_seconds")["met"], Value::Null);
+    let report = read_junit(&dir.join("report.xml"));
+    let suite = &report["suites"][0];
+    // The run's own case is an error; the bound, not evaluated, is one too.
+    assert_eq!(suite["errors"], 2, "{suite}");
+    assert_eq!(suite["failures"], 0, "{suite}");
+}
+
+/// `balloon launch` of fig4's ILC-PD scene (tick 0.05, lockstep unless
+/// `mode` says) with `sets`, and `--junit` into its folder.
+fn launch(test: &str, mode: &str, sets: &[&str]) -> (PathBuf, Output) {
+    let dir = scratch(&format!("expect-launch-{test}"));
+    let instance = instance(&format!("expect-{test}"));
+    let junit = dir.join("report.xml");
+    let mut args = vec![
+        "launch",
+        "--scene",
+        "config/fig4-ilc-g5.toml",
+        "--mode",
+        mode,
+        "--instance",
+        &instance,
+        "--out",
+        dir.to_str().unwrap(),
+        "--junit",
+        junit.to_str().unwrap(),
+        "--set",
+        "run.tick=0.05",
+    ];
+    for s in sets {
+        args.extend(["--set", s]);
+    }
+    (dir.clone(), run("balloon", &args))
+}
+
+fn read_junit(path: &Path) -> Value {
+    let out = common::python()
+        .arg("tests/junit_read.py")
+        .arg(path)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("python runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_launch_reports_its_bounds_in_the_summary_the_table_and_a_junit_report() {
+    let (dir, out) = launch("none", "lockstep", &[]);
+    assert_eq!(out.status.code(), Some(0));
+    let pct = summary(&dir)["steady_max_error_pct"].as_f64().unwrap();
+    let (dir, out) = launch(
+        "missed",
+        "lockstep",
+        &[
+            &format!("expect.steady_max_error_pct={}", 2.0 * pct),
+            &format!("expect.steady_max_error={}", 0.5 * pct / 100.0 * 0.05),
+            "expect.max_faults=0",
+            "expect.max_restarts=0",
+            // A lockstep run has no deadlines: not measured, not met.
+            "expect.max_missing=0",
+        ],
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(6), "{stdout}");
+    let s = summary(&dir);
+    let met: Vec<(String, Value)> = s["expectations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (e["key"].as_str().unwrap().to_string(), e["met"].clone()))
+        .collect();
+    let expected = [
+        ("steady_max_error_pct", true),
+        ("steady_max_error", false),
+        ("max_missing", false),
+        ("max_faults", true),
+        ("max_restarts", true),
+    ];
+    for (key, ok) in expected {
+        assert!(met.contains(&(key.to_string(), Value::Bool(ok))), "{key}: {met:?}");
+        let verdict = if ok { "met" } else { "MISSED" };
+        assert!(
+            stdout
+                .lines()
+                .any(|l| l.contains(&format!("expect {key}:")) && l.ends_with(verdict)),
+            "{key}: {stdout}"
+        );
+    }
+    let report = read_junit(&dir.join("report.xml"));
+    let suite = &report["suites"][0];
+    assert_eq!(suite["name"], "fig4-ilc-g5");
+    // A case per bound and the run's own; a failure per missed bound.
+    assert_eq!(suite["tests"], 6, "{suite}");
+    assert_eq!(suite["failures"], 2, "{suite}");
+    assert_eq!(suite["errors"], 0, "{suite}");
+    let failed: Vec<&str> = suite["cases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["result"] == "failure")
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(failed, ["steady_max_error", "max_missing"]);
+    let message = suite["cases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == "steady_max_error")
+        .unwrap()["message"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    assert!(message.contains("expected ≤"), "{message}");
+}
+
+#[test]
+fn a_killed_controller_with_max_faults_0_exits_6_with_the_fault_counted() {
+    let dir = scratch("expect-launch-killed");
+    let instance = instance("expect-killed");
+    let junit = dir.join("report.xml");
+    let launch = common::bins::spawn_launch(
+        &instance,
+        &dir,
+        &[
+            "--scene",
+            "config/fig4-ilc-g5.toml",
+            "--mode",
+            "realtime",
+            "--junit",
+            junit.to_str().unwrap(),
+            "--set",
+            "run.tick=0.05",
+            "--set",
+            "realtime.time_scale=8.23",
+            "--set",
+            "supervise.restart=never",
+            "--set",
+            "run.duration=300",
+            "--set",
+            "metrics.steady_periods=[1, 6]",
+            "--set",
+            "expect.max_faults=0",
+        ],
+    );
+    common::bins::await_start("balloon-controller", &instance);
+    std::thread::sleep(std::time::Duration::from_millis(1200));
+    assert_eq!(
+        common::bins::signal_all("balloon-controller", &instance, nix::sys::signal::Signal::SIGKILL),
+        1
+    );
+    let out = launch.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(6), "a dead controller never passes");
+    let s = summary(&dir);
+    let e = expectation(&s, "max_faults");
+    assert_eq!(e["met"], false, "{e}");
+    let faults = s["faults"].as_array().unwrap().len() as f64;
+    assert!(faults >= 1.0);
+    assert_eq!(e["measured"].as_f64(), Some(faults), "{e}");
+    let report = read_junit(&junit);
+    let suite = &report["suites"][0];
+    assert_eq!(suite["failures"], 1, "{suite}");
+    // The daemons' last lines: the plant's warning of the outage among them.
+    let log = suite["system_err"].as_str().unwrap();
+    assert!(log.contains("[balloon-plant]"), "{log}");
+}
