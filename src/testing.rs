@@ -41,6 +41,8 @@ pub enum HarnessError {
 pub struct Scenario {
     scene: Option<PathBuf>,
     sets: Vec<String>,
+    /// More arguments of `balloon launch` (`--mode`, `--junit FILE`).
+    args: Vec<std::ffi::OsString>,
     out: Option<PathBuf>,
     timeout: Duration,
 }
@@ -62,6 +64,7 @@ impl Scenario {
         Self {
             scene: Some(path.into()),
             sets: Vec::new(),
+            args: Vec::new(),
             out: None,
             timeout: Duration::from_secs(600),
         }
@@ -78,6 +81,13 @@ impl Scenario {
     /// Override a key, as `--set` does.
     pub fn set(mut self, key_value: &str) -> Self {
         self.sets.push(key_value.to_string());
+        self
+    }
+
+    /// Another argument of `balloon launch` (`--mode realtime`, `--junit
+    /// FILE`); `simulate` takes none.
+    pub fn arg(mut self, arg: impl Into<std::ffi::OsString>) -> Self {
+        self.args.push(arg.into());
         self
     }
 
@@ -125,9 +135,16 @@ impl Scenario {
     }
 
     /// Run the scene as the two daemons under `balloon launch`, on an
-    /// iceoryx2 instance of its own; stopped (SIGKILL) if it has not ended
-    /// within the timeout.
+    /// iceoryx2 instance of its own, to the end; stopped (SIGKILL) if it has
+    /// not ended within the timeout.
     pub fn launch(&self) -> Result<Run, HarnessError> {
+        self.spawn()?.wait()
+    }
+
+    /// Start [`Scenario::launch`] and return at once, for a test that acts
+    /// on the running loop (kills a daemon, reads its telemetry) before it
+    /// waits for the end.
+    pub fn spawn(&self) -> Result<Running, HarnessError> {
         let binary = balloon_binary();
         let dir = self.dir();
         let instance = format!("balloon-testing-{}-{}", std::process::id(), unique());
@@ -143,41 +160,91 @@ impl Scenario {
         for set in &self.sets {
             command.args(["--set", set]);
         }
-        let spawn_error = |source| HarnessError::Spawn {
-            binary: binary.clone(),
-            source,
-        };
-        let mut child = command.stdout(Stdio::null()).spawn().map_err(spawn_error)?;
-        let started = Instant::now();
+        command.args(&self.args);
+        let child = command
+            .stdout(Stdio::null())
+            .spawn()
+            .map_err(|source| HarnessError::Spawn {
+                binary: binary.clone(),
+                source,
+            })?;
+        Ok(Running {
+            child,
+            binary,
+            dir,
+            instance,
+            deadline: Instant::now() + self.timeout,
+            timeout: self.timeout,
+        })
+    }
+}
+
+/// A launch under way ([`Scenario::spawn`]); killed if dropped unwaited.
+#[derive(Debug)]
+pub struct Running {
+    child: std::process::Child,
+    binary: PathBuf,
+    dir: PathBuf,
+    instance: String,
+    deadline: Instant,
+    timeout: Duration,
+}
+
+impl Running {
+    /// The iceoryx2 instance its daemons run on (their command lines carry
+    /// it: a test finds their processes by it).
+    pub fn instance(&self) -> &str {
+        &self.instance
+    }
+
+    /// Its output folder.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Wait for the end (at most until the scenario's timeout), and read the
+    /// summary.
+    pub fn wait(mut self) -> Result<Run, HarnessError> {
         let status = loop {
-            if let Some(status) = child.try_wait().map_err(spawn_error)? {
+            let polled = self.child.try_wait().map_err(|source| HarnessError::Spawn {
+                binary: self.binary.clone(),
+                source,
+            })?;
+            if let Some(status) = polled {
                 break status;
             }
-            if started.elapsed() > self.timeout {
-                let _ = child.kill();
-                let _ = child.wait();
+            if Instant::now() > self.deadline {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
                 return Err(HarnessError::Timeout {
-                    dir,
+                    dir: self.dir.clone(),
                     seconds: self.timeout.as_secs_f64(),
                 });
             }
             std::thread::sleep(Duration::from_millis(20));
         };
-        let path = dir.join("summary.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| HarnessError::Summary {
+        let path = self.dir.join("summary.json");
+        let read = |e: String| HarnessError::Summary {
             path: path.clone(),
-            message: e.to_string(),
-        })?;
-        let summary: Summary = serde_json::from_str(&text).map_err(|e| HarnessError::Summary {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
+            message: e,
+        };
+        let text = std::fs::read_to_string(&path).map_err(|e| read(e.to_string()))?;
+        let summary: Summary = serde_json::from_str(&text).map_err(|e| read(e.to_string()))?;
         Ok(Run {
-            dir,
+            dir: self.dir.clone(),
             exit_code: status.code().unwrap_or(-1),
             summary,
-            instance: Some(instance),
+            instance: Some(self.instance.clone()),
         })
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
     }
 }
 

@@ -300,40 +300,32 @@ fn a_launch_reports_its_bounds_in_the_summary_the_table_and_a_junit_report() {
 #[test]
 fn a_killed_controller_with_max_faults_0_exits_6_with_the_fault_counted() {
     let dir = scratch("expect-launch-killed");
-    let instance = instance("expect-killed");
     let junit = dir.join("report.xml");
-    let launch = common::bins::spawn_launch(
-        &instance,
-        &dir,
-        &[
-            "--scene",
-            "config/fig4-ilc-g5.toml",
-            "--mode",
-            "realtime",
-            "--junit",
-            junit.to_str().unwrap(),
-            "--set",
-            "run.tick=0.05",
-            "--set",
-            "realtime.time_scale=8.23",
-            "--set",
-            "supervise.restart=never",
-            "--set",
-            "run.duration=300",
-            "--set",
-            "metrics.steady_periods=[1, 6]",
-            "--set",
-            "expect.max_faults=0",
-        ],
-    );
-    common::bins::await_start("balloon-controller", &instance);
+    let mut scenario = balloon::testing::Scenario::new("config/fig4-ilc-g5.toml")
+        .out(&dir)
+        .arg("--mode")
+        .arg("realtime")
+        .arg("--junit")
+        .arg(&junit);
+    for set in [
+        "run.tick=0.05",
+        "realtime.time_scale=8.23",
+        "supervise.restart=never",
+        "run.duration=300",
+        "metrics.steady_periods=[1, 6]",
+        "expect.max_faults=0",
+    ] {
+        scenario = scenario.set(set);
+    }
+    let running = scenario.spawn().unwrap();
+    common::bins::await_start("balloon-controller", running.instance());
     std::thread::sleep(std::time::Duration::from_millis(1200));
     assert_eq!(
-        common::bins::signal_all("balloon-controller", &instance, nix::sys::signal::Signal::SIGKILL),
+        common::bins::signal_all("balloon-controller", running.instance(), nix::sys::signal::Signal::SIGKILL),
         1
     );
-    let out = launch.wait_with_output().unwrap();
-    assert_eq!(out.status.code(), Some(6), "a dead controller never passes");
+    let run = running.wait().unwrap();
+    assert_eq!(run.exit_code, 6, "a dead controller never passes");
     let s = summary(&dir);
     let e = expectation(&s, "max_faults");
     assert_eq!(e["met"], false, "{e}");
@@ -346,4 +338,88 @@ fn a_killed_controller_with_max_faults_0_exits_6_with_the_fault_counted() {
     // The daemons' last lines: the plant's warning of the outage among them.
     let log = suite["system_err"].as_str().unwrap();
     assert!(log.contains("[balloon-plant]"), "{log}");
+}
+
+/// The realtime figures of `s`: the late commands over the ticks, and the
+/// ticks no command answered.
+fn realtime_figures(s: &Value) -> (f64, f64) {
+    let r = &s["realtime"];
+    let ticks = r["ticks"].as_f64().unwrap();
+    (
+        r["late_commands"].as_f64().unwrap() / ticks,
+        r["missing_commands"].as_f64().unwrap(),
+    )
+}
+
+#[test]
+fn a_realtime_launch_measures_its_deadlines_range_voltage_and_wall_time() {
+    let base = ["realtime.time_scale=8.23", "run.duration=100", "metrics.steady_periods=[1, 2]"];
+    let met = [
+        "expect.max_late_fraction=1",
+        "expect.max_missing=1000000",
+        "expect.lambda1_range=[1.0, 3.0]",
+        "expect.max_voltage=10",
+        "expect.max_wall_seconds=600",
+    ];
+    let mut sets = base.to_vec();
+    sets.extend(met);
+    let (dir, out) = launch("realtime-met", "realtime", &sets);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    let s = summary(&dir);
+    let (late, missing) = realtime_figures(&s);
+    for (key, measured) in [
+        ("max_late_fraction", serde_json::json!(late)),
+        ("max_missing", serde_json::json!(missing)),
+        ("lambda1_range", serde_json::json!([s["lambda1_min"], s["lambda1_max"]])),
+        ("max_voltage", s["voltage_max"].clone()),
+        ("max_wall_seconds", s["wall_seconds"].clone()),
+    ] {
+        let e = expectation(&s, key);
+        assert_eq!(e["measured"], measured, "{key}: {e}");
+        assert_eq!(e["met"], true, "{key}: {e}");
+    }
+    // The same run with each bound too tight: exit 6, that bound missed.
+    for tight in ["expect.lambda1_range=[1.0, 1.5]", "expect.max_voltage=0", "expect.max_wall_seconds=0"] {
+        let mut sets = base.to_vec();
+        sets.push(tight);
+        let (dir, out) = launch("realtime-missed", "realtime", &sets);
+        assert_eq!(out.status.code(), Some(6), "{tight}");
+        let key = tight.trim_start_matches("expect.").split('=').next().unwrap();
+        assert_eq!(expectation(&summary(&dir), key)["met"], false, "{tight}");
+    }
+}
+
+#[test]
+fn a_restarted_controller_misses_max_restarts_0() {
+    let dir = scratch("expect-launch-restarted");
+    let mut scenario = balloon::testing::Scenario::new("config/fig4-ilc-g5.toml")
+        .out(&dir)
+        .arg("--mode")
+        .arg("realtime");
+    for set in [
+        "run.tick=0.05",
+        "realtime.time_scale=8.23",
+        "run.duration=300",
+        "metrics.steady_periods=[1, 6]",
+        "expect.max_restarts=0",
+    ] {
+        scenario = scenario.set(set);
+    }
+    let running = scenario.spawn().unwrap();
+    common::bins::await_start("balloon-controller", running.instance());
+    std::thread::sleep(std::time::Duration::from_millis(1200));
+    assert_eq!(
+        common::bins::signal_all("balloon-controller", running.instance(), nix::sys::signal::Signal::SIGKILL),
+        1
+    );
+    let run = running.wait().unwrap();
+    assert_eq!(run.exit_code, 6, "{:?}", run.summary.error);
+    let e = run.summary.expectations.as_ref().unwrap().iter().find(|e| e.key == "max_restarts").unwrap();
+    assert_eq!(e.met, Some(false), "{e:?}");
+    assert_eq!(e.measured, Some(balloon::output::expectations::Value::One(1.0)), "{e:?}");
+    // The assertion users call says which bound and by how much.
+    let message = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run.assert_expectations())).unwrap_err();
+    let message = message.downcast_ref::<String>().unwrap();
+    assert!(message.contains("max_restarts: 1, expected ≤ 0: MISSED"), "{message}");
 }

@@ -151,25 +151,30 @@ fn killed_controller_is_restarted_and_learning_resumes_from_the_checkpoint() {
 #[test]
 fn killed_controller_without_restart_leaves_the_safe_voltage_within_the_timeout() {
     let _serial = serial();
-    let instance = instance("norestart");
     let dir = scratch("fault-norestart");
-    let sets = [
+    // Through balloon::testing, as a lab's own fault test would run.
+    let mut scenario = balloon::testing::Scenario::new("config/fig4-ilc-g5.toml").out(&dir);
+    for arg in REALTIME.iter().chain(&["--set", "realtime.wait=block"]) {
+        scenario = scenario.arg(*arg);
+    }
+    for set in [
         "supervise.restart=never",
         "run.duration=300",
         "metrics.steady_periods=[1, 6]",
         // 10 ticks of 0.05 t0 (the value is in seconds of the balloon's time).
         "safety.command_timeout=0.0006",
-    ];
-    let launch = start_launch(&instance, &dir, &REALTIME, &sets);
-    await_start("balloon-controller", &instance);
+    ] {
+        scenario = scenario.set(set);
+    }
+    let running = scenario.spawn().unwrap();
+    await_start("balloon-controller", running.instance());
     std::thread::sleep(Duration::from_millis(1200));
-    assert_eq!(signal_all("balloon-controller", &instance, Signal::SIGKILL), 1);
-    let out = finish(launch);
+    assert_eq!(signal_all("balloon-controller", running.instance(), Signal::SIGKILL), 1);
+    let run = running.wait().unwrap();
     assert_eq!(
-        out.status.code(),
-        Some(5),
-        "a controller that failed and stayed down: {}",
-        String::from_utf8_lossy(&out.stderr)
+        run.exit_code, 5,
+        "a controller that failed and stayed down: {:?}",
+        run.summary.error
     );
     let s = summary(&dir);
     assert_eq!(s["daemons"]["plant_exit_code"], 0, "the plant kept ticking to the end");
