@@ -321,7 +321,11 @@ fn a_killed_controller_with_max_faults_0_exits_6_with_the_fault_counted() {
     common::bins::await_start("balloon-controller", running.instance());
     std::thread::sleep(std::time::Duration::from_millis(1200));
     assert_eq!(
-        common::bins::signal_all("balloon-controller", running.instance(), nix::sys::signal::Signal::SIGKILL),
+        common::bins::signal_all(
+            "balloon-controller",
+            running.instance(),
+            nix::sys::signal::Signal::SIGKILL
+        ),
         1
     );
     let run = running.wait().unwrap();
@@ -353,7 +357,11 @@ fn realtime_figures(s: &Value) -> (f64, f64) {
 
 #[test]
 fn a_realtime_launch_measures_its_deadlines_range_voltage_and_wall_time() {
-    let base = ["realtime.time_scale=8.23", "run.duration=100", "metrics.steady_periods=[1, 2]"];
+    let base = [
+        "realtime.time_scale=8.23",
+        "run.duration=100",
+        "metrics.steady_periods=[1, 2]",
+    ];
     let met = [
         "expect.max_late_fraction=1",
         "expect.max_missing=1000000",
@@ -380,7 +388,11 @@ fn a_realtime_launch_measures_its_deadlines_range_voltage_and_wall_time() {
         assert_eq!(e["met"], true, "{key}: {e}");
     }
     // The same run with each bound too tight: exit 6, that bound missed.
-    for tight in ["expect.lambda1_range=[1.0, 1.5]", "expect.max_voltage=0", "expect.max_wall_seconds=0"] {
+    for tight in [
+        "expect.lambda1_range=[1.0, 1.5]",
+        "expect.max_voltage=0",
+        "expect.max_wall_seconds=0",
+    ] {
         let mut sets = base.to_vec();
         sets.push(tight);
         let (dir, out) = launch("realtime-missed", "realtime", &sets);
@@ -410,14 +422,29 @@ fn a_restarted_controller_misses_max_restarts_0() {
     common::bins::await_start("balloon-controller", running.instance());
     std::thread::sleep(std::time::Duration::from_millis(1200));
     assert_eq!(
-        common::bins::signal_all("balloon-controller", running.instance(), nix::sys::signal::Signal::SIGKILL),
+        common::bins::signal_all(
+            "balloon-controller",
+            running.instance(),
+            nix::sys::signal::Signal::SIGKILL
+        ),
         1
     );
     let run = running.wait().unwrap();
     assert_eq!(run.exit_code, 6, "{:?}", run.summary.error);
-    let e = run.summary.expectations.as_ref().unwrap().iter().find(|e| e.key == "max_restarts").unwrap();
+    let e = run
+        .summary
+        .expectations
+        .as_ref()
+        .unwrap()
+        .iter()
+        .find(|e| e.key == "max_restarts")
+        .unwrap();
     assert_eq!(e.met, Some(false), "{e:?}");
-    assert_eq!(e.measured, Some(balloon::output::expectations::Value::One(1.0)), "{e:?}");
+    assert_eq!(
+        e.measured,
+        Some(balloon::output::expectations::Value::One(1.0)),
+        "{e:?}"
+    );
     // The assertion users call says which bound and by how much.
     let message = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run.assert_expectations())).unwrap_err();
     let message = message.downcast_ref::<String>().unwrap();

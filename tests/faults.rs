@@ -250,7 +250,7 @@ fn killed_controller_without_restart_leaves_the_safe_voltage_within_the_timeout(
     assert!(worst > a, "at 0 V the balloon is far from λ1d: {worst}");
     assert!(steady >= worst, "{steady} vs {worst}");
     assert!(s["steady_unserved_ticks"].as_u64().unwrap() > 0);
-    assert_nothing_left(&instance);
+    assert_nothing_left(run.instance.as_deref().unwrap());
 }
 
 #[test]
