@@ -12,13 +12,18 @@
 //!
 //! `launch` runs the `balloon` binary found next to the test binary (a
 //! workspace's `target/<profile>/`, where cargo puts it) or else on `PATH`;
-//! the daemons are found next to it, as `balloon launch` finds them.
+//! the daemons are found next to it, as `balloon launch` finds them. What it
+//! prints is kept in the [`Run`] (the table on stdout, the daemons' lines on
+//! stderr), so that a failed assertion can show it: cargo's test runner does
+//! not capture a child's output, it would be lost among other tests' output.
 
 use crate::output::expectations::Expectation;
 use crate::output::Summary;
 use crate::scene::Scene;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 /// What a scenario could not do.
@@ -32,8 +37,15 @@ pub enum HarnessError {
     Spawn { binary: PathBuf, source: std::io::Error },
     #[error("no summary in {dir} after {seconds} s (the run was stopped)")]
     Timeout { dir: PathBuf, seconds: f64 },
-    #[error("{path}: {message}")]
-    Summary { path: PathBuf, message: String },
+    /// The launch ended without a summary it could read (a plant killed
+    /// mid-run writes none): its exit code and its last lines say why.
+    #[error("{path}: {message} (the launch exited {exit_code}); its last lines:\n{tail}")]
+    Summary {
+        path: PathBuf,
+        message: String,
+        exit_code: i32,
+        tail: String,
+    },
 }
 
 /// A scene to run, with overrides, an output folder and a time limit.
@@ -44,6 +56,8 @@ pub struct Scenario {
     /// More arguments of `balloon launch` (`--mode`, `--junit FILE`).
     args: Vec<std::ffi::OsString>,
     out: Option<PathBuf>,
+    /// The iceoryx2 instance (a new one per launch otherwise).
+    instance: Option<String>,
     timeout: Duration,
 }
 
@@ -56,6 +70,11 @@ pub struct Run {
     pub summary: Summary,
     /// The iceoryx2 instance the daemons ran on (`launch` only).
     pub instance: Option<String>,
+    /// What `balloon launch` printed on stdout (the table), and on stderr
+    /// (its own lines and the daemons', each prefixed with its name);
+    /// empty in process.
+    pub stdout: String,
+    pub stderr: String,
 }
 
 impl Scenario {
@@ -66,6 +85,7 @@ impl Scenario {
             sets: Vec::new(),
             args: Vec::new(),
             out: None,
+            instance: None,
             timeout: Duration::from_secs(600),
         }
     }
@@ -84,10 +104,27 @@ impl Scenario {
         self
     }
 
+    /// Override each of `key_values`.
+    pub fn sets<'a>(self, key_values: impl IntoIterator<Item = &'a str>) -> Self {
+        key_values.into_iter().fold(self, Self::set)
+    }
+
     /// Another argument of `balloon launch` (`--mode realtime`, `--junit
     /// FILE`); `simulate` takes none.
     pub fn arg(mut self, arg: impl Into<std::ffi::OsString>) -> Self {
         self.args.push(arg.into());
+        self
+    }
+
+    /// More arguments of `balloon launch`.
+    pub fn args<A: Into<std::ffi::OsString>>(self, args: impl IntoIterator<Item = A>) -> Self {
+        args.into_iter().fold(self, Self::arg)
+    }
+
+    /// Launch on this iceoryx2 instance (a test of what a crashed run
+    /// leaves behind uses the crashed one's).
+    pub fn instance(mut self, name: &str) -> Self {
+        self.instance = Some(name.to_string());
         self
     }
 
@@ -131,6 +168,8 @@ impl Scenario {
             exit_code: summary.exit_code,
             summary,
             instance: None,
+            stdout: String::new(),
+            stderr: String::new(),
         })
     }
 
@@ -147,7 +186,10 @@ impl Scenario {
     pub fn spawn(&self) -> Result<Running, HarnessError> {
         let binary = balloon_binary();
         let dir = self.dir();
-        let instance = format!("balloon-testing-{}-{}", std::process::id(), unique());
+        let instance = self
+            .instance
+            .clone()
+            .unwrap_or_else(|| format!("balloon-testing-{}-{}", std::process::id(), unique()));
         let mut command = Command::new(&binary);
         command
             .arg("launch")
@@ -161,15 +203,23 @@ impl Scenario {
             command.args(["--set", set]);
         }
         command.args(&self.args);
-        let child = command
-            .stdout(Stdio::null())
+        // Plain text (no terminal colours) in the log it keeps.
+        let mut child = command
+            .env("NO_COLOR", "1")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
             .spawn()
             .map_err(|source| HarnessError::Spawn {
                 binary: binary.clone(),
                 source,
             })?;
+        let stdout = child.stdout.take().map(read_all);
+        let stderr = child.stderr.take().map(read_all);
         Ok(Running {
             child,
+            stdout,
+            stderr,
             binary,
             dir,
             instance,
@@ -183,6 +233,9 @@ impl Scenario {
 #[derive(Debug)]
 pub struct Running {
     child: std::process::Child,
+    /// Readers of its stdout and stderr, to the end.
+    stdout: Option<JoinHandle<String>>,
+    stderr: Option<JoinHandle<String>>,
     binary: PathBuf,
     dir: PathBuf,
     instance: String,
@@ -200,6 +253,12 @@ impl Running {
     /// Its output folder.
     pub fn dir(&self) -> &Path {
         &self.dir
+    }
+
+    /// The process id of `balloon launch` (the supervisor: a signal to it
+    /// stops both daemons).
+    pub fn pid(&self) -> u32 {
+        self.child.id()
     }
 
     /// Wait for the end (at most until the scenario's timeout), and read the
@@ -223,18 +282,27 @@ impl Running {
             }
             std::thread::sleep(Duration::from_millis(20));
         };
+        // The supervisor has exited; the daemons wrote to it, not to these
+        // pipes, so both are at their end.
+        let joined = |reader: Option<JoinHandle<String>>| reader.and_then(|r| r.join().ok()).unwrap_or_default();
+        let (stdout, stderr) = (joined(self.stdout.take()), joined(self.stderr.take()));
+        let exit_code = status.code().unwrap_or(-1);
         let path = self.dir.join("summary.json");
         let read = |e: String| HarnessError::Summary {
             path: path.clone(),
             message: e,
+            exit_code,
+            tail: tail(&stderr, 20),
         };
         let text = std::fs::read_to_string(&path).map_err(|e| read(e.to_string()))?;
         let summary: Summary = serde_json::from_str(&text).map_err(|e| read(e.to_string()))?;
         Ok(Run {
             dir: self.dir.clone(),
-            exit_code: status.code().unwrap_or(-1),
+            exit_code,
             summary,
             instance: Some(self.instance.clone()),
+            stdout,
+            stderr,
         })
     }
 }
@@ -274,6 +342,9 @@ impl Run {
         for e in unmet {
             message.push_str(&format!("\n  {}", e.line()));
         }
+        if !finished && !self.stderr.is_empty() {
+            message.push_str(&format!("\nits last lines:\n{}", tail(&self.stderr, 20)));
+        }
         panic!("{message}");
     }
 }
@@ -289,6 +360,22 @@ pub fn balloon_binary() -> PathBuf {
             .find(|p| p.is_file())
     });
     beside.unwrap_or_else(|| PathBuf::from("balloon"))
+}
+
+/// Read `pipe` to its end on a thread of its own (a full pipe would stop
+/// the writer), as text.
+fn read_all(mut pipe: impl Read + Send + 'static) -> JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut bytes = Vec::new();
+        let _ = pipe.read_to_end(&mut bytes);
+        String::from_utf8_lossy(&bytes).into_owned()
+    })
+}
+
+/// The last `n` lines of `text`.
+fn tail(text: &str, n: usize) -> String {
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
 }
 
 /// A number no other scenario of this process has had.

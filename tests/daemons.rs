@@ -7,7 +7,7 @@
 mod common;
 
 use balloon::testing::Scenario;
-use common::bins::{assert_nothing_left, instance, launch, run, summary};
+use common::bins::{assert_nothing_left, instance, run};
 use common::scratch;
 
 fn lockstep_equals_simulate(test: &str, scene: &str, expected_pct: f64, tolerance: f64) {
@@ -67,43 +67,31 @@ fn lockstep_ilc_g7_equals_simulate() {
 fn realtime_completes_within_a_factor_of_lockstep() {
     // Tick 0.05 (1000 per period) at time_scale 40: a 2.4 ms wall-clock tick,
     // 2001 ticks in about 5 s, with room on two busy cores.
-    let sets = [
-        "--set",
-        "run.tick=0.05",
-        "--set",
-        "run.duration=100",
-        "--set",
-        "metrics.steady_periods=[2, 2]",
-    ];
-    let mut rt_args = sets.to_vec();
-    rt_args.extend(["--mode", "realtime", "--set", "realtime.time_scale=40"]);
-    let (instance, dir, out) = launch("realtime", "config/fig3-pd-g5.toml", &rt_args);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_nothing_left(&instance);
-    let rt = summary(&dir);
-    let mut ls_args = sets.to_vec();
-    ls_args.extend(["--mode", "lockstep"]);
-    let (instance, ls_dir, out) = launch("realtime-ref", "config/fig3-pd-g5.toml", &ls_args);
-    assert!(out.status.success());
-    assert_nothing_left(&instance);
-    let lockstep = summary(&ls_dir)["steady_max_error"].as_f64().unwrap();
-    let realtime = rt["steady_max_error"].as_f64().unwrap();
-    let r = &rt["realtime"];
-    eprintln!("realtime: {realtime:e} against lockstep {lockstep:e}; {r}");
-    assert_eq!(r["ticks"], 2001);
-    assert!((r["period_seconds"].as_f64().unwrap() - 0.05 * 40.0 * 1.2152872405e-3).abs() < 1e-9);
+    let pd = |test: &str, mode: &str| {
+        let run = Scenario::new("config/fig3-pd-g5.toml")
+            .out(scratch(&format!("launch-{test}")))
+            .args(["--mode", mode])
+            .sets(["run.tick=0.05", "run.duration=100", "metrics.steady_periods=[2, 2]"])
+            .set("realtime.time_scale=40")
+            .launch()
+            .unwrap();
+        assert_eq!(run.exit_code, 0, "{}", run.stderr);
+        assert_nothing_left(run.instance.as_deref().unwrap());
+        run.summary
+    };
+    let rt = pd("realtime", "realtime");
+    let lockstep = pd("realtime-ref", "lockstep").steady_max_error.unwrap();
+    let realtime = rt.steady_max_error.unwrap();
+    let r = rt.loop_stats.as_ref().unwrap().realtime.as_ref().unwrap();
+    eprintln!("realtime: {realtime:e} against lockstep {lockstep:e}; {r:?}");
+    assert_eq!(r.ticks, 2001);
+    assert!((r.period_seconds - 0.05 * 40.0 * 1.2152872405e-3).abs() < 1e-9);
     // The lateness percentiles, in order (a histogram read the wrong way round would not be).
-    let late: Vec<u64> = ["p50", "p99", "p999", "max"]
-        .iter()
-        .map(|k| r["lateness_ns"][k].as_u64().unwrap())
-        .collect();
+    let late = &r.lateness_ns;
+    let late = [late.p50, late.p99, late.p999, late.max];
     assert!(late.windows(2).all(|w| w[0] <= w[1]) && late[3] > 0, "{late:?}");
     // Each sample's answer is on time, late or missing, exactly one of them.
-    let count = |k: &str| r[k].as_u64().unwrap();
-    assert_eq!(
-        count("on_time_commands") + count("late_commands") + count("missing_commands"),
-        2001
-    );
+    assert_eq!(r.on_time_commands + r.late_commands + r.missing_commands, 2001);
     // Late commands are held over a tick at most now and then: the error stays
     // within a factor 1.5 of lockstep's.
     assert!(

@@ -7,11 +7,14 @@
 
 mod common;
 
-use common::bins::{instance, run, summary};
+use balloon::testing::{Run, Scenario};
+use common::bins::{await_start, run, signal_all, summary};
 use common::scratch;
+use nix::sys::signal::Signal;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Output;
+use std::time::Duration;
 
 /// ILC-PD at G = 5 with Table 1's gains, at tick 0.05 (20 periods in 20 000
 /// ticks: a second in this process).
@@ -190,30 +193,31 @@ fn a_run_that_fails_otherwise_keeps_its_code_and_evaluates_nothing() {
 }
 
 /// `balloon launch` of fig4's ILC-PD scene (tick 0.05, lockstep unless
-/// `mode` says) with `sets`, and `--junit` into its folder.
-fn launch(test: &str, mode: &str, sets: &[&str]) -> (PathBuf, Output) {
+/// `mode` says) with `sets`, and `--junit` into its folder, through
+/// `balloon::testing`.
+fn scenario(test: &str, mode: &str, sets: &[&str]) -> Scenario {
     let dir = scratch(&format!("expect-launch-{test}"));
-    let instance = instance(&format!("expect-{test}"));
     let junit = dir.join("report.xml");
-    let mut args = vec![
-        "launch",
-        "--scene",
-        "config/fig4-ilc-g5.toml",
-        "--mode",
-        mode,
-        "--instance",
-        &instance,
-        "--out",
-        dir.to_str().unwrap(),
-        "--junit",
-        junit.to_str().unwrap(),
-        "--set",
-        "run.tick=0.05",
-    ];
-    for s in sets {
-        args.extend(["--set", s]);
-    }
-    (dir.clone(), run("balloon", &args))
+    Scenario::new("config/fig4-ilc-g5.toml")
+        .out(&dir)
+        .args(["--mode", mode])
+        .arg("--junit")
+        .arg(junit)
+        .set("run.tick=0.05")
+        .sets(sets.iter().copied())
+}
+
+fn launch(test: &str, mode: &str, sets: &[&str]) -> Run {
+    scenario(test, mode, sets).launch().unwrap()
+}
+
+/// Start `scenario`, SIGKILL its controller 1.2 s in, and wait for the end.
+fn kill_controller_of(scenario: Scenario) -> Run {
+    let running = scenario.spawn().unwrap();
+    await_start("balloon-controller", running.instance());
+    std::thread::sleep(Duration::from_millis(1200));
+    assert_eq!(signal_all("balloon-controller", running.instance(), Signal::SIGKILL), 1);
+    running.wait().unwrap()
 }
 
 fn read_junit(path: &Path) -> Value {
@@ -229,10 +233,10 @@ fn read_junit(path: &Path) -> Value {
 
 #[test]
 fn a_launch_reports_its_bounds_in_the_summary_the_table_and_a_junit_report() {
-    let (dir, out) = launch("none", "lockstep", &[]);
-    assert_eq!(out.status.code(), Some(0));
-    let pct = summary(&dir)["steady_max_error_pct"].as_f64().unwrap();
-    let (dir, out) = launch(
+    let run = launch("none", "lockstep", &[]);
+    assert_eq!(run.exit_code, 0, "{}", run.stderr);
+    let pct = run.summary.steady_max_error_pct.unwrap();
+    let run = launch(
         "missed",
         "lockstep",
         &[
@@ -244,9 +248,9 @@ fn a_launch_reports_its_bounds_in_the_summary_the_table_and_a_junit_report() {
             "expect.max_missing=0",
         ],
     );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(out.status.code(), Some(6), "{stdout}");
-    let s = summary(&dir);
+    let (dir, stdout) = (&run.dir, &run.stdout);
+    assert_eq!(run.exit_code, 6, "{stdout}");
+    let s = summary(dir);
     let met: Vec<(String, Value)> = s["expectations"]
         .as_array()
         .unwrap()
@@ -299,38 +303,21 @@ fn a_launch_reports_its_bounds_in_the_summary_the_table_and_a_junit_report() {
 
 #[test]
 fn a_killed_controller_with_max_faults_0_exits_6_with_the_fault_counted() {
-    let dir = scratch("expect-launch-killed");
-    let junit = dir.join("report.xml");
-    let mut scenario = balloon::testing::Scenario::new("config/fig4-ilc-g5.toml")
-        .out(&dir)
-        .arg("--mode")
-        .arg("realtime")
-        .arg("--junit")
-        .arg(&junit);
-    for set in [
-        "run.tick=0.05",
-        "realtime.time_scale=8.23",
-        "supervise.restart=never",
-        "run.duration=300",
-        "metrics.steady_periods=[1, 6]",
-        "expect.max_faults=0",
-    ] {
-        scenario = scenario.set(set);
-    }
-    let running = scenario.spawn().unwrap();
-    common::bins::await_start("balloon-controller", running.instance());
-    std::thread::sleep(std::time::Duration::from_millis(1200));
-    assert_eq!(
-        common::bins::signal_all(
-            "balloon-controller",
-            running.instance(),
-            nix::sys::signal::Signal::SIGKILL
-        ),
-        1
+    let scenario = scenario(
+        "killed",
+        "realtime",
+        &[
+            "realtime.time_scale=8.23",
+            "supervise.restart=never",
+            "run.duration=300",
+            "metrics.steady_periods=[1, 6]",
+            "expect.max_faults=0",
+        ],
     );
-    let run = running.wait().unwrap();
+    let run = kill_controller_of(scenario);
+    let (dir, junit) = (&run.dir, run.dir.join("report.xml"));
     assert_eq!(run.exit_code, 6, "a dead controller never passes");
-    let s = summary(&dir);
+    let s = summary(dir);
     let e = expectation(&s, "max_faults");
     assert_eq!(e["met"], false, "{e}");
     let faults = s["faults"].as_array().unwrap().len() as f64;
@@ -342,6 +329,9 @@ fn a_killed_controller_with_max_faults_0_exits_6_with_the_fault_counted() {
     // The daemons' last lines: the plant's warning of the outage among them.
     let log = suite["system_err"].as_str().unwrap();
     assert!(log.contains("[balloon-plant]"), "{log}");
+    // The harness kept the launch's log, in plain text.
+    assert!(run.stderr.contains("[balloon-plant]"), "{}", run.stderr);
+    assert!(!run.stderr.contains('\u{1b}'), "colour codes in {}", run.stderr);
 }
 
 /// The realtime figures of `s`: the late commands over the ticks, and the
@@ -356,7 +346,7 @@ fn realtime_figures(s: &Value) -> (f64, f64) {
 }
 
 #[test]
-fn a_realtime_launch_measures_its_deadlines_range_voltage_and_wall_time() {
+fn a_realtime_launch_measures_its_deadlines_range_voltage_and_wall_time_met_and_missed() {
     let base = [
         "realtime.time_scale=8.23",
         "run.duration=100",
@@ -371,10 +361,9 @@ fn a_realtime_launch_measures_its_deadlines_range_voltage_and_wall_time() {
     ];
     let mut sets = base.to_vec();
     sets.extend(met);
-    let (dir, out) = launch("realtime-met", "realtime", &sets);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(out.status.code(), Some(0), "{stdout}");
-    let s = summary(&dir);
+    let run = launch("realtime-met", "realtime", &sets);
+    assert_eq!(run.exit_code, 0, "{}", run.stdout);
+    let s = summary(&run.dir);
     let (late, missing) = realtime_figures(&s);
     for (key, measured) in [
         ("max_late_fraction", serde_json::json!(late)),
@@ -395,41 +384,53 @@ fn a_realtime_launch_measures_its_deadlines_range_voltage_and_wall_time() {
     ] {
         let mut sets = base.to_vec();
         sets.push(tight);
-        let (dir, out) = launch("realtime-missed", "realtime", &sets);
-        assert_eq!(out.status.code(), Some(6), "{tight}");
+        let run = launch("realtime-missed", "realtime", &sets);
+        assert_eq!(run.exit_code, 6, "{tight}");
         let key = tight.trim_start_matches("expect.").split('=').next().unwrap();
-        assert_eq!(expectation(&summary(&dir), key)["met"], false, "{tight}");
+        assert_eq!(expectation(&summary(&run.dir), key)["met"], false, "{tight}");
+    }
+    // A loop ticking faster than a round trip (a 6 µs tick; a blocking
+    // round trip takes 10–50 µs here): commands come late or not at all, so
+    // both deadline bounds at 0 are missed (measured over 6 runs: 14–199
+    // late, 526–1906 missing of 2001), at the run's own figures.
+    let run = launch(
+        "realtime-overrun",
+        "realtime",
+        &[
+            "realtime.time_scale=0.1",
+            "run.duration=100",
+            "metrics.steady_periods=[1, 2]",
+            "expect.max_late_fraction=0",
+            "expect.max_missing=0",
+        ],
+    );
+    assert_eq!(run.exit_code, 6, "{}", run.stdout);
+    let s = summary(&run.dir);
+    let (late, missing) = realtime_figures(&s);
+    assert!(late > 0.0 && missing > 0.0, "{}", s["realtime"]);
+    for (key, measured) in [("max_late_fraction", late), ("max_missing", missing)] {
+        let e = expectation(&s, key);
+        assert_eq!(
+            (e["measured"].as_f64(), &e["met"]),
+            (Some(measured), &Value::Bool(false)),
+            "{key}: {e}"
+        );
     }
 }
 
 #[test]
 fn a_restarted_controller_misses_max_restarts_0() {
-    let dir = scratch("expect-launch-restarted");
-    let mut scenario = balloon::testing::Scenario::new("config/fig4-ilc-g5.toml")
-        .out(&dir)
-        .arg("--mode")
-        .arg("realtime");
-    for set in [
-        "run.tick=0.05",
-        "realtime.time_scale=8.23",
-        "run.duration=300",
-        "metrics.steady_periods=[1, 6]",
-        "expect.max_restarts=0",
-    ] {
-        scenario = scenario.set(set);
-    }
-    let running = scenario.spawn().unwrap();
-    common::bins::await_start("balloon-controller", running.instance());
-    std::thread::sleep(std::time::Duration::from_millis(1200));
-    assert_eq!(
-        common::bins::signal_all(
-            "balloon-controller",
-            running.instance(),
-            nix::sys::signal::Signal::SIGKILL
-        ),
-        1
+    let scenario = scenario(
+        "restarted",
+        "realtime",
+        &[
+            "realtime.time_scale=8.23",
+            "run.duration=300",
+            "metrics.steady_periods=[1, 6]",
+            "expect.max_restarts=0",
+        ],
     );
-    let run = running.wait().unwrap();
+    let run = kill_controller_of(scenario);
     assert_eq!(run.exit_code, 6, "{:?}", run.summary.error);
     let e = run
         .summary

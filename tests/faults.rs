@@ -9,14 +9,15 @@ mod common;
 
 use balloon::ipc::{self, Link, PeerWait, Received};
 use balloon::scene::WaitStrategy;
+use balloon::testing::{HarnessError, Run, Scenario};
 use balloon::wire::{Applied, CommandMsg, SampleMsg, ServiceNames, COMMAND_SAFE};
-use common::bins::{await_start, await_trace_rows, bin, instance, pids, signal_all, summary};
+use common::bins::{await_exit, await_start, await_trace_rows, bin, instance, pids, signal_all, summary};
 use common::scratch;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use serde_json::Value;
 use std::path::Path;
-use std::process::{Child, Command, Output};
+use std::process::Command;
 use std::time::Duration;
 
 /// Realtime runs are timed: one at a time, so that they do not share the
@@ -40,32 +41,14 @@ const REALTIME: [&str; 6] = [
 /// Lockstep: deterministic; with blocking waits 10 000–80 000 ticks/s.
 const LOCKSTEP: [&str; 2] = ["--mode", "lockstep"];
 
-fn start_launch(instance: &str, dir: &Path, mode: &[&str], sets: &[&str]) -> Child {
-    let mut args = vec![
-        "launch",
-        "--scene",
-        "config/fig4-ilc-g5.toml",
-        "--instance",
-        instance,
-        "--out",
-        dir.to_str().unwrap(),
-    ];
-    args.extend(mode);
-    args.extend(["--set", "realtime.wait=block"]);
-    for s in sets {
-        args.extend(["--set", s]);
-    }
-    Command::new(bin("balloon"))
-        .args(&args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
-fn finish(child: Child) -> Output {
-    child.wait_with_output().unwrap()
+/// fig4's ILC-PD loop with blocking waits, in `mode`, with `sets`, into
+/// `dir`: through `balloon::testing`, as a lab's own fault test would run it.
+fn scenario(dir: &Path, mode: &[&str], sets: &[&str]) -> Scenario {
+    Scenario::new("config/fig4-ilc-g5.toml")
+        .out(dir)
+        .args(mode)
+        .set("realtime.wait=block")
+        .sets(sets.iter().copied())
 }
 
 fn trace(dir: &Path) -> Vec<Vec<f64>> {
@@ -74,6 +57,11 @@ fn trace(dir: &Path) -> Vec<Vec<f64>> {
         .skip(1)
         .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
         .collect()
+}
+
+/// The launch exited 0, or its log says why not.
+fn assert_succeeded(run: &Run) {
+    assert_eq!(run.exit_code, 0, "{}", run.stderr);
 }
 
 fn assert_nothing_left(instance: &str) {
@@ -87,20 +75,21 @@ fn assert_nothing_left(instance: &str) {
 #[test]
 fn killed_controller_is_restarted_and_learning_resumes_from_the_checkpoint() {
     let _serial = serial();
-    let instance = instance("restart");
     let dir = scratch("fault-restart");
-    let launch = start_launch(
-        &instance,
+    let running = scenario(
         &dir,
         &LOCKSTEP,
         &["run.duration=2000", "metrics.steady_periods=[35, 40]"],
-    );
+    )
+    .spawn()
+    .unwrap();
+    let instance = running.instance().to_string();
     await_start("balloon-controller", &instance);
     // Kill once learning is well under way: past T = 400 (period 9).
     await_trace_rows(&dir, 40_000);
     assert_eq!(signal_all("balloon-controller", &instance, Signal::SIGKILL), 1);
-    let out = finish(launch);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let run = running.wait().unwrap();
+    assert_succeeded(&run);
     let s = summary(&dir);
     let faults = s["faults"].as_array().unwrap();
     let span = |f: &Value| f["end_t"].as_f64().unwrap_or(1e9) - f["start_t"].as_f64().unwrap_or(0.0);
@@ -119,9 +108,8 @@ fn killed_controller_is_restarted_and_learning_resumes_from_the_checkpoint() {
         "the restarted controller finished the run"
     );
     assert_eq!(trace(&dir).len(), 200_001, "every tick recorded");
-    let log = String::from_utf8_lossy(&out.stderr);
     assert!(
-        log.contains("restored the learned feed-forward"),
+        run.stderr.contains("restored the learned feed-forward"),
         "the restarted controller read the checkpoint"
     );
     // Learning resumed from the checkpoint: two periods after the restart the
@@ -152,21 +140,19 @@ fn killed_controller_is_restarted_and_learning_resumes_from_the_checkpoint() {
 fn killed_controller_without_restart_leaves_the_safe_voltage_within_the_timeout() {
     let _serial = serial();
     let dir = scratch("fault-norestart");
-    // Through balloon::testing, as a lab's own fault test would run.
-    let mut scenario = balloon::testing::Scenario::new("config/fig4-ilc-g5.toml").out(&dir);
-    for arg in REALTIME.iter().chain(&["--set", "realtime.wait=block"]) {
-        scenario = scenario.arg(*arg);
-    }
-    for set in [
-        "supervise.restart=never",
-        "run.duration=300",
-        "metrics.steady_periods=[1, 6]",
-        // 10 ticks of 0.05 t0 (the value is in seconds of the balloon's time).
-        "safety.command_timeout=0.0006",
-    ] {
-        scenario = scenario.set(set);
-    }
-    let running = scenario.spawn().unwrap();
+    let running = scenario(
+        &dir,
+        &REALTIME,
+        &[
+            "supervise.restart=never",
+            "run.duration=300",
+            "metrics.steady_periods=[1, 6]",
+            // 10 ticks of 0.05 t0 (the value is in seconds of the balloon's time).
+            "safety.command_timeout=0.0006",
+        ],
+    )
+    .spawn()
+    .unwrap();
     await_start("balloon-controller", running.instance());
     std::thread::sleep(Duration::from_millis(1200));
     assert_eq!(signal_all("balloon-controller", running.instance(), Signal::SIGKILL), 1);
@@ -256,14 +242,19 @@ fn killed_controller_without_restart_leaves_the_safe_voltage_within_the_timeout(
 #[test]
 fn killed_plant_gets_the_safe_voltage_and_a_new_plant_is_served() {
     let _serial = serial();
-    let instance = instance("plantkill");
     let dir = scratch("fault-plantkill");
-    let launch = start_launch(&instance, &dir, &REALTIME, &["safety.sample_timeout=0.3"]);
+    let running = scenario(&dir, &REALTIME, &["safety.sample_timeout=0.3"])
+        .spawn()
+        .unwrap();
+    let instance = running.instance().to_string();
     await_start("balloon-plant", &instance);
     std::thread::sleep(Duration::from_secs(3));
     assert_eq!(signal_all("balloon-plant", &instance, Signal::SIGKILL), 1);
     // Stand in for a restarted plant on the same instance (its node creation
-    // cleans up the dead one's resources).
+    // cleans up the dead one's resources, once it is dead: a node created
+    // while the signal is still on its way would find it alive and leave
+    // its services behind).
+    await_exit("balloon-plant", &instance);
     {
         let node = ipc::node("test-plant").unwrap();
         let names = ServiceNames::new(&instance);
@@ -298,8 +289,11 @@ fn killed_plant_gets_the_safe_voltage_and_a_new_plant_is_served() {
         let expected = 0.1 + 8.0 * 0.05 * std::f64::consts::TAU / 50.0;
         assert!((answer.voltage - expected).abs() < 1e-9, "{answer:?}");
     }
-    let out = finish(launch);
-    assert_eq!(out.status.code(), Some(5), "{}", String::from_utf8_lossy(&out.stderr));
+    // The killed plant wrote no summary: the harness says so, with the code.
+    match running.wait() {
+        Err(HarnessError::Summary { exit_code: 5, .. }) => {}
+        other => panic!("exit 5 without a summary expected: {other:?}"),
+    }
     assert!(trace(&dir).len() >= 4096, "what the killed plant had flushed is kept");
     assert_nothing_left(&instance);
 }
@@ -307,14 +301,13 @@ fn killed_plant_gets_the_safe_voltage_and_a_new_plant_is_served() {
 #[test]
 fn sigterm_to_launch_stops_cleanly_and_keeps_every_tick() {
     let _serial = serial();
-    let instance = instance("sigterm");
     let dir = scratch("fault-sigterm");
-    let launch = start_launch(&instance, &dir, &REALTIME, &[]);
+    let running = scenario(&dir, &REALTIME, &[]).spawn().unwrap();
+    let instance = running.instance().to_string();
     await_start("balloon-plant", &instance);
     std::thread::sleep(Duration::from_secs(2));
-    kill(Pid::from_raw(launch.id() as i32), Signal::SIGTERM).unwrap();
-    let out = finish(launch);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    kill(Pid::from_raw(running.pid() as i32), Signal::SIGTERM).unwrap();
+    assert_succeeded(&running.wait().unwrap());
     let s = summary(&dir);
     assert!(s["error"].as_str().unwrap().contains("interrupted"), "{}", s["error"]);
     assert_eq!(s["daemons"]["signal"], "SIGTERM");
@@ -335,34 +328,25 @@ fn a_launch_right_after_a_crashed_one_starts_and_passes() {
     let _serial = serial();
     let instance = instance("crash");
     let dir = scratch("fault-crash");
-    let mut launch = start_launch(&instance, &dir, &REALTIME, &[]);
+    let running = scenario(&dir, &REALTIME, &[]).instance(&instance).spawn().unwrap();
     await_start("balloon-plant", &instance);
     await_start("balloon-controller", &instance);
     std::thread::sleep(Duration::from_millis(500));
     // Everything dies at once, as in a power cut: nothing cleans up.
     signal_all("balloon-controller", &instance, Signal::SIGKILL);
     signal_all("balloon-plant", &instance, Signal::SIGKILL);
-    launch.kill().unwrap();
-    launch.wait().unwrap();
+    drop(running); // SIGKILL to the supervisor
     assert!(
         !ipc::services_with_prefix(&instance).unwrap().is_empty(),
         "a crash leaves its services behind"
     );
-    let again = Command::new(bin("balloon"))
-        .args([
-            "launch",
-            "--scene",
-            "config/fig3-pd-g5.toml",
-            "--instance",
-            &instance,
-            "--out",
-            dir.to_str().unwrap(),
-        ])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
+    let again = Scenario::new("config/fig3-pd-g5.toml")
+        .instance(&instance)
+        .out(&dir)
+        .launch()
         .unwrap();
-    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
-    let pct = summary(&dir)["steady_max_error_pct"].as_f64().unwrap();
+    assert_succeeded(&again);
+    let pct = again.summary.steady_max_error_pct.unwrap();
     assert!((pct - 45.4552).abs() < 0.003, "{pct}");
     assert_nothing_left(&instance);
 }
@@ -370,14 +354,15 @@ fn a_launch_right_after_a_crashed_one_starts_and_passes() {
 #[test]
 fn a_second_controller_is_refused_and_the_loop_is_undisturbed() {
     let _serial = serial();
-    let instance = instance("second");
     let dir = scratch("fault-second");
-    let launch = start_launch(
-        &instance,
+    let running = scenario(
         &dir,
         &LOCKSTEP,
         &["run.duration=2000", "metrics.steady_periods=[15, 20]"],
-    );
+    )
+    .spawn()
+    .unwrap();
+    let instance = running.instance().to_string();
     await_start("balloon-controller", &instance);
     // The first controller serves once the trace grows (a fixed wait was
     // too short on a busy machine: the second one then took the loop).
@@ -390,8 +375,7 @@ fn a_second_controller_is_refused_and_the_loop_is_undisturbed() {
     assert_eq!(second.status.code(), Some(5));
     let err = String::from_utf8_lossy(&second.stderr);
     assert!(err.contains("another controller already serves this instance"), "{err}");
-    let out = finish(launch);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_succeeded(&running.wait().unwrap());
     let s = summary(&dir);
     assert!(
         !s["faults"]
@@ -415,14 +399,11 @@ fn another_user_cannot_open_the_loop() {
         eprintln!("runuser is not installed: skipped");
         return;
     }
-    let instance = instance("nobody");
     let dir = scratch("fault-nobody");
-    let launch = start_launch(
-        &instance,
-        &dir,
-        &REALTIME,
-        &["run.duration=300", "metrics.steady_periods=[1, 6]"],
-    );
+    let running = scenario(&dir, &REALTIME, &["run.duration=300", "metrics.steady_periods=[1, 6]"])
+        .spawn()
+        .unwrap();
+    let instance = running.instance().to_string();
     await_start("balloon-controller", &instance);
     let exe = bin("balloon-controller");
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/fig4-ilc-g5.toml");
@@ -450,8 +431,7 @@ fn another_user_cannot_open_the_loop() {
         "{err}"
     );
     assert!(!err.contains("already serves"), "{err}");
-    let out = finish(launch);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_succeeded(&running.wait().unwrap());
     assert!(!summary(&dir)["faults"]
         .as_array()
         .unwrap()

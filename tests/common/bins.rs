@@ -156,6 +156,16 @@ pub fn await_start(program: &str, instance: &str) {
     }
 }
 
+/// Wait until no `program` serves `instance` (a signalled one has died: a
+/// zombie's command line is empty), at most 10 s.
+pub fn await_exit(program: &str, instance: &str) {
+    let started = Instant::now();
+    while !pids(program, instance).is_empty() {
+        assert!(started.elapsed() < Duration::from_secs(10), "{program} did not exit");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// Wait until the trace has `rows` rows on disk (it is flushed every 4096 ticks).
 pub fn await_trace_rows(dir: &Path, rows: usize) {
     let started = Instant::now();
