@@ -15,7 +15,13 @@ use std::path::Path;
 /// with `log` (the last lines the run printed) as its `system-err`.
 pub fn report(name: &str, summary: &Summary, log: &[String], code: u8) -> String {
     let mut cases = vec![Case::run(summary, code)];
-    cases.extend(summary.expectations.iter().flatten().map(|e| Case::of(e, summary)));
+    cases.extend(
+        summary
+            .expectations
+            .iter()
+            .flatten()
+            .map(|e| Case::of(e, summary, code)),
+    );
     let failures = cases
         .iter()
         .filter(|c| matches!(c.outcome, Outcome::Failure(_)))
@@ -86,11 +92,11 @@ enum Outcome {
 }
 
 impl Case {
-    fn of(e: &Expectation, summary: &Summary) -> Self {
+    fn of(e: &Expectation, summary: &Summary, code: u8) -> Self {
         let outcome = match e.met {
             Some(true) => Outcome::Passed,
             Some(false) => Outcome::Failure(e.line()),
-            None => Outcome::Error(format!("{} ({})", e.line(), ran(summary))),
+            None => Outcome::Error(format!("{} ({})", e.line(), ran(summary, code))),
         };
         Self {
             key: e.key.clone(),
@@ -101,10 +107,7 @@ impl Case {
     fn run(summary: &Summary, code: u8) -> Self {
         let outcome = match code {
             crate::exit::OK | crate::exit::EXPECTATION => Outcome::Passed,
-            _ => Outcome::Error(match &summary.error {
-                Some(e) => format!("exit {code}: {e}"),
-                None => format!("exit {code}"),
-            }),
+            _ => Outcome::Error(ran(summary, code)),
         };
         Self {
             key: "run".into(),
@@ -113,11 +116,11 @@ impl Case {
     }
 }
 
-/// How the run ended, for a message.
-fn ran(summary: &Summary) -> String {
+/// How the run ended (it exited with `code`), for a message.
+fn ran(summary: &Summary, code: u8) -> String {
     match &summary.error {
-        Some(e) => format!("exit {}: {e}", summary.exit_code),
-        None => format!("exit {}", summary.exit_code),
+        Some(e) => format!("exit {code}: {e}"),
+        None => format!("exit {code}"),
     }
 }
 

@@ -44,54 +44,52 @@ pub struct Ended {
     pub signal: Option<Signal>,
     /// What the supervisor did about daemons that died.
     pub restarts: Vec<Restart>,
-    /// The last lines the daemons printed, as forwarded (for a report).
+    /// The launch's last log lines (its own and the daemons', as forwarded;
+    /// at most [`crate::daemon::LOG_TAIL_LINES`]), for a report.
     pub log_tail: Vec<String>,
 }
 
-/// How many of the daemons' last lines [`Ended::log_tail`] keeps.
-const TAIL_LINES: usize = 200;
-
-/// The daemons' last lines, shared by the tasks that forward them.
-#[derive(Debug, Default)]
-struct LogTail {
-    lines: std::sync::Arc<std::sync::Mutex<std::collections::VecDeque<String>>>,
-    /// The forwarding tasks: a daemon's last lines are in only when its
-    /// task has read to the end of its output.
-    forwarders: std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>,
+/// The tasks that forward the daemons' lines to this process's log.
+#[derive(Debug)]
+struct Forwarders {
+    /// How many lines the process had logged before this launch.
+    mark: u64,
+    /// A daemon's last lines are in only when its task has read to the end
+    /// of its output.
+    tasks: std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>,
 }
 
-impl LogTail {
-    /// Forward `name`'s `lines`, prefixed with its name, to stderr and keep
-    /// the last of them.
+impl Forwarders {
+    fn new() -> Self {
+        Self {
+            mark: crate::daemon::log_lines_so_far(),
+            tasks: std::sync::Mutex::default(),
+        }
+    }
+
+    /// Forward `name`'s `lines`, prefixed with its name, to stderr and the
+    /// process's log tail.
     fn forward(&self, name: &str, mut lines: tokio::io::Lines<std::pin::Pin<Box<dyn tokio::io::AsyncBufRead + Send>>>) {
-        let (name, kept) = (name.to_string(), std::sync::Arc::clone(&self.lines));
+        let name = name.to_string();
         let task = tokio::spawn(async move {
             while let Ok(Some(line)) = lines.next_line().await {
                 let line = format!("[{name}] {line}");
                 eprintln!("{line}");
-                let mut kept = kept.lock().unwrap_or_else(|p| p.into_inner());
-                if kept.len() == TAIL_LINES {
-                    kept.pop_front();
-                }
-                kept.push_back(line);
+                crate::daemon::keep_in_tail(&line);
             }
         });
-        self.forwarders.lock().unwrap_or_else(|p| p.into_inner()).push(task);
+        self.tasks.lock().unwrap_or_else(|p| p.into_inner()).push(task);
     }
 
-    /// The lines kept, once every forwarder has read to the end (or, for one
-    /// whose output stays open, a grace period later).
-    async fn lines(&self) -> Vec<String> {
-        let tasks: Vec<_> = std::mem::take(&mut *self.forwarders.lock().unwrap_or_else(|p| p.into_inner()));
+    /// The launch's log tail (the supervisor's own lines and the daemons',
+    /// in the order they came), once every forwarder has read to the end
+    /// (or, for one whose output stays open, a grace period later).
+    async fn log_tail(&self) -> Vec<String> {
+        let tasks: Vec<_> = std::mem::take(&mut *self.tasks.lock().unwrap_or_else(|p| p.into_inner()));
         for task in tasks {
             let _ = tokio::time::timeout(GRACE, task).await;
         }
-        self.lines
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .iter()
-            .cloned()
-            .collect()
+        crate::daemon::log_tail_since(self.mark)
     }
 }
 
@@ -160,7 +158,7 @@ fn output_error(path: &Path, source: std::io::Error) -> LaunchError {
     }
 }
 
-fn spawn(bin_dir: &Path, name: &str, args: &[&str], tail: &LogTail) -> Result<Child, LaunchError> {
+fn spawn(bin_dir: &Path, name: &str, args: &[&str], tail: &Forwarders) -> Result<Child, LaunchError> {
     let path = bin_dir.join(name);
     let mut command = Command::new(&path);
     // Should the supervisor die (even by SIGKILL), its daemons get SIGTERM:
@@ -245,7 +243,7 @@ fn describe(status: std::io::Result<std::process::ExitStatus>) -> (Option<i32>, 
 
 async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchError> {
     let started = std::time::Instant::now();
-    let tail = LogTail::default();
+    let tail = Forwarders::new();
     let scene_arg = scene_path.to_string_lossy().into_owned();
     let out_arg = launch.out.to_string_lossy().into_owned();
     let checkpoint = launch.out.join("ilc-checkpoint.json");
@@ -278,7 +276,7 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                 if let Some(mut c) = controller.take() {
                     controller_code = reap(&mut c, peer_grace).await;
                 }
-                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen, restarts, log_tail: tail.lines().await });
+                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen, restarts, log_tail: tail.log_tail().await });
             }
             status = wait_for(&mut controller) => {
                 controller = None;

@@ -446,6 +446,11 @@ fn a_restarted_controller_misses_max_restarts_0() {
         Some(balloon::output::expectations::Value::One(1.0)),
         "{e:?}"
     );
+    // The supervisor's own lines are in the report's log, with the daemons'.
+    let report = read_junit(&run.dir.join("report.xml"));
+    let log = report["suites"][0]["system_err"].as_str().unwrap();
+    assert!(log.contains(": restarting in"), "{log}");
+    assert!(log.contains("[balloon-controller]"), "{log}");
     // The assertion users call says which bound and by how much.
     let message = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run.assert_expectations())).unwrap_err();
     let message = message.downcast_ref::<String>().unwrap();

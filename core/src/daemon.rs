@@ -54,12 +54,85 @@ impl DaemonArgs {
 }
 
 /// Logs (ours and iceoryx2's, through tracing) to stderr; `RUST_LOG` sets the
-/// level, `warn` by default.
+/// level, `warn` by default. The last [`LOG_TAIL_LINES`] lines are kept for
+/// [`log_tail`] (a `--junit` report of a run in this process holds them).
 pub fn init_logging() {
     tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
+        .with_writer(TeeToTail::default)
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
         .init();
+}
+
+/// How many lines of its log a process keeps for [`log_tail`].
+pub const LOG_TAIL_LINES: usize = 200;
+
+/// The kept lines, and how many were ever kept.
+static TAIL: std::sync::Mutex<(std::collections::VecDeque<String>, u64)> =
+    std::sync::Mutex::new((std::collections::VecDeque::new(), 0));
+
+fn tail() -> std::sync::MutexGuard<'static, (std::collections::VecDeque<String>, u64)> {
+    TAIL.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The last lines this process logged (through [`init_logging`]'s
+/// subscriber, and [`keep_in_tail`]), oldest first.
+pub fn log_tail() -> Vec<String> {
+    log_tail_since(0)
+}
+
+/// How many lines the process has logged so far: a mark for
+/// [`log_tail_since`], for one run of several in a process.
+pub fn log_lines_so_far() -> u64 {
+    tail().1
+}
+
+/// The kept lines of those logged after `mark` lines.
+pub fn log_tail_since(mark: u64) -> Vec<String> {
+    let (lines, total) = &*tail();
+    let new = usize::try_from(total.saturating_sub(mark)).unwrap_or(usize::MAX);
+    lines.iter().skip(lines.len().saturating_sub(new)).cloned().collect()
+}
+
+/// Keep `line` in the tail, dropping the oldest beyond [`LOG_TAIL_LINES`].
+pub fn keep_in_tail(line: &str) {
+    let (lines, total) = &mut *tail();
+    if lines.len() == LOG_TAIL_LINES {
+        lines.pop_front();
+    }
+    lines.push_back(line.to_string());
+    *total += 1;
+}
+
+/// Stderr, with each line written also kept in the tail. One is made per
+/// event; a line written in pieces is kept whole, once its end (or the
+/// writer's) comes.
+#[derive(Default)]
+struct TeeToTail {
+    pending: Vec<u8>,
+}
+
+impl std::io::Write for TeeToTail {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        std::io::stderr().write_all(buf)?;
+        self.pending.extend_from_slice(buf);
+        if let Some(end) = self.pending.iter().rposition(|&b| b == b'\n') {
+            let whole: Vec<u8> = self.pending.drain(..=end).collect();
+            String::from_utf8_lossy(&whole).lines().for_each(keep_in_tail);
+        }
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        std::io::stderr().flush()
+    }
+}
+
+impl Drop for TeeToTail {
+    fn drop(&mut self) {
+        if !self.pending.is_empty() {
+            keep_in_tail(&String::from_utf8_lossy(&self.pending));
+        }
+    }
 }
 
 /// Print a one-line error with its causes and turn `code` into the process's exit code.
@@ -87,4 +160,29 @@ impl std::fmt::Display for Chain<'_> {
 pub fn fail(message: impl std::fmt::Display, code: u8) -> u8 {
     eprintln!("error: {message}");
     code
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write as _;
+
+    #[test]
+    fn the_tail_keeps_the_last_lines_written_in_pieces_or_several_at_once() {
+        let before = log_lines_so_far();
+        let mut out = TeeToTail::default();
+        for i in 0..LOG_TAIL_LINES {
+            writeln!(out, "line {i}").unwrap();
+        }
+        out.write_all(b"two\nlines\nand a partial").unwrap();
+        drop(out);
+        let tail = log_tail();
+        assert_eq!(tail.len(), LOG_TAIL_LINES);
+        assert_eq!(tail[0], "line 3", "the three oldest dropped");
+        assert_eq!(&tail[LOG_TAIL_LINES - 3..], ["two", "lines", "and a partial"]);
+        assert_eq!(log_lines_so_far() - before, LOG_TAIL_LINES as u64 + 3);
+        let mark = log_lines_so_far();
+        keep_in_tail("after the mark");
+        assert_eq!(log_tail_since(mark), ["after the mark"]);
+    }
 }

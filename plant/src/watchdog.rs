@@ -2,8 +2,11 @@
 //! `[0, v_max]`, a tick without a usable command gets what the last one
 //! planned for it (or that command held, beyond its plan), and
 //! after `safety.command_timeout` (in ticks) of such ticks in a row the safe voltage is
-//! applied until a controller answers again. Each outage is logged once when
-//! it starts and once when it ends, and recorded as a [`Fault`].
+//! applied until a controller answers again. Each outage is recorded as a
+//! [`Fault`]; the first [`LOGGED_OUTAGES`] are logged when they start and
+//! when they end, later ones only when they reach the safe voltage (a busy
+//! machine's stalls would otherwise fill the log, and a `--junit` report's
+//! tail of it, with lines summary.json lists anyway).
 
 use crate::cycle::TickCommand;
 use balloon_core::control::{Clamp, ControlTerms};
@@ -21,6 +24,10 @@ const MIN_OUTAGE_TICKS: u64 = 2;
 /// does not grow the plant's memory.
 pub const LISTED_FAULTS: usize = 1000;
 
+/// Outages logged when they start and end; after them, only those that
+/// reach the safe voltage.
+pub const LOGGED_OUTAGES: u64 = 20;
+
 pub struct Watchdog {
     timeout_ticks: u64,
     safe_voltage: f64,
@@ -31,6 +38,11 @@ pub struct Watchdog {
     /// When the current outage began, and whether the safe voltage is on.
     outage: Option<(f64, bool)>,
     clamped: u64,
+    /// Outages whose start was logged, and whether the current one's was.
+    logged: u64,
+    logging: bool,
+    /// Lines logged about outages (for the tests).
+    log_lines: u64,
     faults: Vec<Fault>,
     /// Outages past [`LISTED_FAULTS`], counted only.
     unlisted: u64,
@@ -48,6 +60,9 @@ impl Watchdog {
             silent_ticks: 0,
             outage: None,
             clamped: 0,
+            logged: 0,
+            logging: false,
+            log_lines: 0,
             faults: Vec::new(),
             unlisted: 0,
         }
@@ -91,7 +106,10 @@ impl Watchdog {
             terms.voltage = clamped;
         }
         if let Some((start, safe_applied)) = self.outage.take().filter(|_| self.silent_ticks >= MIN_OUTAGE_TICKS) {
-            tracing::warn!(t, "controller answering again after {} silent ticks", self.silent_ticks);
+            if self.logging || safe_applied {
+                self.log_lines += 1;
+                tracing::warn!(t, "controller answering again after {} silent ticks", self.silent_ticks);
+            }
             let action = if safe_applied {
                 format!(
                     "applied the last command's plan (held it beyond) for {} ticks, then the safe voltage {} until the controller answered",
@@ -122,10 +140,21 @@ impl Watchdog {
         let silent_ticks = self.silent_ticks;
         let outage = self.outage.get_or_insert((t, false));
         if silent_ticks == MIN_OUTAGE_TICKS {
-            tracing::warn!(
-                t = outage.0,
-                "no command from the controller: applying the last one's plan"
-            );
+            self.logging = self.logged < LOGGED_OUTAGES;
+            if self.logging {
+                self.logged += 1;
+                self.log_lines += 1;
+                tracing::warn!(
+                    t = outage.0,
+                    "no command from the controller: applying the last one's plan"
+                );
+                if self.logged == LOGGED_OUTAGES {
+                    self.log_lines += 1;
+                    tracing::warn!(
+                        "{LOGGED_OUTAGES} outages logged: later ones are logged only if they reach the safe voltage (summary.json lists them all)"
+                    );
+                }
+            }
         }
         match self.held {
             Some(held) if self.silent_ticks < self.timeout_ticks => match planned {
@@ -146,6 +175,7 @@ impl Watchdog {
             _ => {
                 if !outage.1 {
                     outage.1 = true;
+                    self.log_lines += 1;
                     tracing::warn!(
                         t,
                         voltage = self.safe_voltage,
@@ -275,6 +305,34 @@ mod tests {
         assert_eq!(fresh.silent(11, 0.11, Some(&cmd)).terms, terms(0.21));
         assert_eq!(fresh.silent(12, 0.12, Some(&cmd)).terms, terms(0.22));
         assert_eq!(fresh.silent(13, 0.13, Some(&cmd)).terms, terms(0.2));
+    }
+
+    #[test]
+    fn short_outages_past_the_first_twenty_are_recorded_but_not_logged_long_ones_always_are() {
+        let mut w = watchdog();
+        let cmd = last(0);
+        let mut n = 0;
+        let mut outage = |w: &mut Watchdog, ticks: u64| {
+            w.fresh(0.01 * n as f64, terms(0.2));
+            for _ in 0..ticks {
+                n += 1;
+                w.silent(n, 0.01 * n as f64, Some(&cmd));
+            }
+            n += 1;
+            w.fresh(0.01 * n as f64, terms(0.2));
+        };
+        for _ in 0..50 {
+            outage(&mut w, 2);
+        }
+        // A start and an end line each for the first 20, and the note.
+        assert_eq!(w.log_lines, 2 * LOGGED_OUTAGES + 1);
+        // One that reaches the safe voltage (5 ticks): that line and its end.
+        outage(&mut w, 6);
+        assert_eq!(w.log_lines, 2 * LOGGED_OUTAGES + 3);
+        // A single silent tick is a late command, not an outage.
+        outage(&mut w, 1);
+        assert_eq!(w.log_lines, 2 * LOGGED_OUTAGES + 3);
+        assert_eq!(w.faults(), 51, "every outage recorded");
     }
 
     #[test]

@@ -242,7 +242,6 @@ pub fn run(cli: Cli) -> u8 {
     }
 }
 
-/// Load a scene or report why not.
 /// A line per expectation of the scene's `[expect]` (none without one).
 fn print_expectations(summary: &crate::output::Summary) {
     for e in summary.expectations.iter().flatten() {
@@ -275,6 +274,7 @@ fn write_junit(
     }
 }
 
+/// Load a scene or report why not.
 fn load_scene(args: &SceneArgs) -> Result<Scene, u8> {
     args.load().map_err(|e| fail(e, exit::BAD_INPUT))
 }

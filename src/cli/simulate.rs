@@ -31,11 +31,11 @@ pub fn run(args: &SimulateArgs) -> u8 {
                 args.out.display()
             );
             print_expectations(&summary);
-            let mut log = Vec::new();
             if let Some(e) = &summary.error {
                 eprintln!("error: {e}");
-                log.push(format!("error: {e}"));
+                crate::daemon::keep_in_tail(&format!("error: {e}"));
             }
+            let log = crate::daemon::log_tail();
             let code = u8::try_from(summary.exit_code).unwrap_or(exit::INTERNAL);
             write_junit(args.junit.as_deref(), args.scene.scene.as_deref(), &summary, &log, code)
         }
