@@ -7,27 +7,43 @@
 //! log tail in `system-err`.
 
 use crate::output::expectations::Expectation;
-use crate::output::Summary;
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// The report of `summary`'s run of scene `name`, which exited with `code`,
-/// with `log` (the last lines the run printed) as its `system-err`.
-pub fn report(name: &str, summary: &Summary, log: &[String], code: u8) -> String {
-    let mut cases = vec![Case::run(summary, code)];
-    cases.extend(
-        summary
-            .expectations
-            .iter()
-            .flatten()
-            .map(|e| Case::of(e, summary, code)),
-    );
+/// How a run ended, as its report tells it.
+pub struct Ran<'a> {
+    /// The process's exit code.
+    pub code: u8,
+    /// Why it failed, if it did.
+    pub error: Option<&'a str>,
+    /// Its expectations: evaluated, or each not evaluated when the run
+    /// ended before it had a summary.
+    pub expectations: &'a [Expectation],
+    pub wall_seconds: f64,
+}
+
+/// The report of `ran`, a run of scene `name`, with `log` (the last lines
+/// the run printed) as its `system-err`.
+pub fn report(name: &str, ran: &Ran, log: &[String]) -> String {
+    render(
+        name,
+        ran.code,
+        &ended(ran.error, ran.code),
+        ran.expectations,
+        ran.wall_seconds,
+        log,
+    )
+}
+
+fn render(name: &str, code: u8, ended: &str, expectations: &[Expectation], time: f64, log: &[String]) -> String {
+    let mut cases = vec![Case::run(ended, code)];
+    cases.extend(expectations.iter().map(|e| Case::of(e, ended)));
     let failures = cases
         .iter()
         .filter(|c| matches!(c.outcome, Outcome::Failure(_)))
         .count();
     let errors = cases.iter().filter(|c| matches!(c.outcome, Outcome::Error(_))).count();
-    let (name, time) = (escape(name), summary.wall_seconds);
+    let name = escape(name);
     let mut xml = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let _ = writeln!(
         xml,
@@ -68,11 +84,6 @@ pub fn report(name: &str, summary: &Summary, log: &[String], code: u8) -> String
     xml
 }
 
-/// Write [`report`] to `path`.
-pub fn write(path: &Path, name: &str, summary: &Summary, log: &[String], code: u8) -> std::io::Result<()> {
-    std::fs::write(path, report(name, summary, log, code))
-}
-
 /// The scene's name in the report: its file's stem, or `builtin`.
 pub fn scene_name(scene: Option<&Path>) -> String {
     scene
@@ -92,11 +103,12 @@ enum Outcome {
 }
 
 impl Case {
-    fn of(e: &Expectation, summary: &Summary, code: u8) -> Self {
+    /// The case of `e`, in a run that `ended` so.
+    fn of(e: &Expectation, ended: &str) -> Self {
         let outcome = match e.met {
             Some(true) => Outcome::Passed,
             Some(false) => Outcome::Failure(e.line()),
-            None => Outcome::Error(format!("{} ({})", e.line(), ran(summary, code))),
+            None => Outcome::Error(format!("{} ({ended})", e.line())),
         };
         Self {
             key: e.key.clone(),
@@ -104,10 +116,11 @@ impl Case {
         }
     }
 
-    fn run(summary: &Summary, code: u8) -> Self {
+    /// The run's own case: passed if it ended with 0 or 6.
+    fn run(ended: &str, code: u8) -> Self {
         let outcome = match code {
             crate::exit::OK | crate::exit::EXPECTATION => Outcome::Passed,
-            _ => Outcome::Error(ran(summary, code)),
+            _ => Outcome::Error(ended.to_string()),
         };
         Self {
             key: "run".into(),
@@ -117,8 +130,8 @@ impl Case {
 }
 
 /// How the run ended (it exited with `code`), for a message.
-fn ran(summary: &Summary, code: u8) -> String {
-    match &summary.error {
+fn ended(error: Option<&str>, code: u8) -> String {
+    match error {
         Some(e) => format!("exit {code}: {e}"),
         None => format!("exit {code}"),
     }

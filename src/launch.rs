@@ -44,29 +44,19 @@ pub struct Ended {
     pub signal: Option<Signal>,
     /// What the supervisor did about daemons that died.
     pub restarts: Vec<Restart>,
-    /// The launch's last log lines (its own and the daemons', as forwarded;
-    /// at most [`crate::daemon::LOG_TAIL_LINES`]), for a report.
-    pub log_tail: Vec<String>,
 }
 
-/// The tasks that forward the daemons' lines to this process's log.
-#[derive(Debug)]
+/// The tasks that forward the daemons' lines to this process's log (stderr
+/// and [`crate::daemon::log_tail`], with the supervisor's own lines in the
+/// order they came).
+#[derive(Debug, Default)]
 struct Forwarders {
-    /// How many lines the process had logged before this launch.
-    mark: u64,
     /// A daemon's last lines are in only when its task has read to the end
     /// of its output.
     tasks: std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>,
 }
 
 impl Forwarders {
-    fn new() -> Self {
-        Self {
-            mark: crate::daemon::log_lines_so_far(),
-            tasks: std::sync::Mutex::default(),
-        }
-    }
-
     /// Forward `name`'s `lines`, prefixed with its name, to stderr and the
     /// process's log tail.
     fn forward(&self, name: &str, mut lines: tokio::io::Lines<std::pin::Pin<Box<dyn tokio::io::AsyncBufRead + Send>>>) {
@@ -81,15 +71,14 @@ impl Forwarders {
         self.tasks.lock().unwrap_or_else(|p| p.into_inner()).push(task);
     }
 
-    /// The launch's log tail (the supervisor's own lines and the daemons',
-    /// in the order they came), once every forwarder has read to the end
-    /// (or, for one whose output stays open, a grace period later).
-    async fn log_tail(&self) -> Vec<String> {
+    /// Wait until every forwarder has read to the end (or, for one whose
+    /// output stays open, a grace period): the daemons' last lines are then
+    /// in the log.
+    async fn finish(&self) {
         let tasks: Vec<_> = std::mem::take(&mut *self.tasks.lock().unwrap_or_else(|p| p.into_inner()));
         for task in tasks {
             let _ = tokio::time::timeout(GRACE, task).await;
         }
-        crate::daemon::log_tail_since(self.mark)
     }
 }
 
@@ -243,7 +232,7 @@ fn describe(status: std::io::Result<std::process::ExitStatus>) -> (Option<i32>, 
 
 async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchError> {
     let started = std::time::Instant::now();
-    let tail = Forwarders::new();
+    let tail = Forwarders::default();
     let scene_arg = scene_path.to_string_lossy().into_owned();
     let out_arg = launch.out.to_string_lossy().into_owned();
     let checkpoint = launch.out.join("ilc-checkpoint.json");
@@ -276,7 +265,8 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                 if let Some(mut c) = controller.take() {
                     controller_code = reap(&mut c, peer_grace).await;
                 }
-                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen, restarts, log_tail: tail.log_tail().await });
+                tail.finish().await;
+                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen, restarts });
             }
             status = wait_for(&mut controller) => {
                 controller = None;

@@ -456,3 +456,70 @@ fn a_restarted_controller_misses_max_restarts_0() {
     let message = message.downcast_ref::<String>().unwrap();
     assert!(message.contains("max_restarts: 1, expected ≤ 0: MISSED"), "{message}");
 }
+
+/// The cases of a report's only suite: (name, result, message).
+fn cases(report: &Value) -> Vec<(String, String, String)> {
+    report["suites"][0]["cases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| {
+            let text = |k: &str| c[k].as_str().unwrap_or_default().to_string();
+            (text("name"), text("result"), text("message"))
+        })
+        .collect()
+}
+
+#[test]
+fn a_run_that_ends_without_a_summary_still_writes_its_report_with_nothing_evaluated() {
+    // simulate into a folder it cannot create: exit 4 before any summary.
+    let dir = scratch("expect-no-summary");
+    std::fs::create_dir_all(&dir).unwrap();
+    let junit = dir.join("simulate.xml");
+    let blocked = dir.join("a-file");
+    std::fs::write(&blocked, "").unwrap();
+    let out = run(
+        "balloon",
+        &[
+            "simulate",
+            "--out",
+            blocked.join("out").to_str().unwrap(),
+            "--set",
+            "expect.max_wall_seconds=3600",
+            "--set",
+            "expect.lambda1_range=[1, 3]",
+            "--junit",
+            junit.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(out.status.code(), Some(4), "{}", String::from_utf8_lossy(&out.stderr));
+    let report = read_junit(&junit);
+    assert_eq!(report["suites"][0]["errors"], 3, "{report}");
+    let got = cases(&report);
+    let names: Vec<&str> = got.iter().map(|c| c.0.as_str()).collect();
+    assert_eq!(names, ["run", "lambda1_range", "max_wall_seconds"]);
+    assert!(got.iter().all(|c| c.1 == "error"), "{got:?}");
+    assert!(got[0].2.starts_with("exit 4: cannot write"), "{got:?}");
+    assert!(got[1].2.contains("not evaluated"), "{got:?}");
+    // A plant killed mid-launch leaves no summary: the report says so.
+    let running = scenario(
+        "plant-killed",
+        "realtime",
+        &["realtime.time_scale=8.23", "expect.max_faults=0"],
+    )
+    .spawn()
+    .unwrap();
+    await_start("balloon-plant", running.instance());
+    std::thread::sleep(Duration::from_millis(1000));
+    assert_eq!(signal_all("balloon-plant", running.instance(), Signal::SIGKILL), 1);
+    let dir = running.dir().to_path_buf();
+    assert!(running.wait().is_err(), "no summary to read");
+    let report = read_junit(&dir.join("report.xml"));
+    let got = cases(&report);
+    assert_eq!(got.len(), 2, "{got:?}");
+    assert_eq!((got[0].0.as_str(), got[0].1.as_str()), ("run", "error"));
+    assert!(got[0].2.starts_with("exit 5: the plant left no summary"), "{got:?}");
+    assert_eq!((got[1].0.as_str(), got[1].1.as_str()), ("max_faults", "error"));
+    let log = report["suites"][0]["system_err"].as_str().unwrap();
+    assert!(log.contains("[balloon-controller]"), "{log}");
+}

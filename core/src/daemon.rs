@@ -66,41 +66,22 @@ pub fn init_logging() {
 /// How many lines of its log a process keeps for [`log_tail`].
 pub const LOG_TAIL_LINES: usize = 200;
 
-/// The kept lines, and how many were ever kept.
-static TAIL: std::sync::Mutex<(std::collections::VecDeque<String>, u64)> =
-    std::sync::Mutex::new((std::collections::VecDeque::new(), 0));
-
-fn tail() -> std::sync::MutexGuard<'static, (std::collections::VecDeque<String>, u64)> {
-    TAIL.lock().unwrap_or_else(|p| p.into_inner())
-}
+static TAIL: std::sync::Mutex<std::collections::VecDeque<String>> =
+    std::sync::Mutex::new(std::collections::VecDeque::new());
 
 /// The last lines this process logged (through [`init_logging`]'s
-/// subscriber, and [`keep_in_tail`]), oldest first.
+/// subscriber, [`fail`] and [`keep_in_tail`]), oldest first.
 pub fn log_tail() -> Vec<String> {
-    log_tail_since(0)
-}
-
-/// How many lines the process has logged so far: a mark for
-/// [`log_tail_since`], for one run of several in a process.
-pub fn log_lines_so_far() -> u64 {
-    tail().1
-}
-
-/// The kept lines of those logged after `mark` lines.
-pub fn log_tail_since(mark: u64) -> Vec<String> {
-    let (lines, total) = &*tail();
-    let new = usize::try_from(total.saturating_sub(mark)).unwrap_or(usize::MAX);
-    lines.iter().skip(lines.len().saturating_sub(new)).cloned().collect()
+    TAIL.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned().collect()
 }
 
 /// Keep `line` in the tail, dropping the oldest beyond [`LOG_TAIL_LINES`].
 pub fn keep_in_tail(line: &str) {
-    let (lines, total) = &mut *tail();
-    if lines.len() == LOG_TAIL_LINES {
-        lines.pop_front();
+    let mut tail = TAIL.lock().unwrap_or_else(|p| p.into_inner());
+    if tail.len() == LOG_TAIL_LINES {
+        tail.pop_front();
     }
-    lines.push_back(line.to_string());
-    *total += 1;
+    tail.push_back(line.to_string());
 }
 
 /// Stderr, with each line written also kept in the tail. One is made per
@@ -156,9 +137,12 @@ impl std::fmt::Display for Chain<'_> {
     }
 }
 
-/// Print a one-line error; returns `code`, the process's exit code.
+/// Print a one-line error (kept in the log tail too); returns `code`, the
+/// process's exit code.
 pub fn fail(message: impl std::fmt::Display, code: u8) -> u8 {
-    eprintln!("error: {message}");
+    let line = format!("error: {message}");
+    eprintln!("{line}");
+    keep_in_tail(&line);
     code
 }
 
@@ -169,7 +153,6 @@ mod tests {
 
     #[test]
     fn the_tail_keeps_the_last_lines_written_in_pieces_or_several_at_once() {
-        let before = log_lines_so_far();
         let mut out = TeeToTail::default();
         for i in 0..LOG_TAIL_LINES {
             writeln!(out, "line {i}").unwrap();
@@ -180,9 +163,5 @@ mod tests {
         assert_eq!(tail.len(), LOG_TAIL_LINES);
         assert_eq!(tail[0], "line 3", "the three oldest dropped");
         assert_eq!(&tail[LOG_TAIL_LINES - 3..], ["two", "lines", "and a partial"]);
-        assert_eq!(log_lines_so_far() - before, LOG_TAIL_LINES as u64 + 3);
-        let mark = log_lines_so_far();
-        keep_in_tail("after the mark");
-        assert_eq!(log_tail_since(mark), ["after the mark"]);
     }
 }

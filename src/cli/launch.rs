@@ -1,6 +1,6 @@
 //! `balloon launch`: both daemons under the supervisor, then a short table.
 
-use super::{fail, Chain, LaunchArgs};
+use super::{fail, Chain, Finished, LaunchArgs};
 use crate::exit;
 use crate::job;
 use crate::launch::{launch, Ended, Launch};
@@ -12,8 +12,9 @@ use crate::scene::{ControlKind, Scene};
 pub const DEFAULT_SCENE: [&str; 3] = ["control.kind=ilc-pd", "control.kp=2", "control.kd=8"];
 
 /// Ask the plant whether it could start (`balloon-plant --check`): its
-/// driver may have inputs of its own to refuse, such as a replay file.
-fn preflight(bin_dir: &std::path::Path, args: &LaunchArgs) -> Result<(), u8> {
+/// driver may have inputs of its own to refuse, such as a replay file. A
+/// refusal is the plant's last line (printed here) and its exit code.
+fn preflight(bin_dir: &std::path::Path, args: &LaunchArgs) -> Result<(), (String, u8)> {
     let path = bin_dir.join("balloon-plant");
     let mut command = std::process::Command::new(&path);
     command.arg("--check");
@@ -31,27 +32,30 @@ fn preflight(bin_dir: &std::path::Path, args: &LaunchArgs) -> Result<(), u8> {
         command.args(["--set", set]);
     }
     let out = command.output().map_err(|e| {
-        fail(
-            format!(
-                "cannot start {}: {e} (build the workspace: cargo build --release --workspace)",
-                path.display()
-            ),
-            exit::INTERNAL,
-        )
+        let message = format!(
+            "cannot start {}: {e} (build the workspace: cargo build --release --workspace)",
+            path.display()
+        );
+        (message.clone(), fail(message, exit::INTERNAL))
     })?;
     if out.status.success() {
         return Ok(());
     }
     // The plant's one-line error, as it printed it.
-    eprint!("{}", String::from_utf8_lossy(&out.stderr));
-    Err(out
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    eprint!("{stderr}");
+    stderr.lines().for_each(crate::daemon::keep_in_tail);
+    let last = stderr.lines().last().unwrap_or_default();
+    let message = last.strip_prefix("error: ").unwrap_or(last).to_string();
+    let code = out
         .status
         .code()
         .and_then(|c| u8::try_from(c).ok())
-        .unwrap_or(exit::INTERNAL))
+        .unwrap_or(exit::INTERNAL);
+    Err((message, code))
 }
 
-pub fn run(args: &LaunchArgs) -> u8 {
+pub fn run(args: &LaunchArgs) -> Finished {
     let loaded = match &args.scene.scene {
         Some(path) => Scene::load(path, &args.scene.overrides),
         None => {
@@ -66,22 +70,23 @@ pub fn run(args: &LaunchArgs) -> u8 {
     };
     let scene = match loaded {
         Ok(s) => s,
-        Err(e) => return fail(e, exit::BAD_INPUT),
+        Err(e) => return Finished::refused(fail(e, exit::BAD_INPUT)),
     };
+    let expect = || Some(scene.expect.clone());
     // Refuse what cannot start before anything is written or spawned.
     let checked = job::start(&scene).and_then(|start| match scene.control.kind {
         ControlKind::None => Ok(()),
         _ => start.require_lambda_eq(&scene).map(|_| ()),
     });
     if let Err(e) = checked {
-        return fail(Chain(&e), e.exit_code());
+        return Finished::failed(expect(), Chain(&e), e.exit_code());
     }
     let bin_dir = match std::env::current_exe() {
         Ok(exe) => exe.parent().map(|p| p.to_path_buf()).unwrap_or_default(),
-        Err(e) => return fail(format!("cannot locate the daemons: {e}"), exit::INTERNAL),
+        Err(e) => return Finished::failed(expect(), format!("cannot locate the daemons: {e}"), exit::INTERNAL),
     };
-    if let Err(code) = preflight(&bin_dir, args) {
-        return code;
+    if let Err((message, code)) = preflight(&bin_dir, args) {
+        return Finished::reported(expect(), message, code);
     }
     // Listen before anything starts: an address that cannot be bound stops here.
     let mut live = match args
@@ -94,8 +99,9 @@ pub fn run(args: &LaunchArgs) -> u8 {
             eprintln!("Foxglove live view on {} (docs/foxglove.md)", live.url);
             Some(live)
         }
-        Some(Err(e)) => return fail(Chain(&e), e.exit_code()),
+        Some(Err(e)) => return Finished::failed(expect(), Chain(&e), e.exit_code()),
     };
+    let expect = expect();
     let job = Launch {
         scene,
         instance: args.instance.clone(),
@@ -104,15 +110,15 @@ pub fn run(args: &LaunchArgs) -> u8 {
     };
     let ended = match launch(&job) {
         Ok(ended) => ended,
-        Err(e) => return fail(Chain(&e), e.exit_code()),
+        Err(e) => return Finished::failed(expect, Chain(&e), e.exit_code()),
     };
     if let Some(live) = &mut live {
         live.end_of_run();
     }
     let path = job.out.join("summary.json");
     let Some(mut summary) = read_json::<Summary>(&path) else {
-        eprintln!("error: the plant left no summary in {}", job.out.display());
-        return ended.exit_code();
+        let message = format!("the plant left no summary in {}", job.out.display());
+        return Finished::failed(expect, message, ended.exit_code());
     };
     add_restarts(&mut summary, &ended);
     summary.daemons = Some(Daemons {
@@ -131,7 +137,7 @@ pub fn run(args: &LaunchArgs) -> u8 {
         (_, launched) => launched,
     };
     if let Err(e) = write_json_atomic(&path, &summary) {
-        return fail(format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
+        return Finished::failed(expect, format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
     }
     if let (Some(live), Ok(json)) = (&mut live, std::fs::read(&path)) {
         live.publish_summary(&json);
@@ -140,27 +146,16 @@ pub fn run(args: &LaunchArgs) -> u8 {
     super::print_expectations(&summary);
     // The plant links no plotting: its run's plots are drawn here, from its files.
     if let Err(e) = crate::plot::draw_run(&job.out) {
-        let failed = fail(format!("cannot draw the plots: {e}"), exit::OUTPUT);
+        let message = format!("cannot draw the plots: {e}");
+        let failed = fail(&message, exit::OUTPUT);
         let code = if code == exit::OK || code == exit::EXPECTATION {
             failed
         } else {
             code
         };
-        return super::write_junit(
-            args.junit.as_deref(),
-            args.scene.scene.as_deref(),
-            &summary,
-            &ended.log_tail,
-            code,
-        );
+        return Finished::with_summary(code, summary, Some(message));
     }
-    super::write_junit(
-        args.junit.as_deref(),
-        args.scene.scene.as_deref(),
-        &summary,
-        &ended.log_tail,
-        code,
-    )
+    Finished::with_summary(code, summary, None)
 }
 
 /// A JSON file a daemon wrote, typed; `None` if it is missing or unreadable

@@ -229,11 +229,13 @@ pub fn main() -> ExitCode {
 /// Run a parsed command line; returns the exit code.
 pub fn run(cli: Cli) -> u8 {
     match cli.command {
-        Command::Simulate(args) => simulate::run(&args),
+        Command::Simulate(args) => {
+            write_junit(args.junit.as_deref(), args.scene.scene.as_deref(), simulate::run(&args))
+        }
         Command::Equilibrium(args) => equilibrium::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Study(args) => study::run(&args),
-        Command::Launch(args) => launch::run(&args),
+        Command::Launch(args) => write_junit(args.junit.as_deref(), args.scene.scene.as_deref(), launch::run(&args)),
         Command::Tradeoff(args) => tradeoff::run(&args),
         Command::Scene(args) => scene::run(&args),
         Command::Analyze(args) => analyze::run(&args),
@@ -249,19 +251,86 @@ fn print_expectations(summary: &crate::output::Summary) {
     }
 }
 
-/// Write `--junit FILE` if asked; exit 4 if it cannot be written (the run's
-/// own code otherwise).
-fn write_junit(
-    junit: Option<&std::path::Path>,
-    scene: Option<&std::path::Path>,
-    summary: &crate::output::Summary,
-    log: &[String],
+/// How `simulate` or `launch` ended, for its `--junit` report.
+pub struct Finished {
     code: u8,
-) -> u8 {
+    /// The scene's `[expect]`; none if the scene was refused.
+    expect: Option<crate::scene::Expect>,
+    /// The summary, if the run got that far.
+    summary: Option<crate::output::Summary>,
+    /// Why it failed, when its summary does not say (or there is none).
+    error: Option<String>,
+}
+
+impl Finished {
+    /// A run with a summary (whose `error` says why it failed, unless
+    /// `error` overrides it: a failure after the summary was written).
+    fn with_summary(code: u8, summary: crate::output::Summary, error: Option<String>) -> Self {
+        Self {
+            code,
+            expect: None,
+            summary: Some(summary),
+            error,
+        }
+    }
+
+    /// A run that failed before it had a summary: the error printed.
+    fn failed(expect: Option<crate::scene::Expect>, message: impl std::fmt::Display, code: u8) -> Self {
+        let message = message.to_string();
+        fail(&message, code);
+        Self::reported(expect, message, code)
+    }
+
+    /// A run that failed before it had a summary, its error printed already.
+    fn reported(expect: Option<crate::scene::Expect>, message: String, code: u8) -> Self {
+        Self {
+            code,
+            expect,
+            summary: None,
+            error: Some(message),
+        }
+    }
+
+    /// A scene refused (its error already printed, exit 2).
+    fn refused(code: u8) -> Self {
+        Self {
+            code,
+            expect: None,
+            summary: None,
+            error: Some("the scene was refused".into()),
+        }
+    }
+}
+
+/// Write `--junit FILE` if asked, for every way the run ended (a report
+/// never goes missing, so CI never reads a failed run as one without
+/// tests): the exit code, or 4 if the report cannot be written.
+fn write_junit(junit: Option<&std::path::Path>, scene: Option<&std::path::Path>, finished: Finished) -> u8 {
+    let code = finished.code;
     let Some(path) = junit else {
         return code;
     };
-    match crate::junit::write(path, &crate::junit::scene_name(scene), summary, log, code) {
+    let not_evaluated = finished
+        .expect
+        .as_ref()
+        .map(crate::output::expectations::not_evaluated)
+        .unwrap_or_default();
+    let ran = match &finished.summary {
+        Some(summary) => crate::junit::Ran {
+            code,
+            error: finished.error.as_deref().or(summary.error.as_deref()),
+            expectations: summary.expectations.as_deref().unwrap_or_default(),
+            wall_seconds: summary.wall_seconds,
+        },
+        None => crate::junit::Ran {
+            code,
+            error: finished.error.as_deref(),
+            expectations: &not_evaluated,
+            wall_seconds: 0.0,
+        },
+    };
+    let log = crate::daemon::log_tail();
+    match std::fs::write(path, crate::junit::report(&crate::junit::scene_name(scene), &ran, &log)) {
         Ok(()) => code,
         Err(e) => {
             let failed = fail(format!("--junit {}: {e}", path.display()), exit::OUTPUT);

@@ -1,44 +1,42 @@
 //! `balloon simulate`.
 
-use super::{fail, load_scene, print_expectations, write_junit, Chain, SimulateArgs};
+use super::{fail, load_scene, print_expectations, Chain, Finished, SimulateArgs};
 use crate::exit;
 use crate::output::{expectations, write_json_atomic};
 
-pub fn run(args: &SimulateArgs) -> u8 {
+pub fn run(args: &SimulateArgs) -> Finished {
     let scene = match load_scene(&args.scene) {
         Ok(s) => s,
-        Err(code) => return code,
+        Err(code) => return Finished::refused(code),
     };
-    match crate::simulate::simulate(&scene, &args.out) {
-        Ok(mut summary) => {
-            expectations::apply(&scene, &mut summary);
-            if summary.expectations.is_some() {
-                let path = args.out.join("summary.json");
-                if let Err(e) = write_json_atomic(&path, &summary) {
-                    return fail(format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
-                }
-            }
-            let lambda_eq = summary.lambda_eq.map_or("none".into(), |l| format!("{l:.6}"));
-            let range = match (summary.lambda1_min, summary.lambda1_max) {
-                (Some(lo), Some(hi)) => format!("[{lo:.4}, {hi:.4}]"),
-                _ => "none (no tick recorded)".into(),
-            };
-            println!(
-                "λ_eq = {lambda_eq}, {} ticks to T = {}, λ1 in {range}, {:.3} s wall → {}",
-                summary.ticks,
-                summary.t_end,
-                summary.wall_seconds,
-                args.out.display()
-            );
-            print_expectations(&summary);
-            if let Some(e) = &summary.error {
-                eprintln!("error: {e}");
-                crate::daemon::keep_in_tail(&format!("error: {e}"));
-            }
-            let log = crate::daemon::log_tail();
-            let code = u8::try_from(summary.exit_code).unwrap_or(exit::INTERNAL);
-            write_junit(args.junit.as_deref(), args.scene.scene.as_deref(), &summary, &log, code)
+    let expect = Some(scene.expect.clone());
+    let mut summary = match crate::simulate::simulate(&scene, &args.out) {
+        Ok(summary) => summary,
+        Err(e) => return Finished::failed(expect, Chain(&e), e.exit_code()),
+    };
+    expectations::apply(&scene, &mut summary);
+    if summary.expectations.is_some() {
+        let path = args.out.join("summary.json");
+        if let Err(e) = write_json_atomic(&path, &summary) {
+            return Finished::failed(expect, format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
         }
-        Err(e) => fail(Chain(&e), e.exit_code()),
     }
+    let lambda_eq = summary.lambda_eq.map_or("none".into(), |l| format!("{l:.6}"));
+    let range = match (summary.lambda1_min, summary.lambda1_max) {
+        (Some(lo), Some(hi)) => format!("[{lo:.4}, {hi:.4}]"),
+        _ => "none (no tick recorded)".into(),
+    };
+    println!(
+        "λ_eq = {lambda_eq}, {} ticks to T = {}, λ1 in {range}, {:.3} s wall → {}",
+        summary.ticks,
+        summary.t_end,
+        summary.wall_seconds,
+        args.out.display()
+    );
+    print_expectations(&summary);
+    let code = u8::try_from(summary.exit_code).unwrap_or(exit::INTERNAL);
+    if let Some(e) = &summary.error {
+        fail(e, code);
+    }
+    Finished::with_summary(code, summary, None)
 }

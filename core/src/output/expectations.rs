@@ -66,12 +66,43 @@ impl Expectation {
 /// The expectations of `expect` against `summary` (its `exit_code` says
 /// whether the run finished: only then are they evaluated).
 pub fn evaluate(expect: &Expect, summary: &Summary) -> Vec<Expectation> {
-    let realtime = summary.loop_stats.as_ref().and_then(|l| l.realtime.as_ref());
-    let faults = summary
-        .loop_stats
-        .as_ref()
-        .map_or(0, |l| l.faults.len() as u64 + l.faults_unlisted);
-    let restarts = summary.loop_stats.as_ref().map_or(0, |l| {
+    let finished = summary.exit_code == 0;
+    against(expect, Some(summary))
+        .into_iter()
+        .map(|(key, bound, measured, met)| Expectation {
+            key,
+            bound,
+            measured,
+            // Not measured is not met: a bound the run cannot show it kept.
+            met: finished.then_some(met.unwrap_or(false)),
+        })
+        .collect()
+}
+
+/// The expectations of `expect` for a run that ended without a summary (it
+/// failed before it could write one): every key stated, none evaluated.
+pub fn not_evaluated(expect: &Expect) -> Vec<Expectation> {
+    against(expect, None)
+        .into_iter()
+        .map(|(key, bound, _, _)| Expectation {
+            key,
+            bound,
+            measured: None,
+            met: None,
+        })
+        .collect()
+}
+
+/// A key, its bound, what was measured, and whether that is within it.
+type Row = (String, Value, Option<Value>, Option<bool>);
+
+/// Each key `expect` states, in the order of config/README.md: its bound,
+/// what `summary` measured, and whether that is within the bound.
+fn against(expect: &Expect, summary: Option<&Summary>) -> Vec<Row> {
+    let loop_stats = summary.and_then(|s| s.loop_stats.as_ref());
+    let realtime = loop_stats.and_then(|l| l.realtime.as_ref());
+    let faults = loop_stats.map_or(0, |l| l.faults.len() as u64 + l.faults_unlisted);
+    let restarts = loop_stats.map_or(0, |l| {
         l.faults.iter().filter(|f| f.kind.ends_with("-exit")).count() as u64
     });
     let upper = |key: &str, bound: Option<f64>, measured: Option<f64>| {
@@ -89,7 +120,7 @@ pub fn evaluate(expect: &Expect, summary: &Summary) -> Vec<Expectation> {
     };
     let late_fraction = realtime.map(|r| r.late_commands as f64 / r.ticks.max(1) as f64);
     let range = expect.lambda1_range.map(|[lo, hi]| {
-        let measured = summary.lambda1_min.zip(summary.lambda1_max);
+        let measured = summary.and_then(|s| s.lambda1_min.zip(s.lambda1_max));
         (
             "lambda1_range".to_string(),
             Value::Range([lo, hi]),
@@ -97,31 +128,32 @@ pub fn evaluate(expect: &Expect, summary: &Summary) -> Vec<Expectation> {
             measured.map(|(a, b)| lo <= a && b <= hi),
         )
     });
-    let finished = summary.exit_code == 0;
+    let field = |f: fn(&Summary) -> Option<f64>| summary.and_then(f);
     [
         upper(
             "steady_max_error_pct",
             expect.steady_max_error_pct,
-            summary.steady_max_error_pct,
+            field(|s| s.steady_max_error_pct),
         ),
-        upper("steady_max_error", expect.steady_max_error, summary.steady_max_error),
+        upper(
+            "steady_max_error",
+            expect.steady_max_error,
+            field(|s| s.steady_max_error),
+        ),
         upper("max_late_fraction", expect.max_late_fraction, late_fraction),
         count("max_missing", expect.max_missing, realtime.map(|r| r.missing_commands)),
-        count("max_faults", expect.max_faults, Some(faults)),
-        count("max_restarts", expect.max_restarts, Some(restarts)),
+        count("max_faults", expect.max_faults, summary.map(|_| faults)),
+        count("max_restarts", expect.max_restarts, summary.map(|_| restarts)),
         range,
-        upper("max_voltage", expect.max_voltage, summary.voltage_max),
-        upper("max_wall_seconds", expect.max_wall_seconds, Some(summary.wall_seconds)),
+        upper("max_voltage", expect.max_voltage, field(|s| s.voltage_max)),
+        upper(
+            "max_wall_seconds",
+            expect.max_wall_seconds,
+            field(|s| Some(s.wall_seconds)),
+        ),
     ]
     .into_iter()
     .flatten()
-    .map(|(key, bound, measured, met)| Expectation {
-        key,
-        bound,
-        measured,
-        // Not measured is not met: a bound the run cannot show it kept.
-        met: finished.then_some(met.unwrap_or(false)),
-    })
     .collect()
 }
 
