@@ -161,8 +161,7 @@ impl Scenario {
             None => Scene::builtin(&self.sets)?,
         };
         let dir = self.dir();
-        let mut summary = crate::simulate::simulate(&scene, &dir)?;
-        crate::output::expectations::apply(&scene, &mut summary);
+        let summary = crate::simulate::simulate(&scene, &dir)?;
         Ok(Run {
             dir,
             exit_code: summary.exit_code,

@@ -7,11 +7,11 @@
 
 mod common;
 
-use balloon::ipc::{self, Link, PeerWait, Received};
+use balloon::ipc::{self, Link, LinkError, PeerWait, Received};
 use balloon::scene::WaitStrategy;
 use balloon::testing::{HarnessError, Run, Scenario};
 use balloon::wire::{Applied, CommandMsg, SampleMsg, ServiceNames, COMMAND_SAFE};
-use common::bins::{await_exit, await_start, await_trace_rows, bin, instance, pids, signal_all, summary};
+use common::bins::{await_dead, await_start, await_trace_rows, bin, instance, pids, signal_all, summary};
 use common::scratch;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
@@ -249,16 +249,30 @@ fn killed_plant_gets_the_safe_voltage_and_a_new_plant_is_served() {
     let instance = running.instance().to_string();
     await_start("balloon-plant", &instance);
     std::thread::sleep(Duration::from_secs(3));
+    // Stand in for a restarted plant on the same instance, once the plant is
+    // dead (a node made while it is still dying finds it alive). Its ports
+    // are released by the dead-node cleanup of whichever process comes first,
+    // and on a loaded machine that can take a moment: the sample publisher
+    // was still taken 35–175 ms after the plant's death in 7 runs of 8 with
+    // two busy loops beside (and the test failed on it in 1 CI run and in
+    // half of the loaded runs before it waited). A restarted plant waits.
+    let plant = pids("balloon-plant", &instance);
     assert_eq!(signal_all("balloon-plant", &instance, Signal::SIGKILL), 1);
-    // Stand in for a restarted plant on the same instance (its node creation
-    // cleans up the dead one's resources, once it is dead: a node created
-    // while the signal is still on its way would find it alive and leave
-    // its services behind).
-    await_exit("balloon-plant", &instance);
+    await_dead(&plant);
     {
-        let node = ipc::node("test-plant").unwrap();
         let names = ServiceNames::new(&instance);
-        let link: Link<SampleMsg, CommandMsg> = Link::open(&node, &names.sample, &names.command, true).unwrap();
+        let started = std::time::Instant::now();
+        let (node, link) = loop {
+            let node = ipc::node("test-plant").unwrap();
+            match Link::<SampleMsg, CommandMsg>::open(&node, &names.sample, &names.command, true) {
+                Ok(link) => break (node, link),
+                Err(e @ LinkError::PortTaken { .. }) if started.elapsed() < Duration::from_secs(10) => {
+                    eprintln!("after {:?}: {e}", started.elapsed());
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                Err(e) => panic!("{e:?}"),
+            }
+        };
         assert_eq!(
             link.wait_for_peer(&node, Duration::from_secs(3)).unwrap(),
             PeerWait::Connected

@@ -125,6 +125,9 @@ fn a_closed_loop_simulation_reads_back_as_its_trace_poincare_rows_and_summary() 
         "output.decimate=3",
         "--set",
         "metrics.steady_periods=[6, 8]",
+        // A bound it misses: the summary message has the verdict and exit 6.
+        "--set",
+        "expect.max_wall_seconds=0",
     ];
     let mut args = vec![
         "simulate",
@@ -136,8 +139,9 @@ fn a_closed_loop_simulation_reads_back_as_its_trace_poincare_rows_and_summary() 
     args.extend(sets);
     args.extend(["--set", "output.mcap=true"]);
     let out = run("balloon", &args);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(6), "{}", String::from_utf8_lossy(&out.stderr));
     let s = summary(&dir);
+    assert_eq!(s["expectations"][0]["met"], false, "{}", s["expectations"]);
     let read = read(&dir.join("run.mcap"), "indexed");
     assert_eq!(read.end["end"], "complete");
     assert_channels_are_ours(&read);
@@ -181,7 +185,7 @@ fn a_closed_loop_simulation_reads_back_as_its_trace_poincare_rows_and_summary() 
     ];
     args.extend(sets);
     let out = run("balloon", &args);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(6), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(!plain.join("run.mcap").exists());
     for file in ["trace.csv", "poincare.csv"] {
         assert!(
@@ -194,6 +198,7 @@ fn a_closed_loop_simulation_reads_back_as_its_trace_poincare_rows_and_summary() 
     let (mut on, mut off) = (s, summary(&plain));
     for v in [&mut on, &mut off] {
         v["wall_seconds"] = Value::Null;
+        v["expectations"][0]["measured"] = Value::Null;
         v["scene"]["output"]["mcap"] = Value::Null;
     }
     assert_eq!(on, off);

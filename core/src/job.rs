@@ -236,11 +236,21 @@ pub fn tracking(scene: &Scene, start: &Start) -> Option<Tracking> {
     }
 }
 
+/// Whether [`record`] checks the scene's `[expect]` before it writes the
+/// summary (and `run.mcap`'s summary message), or leaves that to whoever
+/// knows the whole run: the supervisor of `balloon launch`, which adds the
+/// daemons' exit codes and restarts after the plant has written its files.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Expectations {
+    Evaluate,
+    Leave,
+}
+
 /// Create `dir`, run `run` with a [`Recorder`] streaming into it, then write
-/// `summary.json` (with the loop's own figures, if any). The
-/// caller checks the scene can start from `start` before calling, so that
-/// bad input writes nothing.
-pub fn record<F>(scene: &Scene, start: &Start, dir: &Path, run: F) -> Result<Summary, JobError>
+/// `summary.json` (with the loop's own figures, if any, and the
+/// `expectations` if asked). The caller checks the scene can start from
+/// `start` before calling, so that bad input writes nothing.
+pub fn record<F>(scene: &Scene, start: &Start, dir: &Path, expect: Expectations, run: F) -> Result<Summary, JobError>
 where
     F: FnOnce(&mut Recorder) -> Result<(Report<std::io::Error>, Option<LoopStats>), JobError>,
 {
@@ -281,7 +291,7 @@ where
         Some(tick::RunError::Source { .. }) => exit::LOOP,
         Some(_) => exit::DIVERGED,
     };
-    let summary = Summary {
+    let mut summary = Summary {
         lambda_eq: report.lambda_eq(),
         equilibria: report.equilibria.clone(),
         stretch_limit: limit.is_finite().then_some(limit),
@@ -313,6 +323,9 @@ where
         scene: scene.clone(),
     }
     .with_counts(report.counts);
+    if expect == Expectations::Evaluate {
+        crate::output::expectations::apply(scene, &mut summary);
+    }
     let path = dir.join("summary.json");
     write_json_atomic(&path, &summary).map_err(|e| JobError::output(&path, e))?;
     recorder

@@ -94,7 +94,8 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
         .ipc
         .telemetry
         .then(|| Telemetry::start(scene, &start, &names.telemetry, &node_name));
-    let recorded = job::record(scene, &start, &options.out, |recorder| {
+    // The supervisor checks [expect] once it knows the whole run.
+    let recorded = job::record(scene, &start, &options.out, job::Expectations::Leave, |recorder| {
         let mut log = match scene.plant.driver {
             DriverKind::Model => None,
             _ => Some(

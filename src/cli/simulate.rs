@@ -2,7 +2,6 @@
 
 use super::{fail, load_scene, print_expectations, Chain, Finished, SimulateArgs};
 use crate::exit;
-use crate::output::{expectations, write_json_atomic};
 
 pub fn run(args: &SimulateArgs) -> Finished {
     let scene = match load_scene(&args.scene) {
@@ -10,17 +9,10 @@ pub fn run(args: &SimulateArgs) -> Finished {
         Err(code) => return Finished::refused(code),
     };
     let expect = Some(scene.expect.clone());
-    let mut summary = match crate::simulate::simulate(&scene, &args.out) {
+    let summary = match crate::simulate::simulate(&scene, &args.out) {
         Ok(summary) => summary,
         Err(e) => return Finished::failed(expect, Chain(&e), e.exit_code()),
     };
-    expectations::apply(&scene, &mut summary);
-    if summary.expectations.is_some() {
-        let path = args.out.join("summary.json");
-        if let Err(e) = write_json_atomic(&path, &summary) {
-            return Finished::failed(expect, format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
-        }
-    }
     let lambda_eq = summary.lambda_eq.map_or("none".into(), |l| format!("{l:.6}"));
     let range = match (summary.lambda1_min, summary.lambda1_max) {
         (Some(lo), Some(hi)) => format!("[{lo:.4}, {hi:.4}]"),
