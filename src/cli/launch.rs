@@ -147,12 +147,7 @@ pub fn run(args: &LaunchArgs) -> Finished {
     // The plant links no plotting: its run's plots are drawn here, from its files.
     if let Err(e) = crate::plot::draw_run(&job.out) {
         let message = format!("cannot draw the plots: {e}");
-        let failed = fail(&message, exit::OUTPUT);
-        let code = if code == exit::OK || code == exit::EXPECTATION {
-            failed
-        } else {
-            code
-        };
+        let code = super::unless_failed(code, fail(&message, exit::OUTPUT));
         return Finished::with_summary(code, summary, Some(message));
     }
     Finished::with_summary(code, summary, None)

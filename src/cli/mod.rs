@@ -332,14 +332,18 @@ fn write_junit(junit: Option<&std::path::Path>, scene: Option<&std::path::Path>,
     let log = crate::daemon::log_tail();
     match std::fs::write(path, crate::junit::report(&crate::junit::scene_name(scene), &ran, &log)) {
         Ok(()) => code,
-        Err(e) => {
-            let failed = fail(format!("--junit {}: {e}", path.display()), exit::OUTPUT);
-            if code == exit::OK || code == exit::EXPECTATION {
-                failed
-            } else {
-                code
-            }
-        }
+        Err(e) => unless_failed(code, fail(format!("--junit {}: {e}", path.display()), exit::OUTPUT)),
+    }
+}
+
+/// `later`, a failure after the run (an output it cannot write), replaces a
+/// `code` that says the run went well (0, or 6: it ran and was judged); a
+/// failure of the run itself keeps its code.
+fn unless_failed(code: u8, later: u8) -> u8 {
+    if code == exit::OK || code == exit::EXPECTATION {
+        later
+    } else {
+        code
     }
 }
 
