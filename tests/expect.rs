@@ -501,6 +501,30 @@ fn a_run_that_ends_without_a_summary_still_writes_its_report_with_nothing_evalua
     assert!(got.iter().all(|c| c.1 == "error"), "{got:?}");
     assert!(got[0].2.starts_with("exit 4: cannot write"), "{got:?}");
     assert!(got[1].2.contains("not evaluated"), "{got:?}");
+    // A refused scene: its one case says why, in the words stderr gave.
+    for command in ["simulate", "launch"] {
+        let junit = dir.join(format!("refused-{command}.xml"));
+        let out = run(
+            "balloon",
+            &[
+                command,
+                "--out",
+                dir.join(format!("refused-{command}")).to_str().unwrap(),
+                "--set",
+                "expect.max_late_fraction=1.5",
+                "--junit",
+                junit.to_str().unwrap(),
+            ],
+        );
+        assert_eq!(out.status.code(), Some(2), "{command}");
+        let report = read_junit(&junit);
+        let got = cases(&report);
+        assert_eq!(got.len(), 1, "{command}: {got:?}");
+        assert_eq!((got[0].0.as_str(), got[0].1.as_str()), ("run", "error"), "{command}");
+        assert!(got[0].2.starts_with("exit 2: "), "{command}: {got:?}");
+        assert!(got[0].2.contains("expect.max_late_fraction"), "{command}: {got:?}");
+        assert!(got[0].2.contains("1.5"), "{command}: {got:?}");
+    }
     // A plant killed mid-launch leaves no summary: the report says so.
     let running = scenario(
         "plant-killed",

@@ -70,7 +70,7 @@ pub fn run(args: &LaunchArgs) -> Finished {
     };
     let scene = match loaded {
         Ok(s) => s,
-        Err(e) => return Finished::refused(fail(e, exit::BAD_INPUT)),
+        Err(e) => return Finished::failed(None, e, exit::BAD_INPUT),
     };
     let expect = || Some(scene.expect.clone());
     // Refuse what cannot start before anything is written or spawned.

@@ -290,16 +290,6 @@ impl Finished {
             error: Some(message),
         }
     }
-
-    /// A scene refused (its error already printed, exit 2).
-    fn refused(code: u8) -> Self {
-        Self {
-            code,
-            expect: None,
-            summary: None,
-            error: Some("the scene was refused".into()),
-        }
-    }
 }
 
 /// Write `--junit FILE` if asked, for every way the run ended (a report

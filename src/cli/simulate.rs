@@ -1,12 +1,12 @@
 //! `balloon simulate`.
 
-use super::{fail, load_scene, print_expectations, Chain, Finished, SimulateArgs};
+use super::{fail, print_expectations, Chain, Finished, SimulateArgs};
 use crate::exit;
 
 pub fn run(args: &SimulateArgs) -> Finished {
-    let scene = match load_scene(&args.scene) {
+    let scene = match args.scene.load() {
         Ok(s) => s,
-        Err(code) => return Finished::refused(code),
+        Err(e) => return Finished::failed(None, e, exit::BAD_INPUT),
     };
     let expect = Some(scene.expect.clone());
     let summary = match crate::simulate::simulate(&scene, &args.out) {
