@@ -35,8 +35,10 @@ pub enum HarnessError {
     Job(#[from] crate::job::JobError),
     #[error("cannot run {binary}: {source}")]
     Spawn { binary: PathBuf, source: std::io::Error },
-    #[error("no summary in {dir} after {seconds} s (the run was stopped)")]
-    Timeout { dir: PathBuf, seconds: f64 },
+    /// The launch had not ended within the scenario's timeout; it was
+    /// stopped (its daemons too), and its last lines say where it was.
+    #[error("no summary in {dir} after {seconds} s (the run was stopped); its last lines:\n{tail}")]
+    Timeout { dir: PathBuf, seconds: f64, tail: String },
     /// The launch ended without a summary it could read (a plant killed
     /// mid-run writes none): its exit code and its last lines say why.
     #[error("{path}: {message} (the launch exited {exit_code}); its last lines:\n{tail}")]
@@ -162,6 +164,8 @@ impl Scenario {
         };
         let dir = self.dir();
         let summary = crate::simulate::simulate(&scene, &dir)?;
+        // The plots `balloon simulate` draws, so the folder is the same.
+        crate::plot::draw_run(&dir).map_err(|e| crate::job::JobError::output(&dir, std::io::Error::other(e)))?;
         Ok(Run {
             dir,
             exit_code: summary.exit_code,
@@ -173,8 +177,8 @@ impl Scenario {
     }
 
     /// Run the scene as the two daemons under `balloon launch`, on an
-    /// iceoryx2 instance of its own, to the end; stopped (SIGKILL) if it has
-    /// not ended within the timeout.
+    /// iceoryx2 instance of its own, to the end; stopped if it has not ended
+    /// within the timeout (see [`Running::wait`]).
     pub fn launch(&self) -> Result<Run, HarnessError> {
         self.spawn()?.wait()
     }
@@ -260,8 +264,11 @@ impl Running {
         self.child.id()
     }
 
-    /// Wait for the end (at most until the scenario's timeout), and read the
-    /// summary.
+    /// Wait for the end, and read the summary. At the scenario's timeout the
+    /// launch is stopped: SIGTERM (it stops both daemons, which keep what
+    /// they recorded), then, if it has not ended after [`STOP_GRACE`],
+    /// SIGKILL to it and to its daemons, so that a hung daemon does not
+    /// outlive the test.
     pub fn wait(mut self) -> Result<Run, HarnessError> {
         let status = loop {
             let polled = self.child.try_wait().map_err(|source| HarnessError::Spawn {
@@ -272,19 +279,16 @@ impl Running {
                 break status;
             }
             if Instant::now() > self.deadline {
-                let _ = self.child.kill();
-                let _ = self.child.wait();
+                self.stop();
                 return Err(HarnessError::Timeout {
                     dir: self.dir.clone(),
                     seconds: self.timeout.as_secs_f64(),
+                    tail: tail(&self.output().1, 20),
                 });
             }
             std::thread::sleep(Duration::from_millis(20));
         };
-        // The supervisor has exited; the daemons wrote to it, not to these
-        // pipes, so both are at their end.
-        let joined = |reader: Option<JoinHandle<String>>| reader.and_then(|r| r.join().ok()).unwrap_or_default();
-        let (stdout, stderr) = (joined(self.stdout.take()), joined(self.stderr.take()));
+        let (stdout, stderr) = self.output();
         let exit_code = status.code().unwrap_or(-1);
         let path = self.dir.join("summary.json");
         let read = |e: String| HarnessError::Summary {
@@ -306,11 +310,62 @@ impl Running {
     }
 }
 
+impl Running {
+    /// What the launch printed on stdout and stderr, once it has exited
+    /// (the daemons write to it, not to these pipes, so both are at their
+    /// end; a daemon that outlived it would hold them open).
+    fn output(&mut self) -> (String, String) {
+        let joined = |reader: Option<JoinHandle<String>>| reader.and_then(|r| r.join().ok()).unwrap_or_default();
+        (joined(self.stdout.take()), joined(self.stderr.take()))
+    }
+
+    /// Stop the launch and its daemons (see [`Running::wait`]).
+    fn stop(&mut self) {
+        use nix::sys::signal::{kill, Signal};
+        use nix::unistd::Pid;
+        let pid = self.child.id();
+        let _ = kill(Pid::from_raw(pid as i32), Signal::SIGTERM);
+        let given_up = Instant::now() + STOP_GRACE;
+        while Instant::now() < given_up {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        for daemon in children_of(pid) {
+            let _ = kill(Pid::from_raw(daemon), Signal::SIGKILL);
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// How long a launch has to end after SIGTERM before it and its daemons are
+/// killed: the supervisor gives the controller `ipc.timeout` and a grace
+/// period to notice its plant has gone.
+pub const STOP_GRACE: Duration = Duration::from_secs(10);
+
+/// The processes whose parent is `parent` (from `/proc/PID/stat`).
+fn children_of(parent: u32) -> Vec<i32> {
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter_map(|entry| {
+            let pid: i32 = entry.file_name().to_str()?.parse().ok()?;
+            let stat = std::fs::read_to_string(entry.path().join("stat")).ok()?;
+            // pid (comm) state ppid ...: the fields after the last ')'.
+            let ppid: u32 = stat.rsplit_once(')')?.1.split_whitespace().nth(1)?.parse().ok()?;
+            (ppid == parent).then_some(pid)
+        })
+        .collect()
+}
+
 impl Drop for Running {
     fn drop(&mut self) {
         if let Ok(None) = self.child.try_wait() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
+            self.stop();
         }
     }
 }
