@@ -3,8 +3,9 @@
 //! scene; one test case per key of its `[expect]` (a failure when the run
 //! missed it, an error when it was not evaluated), and one, `run`, that is
 //! an error unless the run itself ended cleanly (exit 0, or 6 for a missed
-//! bound), so that a report never passes on a run that failed; the run's
-//! log tail in `system-err`.
+//! bound, and no error: not stopped by a signal, no controller lost on the
+//! way), so that a report never passes on a run that failed; the run's log
+//! tail in `system-err`.
 
 use crate::output::expectations::Expectation;
 use std::fmt::Write as _;
@@ -14,7 +15,8 @@ use std::path::Path;
 pub struct Ran<'a> {
     /// The process's exit code.
     pub code: u8,
-    /// Why it failed, if it did.
+    /// Why it failed or stopped early, if it did (also with exit 0 or 6:
+    /// a signal, a controller the plant finished without).
     pub error: Option<&'a str>,
     /// Its expectations: evaluated, or each not evaluated when the run
     /// ended before it had a summary.
@@ -25,19 +27,11 @@ pub struct Ran<'a> {
 /// The report of `ran`, a run of scene `name`, with `log` (the last lines
 /// the run printed) as its `system-err`.
 pub fn report(name: &str, ran: &Ran, log: &[String]) -> String {
-    render(
-        name,
-        ran.code,
-        &ended(ran.error, ran.code),
-        ran.expectations,
-        ran.wall_seconds,
-        log,
-    )
-}
-
-fn render(name: &str, code: u8, ended: &str, expectations: &[Expectation], time: f64, log: &[String]) -> String {
-    let mut cases = vec![Case::run(ended, code)];
-    cases.extend(expectations.iter().map(|e| Case::of(e, ended)));
+    let ended = ended(ran.error, ran.code);
+    let clean = ran.error.is_none() && matches!(ran.code, crate::exit::OK | crate::exit::EXPECTATION);
+    let time = ran.wall_seconds;
+    let mut cases = vec![Case::run(&ended, clean)];
+    cases.extend(ran.expectations.iter().map(|e| Case::of(e, &ended)));
     let failures = cases
         .iter()
         .filter(|c| matches!(c.outcome, Outcome::Failure(_)))
@@ -116,11 +110,12 @@ impl Case {
         }
     }
 
-    /// The run's own case: passed if it ended with 0 or 6.
-    fn run(ended: &str, code: u8) -> Self {
-        let outcome = match code {
-            crate::exit::OK | crate::exit::EXPECTATION => Outcome::Passed,
-            _ => Outcome::Error(ended.to_string()),
+    /// The run's own case: passed if it ended `clean`ly.
+    fn run(ended: &str, clean: bool) -> Self {
+        let outcome = if clean {
+            Outcome::Passed
+        } else {
+            Outcome::Error(ended.to_string())
         };
         Self {
             key: "run".into(),
@@ -146,10 +141,12 @@ fn escape(text: &str) -> String {
     while let Some(c) = chars.next() {
         match c {
             '\u{1b}' => {
-                // ESC [ parameters final-letter: a colour or style.
+                // ESC [ parameters intermediates final, the final byte in
+                // @..~ (ECMA-48's control sequence): a colour or style.
                 if chars.peek() == Some(&'[') {
+                    chars.next();
                     for d in chars.by_ref() {
-                        if d.is_ascii_alphabetic() {
+                        if ('@'..='~').contains(&d) {
                             break;
                         }
                     }
@@ -161,7 +158,7 @@ fn escape(text: &str) -> String {
             '"' => out.push_str("&quot;"),
             '\'' => out.push_str("&apos;"),
             '\t' | '\n' | '\r' => out.push(c),
-            c if (c as u32) < 0x20 => {}
+            c if (c as u32) < 0x20 || c == '\u{fffe}' || c == '\u{ffff}' => {}
             c => out.push(c),
         }
     }
@@ -179,5 +176,7 @@ mod tests {
             "a&lt;b &amp; &quot;c&quot; &apos;d&apos;&gt;"
         );
         assert_eq!(escape("\u{1b}[2mlog\u{1b}[0m\n\u{7}"), "log\n");
+        // Sequences that end in a byte other than a letter end there too.
+        assert_eq!(escape("\u{1b}[2~a\u{1b}[1@b\u{1b}[?25lc\u{ffff}"), "abc");
     }
 }

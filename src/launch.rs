@@ -214,6 +214,8 @@ pub struct Restart {
     pub ended: String,
     /// Seconds since the launch began.
     pub at_seconds: f64,
+    /// Whether it started the daemon again (else the plant ran on alone).
+    pub restarted: bool,
     /// What the supervisor did.
     pub action: String,
 }
@@ -281,7 +283,7 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                 if !allowed || signal_seen.is_some() {
                     // The plant keeps ticking on the safe voltage to the end of its run.
                     let why = if signal_seen.is_some() { "stopping on a signal" } else { "supervise.restart or max_restarts" };
-                    restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, action: format!("not restarted ({why})") });
+                    restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, restarted: false, action: format!("not restarted ({why})") });
                     continue;
                 }
                 let backoff = Duration::from_secs_f64(policy.backoff * 2f64.powi(count as i32));
@@ -289,7 +291,7 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                 tokio::time::sleep(backoff).await;
                 controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args, &tail)?);
                 let action = format!("restarted after {:.3} s ({} of {})", backoff.as_secs_f64(), count + 1, policy.max_restarts);
-                restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, action });
+                restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, restarted: true, action });
             }
             _ = sigint.recv() => {
                 tracing::warn!("SIGINT: stopping both daemons");

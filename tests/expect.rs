@@ -7,8 +7,8 @@
 
 mod common;
 
-use balloon::testing::{Run, Scenario};
-use common::bins::{await_start, run, signal_all, summary};
+use balloon::testing::{HarnessError, Run, Scenario};
+use common::bins::{await_start, processes_of, run, signal_all, summary};
 use common::scratch;
 use nix::sys::signal::Signal;
 use serde_json::Value;
@@ -312,6 +312,7 @@ fn a_killed_controller_with_max_faults_0_exits_6_with_the_fault_counted() {
             "run.duration=300",
             "metrics.steady_periods=[1, 6]",
             "expect.max_faults=0",
+            "expect.max_restarts=0",
         ],
     );
     let run = kill_controller_of(scenario);
@@ -323,9 +324,28 @@ fn a_killed_controller_with_max_faults_0_exits_6_with_the_fault_counted() {
     let faults = s["faults"].as_array().unwrap().len() as f64;
     assert!(faults >= 1.0);
     assert_eq!(e["measured"].as_f64(), Some(faults), "{e}");
+    // A controller the supervisor did not restart is a fault, not a restart.
+    let e = expectation(&s, "max_restarts");
+    assert_eq!(
+        (e["measured"].as_f64(), &e["met"]),
+        (Some(0.0), &Value::Bool(true)),
+        "{e}"
+    );
+    assert_eq!(s["daemons"]["restarts"], 0);
     let report = read_junit(&junit);
     let suite = &report["suites"][0];
     assert_eq!(suite["failures"], 1, "{suite}");
+    // The run's own case is an error although the exit code is 6: the loop
+    // failed, and the report says how.
+    assert_eq!(suite["errors"], 1, "{suite}");
+    let run_case = &cases(&report)[0];
+    assert_eq!(
+        (run_case.0.as_str(), run_case.1.as_str()),
+        ("run", "error"),
+        "{run_case:?}"
+    );
+    assert!(run_case.2.starts_with("exit 6: balloon-controller"), "{run_case:?}");
+    assert!(run_case.2.contains("not restarted"), "{run_case:?}");
     // The daemons' last lines: the plant's warning of the outage among them.
     let log = suite["system_err"].as_str().unwrap();
     assert!(log.contains("[balloon-plant]"), "{log}");
@@ -446,6 +466,7 @@ fn a_restarted_controller_misses_max_restarts_0() {
         Some(balloon::output::expectations::Value::One(1.0)),
         "{e:?}"
     );
+    assert_eq!(run.summary.daemons.as_ref().map(|d| d.restarts), Some(1));
     // The supervisor's own lines are in the report's log, with the daemons'.
     let report = read_junit(&run.dir.join("report.xml"));
     let log = report["suites"][0]["system_err"].as_str().unwrap();
@@ -546,4 +567,74 @@ fn a_run_that_ends_without_a_summary_still_writes_its_report_with_nothing_evalua
     assert_eq!((got[1].0.as_str(), got[1].1.as_str()), ("max_faults", "error"));
     let log = report["suites"][0]["system_err"].as_str().unwrap();
     assert!(log.contains("[balloon-controller]"), "{log}");
+}
+
+#[test]
+fn a_launch_past_its_timeout_is_stopped_with_its_daemons_and_says_where_it_was() {
+    // A hung plant (SIGSTOP: the SIGTERM it is sent waits) must not outlive
+    // the harness's timeout; a 12 s run, stopped at 3 s.
+    let running = scenario(
+        "timeout",
+        "realtime",
+        &["run.duration=100", "metrics.steady_periods=[1, 2]"],
+    )
+    .timeout(Duration::from_secs(3))
+    .spawn()
+    .unwrap();
+    let instance = running.instance().to_string();
+    await_start("balloon-plant", &instance);
+    assert_eq!(signal_all("balloon-plant", &instance, Signal::SIGSTOP), 1);
+    let err = running.wait().unwrap_err();
+    let message = err.to_string();
+    assert!(matches!(err, HarnessError::Timeout { .. }), "{message}");
+    // The launch's own last lines: the harness's SIGTERM reached it.
+    assert!(message.contains("SIGTERM: stopping both daemons"), "{message}");
+    assert_eq!(processes_of(&instance), Vec::<String>::new(), "{message}");
+}
+
+#[test]
+fn a_launch_stopped_by_sigterm_exits_0_with_nothing_evaluated_and_its_report_says_so() {
+    // Bounds a part of the run would meet (and one it would miss): a run
+    // stopped before its end is judged on none of them.
+    let running = scenario(
+        "sigterm",
+        "realtime",
+        &[
+            "run.duration=100",
+            "metrics.steady_periods=[1, 2]",
+            "expect.max_faults=0",
+            "expect.lambda1_range=[1.0, 3.0]",
+            "expect.max_wall_seconds=0",
+        ],
+    )
+    .spawn()
+    .unwrap();
+    await_start("balloon-plant", running.instance());
+    std::thread::sleep(Duration::from_millis(1000));
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(running.pid() as i32), Signal::SIGTERM).unwrap();
+    let run = running.wait().unwrap();
+    assert_eq!(run.exit_code, 0, "a signal's stop exits 0: {}", run.stderr);
+    assert!(run.summary.t_end < 100.0, "stopped early: T = {}", run.summary.t_end);
+    let expectations = run.summary.expectations.as_ref().unwrap();
+    assert_eq!(expectations.len(), 3);
+    assert!(expectations.iter().all(|e| e.met.is_none()), "{expectations:?}");
+    assert!(
+        run.stdout.contains("max_wall_seconds") && run.stdout.contains("not evaluated (the run did not finish)"),
+        "{}",
+        run.stdout
+    );
+    let report = read_junit(&run.dir.join("report.xml"));
+    assert_eq!(report["suites"][0]["errors"], 4, "{report}");
+    assert_eq!(report["suites"][0]["failures"], 0, "{report}");
+    let got = cases(&report);
+    assert!(
+        got[0].2.starts_with("exit 0: ") && got[0].2.contains("interrupted"),
+        "{got:?}"
+    );
+    let message = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run.assert_expectations())).unwrap_err();
+    let message = message.downcast_ref::<String>().unwrap();
+    assert!(
+        message.contains("max_faults: 0, expected ≤ 0: not evaluated"),
+        "{message}"
+    );
 }

@@ -125,17 +125,25 @@ pub fn run(args: &LaunchArgs) -> Finished {
         plant_exit_code: ended.plant,
         controller_exit_code: ended.controller,
         signal: ended.signal.map(|s| s.as_str().to_string()),
+        restarts: ended.restarts.iter().filter(|r| r.restarted).count() as u64,
         controller: read_json::<ControllerStats>(&job.out.join(crate::launch::CONTROLLER_STATS)),
     });
     // The expectations are evaluated if the plant ran to the end (its own
-    // code 0), also when the controller died on the way: a missed one is
-    // exit 6, and a launch that failed otherwise keeps its code (a dead
-    // controller is exit 5 even if every bound held).
+    // code 0, no error), also when the controller died on the way and was
+    // not restarted: the plant's record is whole, and the death is a fault
+    // that `max_faults` judges. A missed bound is then exit 6, and a launch
+    // that failed otherwise keeps its code (a dead controller is exit 5 if
+    // every bound held); the JUnit report's run case is an error either way.
     expectations::apply(&job.scene, &mut summary);
     let code = match (summary.exit_code, ended.exit_code()) {
         (6, _) => exit::EXPECTATION,
         (_, launched) => launched,
     };
+    let lost_controller = (ended.plant == Some(0) && ended.exit_code() != exit::OK).then(|| {
+        let message = lost_controller(&ended);
+        fail(&message, exit::LOOP);
+        message
+    });
     if let Err(e) = write_json_atomic(&path, &summary) {
         return Finished::failed(expect, format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
     }
@@ -145,12 +153,22 @@ pub fn run(args: &LaunchArgs) -> Finished {
     print_table(&job.scene, &summary, &ended);
     super::print_expectations(&summary);
     // The plant links no plotting: its run's plots are drawn here, from its files.
-    if let Err(e) = crate::plot::draw_run(&job.out) {
-        let message = format!("cannot draw the plots: {e}");
-        let code = super::unless_failed(code, fail(&message, exit::OUTPUT));
-        return Finished::with_summary(code, summary, Some(message));
+    super::plotted(&job.out, code, summary, lost_controller)
+}
+
+/// Why a launch whose plant finished still failed: its controller did not
+/// end cleanly, and the plant ran on without it.
+fn lost_controller(ended: &Ended) -> String {
+    match ended.restarts.iter().rfind(|r| !r.restarted) {
+        Some(r) => format!(
+            "{} {}, {:.3} s into the launch, {}: the plant finished on the safe voltage",
+            r.daemon, r.ended, r.at_seconds, r.action
+        ),
+        None => match ended.controller {
+            Some(c) => format!("balloon-controller ended with exit code {c} after the plant"),
+            None => "balloon-controller did not end with the plant and was killed".to_string(),
+        },
     }
-    Finished::with_summary(code, summary, None)
 }
 
 /// A JSON file a daemon wrote, typed; `None` if it is missing or unreadable

@@ -292,6 +292,21 @@ impl Finished {
     }
 }
 
+/// A run that has its summary, ended with `code` (and `error`, if one came
+/// after the summary), once its plots are drawn into `dir` from its files:
+/// plots that cannot be drawn are exit 4 unless the run failed already, and
+/// its verdict stays as its summary has it.
+fn plotted(dir: &std::path::Path, code: u8, summary: crate::output::Summary, error: Option<String>) -> Finished {
+    match crate::plot::draw_run(dir) {
+        Ok(()) => Finished::with_summary(code, summary, error),
+        Err(e) => {
+            let message = format!("cannot draw the plots: {e}");
+            let code = unless_failed(code, fail(&message, exit::OUTPUT));
+            Finished::with_summary(code, summary, Some(message))
+        }
+    }
+}
+
 /// Write `--junit FILE` if asked, for every way the run ended (a report
 /// never goes missing, so CI never reads a failed run as one without
 /// tests): the exit code, or 4 if the report cannot be written.

@@ -30,5 +30,5 @@ pub fn run(args: &SimulateArgs) -> Finished {
     if let Some(e) = &summary.error {
         fail(e, code);
     }
-    Finished::with_summary(code, summary, None)
+    super::plotted(&args.out, code, summary, None)
 }

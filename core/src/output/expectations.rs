@@ -2,8 +2,10 @@
 //! [`Expectation`] per key the scene states, in `summary.json`'s
 //! `expectations`, a line each in the printed table, and exit 6
 //! ([`crate::exit::EXPECTATION`]) for a run that finished but missed one. A
-//! run that failed for another reason keeps its own code, and its
-//! expectations are reported as not evaluated (`met: null`), never as met.
+//! run that failed for another reason, or was stopped by a signal before
+//! its end, keeps its own code, and its expectations are reported as not
+//! evaluated (`met: null`), never as met: a part of a run says nothing of
+//! the bounds of the whole.
 
 use super::Summary;
 use crate::scene::Expect;
@@ -37,7 +39,7 @@ pub struct Expectation {
     /// loop has no steady error, a lockstep run no late commands).
     pub measured: Option<Value>,
     /// Whether the bound was met; null if it was not evaluated (the run
-    /// failed for another reason).
+    /// failed for another reason, or was stopped before its end).
     pub met: Option<bool>,
 }
 
@@ -49,7 +51,7 @@ impl Expectation {
         let verdict = match self.met {
             Some(true) => "met",
             Some(false) => "MISSED",
-            None => "not evaluated (the run failed)",
+            None => "not evaluated (the run did not finish)",
         };
         let relation = if matches!(self.bound, Value::Range(_)) {
             "within"
@@ -63,10 +65,11 @@ impl Expectation {
     }
 }
 
-/// The expectations of `expect` against `summary` (its `exit_code` says
-/// whether the run finished: only then are they evaluated).
+/// The expectations of `expect` against `summary`, evaluated only if the
+/// run finished: exit 0 and no error (a run stopped by SIGINT or SIGTERM
+/// exits 0 too, with its `error` saying so).
 pub fn evaluate(expect: &Expect, summary: &Summary) -> Vec<Expectation> {
-    let finished = summary.exit_code == 0;
+    let finished = summary.exit_code == 0 && summary.error.is_none();
     against(expect, Some(summary))
         .into_iter()
         .map(|(key, bound, measured, met)| Expectation {
@@ -102,9 +105,8 @@ fn against(expect: &Expect, summary: Option<&Summary>) -> Vec<Row> {
     let loop_stats = summary.and_then(|s| s.loop_stats.as_ref());
     let realtime = loop_stats.and_then(|l| l.realtime.as_ref());
     let faults = loop_stats.map_or(0, |l| l.faults.len() as u64 + l.faults_unlisted);
-    let restarts = loop_stats.map_or(0, |l| {
-        l.faults.iter().filter(|f| f.kind.ends_with("-exit")).count() as u64
-    });
+    // In process there is no supervisor, and so no restart: 0.
+    let restarts = summary.map(|s| s.daemons.as_ref().map_or(0, |d| d.restarts));
     let upper = |key: &str, bound: Option<f64>, measured: Option<f64>| {
         bound.map(|b| {
             (
@@ -143,7 +145,7 @@ fn against(expect: &Expect, summary: Option<&Summary>) -> Vec<Row> {
         upper("max_late_fraction", expect.max_late_fraction, late_fraction),
         count("max_missing", expect.max_missing, realtime.map(|r| r.missing_commands)),
         count("max_faults", expect.max_faults, summary.map(|_| faults)),
-        count("max_restarts", expect.max_restarts, summary.map(|_| restarts)),
+        count("max_restarts", expect.max_restarts, restarts),
         range,
         upper("max_voltage", expect.max_voltage, field(|s| s.voltage_max)),
         upper(

@@ -76,6 +76,10 @@ pub struct Daemons {
     pub controller_exit_code: Option<i32>,
     /// The signal the supervisor received and forwarded to both, if any.
     pub signal: Option<String>,
+    /// How many times the supervisor restarted a daemon (a daemon it did
+    /// not restart is a fault, not a restart).
+    #[serde(default)]
+    pub restarts: u64,
     /// The controller's own figures (`balloon-controller --stats`).
     pub controller: Option<ControllerStats>,
 }

@@ -25,10 +25,12 @@ pub struct Expect {
     /// Ticks no command answered (`run.mode = "realtime"` only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_missing: Option<u64>,
-    /// Faults in `summary.json`'s `faults` (0: none); `balloon launch` only.
+    /// Faults in `summary.json`'s `faults` (0: none); 0 in process, where
+    /// there is no link to fail.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_faults: Option<u64>,
-    /// Daemon restarts by the supervisor; `balloon launch` only.
+    /// Daemon restarts by the supervisor (`daemons.restarts`); 0 in
+    /// process, where there is no supervisor.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_restarts: Option<u64>,
     /// λ1 stays within `[lo, hi]` over the whole run.
