@@ -192,6 +192,40 @@ fn a_run_that_fails_otherwise_keeps_its_code_and_evaluates_nothing() {
     assert_eq!(suite["failures"], 0, "{suite}");
 }
 
+#[test]
+fn a_plot_that_cannot_be_drawn_is_exit_4_and_keeps_the_verdict() {
+    // The run finishes and is judged; its plot then meets a folder where
+    // its file should go.
+    let dir = scratch("expect-plot-blocked");
+    std::fs::create_dir_all(dir.join("response.png")).unwrap();
+    let out = run(
+        "balloon",
+        &[
+            "simulate",
+            "--out",
+            dir.to_str().unwrap(),
+            "--set",
+            "expect.max_wall_seconds=3600",
+            "--set",
+            "expect.max_voltage=0",
+            "--junit",
+            dir.join("report.xml").to_str().unwrap(),
+        ],
+    );
+    assert_eq!(out.status.code(), Some(4), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&dir);
+    assert_eq!(expectation(&s, "max_wall_seconds")["met"], true);
+    assert_eq!(expectation(&s, "max_voltage")["met"], false);
+    let report = read_junit(&dir.join("report.xml"));
+    let got = cases(&report);
+    assert_eq!(
+        (got[0].1.as_str(), got[1].1.as_str(), got[2].1.as_str()),
+        ("error", "failure", "passed"),
+        "{got:?}"
+    );
+    assert!(got[0].2.starts_with("exit 4: cannot draw the plots"), "{got:?}");
+}
+
 /// `balloon launch` of fig4's ILC-PD scene (tick 0.05, lockstep unless
 /// `mode` says) with `sets`, and `--junit` into its folder, through
 /// `balloon::testing`.
