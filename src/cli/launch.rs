@@ -139,7 +139,7 @@ pub fn run(args: &LaunchArgs) -> Finished {
         (6, _) => exit::EXPECTATION,
         (_, launched) => launched,
     };
-    let lost_controller = (ended.plant == Some(0) && ended.exit_code() != exit::OK).then(|| {
+    let lost = (ended.plant == Some(0) && ended.exit_code() != exit::OK).then(|| {
         let message = lost_controller(&ended);
         fail(&message, exit::LOOP);
         message
@@ -153,7 +153,7 @@ pub fn run(args: &LaunchArgs) -> Finished {
     print_table(&job.scene, &summary, &ended);
     super::print_expectations(&summary);
     // The plant links no plotting: its run's plots are drawn here, from its files.
-    super::plotted(&job.out, code, summary, lost_controller)
+    super::plotted(&job.out, code, summary, lost)
 }
 
 /// Why a launch whose plant finished still failed: its controller did not
