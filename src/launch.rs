@@ -147,7 +147,7 @@ fn output_error(path: &Path, source: std::io::Error) -> LaunchError {
     }
 }
 
-fn spawn(bin_dir: &Path, name: &str, args: &[&str], tail: &Forwarders) -> Result<Child, LaunchError> {
+fn spawn(bin_dir: &Path, name: &str, args: &[&str], forwarders: &Forwarders) -> Result<Child, LaunchError> {
     let path = bin_dir.join(name);
     let mut command = Command::new(&path);
     // Should the supervisor die (even by SIGKILL), its daemons get SIGTERM:
@@ -177,7 +177,7 @@ fn spawn(bin_dir: &Path, name: &str, args: &[&str], tail: &Forwarders) -> Result
             Stream::Err(s) => Box::pin(BufReader::new(s)),
         }
         .lines();
-        tail.forward(name, lines);
+        forwarders.forward(name, lines);
     }
     Ok(child)
 }
@@ -234,7 +234,7 @@ fn describe(status: std::io::Result<std::process::ExitStatus>) -> (Option<i32>, 
 
 async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchError> {
     let started = std::time::Instant::now();
-    let tail = Forwarders::default();
+    let forwarders = Forwarders::default();
     let scene_arg = scene_path.to_string_lossy().into_owned();
     let out_arg = launch.out.to_string_lossy().into_owned();
     let checkpoint = launch.out.join("ilc-checkpoint.json");
@@ -251,9 +251,14 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
     plant_args.extend(["--out", out_arg.as_str()]);
     let mut sigint = signal(SignalKind::interrupt()).map_err(LaunchError::Runtime)?;
     let mut sigterm = signal(SignalKind::terminate()).map_err(LaunchError::Runtime)?;
-    let mut controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args, &tail)?);
+    let mut controller = Some(spawn(
+        &launch.bin_dir,
+        "balloon-controller",
+        &controller_args,
+        &forwarders,
+    )?);
     let mut controller_code = None;
-    let mut plant = spawn(&launch.bin_dir, "balloon-plant", &plant_args, &tail)?;
+    let mut plant = spawn(&launch.bin_dir, "balloon-plant", &plant_args, &forwarders)?;
     // A controller left alone when its plant ended is noticed by the
     // controller within ipc.timeout at the latest.
     let peer_grace = Duration::from_secs_f64(launch.scene.ipc.timeout) + GRACE;
@@ -267,7 +272,7 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                 if let Some(mut c) = controller.take() {
                     controller_code = reap(&mut c, peer_grace).await;
                 }
-                tail.finish().await;
+                forwarders.finish().await;
                 return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen, restarts });
             }
             status = wait_for(&mut controller) => {
@@ -289,7 +294,7 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                 let backoff = Duration::from_secs_f64(policy.backoff * 2f64.powi(count as i32));
                 tracing::warn!("balloon-controller {ended}: restarting in {backoff:?} ({} of {})", count + 1, policy.max_restarts);
                 tokio::time::sleep(backoff).await;
-                controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args, &tail)?);
+                controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args, &forwarders)?);
                 let action = format!("restarted after {:.3} s ({} of {})", backoff.as_secs_f64(), count + 1, policy.max_restarts);
                 restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, restarted: true, action });
             }

@@ -41,8 +41,6 @@ pub struct Watchdog {
     /// Outages whose start was logged, and whether the current one's was.
     logged: u64,
     logging: bool,
-    /// Lines logged about outages (for the tests).
-    log_lines: u64,
     faults: Vec<Fault>,
     /// Outages past [`LISTED_FAULTS`], counted only.
     unlisted: u64,
@@ -62,7 +60,6 @@ impl Watchdog {
             clamped: 0,
             logged: 0,
             logging: false,
-            log_lines: 0,
             faults: Vec::new(),
             unlisted: 0,
         }
@@ -107,7 +104,6 @@ impl Watchdog {
         }
         if let Some((start, safe_applied)) = self.outage.take().filter(|_| self.silent_ticks >= MIN_OUTAGE_TICKS) {
             if self.logging || safe_applied {
-                self.log_lines += 1;
                 tracing::warn!(t, "controller answering again after {} silent ticks", self.silent_ticks);
             }
             let action = if safe_applied {
@@ -143,13 +139,11 @@ impl Watchdog {
             self.logging = self.logged < LOGGED_OUTAGES;
             if self.logging {
                 self.logged += 1;
-                self.log_lines += 1;
                 tracing::warn!(
                     t = outage.0,
                     "no command from the controller: applying the last one's plan"
                 );
                 if self.logged == LOGGED_OUTAGES {
-                    self.log_lines += 1;
                     tracing::warn!(
                         "{LOGGED_OUTAGES} outages logged: later ones are logged only if they reach the safe voltage (summary.json lists them all)"
                     );
@@ -175,7 +169,6 @@ impl Watchdog {
             _ => {
                 if !outage.1 {
                     outage.1 = true;
-                    self.log_lines += 1;
                     tracing::warn!(
                         t,
                         voltage = self.safe_voltage,
@@ -307,8 +300,35 @@ mod tests {
         assert_eq!(fresh.silent(13, 0.13, Some(&cmd)).terms, terms(0.2));
     }
 
+    /// A writer for a test's own subscriber: what it logs, kept.
+    #[derive(Clone, Default)]
+    struct Captured(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+    impl std::io::Write for Captured {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Captured {
+        fn lines(&self) -> usize {
+            String::from_utf8_lossy(&self.0.lock().unwrap()).lines().count()
+        }
+    }
+
     #[test]
     fn short_outages_past_the_first_twenty_are_recorded_but_not_logged_long_ones_always_are() {
+        let log = Captured::default();
+        let writer = log.clone();
+        let subscriber = tracing_subscriber::fmt()
+            .with_writer(move || writer.clone())
+            .with_ansi(false)
+            .finish();
+        let _logging = tracing::subscriber::set_default(subscriber);
         let mut w = watchdog();
         let cmd = last(0);
         let mut n = 0;
@@ -325,13 +345,13 @@ mod tests {
             outage(&mut w, 2);
         }
         // A start and an end line each for the first 20, and the note.
-        assert_eq!(w.log_lines, 2 * LOGGED_OUTAGES + 1);
+        assert_eq!(log.lines() as u64, 2 * LOGGED_OUTAGES + 1);
         // One that reaches the safe voltage (5 ticks): that line and its end.
         outage(&mut w, 6);
-        assert_eq!(w.log_lines, 2 * LOGGED_OUTAGES + 3);
+        assert_eq!(log.lines() as u64, 2 * LOGGED_OUTAGES + 3);
         // A single silent tick is a late command, not an outage.
         outage(&mut w, 1);
-        assert_eq!(w.log_lines, 2 * LOGGED_OUTAGES + 3);
+        assert_eq!(log.lines() as u64, 2 * LOGGED_OUTAGES + 3);
         assert_eq!(w.faults(), 51, "every outage recorded");
     }
 
