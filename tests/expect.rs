@@ -8,7 +8,7 @@
 mod common;
 
 use balloon::testing::{HarnessError, Run, Scenario};
-use common::bins::{await_start, processes_of, run, signal_all, summary};
+use common::bins::{await_start, pids, run, signal_all, summary};
 use common::scratch;
 use nix::sys::signal::Signal;
 use serde_json::Value;
@@ -623,7 +623,10 @@ fn a_launch_past_its_timeout_is_stopped_with_its_daemons_and_says_where_it_was()
     assert!(matches!(err, HarnessError::Timeout { .. }), "{message}");
     // The launch's own last lines: the harness's SIGTERM reached it.
     assert!(message.contains("SIGTERM: stopping both daemons"), "{message}");
-    assert_eq!(processes_of(&instance), Vec::<String>::new(), "{message}");
+    // By exact instance (another test's may have this one's as a prefix).
+    for program in ["balloon", "balloon-plant", "balloon-controller"] {
+        assert_eq!(pids(program, &instance), Vec::<i32>::new(), "{program}: {message}");
+    }
 }
 
 #[test]
