@@ -189,10 +189,13 @@ impl Scenario {
     pub fn spawn(&self) -> Result<Running, HarnessError> {
         let binary = balloon_binary();
         let dir = self.dir();
+        // The counter in a fixed width: no instance's name is the start of
+        // another's (`-1` of `-10`), for those who look for theirs by prefix,
+        // as iceoryx2's service list is searched.
         let instance = self
             .instance
             .clone()
-            .unwrap_or_else(|| format!("balloon-testing-{}-{}", std::process::id(), unique()));
+            .unwrap_or_else(|| format!("balloon-testing-{}-{:06}", std::process::id(), unique()));
         let mut command = Command::new(&binary);
         command
             .arg("launch")
