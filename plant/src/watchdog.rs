@@ -219,6 +219,7 @@ mod tests {
 
     use super::*;
     use balloon_core::scene::RawScene;
+    use rusty_fork::rusty_fork_test;
 
     const SAFE: f64 = 0.05;
     const V_MAX: f64 = 0.3;
@@ -320,6 +321,12 @@ mod tests {
         }
     }
 
+    // In a process of its own (rusty-fork runs this one test alone in a
+    // child of the test binary): tracing caches each call site's interest
+    // process-wide, and a call site first hit by a parallel test's thread
+    // while no subscriber was set can stay "never" for this test's
+    // subscriber too (20 of 41 lines captured, in one fresh-clone run).
+    rusty_fork_test! {
     #[test]
     fn short_outages_past_the_first_twenty_are_recorded_but_not_logged_long_ones_always_are() {
         let log = Captured::default();
@@ -353,6 +360,7 @@ mod tests {
         outage(&mut w, 1);
         assert_eq!(log.lines() as u64, 2 * LOGGED_OUTAGES + 3);
         assert_eq!(w.faults(), 51, "every outage recorded");
+    }
     }
 
     #[test]
