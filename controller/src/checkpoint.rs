@@ -387,8 +387,10 @@ mod tests {
         // A reader all along: every file it finds is whole, its memory the
         // one saved with its period (each save k fills the memory with k).
         let done = Arc::new(AtomicBool::new(false));
+        // The newest period the reader has found, as it goes.
+        let found = Arc::new(std::sync::atomic::AtomicU64::new(0));
         let reader = {
-            let (cp, done) = (cp.clone(), Arc::clone(&done));
+            let (cp, done, found) = (cp.clone(), Arc::clone(&done), Arc::clone(&found));
             std::thread::spawn(move || {
                 let mut seen = 0;
                 while !done.load(Ordering::Acquire) {
@@ -401,6 +403,7 @@ mod tests {
                             );
                             assert!(file.period >= seen, "{} after {seen}", file.period);
                             seen = file.period;
+                            found.store(seen, Ordering::Release);
                         }
                         Err(CheckpointError::Unreadable(_)) => assert_eq!(seen, 0, "the file went away"),
                         Err(e) => panic!("{e}"),
@@ -425,11 +428,18 @@ mod tests {
             assert!(asked.elapsed().as_secs() < 20, "period 50 never reached the file");
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
+        // The reader reads while the writes go on: it has found period 50
+        // (on a loaded machine its thread may start late; wait for it).
+        while found.load(Ordering::Acquire) < 50 {
+            assert!(asked.elapsed().as_secs() < 20, "the reader never found period 50");
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
         save(&mut writer, 51..=100);
         // Dropped: the last snapshot is written before the drop returns.
         drop(writer);
         done.store(true, Ordering::Release);
-        assert!(reader.join().unwrap() <= 100);
+        let last = reader.join().unwrap();
+        assert!((50..=100).contains(&last), "the reader's newest period: {last}");
         let mut fresh = ilc_law(&scene);
         assert_eq!(cp.restore(fresh.as_mut()), Some(100));
         assert_eq!(fresh.learned(), Some(&vec![100.0; ticks][..]));
