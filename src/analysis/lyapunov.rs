@@ -78,7 +78,7 @@ pub trait Watch<const N: usize> {
 /// Why a flow could not be followed to the end.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FlowStop {
-    #[error("left the domain ({kind:?}) between T = {t_from} and T = {t_to}")]
+    #[error("left the domain ({kind:?}) between T = {} and T = {}", crate::units::Time(*.t_from), crate::units::Time(*.t_to))]
     Diverged {
         kind: DivergenceKind,
         t_from: f64,

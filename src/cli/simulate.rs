@@ -21,7 +21,7 @@ pub fn run(args: &SimulateArgs) -> Finished {
     println!(
         "λ_eq = {lambda_eq}, {} ticks to T = {}, λ1 in {range}, {:.3} s wall → {}",
         summary.ticks,
-        summary.t_end,
+        crate::units::Time(summary.t_end),
         summary.wall_seconds,
         args.out.display()
     );

@@ -31,9 +31,9 @@ pub struct StepCounts {
 /// Why an integrator could not advance.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum IntegrationError {
-    #[error("step size underflow (h = {h:e}) at T = {t}: the problem is too stiff or singular here")]
+    #[error("step size underflow (h = {h:e}) at T = {}: the problem is too stiff or singular here", crate::units::Time(*.t))]
     StepSizeUnderflow { t: f64, h: f64 },
-    #[error("more than {limit} steps in one tick at T = {t}")]
+    #[error("more than {limit} steps in one tick at T = {}", crate::units::Time(*.t))]
     TooManySteps { t: f64, limit: u64 },
 }
 

@@ -9,7 +9,7 @@
 use crate::control::{ControlTerms, Controller, Sample};
 use crate::integrate::{IntegrationError, Integrator};
 use crate::model::{Dynamics, Excitation, Held, State, VoltageLaw};
-use crate::units::Scales;
+use crate::units::{Scales, Time};
 
 /// The voltage for one tick, and the controller's terms when there is one.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -163,7 +163,7 @@ pub enum DivergenceKind {
 /// Why the model could not be advanced across a tick.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ModelStop {
-    #[error("diverged between T = {t_from} and T = {t_to}: {}", describe(*.kind, *.limit))]
+    #[error("diverged between T = {} and T = {}: {}", Time(*.t_from), Time(*.t_to), describe(*.kind, *.limit))]
     Diverged {
         kind: DivergenceKind,
         t_from: f64,
@@ -203,9 +203,9 @@ pub enum RunError<E> {
     /// The model diverged or its integrator failed.
     #[error(transparent)]
     Model(#[from] ModelStop),
-    #[error("stopped at T = {t}: {reason}")]
+    #[error("stopped at T = {}: {reason}", Time(*.t))]
     Source { t: f64, reason: SourceStop },
-    #[error("recording failed at T = {t}: {error}")]
+    #[error("recording failed at T = {}: {error}", Time(*.t))]
     Observer { t: f64, error: E },
 }
 
