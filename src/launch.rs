@@ -17,9 +17,22 @@ use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 use tokio::signal::unix::{signal, SignalKind};
 
+/// The main job's built-in scene (`balloon launch` without `--scene`):
+/// ILC-PD at G = 5 with Table 1's gains, lockstep.
+pub const DEFAULT_SCENE: [&str; 3] = ["control.kind=ilc-pd", "control.kp=2", "control.kd=8"];
+
 /// How long a daemon may take to exit after its peer did, before it is
 /// asked to (SIGTERM), and again before it is killed.
 const GRACE: Duration = Duration::from_secs(2);
+
+/// The longest `balloon launch` may take to end once its plant has ended
+/// (or once it was asked to stop): the controller's `ipc.timeout` and a
+/// grace to notice its plant has gone, a grace after SIGTERM, and one for
+/// the daemons' last lines. A caller that waits for a launch to stop (the
+/// test harness) waits at least this long before it kills.
+pub fn wind_down(scene: &Scene) -> Duration {
+    Duration::from_secs_f64(scene.ipc.timeout) + 3 * GRACE
+}
 
 /// Where the controller leaves what it did (its CPU share among it), in the
 /// launch's folder; `summary.json` takes it in under `daemons.controller`.
@@ -264,13 +277,34 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
     let peer_grace = Duration::from_secs_f64(launch.scene.ipc.timeout) + GRACE;
     let policy = &launch.scene.supervise;
     let mut signal_seen = None;
-    let mut restarts = Vec::new();
+    let mut restarts: Vec<Restart> = Vec::new();
+    // A restart decided and not yet due. The wait is a branch of the
+    // select, not a sleep inside one: a signal or the plant's end during a
+    // long backoff is served at once (the restart is then called off).
+    let mut restart_due: Option<tokio::time::Instant> = None;
     loop {
         tokio::select! {
             status = plant.wait() => {
                 let (plant_code, _) = describe(status);
+                if restart_due.take().is_some() {
+                    call_off(&mut restarts, "the plant ended first");
+                }
                 if let Some(mut c) = controller.take() {
-                    controller_code = reap(&mut c, peer_grace).await;
+                    // A signal while the controller winds down is passed on
+                    // to it at once, not after its grace.
+                    let reaped = tokio::select! {
+                        code = reap(&mut c, peer_grace) => Ok(code),
+                        sig = next_signal(&mut sigint, &mut sigterm) => Err(sig),
+                    };
+                    controller_code = match reaped {
+                        Ok(code) => code,
+                        Err(sig) => {
+                            tracing::warn!("{}: stopping the controller", sig.as_str());
+                            signal_seen.get_or_insert(sig);
+                            send(&c, sig);
+                            reap(&mut c, GRACE).await
+                        }
+                    };
                 }
                 forwarders.finish().await;
                 return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen, restarts });
@@ -282,7 +316,7 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                 if code == Some(0) {
                     continue; // it answered the plant's end of run
                 }
-                let count = restarts.len() as u32;
+                let count = restarts.iter().filter(|r| r.restarted).count() as u32;
                 let at_seconds = started.elapsed().as_secs_f64();
                 let allowed = policy.restart == RestartPolicy::OnFailure && count < policy.max_restarts;
                 if !allowed || signal_seen.is_some() {
@@ -291,24 +325,59 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                     restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, restarted: false, action: format!("not restarted ({why})") });
                     continue;
                 }
-                let backoff = Duration::from_secs_f64(policy.backoff * 2f64.powi(count as i32));
+                let backoff = policy.restart_delay(count);
                 tracing::warn!("balloon-controller {ended}: restarting in {backoff:?} ({} of {})", count + 1, policy.max_restarts);
-                tokio::time::sleep(backoff).await;
-                controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args, &forwarders)?);
+                restart_due = Some(tokio::time::Instant::now() + backoff);
                 let action = format!("restarted after {:.3} s ({} of {})", backoff.as_secs_f64(), count + 1, policy.max_restarts);
                 restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, restarted: true, action });
+            }
+            _ = sleep_until(restart_due) => {
+                restart_due = None;
+                controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args, &forwarders)?);
             }
             _ = sigint.recv() => {
                 tracing::warn!("SIGINT: stopping both daemons");
                 signal_seen = Some(Signal::SIGINT);
                 forward(&plant, &controller, Signal::SIGINT);
+                if restart_due.take().is_some() {
+                    call_off(&mut restarts, "stopping on a signal");
+                }
             }
             _ = sigterm.recv() => {
                 tracing::warn!("SIGTERM: stopping both daemons");
                 signal_seen = Some(Signal::SIGTERM);
                 forward(&plant, &controller, Signal::SIGTERM);
+                if restart_due.take().is_some() {
+                    call_off(&mut restarts, "stopping on a signal");
+                }
             }
         }
+    }
+}
+
+/// The restart decided last was called off before it was due (`why`): the
+/// controller stays down, and the record says so.
+fn call_off(restarts: &mut [Restart], why: &str) {
+    if let Some(last) = restarts.last_mut() {
+        last.restarted = false;
+        last.action = format!("not restarted ({why} during the backoff)");
+    }
+    tracing::warn!("balloon-controller not restarted: {why}");
+}
+
+/// The next SIGINT or SIGTERM.
+async fn next_signal(sigint: &mut tokio::signal::unix::Signal, sigterm: &mut tokio::signal::unix::Signal) -> Signal {
+    tokio::select! {
+        _ = sigint.recv() => Signal::SIGINT,
+        _ = sigterm.recv() => Signal::SIGTERM,
+    }
+}
+
+/// The instant `due`, if there is one; otherwise never.
+async fn sleep_until(due: Option<tokio::time::Instant>) {
+    match due {
+        Some(due) => tokio::time::sleep_until(due).await,
+        None => std::future::pending().await,
     }
 }
 

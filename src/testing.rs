@@ -142,6 +142,16 @@ impl Scenario {
         self
     }
 
+    /// The scene with its overrides after `defaults`.
+    fn load(&self, defaults: &[&str]) -> Result<Scene, HarnessError> {
+        let mut sets: Vec<String> = defaults.iter().map(|s| s.to_string()).collect();
+        sets.extend(self.sets.iter().cloned());
+        Ok(match &self.scene {
+            Some(path) => Scene::load(path, &sets)?,
+            None => Scene::builtin(&sets)?,
+        })
+    }
+
     /// The output folder: the one asked for, or a new one under the
     /// system's temporary folder.
     fn dir(&self) -> PathBuf {
@@ -158,10 +168,7 @@ impl Scenario {
     /// Run the scene in this process (`balloon simulate`: the model only),
     /// its expectations evaluated.
     pub fn simulate(&self) -> Result<Run, HarnessError> {
-        let scene = match &self.scene {
-            Some(path) => Scene::load(path, &self.sets)?,
-            None => Scene::builtin(&self.sets)?,
-        };
+        let scene = self.load(&[])?;
         let dir = self.dir();
         let summary = crate::simulate::simulate(&scene, &dir)?;
         // The plots `balloon simulate` draws, so the folder is the same.
@@ -187,6 +194,14 @@ impl Scenario {
     /// on the running loop (kills a daemon, reads its telemetry) before it
     /// waits for the end.
     pub fn spawn(&self) -> Result<Running, HarnessError> {
+        // Loaded here as the launch will load it: bad keys fail at once, and
+        // the stop's grace follows the scene's ipc.timeout.
+        let defaults: &[&str] = if self.scene.is_some() {
+            &[]
+        } else {
+            &crate::launch::DEFAULT_SCENE
+        };
+        let scene = self.load(defaults)?;
         let binary = balloon_binary();
         let dir = self.dir();
         // The counter in a fixed width: no instance's name is the start of
@@ -231,6 +246,7 @@ impl Scenario {
             instance,
             deadline: Instant::now() + self.timeout,
             timeout: self.timeout,
+            grace: crate::launch::wind_down(&scene) + STOP_MARGIN,
         })
     }
 }
@@ -247,6 +263,8 @@ pub struct Running {
     instance: String,
     deadline: Instant,
     timeout: Duration,
+    /// How long it may take to stop once asked ([`Running::wait`]).
+    grace: Duration,
 }
 
 impl Running {
@@ -269,9 +287,11 @@ impl Running {
 
     /// Wait for the end, and read the summary. At the scenario's timeout the
     /// launch is stopped: SIGTERM (it stops both daemons, which keep what
-    /// they recorded), then, if it has not ended after [`STOP_GRACE`],
-    /// SIGKILL to it and to its daemons, so that a hung daemon does not
-    /// outlive the test.
+    /// they recorded), then, if it has not ended within the time the
+    /// supervisor may take to stop its daemons ([`crate::launch::wind_down`]
+    /// of the scene, and [`STOP_MARGIN`] for the plant's own end), SIGKILL
+    /// to it and to its daemons, so that a hung daemon does not outlive the
+    /// test.
     pub fn wait(mut self) -> Result<Run, HarnessError> {
         let status = loop {
             let polled = self.child.try_wait().map_err(|source| HarnessError::Spawn {
@@ -314,6 +334,46 @@ impl Running {
 }
 
 impl Running {
+    /// Cut the power: the supervisor and its daemons die at once by
+    /// SIGKILL, and none of them cleans up what it had open (a crash test's
+    /// starting point; dropping a `Running` stops it cleanly instead). The
+    /// supervisor is stopped first (SIGSTOP), so that it neither restarts a
+    /// daemon nor forwards a signal while they die. Returns once all of
+    /// them are dead (gone or zombies: their files, and with them the locks
+    /// by which iceoryx2 tells a live node from a dead one, are closed).
+    pub fn power_cut(mut self) {
+        use nix::sys::signal::{kill, Signal};
+        use nix::unistd::Pid;
+        let pid = self.child.id();
+        let _ = kill(Pid::from_raw(pid as i32), Signal::SIGSTOP);
+        let daemons = children_of(pid);
+        for &daemon in &daemons {
+            let _ = kill(Pid::from_raw(daemon), Signal::SIGSTOP);
+        }
+        for &daemon in &daemons {
+            let _ = kill(Pid::from_raw(daemon), Signal::SIGKILL);
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let given_up = Instant::now() + STOP_MARGIN;
+        while !daemons.iter().all(|&d| dead(d)) && Instant::now() < given_up {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        self.output();
+    }
+}
+
+/// Whether process `pid` has died: gone, or a zombie (not merely without a
+/// command line: a dying process loses that before its files).
+pub fn dead(pid: i32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |stat| {
+        // pid (comm) STATE ...: the state follows the last ')'.
+        let state = stat.rsplit(')').next().unwrap_or_default().trim_start();
+        state.starts_with('Z') || state.starts_with('X')
+    })
+}
+
+impl Running {
     /// What the launch printed on stdout and stderr, once it has exited
     /// (the daemons write to it, not to these pipes, so both are at their
     /// end; a daemon that outlived it would hold them open).
@@ -328,7 +388,7 @@ impl Running {
         use nix::unistd::Pid;
         let pid = self.child.id();
         let _ = kill(Pid::from_raw(pid as i32), Signal::SIGTERM);
-        let given_up = Instant::now() + STOP_GRACE;
+        let given_up = Instant::now() + self.grace;
         while Instant::now() < given_up {
             if let Ok(Some(_)) = self.child.try_wait() {
                 return;
@@ -343,10 +403,10 @@ impl Running {
     }
 }
 
-/// How long a launch has to end after SIGTERM before it and its daemons are
-/// killed: the supervisor gives the controller `ipc.timeout` and a grace
-/// period to notice its plant has gone.
-pub const STOP_GRACE: Duration = Duration::from_secs(10);
+/// What a launch has beyond its supervisor's [`crate::launch::wind_down`]
+/// to end after SIGTERM: the plant's own stop (its last blocks written,
+/// its summary), and what dies within a power cut.
+pub const STOP_MARGIN: Duration = Duration::from_secs(10);
 
 /// The processes whose parent is `parent` (from `/proc/PID/stat`).
 fn children_of(parent: u32) -> Vec<i32> {

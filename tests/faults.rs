@@ -346,10 +346,10 @@ fn a_launch_right_after_a_crashed_one_starts_and_passes() {
     await_start("balloon-plant", &instance);
     await_start("balloon-controller", &instance);
     std::thread::sleep(Duration::from_millis(500));
-    // Everything dies at once, as in a power cut: nothing cleans up.
-    signal_all("balloon-controller", &instance, Signal::SIGKILL);
-    signal_all("balloon-plant", &instance, Signal::SIGKILL);
-    drop(running); // SIGKILL to the supervisor
+    // Everything dies at once, as in a power cut: nothing cleans up (a
+    // dropped `Running` stops cleanly: a restarted controller's new node
+    // then cleaned the dead ones' services, and the precondition failed).
+    running.power_cut();
     assert!(
         !ipc::services_with_prefix(&instance).unwrap().is_empty(),
         "a crash leaves its services behind"
@@ -409,10 +409,11 @@ fn a_second_controller_is_refused_and_the_loop_is_undisturbed() {
 #[test]
 fn another_user_cannot_open_the_loop() {
     let _serial = serial();
-    if Command::new("runuser").arg("--help").output().is_err() {
-        eprintln!("runuser is not installed: skipped");
-        return;
-    }
+    // Not skipped without it: scripts/test installs it (util-linux).
+    assert!(
+        Command::new("runuser").arg("--help").output().is_ok(),
+        "runuser is missing: install Debian's util-linux (scripts/test does)"
+    );
     let dir = scratch("fault-nobody");
     let running = scenario(&dir, &REALTIME, &["run.duration=300", "metrics.steady_periods=[1, 6]"])
         .spawn()
@@ -451,5 +452,111 @@ fn another_user_cannot_open_the_loop() {
         .unwrap()
         .iter()
         .any(|f| f["kind"] == "controller-exit"));
+    assert_nothing_left(&instance);
+}
+
+/// Kill the controller of `instance` and wait until the supervisor has
+/// reaped it (its process is gone, not only a zombie): it has then decided
+/// what to do, and with `supervise.backoff` a restart is pending.
+fn kill_controller_and_await_the_supervisor(instance: &str) {
+    let controller = pids("balloon-controller", instance);
+    assert_eq!(signal_all("balloon-controller", instance, Signal::SIGKILL), 1);
+    let started = std::time::Instant::now();
+    while controller.iter().any(|pid| Path::new(&format!("/proc/{pid}")).exists()) {
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "the supervisor did not reap {controller:?}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// The fault of the controller's death, from `summary.json`.
+fn controller_exit(dir: &Path) -> Value {
+    summary(dir)["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["kind"] == "controller-exit")
+        .cloned()
+        .expect("the controller's death is recorded")
+}
+
+/// A restart's backoff is a branch of the supervisor's loop, not a sleep
+/// inside one: SIGTERM during a minute-long backoff stops the launch at
+/// once (the supervisor slept through it, deaf, before: a minute), and the
+/// record says the restart was called off.
+#[test]
+fn a_signal_during_a_restart_backoff_stops_the_launch_at_once() {
+    let _serial = serial();
+    let dir = scratch("fault-backoff-signal");
+    // 40 periods: 20 s of wall clock, longer than the test waits.
+    let running = scenario(&dir, &REALTIME, &["supervise.backoff=60", "run.duration=2000"])
+        .spawn()
+        .unwrap();
+    let instance = running.instance().to_string();
+    await_start("balloon-controller", &instance);
+    await_trace_rows(&dir, 4096);
+    kill_controller_and_await_the_supervisor(&instance);
+    let asked = std::time::Instant::now();
+    kill(Pid::from_raw(running.pid() as i32), Signal::SIGTERM).unwrap();
+    let run = running.wait().unwrap();
+    let took = asked.elapsed();
+    assert!(took < Duration::from_secs(10), "stopped {took:?} after SIGTERM");
+    assert_succeeded(&run);
+    let s = summary(&dir);
+    assert_eq!(s["daemons"]["signal"], "SIGTERM");
+    assert_eq!(s["daemons"]["restarts"], 0);
+    let fault = controller_exit(&dir);
+    assert!(
+        fault["action"]
+            .as_str()
+            .unwrap()
+            .contains("not restarted (stopping on a signal during the backoff)"),
+        "{fault}"
+    );
+    assert_nothing_left(&instance);
+}
+
+/// The plant's end during a restart's backoff ends the launch when the
+/// plant ends (it waited out the backoff before), with the controller lost:
+/// exit 5.
+#[test]
+fn the_plant_ending_during_a_restart_backoff_ends_the_launch() {
+    let _serial = serial();
+    let dir = scratch("fault-backoff-end");
+    // 12 periods: 6 s of wall clock; the kill lands after 2 s (the first
+    // 4096 ticks on disk).
+    let running = scenario(
+        &dir,
+        &REALTIME,
+        &[
+            "supervise.backoff=60",
+            "run.duration=600",
+            "metrics.steady_periods=[1, 6]",
+        ],
+    )
+    .spawn()
+    .unwrap();
+    let instance = running.instance().to_string();
+    let started = std::time::Instant::now();
+    await_start("balloon-controller", &instance);
+    await_trace_rows(&dir, 4000);
+    kill_controller_and_await_the_supervisor(&instance);
+    let run = running.wait().unwrap();
+    let took = started.elapsed();
+    assert!(took < Duration::from_secs(30), "ended {took:?} after the start");
+    assert_eq!(run.exit_code, 5, "{}", run.stderr);
+    let s = summary(&dir);
+    assert_eq!(s["daemons"]["plant_exit_code"], 0, "the plant ran to its end");
+    assert_eq!(s["daemons"]["restarts"], 0);
+    let fault = controller_exit(&dir);
+    assert!(
+        fault["action"]
+            .as_str()
+            .unwrap()
+            .contains("not restarted (the plant ended first during the backoff)"),
+        "{fault}"
+    );
     assert_nothing_left(&instance);
 }

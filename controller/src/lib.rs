@@ -25,7 +25,7 @@ use balloon_core::job::{self, JobError};
 use balloon_core::output::ControllerStats;
 use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
 use balloon_core::usage::{cpu_time, max_rss_kib};
-use balloon_core::wire::{CommandMsg, SampleMsg, ServiceNames};
+use balloon_core::wire::{CommandMsg, NodeNames, SampleMsg, ServiceNames};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -83,7 +83,7 @@ pub fn run(options: &Options) -> Result<ControllerStats, ControllerError> {
     let restored_period = checkpoint.as_ref().and_then(|cp| cp.restore(law.as_mut()));
     let mut writer = checkpoint.as_ref().and_then(|cp| cp.writer(law.as_ref()));
     let mut session = Session::new(scene, law, restored_period);
-    let node = ipc::node(&format!("{}-controller", options.instance.replace('/', "-")))?;
+    let node = ipc::node(&NodeNames::new(&options.instance).controller)?;
     let names = ServiceNames::new(&options.instance);
     let wait = scene.realtime.wait;
     let link: Link<CommandMsg, SampleMsg> = Link::open(&node, &names.command, &names.sample, wait.notifies())?;

@@ -22,11 +22,32 @@ pub struct SceneArgs {
 impl SceneArgs {
     /// Load the scene file or the built-in scene, with overrides.
     pub fn load(&self) -> Result<Scene, SceneError> {
+        self.load_with(&[], None)
+    }
+
+    /// Load it with `defaults` before the overrides (the built-in scene's
+    /// of a command) and `--mode` after them: `run.mode` is then the last
+    /// override, so the scene is checked as it will run (a scene that is
+    /// valid only in realtime, such as one with a Modbus driver, is not
+    /// refused for the mode in its file).
+    pub fn load_with(&self, defaults: &[&str], mode: Option<LoopMode>) -> Result<Scene, SceneError> {
+        let mut overrides: Vec<String> = defaults.iter().map(|s| s.to_string()).collect();
+        overrides.extend(self.overrides.iter().cloned());
+        if let Some(mode) = mode.and_then(|m| clap::ValueEnum::to_possible_value(&m)) {
+            overrides.push(format!("run.mode=\"{}\"", mode.get_name()));
+        }
         match &self.scene {
-            Some(path) => Scene::load(path, &self.overrides),
-            None => Scene::builtin(&self.overrides),
+            Some(path) => Scene::load(path, &overrides),
+            None => Scene::builtin(&overrides),
         }
     }
+}
+
+/// `--instance`, as clap parses it: a name iceoryx2 takes for every
+/// service and node made of it ([`crate::ipc::check_instance`]), or a usage
+/// error (exit 2) that names the flag, the value and what is allowed.
+pub fn instance_name(value: &str) -> Result<String, String> {
+    crate::ipc::check_instance(value).map(|()| value.to_string())
 }
 
 /// What both daemons take on their command lines.
@@ -35,7 +56,7 @@ pub struct DaemonArgs {
     #[command(flatten)]
     pub scene: SceneArgs,
     /// Prefix of every service name, so several loops run side by side.
-    #[arg(long, value_name = "NAME", default_value = "balloon")]
+    #[arg(long, value_name = "NAME", default_value = "balloon", value_parser = instance_name)]
     pub instance: String,
     /// Override run.mode.
     #[arg(long, value_enum)]
@@ -45,11 +66,7 @@ pub struct DaemonArgs {
 impl DaemonArgs {
     /// The scene with `--mode` applied.
     pub fn scene(&self) -> Result<Scene, SceneError> {
-        let scene = self.scene.load()?;
-        match self.mode {
-            Some(mode) => scene.edit(|s| s.run.mode = mode),
-            None => Ok(scene),
-        }
+        self.scene.load_with(&[], self.mode)
     }
 }
 

@@ -24,7 +24,7 @@ use balloon_core::ipc::{self, LinkError, PeerWait};
 use balloon_core::job::{self, JobError};
 use balloon_core::output::{IpcStats, LoopStats, Summary};
 use balloon_core::scene::{DriverKind, LoopMode, Scene};
-use balloon_core::wire::ServiceNames;
+use balloon_core::wire::{NodeNames, ServiceNames};
 use cycle::Sides;
 use driver_log::DriverLog;
 use exchange::Exchange;
@@ -81,7 +81,8 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
     let scene = &options.scene;
     let start = job::start(scene)?;
     let prepared = select::prepare(scene)?;
-    let node = ipc::node(&format!("{}-plant", options.instance.replace('/', "-")))?;
+    let nodes = NodeNames::new(&options.instance);
+    let node = ipc::node(&nodes.plant)?;
     let names = ServiceNames::new(&options.instance);
     let exchange = Exchange::open(&node, &names, scene)?;
     let timeout = Duration::from_secs_f64(scene.ipc.timeout);
@@ -89,11 +90,10 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
         return Err(PlantError::Interrupted);
     }
     tracing::info!(instance = %options.instance, mode = ?scene.run.mode, "controller connected");
-    let node_name = format!("{}-plant-telemetry", options.instance.replace('/', "-"));
     let mut telemetry = scene
         .ipc
         .telemetry
-        .then(|| Telemetry::start(scene, &start, &names.telemetry, &node_name));
+        .then(|| Telemetry::start(scene, &start, &names.telemetry, &nodes.telemetry));
     // The supervisor checks [expect] once it knows the whole run.
     let recorded = job::record(scene, &start, &options.out, job::Expectations::Leave, |recorder| {
         let mut log = match scene.plant.driver {

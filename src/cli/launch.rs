@@ -3,13 +3,11 @@
 use super::{fail, Chain, Finished, LaunchArgs};
 use crate::exit;
 use crate::job;
-use crate::launch::{launch, Ended, Launch};
+use crate::launch::{launch, Ended, Launch, DEFAULT_SCENE};
 use crate::live::Live;
 use crate::output::{expectations, write_json_atomic, ControllerStats, Daemons, Fault, Percentiles, Summary};
 use crate::scene::{ControlKind, Scene};
-
-/// The main job's built-in scene: ILC-PD at G = 5 with Table 1's gains, lockstep.
-pub const DEFAULT_SCENE: [&str; 3] = ["control.kind=ilc-pd", "control.kp=2", "control.kd=8"];
+use crate::units::Time;
 
 /// Ask the plant whether it could start (`balloon-plant --check`): its
 /// driver may have inputs of its own to refuse, such as a replay file. A
@@ -30,6 +28,10 @@ fn preflight(bin_dir: &std::path::Path, args: &LaunchArgs) -> Result<(), (String
     }
     for set in &args.scene.overrides {
         command.args(["--set", set]);
+    }
+    // The plant checks the scene the daemons will run: with `--mode`.
+    if let Some(mode) = args.mode.and_then(|m| clap::ValueEnum::to_possible_value(&m)) {
+        command.args(["--mode", mode.get_name()]);
     }
     let out = command.output().map_err(|e| {
         let message = format!(
@@ -56,19 +58,12 @@ fn preflight(bin_dir: &std::path::Path, args: &LaunchArgs) -> Result<(), (String
 }
 
 pub fn run(args: &LaunchArgs) -> Finished {
-    let loaded = match &args.scene.scene {
-        Some(path) => Scene::load(path, &args.scene.overrides),
-        None => {
-            let mut sets: Vec<String> = DEFAULT_SCENE.iter().map(|s| s.to_string()).collect();
-            sets.extend(args.scene.overrides.iter().cloned());
-            Scene::builtin(&sets)
-        }
+    let defaults: &[&str] = if args.scene.scene.is_some() {
+        &[]
+    } else {
+        &DEFAULT_SCENE
     };
-    let loaded = match args.mode {
-        Some(mode) => loaded.and_then(|scene| scene.edit(|s| s.run.mode = mode)),
-        None => loaded,
-    };
-    let scene = match loaded {
+    let scene = match args.scene.load_with(defaults, args.mode) {
         Ok(s) => s,
         Err(e) => return Finished::failed(None, e, exit::BAD_INPUT),
     };
@@ -217,7 +212,12 @@ fn print_table(scene: &Scene, s: &Summary, ended: &Ended) {
     };
     println!(
         "{kind}, G = {}, {:?}, wait {:?}: {} ticks to T = {} in {:.2} s",
-        scene.passive.g, scene.run.mode, scene.realtime.wait, s.ticks, s.t_end, s.wall_seconds
+        scene.passive.g,
+        scene.run.mode,
+        scene.realtime.wait,
+        s.ticks,
+        Time(s.t_end),
+        s.wall_seconds
     );
     let periods = s.period_max_error.as_deref().unwrap_or_default();
     if scene.control.kind == ControlKind::IlcPd {
@@ -273,7 +273,7 @@ fn print_table(scene: &Scene, s: &Summary, ended: &Ended) {
     }
     if !stats.faults.is_empty() {
         println!("  faults:");
-        let t = |v: Option<f64>| v.map_or("null".to_string(), |v| v.to_string());
+        let t = |v: Option<f64>| v.map_or("null".to_string(), |v| Time(v).to_string());
         for f in &stats.faults {
             println!(
                 "    \"{}\" from T = {} to T = {}: \"{}\"",

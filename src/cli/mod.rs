@@ -68,7 +68,7 @@ pub enum Command {
 pub struct MonitorArgs {
     /// The loop's instance (the prefix of its service names); the monitor
     /// waits for it to start.
-    #[arg(long, value_name = "NAME", default_value = "balloon")]
+    #[arg(long, value_name = "NAME", default_value = "balloon", value_parser = crate::daemon::instance_name)]
     pub instance: String,
     /// Print the latest status as JSON and exit, instead of the dashboard.
     #[arg(long)]
@@ -88,7 +88,7 @@ pub struct LaunchArgs {
     #[arg(long, value_enum)]
     pub mode: Option<LoopMode>,
     /// Prefix of every service name, so several loops run side by side.
-    #[arg(long, value_name = "NAME", default_value = "balloon")]
+    #[arg(long, value_name = "NAME", default_value = "balloon", value_parser = crate::daemon::instance_name)]
     pub instance: String,
     /// Output folder (created if missing).
     #[arg(long, value_name = "DIR", default_value = "out/launch")]
@@ -222,8 +222,23 @@ pub struct SimulateArgs {
 
 /// Parse the process's arguments, set up logging, run the command.
 pub fn main() -> ExitCode {
+    end_quietly_on_a_closed_pipe();
     init_logging();
     ExitCode::from(run(Cli::parse()))
+}
+
+/// A reader that goes away (`balloon study … | head -1`) ends the command
+/// as it ends Unix tools: by SIGPIPE at the next write, quietly. Rust
+/// ignores SIGPIPE, so that write would fail, and `println!` panics on the
+/// failure (exit 101). What the command wrote to its files stays: results
+/// and traces go out a whole row at a time, and a study resumes from them.
+/// The daemons keep Rust's default: they must outlive a closed log pipe
+/// long enough to stop cleanly.
+fn end_quietly_on_a_closed_pipe() {
+    use nix::sys::signal::{signal, SigHandler, Signal};
+    // SAFETY: restores the default disposition at start-up, before any
+    // thread or handler exists.
+    let _ = unsafe { signal(Signal::SIGPIPE, SigHandler::SigDfl) };
 }
 
 /// Run a parsed command line; returns the exit code.

@@ -27,7 +27,7 @@ use crate::output::channels::{
     Channel, LogClock, CHANNELS, FAULTS, MESSAGE_ENCODING, POINCARE, SCHEMA_ENCODING, STATE, SUMMARY,
 };
 use crate::scene::{LoopMode, Scene};
-use crate::wire::ServiceNames;
+use crate::wire::{NodeNames, ServiceNames};
 use feed::{Feed, Outgoing};
 use foxglove::{Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -203,12 +203,12 @@ impl Live {
             );
         }
         let url = format!("ws://{}:{}", addr.host, server.port());
-        init_signal_handling(instance);
+        init_signal_handling();
         let stop = Arc::new(AtomicBool::new(false));
         let follower = {
             let (channels, stop) = (channels.clone(), stop.clone());
             let name = ServiceNames::new(instance).telemetry;
-            let node_name = format!("{}-foxglove-{}", instance.replace('/', "-"), std::process::id());
+            let node_name = NodeNames::new(instance).foxglove(std::process::id());
             let since = SystemTime::now()
                 .duration_since(SystemTime::UNIX_EPOCH)
                 .map_or(0, |d| d.as_nanos() as u64);
@@ -335,9 +335,8 @@ fn follow(
 /// signal, over any handler already there. The supervisor's tokio handlers
 /// (installed when it starts) chain to a handler they find; so iceoryx2's
 /// are installed here, before them, and both see the signals.
-fn init_signal_handling(instance: &str) {
-    let name = format!("{}-foxglove-init-{}", instance.replace('/', "-"), std::process::id());
-    if let Ok(node) = crate::ipc::node(&name) {
+fn init_signal_handling() {
+    if let Ok(node) = crate::ipc::node(&format!("balloon-foxglove-init-{}", std::process::id())) {
         let _ = node.wait(Duration::ZERO);
     }
 }

@@ -157,20 +157,10 @@ pub fn await_start(program: &str, instance: &str) {
 }
 
 /// Wait until every process of `dying` (PIDs taken before they were
-/// signalled) has died, at most 10 s: gone, or a zombie. Not merely without
-/// a command line: a dying process loses that (its memory) before its
-/// files, and with them the locks by which iceoryx2 tells a live node from
-/// a dead one.
+/// signalled) has died, at most 10 s ([`balloon::testing::dead`]).
 pub fn await_dead(dying: &[i32]) {
     let started = Instant::now();
-    let dead = |pid: &i32| {
-        std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |stat| {
-            // pid (comm) STATE ...: the state follows the last ')'.
-            let state = stat.rsplit(')').next().unwrap_or_default().trim_start();
-            state.starts_with('Z') || state.starts_with('X')
-        })
-    };
-    while !dying.iter().all(dead) {
+    while !dying.iter().all(|&pid| balloon::testing::dead(pid)) {
         assert!(started.elapsed() < Duration::from_secs(10), "{dying:?} did not exit");
         std::thread::sleep(Duration::from_millis(5));
     }

@@ -366,3 +366,87 @@ fn every_command_has_help() {
     let out = balloon(&["simulate", "--help"]);
     assert!(String::from_utf8(out.stdout).unwrap().contains("--set"));
 }
+
+/// `balloon scene … | head -0`: a reader that has gone away ends the
+/// command quietly, by SIGPIPE as it ends Unix tools, not by a panic (exit
+/// 101 and a backtrace hint on stderr, as before).
+#[test]
+fn a_closed_pipe_ends_a_command_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let (read, write) = std::io::pipe().unwrap();
+    // The reader is gone before the command writes its first line.
+    drop(read);
+    let out = Command::new(env!("CARGO_BIN_EXE_balloon"))
+        .args(["scene", "--scene", "config/fig4-ilc-g5.toml"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(std::process::Stdio::from(write))
+        .output()
+        .unwrap();
+    let err = stderr(&out);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(err, "", "nothing on stderr");
+    assert_eq!(out.status.signal(), Some(nix::libc::SIGPIPE), "{:?}", out.status);
+}
+
+/// An `--instance` iceoryx2 would refuse stops `balloon launch` (and the
+/// daemons, and the monitor) before anything starts: exit 2, naming the
+/// flag and the longest allowed. It was exit 5 from inside the daemons
+/// ("cannot create the iceoryx2 node …: ExceedsMaximumLength"), after a
+/// controller restart.
+#[test]
+fn an_instance_iceoryx2_would_refuse_is_a_usage_error_before_anything_starts() {
+    let dir = scratch("launch-long-instance");
+    let long = "x".repeat(300);
+    let out = balloon(&["launch", "--instance", &long, "--out", dir.to_str().unwrap()]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--instance"), "{err}");
+    assert!(err.contains("too long: 300 characters, at most 111"), "{err}");
+    assert!(!dir.exists(), "nothing was written");
+    for daemon in ["balloon-plant", "balloon-controller"] {
+        let out = Command::new(Path::new(env!("CARGO_BIN_EXE_balloon")).with_file_name(daemon))
+            .args(["--instance", &long])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{daemon}: {}", stderr(&out));
+        assert!(stderr(&out).contains("too long"), "{daemon}: {}", stderr(&out));
+    }
+    let out = balloon(&["monitor", "--once", "--instance", "a b"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("printable ASCII"), "{}", stderr(&out));
+}
+
+/// `--mode realtime` holds for the whole launch, the plant's preflight
+/// (`balloon-plant --check`) included: a Modbus scene whose file says
+/// lockstep is not refused for the mode (it was: "set run.mode =
+/// \"realtime\"", although `--mode realtime` was given). With no box at the
+/// address, the launch gets as far as the connection, and fails there.
+#[test]
+fn mode_given_on_the_command_line_is_the_mode_the_preflight_checks() {
+    let dir = scratch("launch-mode-preflight");
+    let closed = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let address = format!("plant.modbus.address=\"{closed}\"");
+    let out = balloon(&[
+        "launch",
+        "--scene",
+        "config/rig-modbus-16bit.toml",
+        "--set",
+        "run.mode=\"lockstep\"",
+        "--mode",
+        "realtime",
+        "--set",
+        &address,
+        "--instance",
+        &format!("balloon-test-mode-preflight-{}", std::process::id()),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let err = stderr(&out);
+    assert!(!err.contains("set run.mode"), "{err}");
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    let last = err.trim_end().lines().last().unwrap_or("");
+    assert!(last.contains("plant.modbus.address"), "{err}");
+}

@@ -415,6 +415,54 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
     }
 }
 
+/// Whether iceoryx2 takes every name a loop on `instance` makes of it: its
+/// services' and its processes' nodes'. Checked where `--instance` is
+/// parsed, so that a name iceoryx2 would refuse stops a command before
+/// anything starts (not as a daemon's failure mid-launch). The message says
+/// what is allowed.
+pub fn check_instance(instance: &str) -> Result<(), String> {
+    use crate::wire::{NodeNames, ServiceNames};
+    if instance.is_empty() {
+        return Err("must not be empty".into());
+    }
+    if !instance.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err("must be printable ASCII without spaces (it names iceoryx2 services)".into());
+    }
+    // Each name is the instance and a suffix of its own; the longest
+    // instance allowed is the one the tightest of them leaves.
+    let services = ServiceNames::new(instance);
+    let nodes = NodeNames::new(instance);
+    // The longest process id Linux gives (pid_max is at most 2^22).
+    let foxglove = nodes.foxglove(4_194_304);
+    let service_max = iceoryx2::constants::MAX_SERVICE_NAME_LENGTH;
+    let names = [
+        ("service", &services.sample, service_max),
+        ("service", &services.command, service_max),
+        ("service", &services.telemetry, service_max),
+        ("node", &nodes.plant, NodeName::max_len()),
+        ("node", &nodes.controller, NodeName::max_len()),
+        ("node", &nodes.telemetry, NodeName::max_len()),
+        ("node", &foxglove, NodeName::max_len()),
+    ];
+    let allowed = |name: &str, max: usize| max.saturating_sub(name.len() - instance.len());
+    let Some((kind, name, max)) = names.into_iter().min_by_key(|(_, name, max)| allowed(name, *max)) else {
+        return Ok(());
+    };
+    let refused = names.iter().any(|(kind, name, _)| match *kind {
+        "service" => ServiceName::new(name).is_err(),
+        _ => NodeName::new(name).is_err(),
+    });
+    if refused || instance.len() > allowed(name, max) {
+        return Err(format!(
+            "too long: {} characters, at most {} (iceoryx2 takes {max} for the {kind} name `<instance>{}`)",
+            instance.len(),
+            allowed(name, max),
+            &name[instance.len()..]
+        ));
+    }
+    Ok(())
+}
+
 /// Names of the services still registered under `prefix` (for checks after a run).
 pub fn services_with_prefix(prefix: &str) -> Result<Vec<String>, LinkError> {
     let mut names = Vec::new();
@@ -563,5 +611,34 @@ impl Pacer {
 pub fn precise_timers() {
     if let Err(e) = nix::sys::prctl::set_timerslack(1) {
         tracing::debug!("timer slack left at its default: {e}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn instance_names_iceoryx2_would_refuse_are_refused_with_the_longest_allowed() {
+        assert_eq!(check_instance("balloon"), Ok(()));
+        assert_eq!(check_instance("rig-2_a.b/left"), Ok(()));
+        assert!(check_instance("").unwrap_err().contains("empty"));
+        assert!(check_instance("λ").unwrap_err().contains("ASCII"));
+        assert!(check_instance("a b").unwrap_err().contains("ASCII"));
+        // The longest name is the Foxglove bridge's node,
+        // `<instance>-foxglove-4194304` (17 more): 128 − 17 = 111.
+        assert_eq!(check_instance(&"x".repeat(111)), Ok(()));
+        let refused = check_instance(&"x".repeat(112)).unwrap_err();
+        assert!(refused.contains("too long: 112 characters, at most 111"), "{refused}");
+        // What is allowed is what iceoryx2 takes: each name of a 111-character
+        // instance is a valid node or service name.
+        let longest = "x".repeat(111);
+        let nodes = crate::wire::NodeNames::new(&longest);
+        let foxglove = nodes.foxglove(4_194_304);
+        for name in [nodes.plant, nodes.controller, nodes.telemetry, foxglove] {
+            assert!(NodeName::new(&name).is_ok(), "{name}");
+        }
+        let refused = check_instance(&"x".repeat(300)).unwrap_err();
+        assert!(refused.starts_with("too long: 300 characters"), "{refused}");
     }
 }

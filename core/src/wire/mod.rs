@@ -241,6 +241,37 @@ impl ServiceNames {
     }
 }
 
+/// The iceoryx2 node names of a loop's processes on one instance (a node
+/// name has no `/`, so an instance's are dashes there).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NodeNames {
+    pub plant: String,
+    pub controller: String,
+    /// The plant's telemetry thread.
+    pub telemetry: String,
+    /// `balloon launch --foxglove`'s bridge, without its process id.
+    foxglove: String,
+}
+
+impl NodeNames {
+    /// `<instance>-plant`, `<instance>-controller`,
+    /// `<instance>-plant-telemetry` and `<instance>-foxglove-<pid>`.
+    pub fn new(instance: &str) -> Self {
+        let base = instance.replace('/', "-");
+        Self {
+            plant: format!("{base}-plant"),
+            controller: format!("{base}-controller"),
+            telemetry: format!("{base}-plant-telemetry"),
+            foxglove: format!("{base}-foxglove"),
+        }
+    }
+
+    /// The Foxglove bridge's node in process `pid`.
+    pub fn foxglove(&self, pid: u32) -> String {
+        format!("{}-{pid}", self.foxglove)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
