@@ -150,7 +150,18 @@ pub fn launch(launch: &Launch) -> Result<Ended, LaunchError> {
         .enable_all()
         .build()
         .map_err(LaunchError::Runtime)?;
-    runtime.block_on(supervise(launch, &scene_path))
+    let ended = runtime.block_on(supervise(launch, &scene_path));
+    // A daemon that died by a signal (killed from outside, or by the
+    // supervisor after its grace) left its iceoryx2 node and services: a
+    // launch that has ended leaves nothing of its instance.
+    let cleaned = crate::ipc::clean_dead_nodes(&launch.instance);
+    if cleaned > 0 {
+        tracing::warn!(
+            "removed what {cleaned} dead node(s) of instance `{}` left",
+            launch.instance
+        );
+    }
+    ended
 }
 
 fn output_error(path: &Path, source: std::io::Error) -> LaunchError {
@@ -211,10 +222,12 @@ async fn reap(child: &mut Child, grace: Duration) -> Option<i32> {
     if let Ok(status) = tokio::time::timeout(grace, child.wait()).await {
         return status.ok().and_then(|s| s.code());
     }
+    tracing::warn!("balloon-controller still running {grace:?} after the plant ended: SIGTERM");
     send(child, Signal::SIGTERM);
     if let Ok(status) = tokio::time::timeout(GRACE, child.wait()).await {
         return status.ok().and_then(|s| s.code());
     }
+    tracing::warn!("balloon-controller still running {GRACE:?} after SIGTERM: SIGKILL");
     let _ = child.kill().await;
     None
 }

@@ -11,7 +11,9 @@ use balloon::ipc::{self, Link, LinkError, PeerWait, Received};
 use balloon::scene::WaitStrategy;
 use balloon::testing::{HarnessError, Run, Scenario};
 use balloon::wire::{Applied, CommandMsg, SampleMsg, ServiceNames, COMMAND_SAFE};
-use common::bins::{await_dead, await_start, await_trace_rows, bin, instance, pids, signal_all, summary};
+use common::bins::{
+    assert_nothing_left, await_dead, await_start, await_trace_rows, bin, instance, pids, signal_all, summary,
+};
 use common::scratch;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
@@ -62,14 +64,6 @@ fn trace(dir: &Path) -> Vec<Vec<f64>> {
 /// The launch exited 0, or its log says why not.
 fn assert_succeeded(run: &Run) {
     assert_eq!(run.exit_code, 0, "{}", run.stderr);
-}
-
-fn assert_nothing_left(instance: &str) {
-    for program in ["balloon-plant", "balloon-controller", "balloon"] {
-        assert_eq!(pids(program, instance), Vec::<i32>::new(), "{program} left running");
-    }
-    let services = ipc::services_with_prefix(instance).unwrap();
-    assert!(services.is_empty(), "services left: {services:?}");
 }
 
 #[test]
@@ -558,5 +552,31 @@ fn the_plant_ending_during_a_restart_backoff_ends_the_launch() {
             .contains("not restarted (the plant ended first during the backoff)"),
         "{fault}"
     );
+    assert_nothing_left(&instance);
+}
+
+/// A controller the supervisor has to kill (hung: SIGSTOPped after its
+/// plant was killed, so it can answer neither its grace nor SIGTERM)
+/// leaves a dead node, and nobody else of the instance is left to clean
+/// it: the supervisor removes what it left before it ends.
+#[test]
+fn a_hung_controller_the_supervisor_kills_leaves_nothing_behind() {
+    let _serial = serial();
+    let dir = scratch("fault-hung-controller");
+    let running = scenario(&dir, &REALTIME, &[]).spawn().unwrap();
+    let instance = running.instance().to_string();
+    await_start("balloon-controller", &instance);
+    await_trace_rows(&dir, 4096);
+    let plant = pids("balloon-plant", &instance);
+    assert_eq!(signal_all("balloon-controller", &instance, Signal::SIGSTOP), 1);
+    assert_eq!(signal_all("balloon-plant", &instance, Signal::SIGKILL), 1);
+    await_dead(&plant);
+    match running.wait() {
+        Err(HarnessError::Summary { exit_code: 5, tail, .. }) => {
+            assert!(tail.contains("after SIGTERM: SIGKILL"), "{tail}");
+            assert!(tail.contains("dead node(s)"), "{tail}");
+        }
+        other => panic!("exit 5 without a summary expected: {other:?}"),
+    }
     assert_nothing_left(&instance);
 }

@@ -44,11 +44,12 @@ pub fn processes_of(instance: &str) -> Vec<String> {
     found
 }
 
-/// No process and no iceoryx2 service of `instance` is left.
+/// No process, no iceoryx2 service and no iceoryx2 node of `instance` is
+/// left.
 pub fn assert_nothing_left(instance: &str) {
     assert_eq!(processes_of(instance), Vec::<String>::new(), "processes left");
-    let services = balloon::ipc::services_with_prefix(instance).unwrap();
-    assert!(services.is_empty(), "services left: {services:?}");
+    let left = balloon::ipc::leftovers(instance).unwrap();
+    assert!(left.is_empty(), "iceoryx2 resources left: {left:?}");
 }
 
 /// `balloon launch --scene SCENE` on an instance and a scratch folder of the

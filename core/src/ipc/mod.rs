@@ -116,6 +116,21 @@ pub enum Received<T> {
     Interrupted,
 }
 
+impl<T> Received<T> {
+    /// A timed-out wait is an interrupted one if SIGINT or SIGTERM came
+    /// during it. The listener's wait does not always report the signal
+    /// (it can retry its receive and time out instead), so a peer that
+    /// has gone (nothing ever arrives) would otherwise hide every signal:
+    /// a controller whose plant was killed ignored SIGTERM until the
+    /// supervisor killed it, and its node was left dead with its services.
+    fn or_interrupted(self, node: &Node<ipc::Service>) -> Self {
+        match self {
+            Received::TimedOut if node.wait(Duration::ZERO).is_err() => Received::Interrupted,
+            other => other,
+        }
+    }
+}
+
 /// How a wait for the peer ended (no peer in time is a [`LinkError::NoPeer`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PeerWait {
@@ -337,11 +352,15 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         timeout: Duration,
     ) -> Result<Received<Rx>, LinkError> {
         match strategy {
-            WaitStrategy::Spin => self.spin_until(node, Instant::now() + timeout),
+            WaitStrategy::Spin => self
+                .spin_until(node, Instant::now() + timeout)
+                .map(|r| r.or_interrupted(node)),
             WaitStrategy::Block => self.block_until(node, Instant::now() + timeout),
             WaitStrategy::Hybrid => self.spin_then_block(node, HYBRID_SPIN, timeout),
             // An answer due within a tick fraction: a sleep would overrun it.
-            WaitStrategy::Paced if timeout <= PACED_SPIN_LIMIT => self.spin_until(node, Instant::now() + timeout),
+            WaitStrategy::Paced if timeout <= PACED_SPIN_LIMIT => self
+                .spin_until(node, Instant::now() + timeout)
+                .map(|r| r.or_interrupted(node)),
             WaitStrategy::Paced => self.spin_then_block(node, HYBRID_SPIN, timeout),
         }
     }
@@ -387,7 +406,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             }
             let now = Instant::now();
             if now >= deadline {
-                return Ok(Received::TimedOut);
+                return Ok(Received::TimedOut.or_interrupted(node));
             }
             let left = deadline - now;
             if left > LISTENER_MIN_WAIT {
@@ -463,18 +482,110 @@ pub fn check_instance(instance: &str) -> Result<(), String> {
     Ok(())
 }
 
+/// Remove what the dead nodes of `instance` left (their ports, and the
+/// services no live node holds), as a process that outlives them must: a
+/// daemon killed by a signal cleans nothing, and if no other process of the
+/// instance creates or drops a node after it, its resources stay. The
+/// supervisor calls this when the daemons have ended. Returns how many dead
+/// nodes it cleaned; a failed cleanup is logged and left for the next
+/// node's own cleanup.
+pub fn clean_dead_nodes(instance: &str) -> usize {
+    use iceoryx2::node::{NodeState, NodeView};
+    let node_prefix = instance.replace('/', "-");
+    let mut dead = Vec::new();
+    let _ = Node::<ipc::Service>::list(&config(), |node| {
+        if let NodeState::Dead(view) = node {
+            if view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().to_string().starts_with(&node_prefix))
+            {
+                dead.push(view);
+            }
+        }
+        CallbackProgression::Continue
+    });
+    let mut cleaned = 0;
+    for view in dead {
+        let name = view
+            .details()
+            .as_ref()
+            .map(|d| d.name().to_string())
+            .unwrap_or_default();
+        match view.try_remove_stale_resources() {
+            Ok(()) => cleaned += 1,
+            Err(e) => tracing::warn!("cannot remove what the dead node `{name}` left: {e:?}"),
+        }
+    }
+    cleaned
+}
+
 /// Names of the services still registered under `prefix` (for checks after a run).
 pub fn services_with_prefix(prefix: &str) -> Result<Vec<String>, LinkError> {
-    let mut names = Vec::new();
+    Ok(leftovers(prefix)?
+        .into_iter()
+        .filter_map(|l| match l {
+            Leftover::Service { name, .. } => Some(name),
+            Leftover::Node { .. } => None,
+        })
+        .collect())
+}
+
+/// An iceoryx2 resource of an instance, found after its run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Leftover {
+    /// A service, with its messaging pattern (`publish-subscribe`, `event`).
+    Service { name: String, pattern: &'static str },
+    /// A node, with its state (`alive`, `dead`, `inaccessible`, `undefined`)
+    /// and its process.
+    Node {
+        name: String,
+        state: &'static str,
+        pid: Option<u32>,
+    },
+}
+
+/// Every service under `prefix` and every node whose name starts with the
+/// instance's node prefix ([`crate::wire::NodeNames`]): what a run of the
+/// instance left behind, with enough to say why (a dead node's services
+/// are its own leftovers; services without any node are iceoryx2's).
+pub fn leftovers(prefix: &str) -> Result<Vec<Leftover>, LinkError> {
+    use iceoryx2::node::{NodeState, NodeView};
+    let mut found = Vec::new();
     ipc::Service::list(&config(), |service| {
         let name = service.static_details.name().to_string();
         if name.starts_with(prefix) {
-            names.push(name);
+            let pattern = match service.static_details.messaging_pattern() {
+                iceoryx2::service::static_config::messaging_pattern::MessagingPattern::PublishSubscribe(_) => {
+                    "publish-subscribe"
+                }
+                iceoryx2::service::static_config::messaging_pattern::MessagingPattern::Event(_) => "event",
+                _ => "other",
+            };
+            found.push(Leftover::Service { name, pattern });
         }
         CallbackProgression::Continue
     })
     .map_err(|e| service_error(prefix, e))?;
-    Ok(names)
+    let node_prefix = prefix.replace('/', "-");
+    let _ = Node::<ipc::Service>::list(&config(), |node| {
+        let (state, details) = match &node {
+            NodeState::Alive(v) => ("alive", v.details().clone()),
+            NodeState::Dead(v) => ("dead", v.details().clone()),
+            NodeState::Inaccessible(_) => ("inaccessible", None),
+            NodeState::Undefined(_) => ("undefined", None),
+        };
+        let name = details.as_ref().map(|d| d.name().to_string());
+        if let Some(name) = name.filter(|n| n.starts_with(&node_prefix)) {
+            found.push(Leftover::Node {
+                name,
+                state,
+                pid: details.map(|d| d.process_id().value() as u32),
+            });
+        }
+        CallbackProgression::Continue
+    });
+    Ok(found)
 }
 
 impl WaitStrategy {
