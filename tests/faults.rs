@@ -476,6 +476,31 @@ fn controller_exit(dir: &Path) -> Value {
         .expect("the controller's death is recorded")
 }
 
+/// fig4's loop in realtime with a minute-long restart backoff and `sets`,
+/// its controller killed once `rows` ticks are on disk, and the supervisor
+/// then waiting out the backoff: the launch and its instance.
+fn in_a_restart_backoff(dir: &Path, sets: &[&str], rows: usize) -> (balloon::testing::Running, String) {
+    let sets: Vec<&str> = ["supervise.backoff=60"].iter().chain(sets).copied().collect();
+    let running = scenario(dir, &REALTIME, &sets).spawn().unwrap();
+    let instance = running.instance().to_string();
+    await_start("balloon-controller", &instance);
+    await_trace_rows(dir, rows);
+    kill_controller_and_await_the_supervisor(&instance);
+    (running, instance)
+}
+
+/// The backoff's restart was called off (`why`): no restart, and the
+/// controller's death is recorded so.
+fn assert_called_off(dir: &Path, why: &str) {
+    assert_eq!(summary(dir)["daemons"]["restarts"], 0);
+    let fault = controller_exit(dir);
+    let action = fault["action"].as_str().unwrap();
+    assert!(
+        action.contains(&format!("not restarted ({why} during the backoff)")),
+        "{fault}"
+    );
+}
+
 /// A restart's backoff is a branch of the supervisor's loop, not a sleep
 /// inside one: SIGTERM during a minute-long backoff stops the launch at
 /// once (the supervisor slept through it, deaf, before: a minute), and the
@@ -485,30 +510,15 @@ fn a_signal_during_a_restart_backoff_stops_the_launch_at_once() {
     let _serial = serial();
     let dir = scratch("fault-backoff-signal");
     // 40 periods: 20 s of wall clock, longer than the test waits.
-    let running = scenario(&dir, &REALTIME, &["supervise.backoff=60", "run.duration=2000"])
-        .spawn()
-        .unwrap();
-    let instance = running.instance().to_string();
-    await_start("balloon-controller", &instance);
-    await_trace_rows(&dir, 4096);
-    kill_controller_and_await_the_supervisor(&instance);
+    let (running, instance) = in_a_restart_backoff(&dir, &["run.duration=2000"], 4096);
     let asked = std::time::Instant::now();
     kill(Pid::from_raw(running.pid() as i32), Signal::SIGTERM).unwrap();
     let run = running.wait().unwrap();
     let took = asked.elapsed();
     assert!(took < Duration::from_secs(10), "stopped {took:?} after SIGTERM");
     assert_succeeded(&run);
-    let s = summary(&dir);
-    assert_eq!(s["daemons"]["signal"], "SIGTERM");
-    assert_eq!(s["daemons"]["restarts"], 0);
-    let fault = controller_exit(&dir);
-    assert!(
-        fault["action"]
-            .as_str()
-            .unwrap()
-            .contains("not restarted (stopping on a signal during the backoff)"),
-        "{fault}"
-    );
+    assert_eq!(summary(&dir)["daemons"]["signal"], "SIGTERM");
+    assert_called_off(&dir, "stopping on a signal");
     assert_nothing_left(&instance);
 }
 
@@ -519,39 +529,21 @@ fn a_signal_during_a_restart_backoff_stops_the_launch_at_once() {
 fn the_plant_ending_during_a_restart_backoff_ends_the_launch() {
     let _serial = serial();
     let dir = scratch("fault-backoff-end");
+    let started = std::time::Instant::now();
     // 12 periods: 6 s of wall clock; the kill lands after 2 s (the first
     // 4096 ticks on disk).
-    let running = scenario(
-        &dir,
-        &REALTIME,
-        &[
-            "supervise.backoff=60",
-            "run.duration=600",
-            "metrics.steady_periods=[1, 6]",
-        ],
-    )
-    .spawn()
-    .unwrap();
-    let instance = running.instance().to_string();
-    let started = std::time::Instant::now();
-    await_start("balloon-controller", &instance);
-    await_trace_rows(&dir, 4000);
-    kill_controller_and_await_the_supervisor(&instance);
+    let sets = ["run.duration=600", "metrics.steady_periods=[1, 6]"];
+    let (running, instance) = in_a_restart_backoff(&dir, &sets, 4000);
     let run = running.wait().unwrap();
     let took = started.elapsed();
     assert!(took < Duration::from_secs(30), "ended {took:?} after the start");
     assert_eq!(run.exit_code, 5, "{}", run.stderr);
-    let s = summary(&dir);
-    assert_eq!(s["daemons"]["plant_exit_code"], 0, "the plant ran to its end");
-    assert_eq!(s["daemons"]["restarts"], 0);
-    let fault = controller_exit(&dir);
-    assert!(
-        fault["action"]
-            .as_str()
-            .unwrap()
-            .contains("not restarted (the plant ended first during the backoff)"),
-        "{fault}"
+    assert_eq!(
+        summary(&dir)["daemons"]["plant_exit_code"],
+        0,
+        "the plant ran to its end"
     );
+    assert_called_off(&dir, "the plant ended first");
     assert_nothing_left(&instance);
 }
 

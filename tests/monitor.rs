@@ -304,7 +304,10 @@ fn bad_input_is_refused_naming_the_value() {
     for (args, named) in [
         (vec!["monitor", "--once", "--instance", "rig λ"], "rig λ"),
         (vec!["monitor", "--once", "--wait=-1"], "`-1`"),
-        (vec!["monitor", "--once", "--instance", ""], "``"),
+        (
+            vec!["monitor", "--once", "--instance", ""],
+            "invalid value '' for '--instance <NAME>'",
+        ),
     ] {
         let out = std::process::Command::new(bin("balloon")).args(&args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
