@@ -348,18 +348,10 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                 restart_due = None;
                 controller = Some(spawn(&launch.bin_dir, "balloon-controller", &controller_args, &forwarders)?);
             }
-            _ = sigint.recv() => {
-                tracing::warn!("SIGINT: stopping both daemons");
-                signal_seen = Some(Signal::SIGINT);
-                forward(&plant, &controller, Signal::SIGINT);
-                if restart_due.take().is_some() {
-                    call_off(&mut restarts, "stopping on a signal");
-                }
-            }
-            _ = sigterm.recv() => {
-                tracing::warn!("SIGTERM: stopping both daemons");
-                signal_seen = Some(Signal::SIGTERM);
-                forward(&plant, &controller, Signal::SIGTERM);
+            sig = next_signal(&mut sigint, &mut sigterm) => {
+                tracing::warn!("{}: stopping both daemons", sig.as_str());
+                signal_seen = Some(sig);
+                forward(&plant, &controller, sig);
                 if restart_due.take().is_some() {
                     call_off(&mut restarts, "stopping on a signal");
                 }

@@ -490,34 +490,40 @@ pub fn check_instance(instance: &str) -> Result<(), String> {
 /// nodes it cleaned; a failed cleanup is logged and left for the next
 /// node's own cleanup.
 pub fn clean_dead_nodes(instance: &str) -> usize {
-    use iceoryx2::node::{NodeState, NodeView};
-    let node_prefix = instance.replace('/', "-");
-    let mut dead = Vec::new();
-    let _ = Node::<ipc::Service>::list(&config(), |node| {
-        if let NodeState::Dead(view) = node {
-            if view
-                .details()
-                .as_ref()
-                .is_some_and(|d| d.name().to_string().starts_with(&node_prefix))
-            {
-                dead.push(view);
-            }
-        }
-        CallbackProgression::Continue
-    });
+    use iceoryx2::node::NodeState;
     let mut cleaned = 0;
-    for view in dead {
-        let name = view
-            .details()
-            .as_ref()
-            .map(|d| d.name().to_string())
-            .unwrap_or_default();
-        match view.try_remove_stale_resources() {
-            Ok(()) => cleaned += 1,
-            Err(e) => tracing::warn!("cannot remove what the dead node `{name}` left: {e:?}"),
+    for (name, node) in nodes_of(instance) {
+        if let NodeState::Dead(view) = node {
+            match view.try_remove_stale_resources() {
+                Ok(()) => cleaned += 1,
+                Err(e) => tracing::warn!("cannot remove what the dead node `{name}` left: {e:?}"),
+            }
         }
     }
     cleaned
+}
+
+/// The nodes of `instance` (their names start with its node prefix,
+/// [`crate::wire::NodeNames`]), with their names.
+fn nodes_of(instance: &str) -> Vec<(String, iceoryx2::node::NodeState<ipc::Service>)> {
+    use iceoryx2::node::{NodeState, NodeView};
+    let node_prefix = instance.replace('/', "-");
+    let mut found = Vec::new();
+    let _ = Node::<ipc::Service>::list(&config(), |node| {
+        let details = match &node {
+            NodeState::Alive(v) => v.details().clone(),
+            NodeState::Dead(v) => v.details().clone(),
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => None,
+        };
+        if let Some(name) = details
+            .map(|d| d.name().to_string())
+            .filter(|n| n.starts_with(&node_prefix))
+        {
+            found.push((name, node));
+        }
+        CallbackProgression::Continue
+    });
+    found
 }
 
 /// Names of the services still registered under `prefix` (for checks after a run).
@@ -567,24 +573,16 @@ pub fn leftovers(prefix: &str) -> Result<Vec<Leftover>, LinkError> {
         CallbackProgression::Continue
     })
     .map_err(|e| service_error(prefix, e))?;
-    let node_prefix = prefix.replace('/', "-");
-    let _ = Node::<ipc::Service>::list(&config(), |node| {
+    for (name, node) in nodes_of(prefix) {
         let (state, details) = match &node {
             NodeState::Alive(v) => ("alive", v.details().clone()),
             NodeState::Dead(v) => ("dead", v.details().clone()),
             NodeState::Inaccessible(_) => ("inaccessible", None),
             NodeState::Undefined(_) => ("undefined", None),
         };
-        let name = details.as_ref().map(|d| d.name().to_string());
-        if let Some(name) = name.filter(|n| n.starts_with(&node_prefix)) {
-            found.push(Leftover::Node {
-                name,
-                state,
-                pid: details.map(|d| d.process_id().value() as u32),
-            });
-        }
-        CallbackProgression::Continue
-    });
+        let pid = details.map(|d| d.process_id().value() as u32);
+        found.push(Leftover::Node { name, state, pid });
+    }
     Ok(found)
 }
 
