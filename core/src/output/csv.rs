@@ -24,12 +24,53 @@ pub struct CsvFile {
     blocks: Blocks<u8>,
 }
 
-/// A CSV file's writer: the blocks as they are.
-struct Lines(File);
+/// A CSV file's writer: the blocks as they are, and how long the file is.
+struct Lines<F = File> {
+    file: F,
+    len: u64,
+}
 
-impl Sink<u8> for Lines {
+/// What [`Lines`] writes to: a file, which can be cut back.
+trait Truncate: Write {
+    fn set_len(&mut self, len: u64) -> io::Result<()>;
+}
+
+impl Truncate for File {
+    fn set_len(&mut self, len: u64) -> io::Result<()> {
+        File::set_len(self, len)
+    }
+}
+
+impl<F: Truncate + Send + 'static> Sink<u8> for Lines<F> {
+    /// Write `block`; if the disk refuses part of it (full, or a quota),
+    /// cut the file back to the last whole row that reached it, so that
+    /// what is kept is whole rows only (a full disk is the one way a live
+    /// process leaves a row cut in the middle).
     fn write(&mut self, block: &[u8]) -> io::Result<()> {
-        self.0.write_all(block)
+        let mut done = 0;
+        while done < block.len() {
+            match self.file.write(&block[done..]) {
+                Ok(0) => return self.cut(block, done, io::ErrorKind::WriteZero.into()),
+                Ok(n) => done += n,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) => return self.cut(block, done, e),
+            }
+        }
+        self.len += block.len() as u64;
+        Ok(())
+    }
+}
+
+impl<F: Truncate> Lines<F> {
+    /// After `done` bytes of `block` reached the file and the rest failed
+    /// with `error`: keep the whole rows among them, and tell `error`.
+    fn cut(&mut self, block: &[u8], done: usize, error: io::Error) -> io::Result<()> {
+        let whole = block[..done].iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        self.len += whole as u64;
+        // Shrinking needs no room; if even that fails, the file's own error
+        // is the one to tell.
+        let _ = self.file.set_len(self.len);
+        Err(error)
     }
 }
 
@@ -42,7 +83,7 @@ impl CsvFile {
             .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
         let mut csv = Self {
             line: String::with_capacity(256),
-            blocks: Blocks::spawn(name, BLOCK_BYTES, Lines(file))?,
+            blocks: Blocks::spawn(name, BLOCK_BYTES, Lines { file, len: 0 })?,
         };
         csv.push(format_args!("{header}"));
         csv.end_row()?;
@@ -154,6 +195,70 @@ mod tests {
         assert!(full(csv.end_row()));
         assert!(full(csv.hand_off()));
         assert!(full(csv.flush()));
+    }
+
+    /// A disk that takes `room` bytes, then refuses as a full one does.
+    struct Small {
+        bytes: Vec<u8>,
+        room: usize,
+    }
+
+    impl Write for Small {
+        fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+            let n = buf.len().min(self.room - self.bytes.len());
+            if n == 0 {
+                return Err(io::ErrorKind::StorageFull.into());
+            }
+            self.bytes.extend_from_slice(&buf[..n]);
+            Ok(n)
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Truncate for Small {
+        fn set_len(&mut self, len: u64) -> io::Result<()> {
+            self.bytes.truncate(len as usize);
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_full_disk_keeps_whole_rows_only() {
+        let mut lines = Lines {
+            file: Small {
+                bytes: Vec::new(),
+                room: 12,
+            },
+            len: 0,
+        };
+        lines.write(b"h\n1,2\n").unwrap();
+        // The second block reaches the disk up to the middle of `5,6`.
+        let e = lines.write(b"3,4\n5,6\n7,8\n").unwrap_err();
+        assert_eq!(e.kind(), io::ErrorKind::StorageFull);
+        assert_eq!(String::from_utf8(lines.file.bytes.clone()).unwrap(), "h\n1,2\n3,4\n");
+        // Nothing of a block fits: the file stays as it was.
+        let mut lines = Lines {
+            file: Small {
+                bytes: Vec::new(),
+                room: 6,
+            },
+            len: 0,
+        };
+        lines.write(b"h\n1,2\n").unwrap();
+        assert!(lines.write(b"3,4\n").is_err());
+        assert_eq!(lines.file.bytes, b"h\n1,2\n");
+        // A row cut in the middle of the first block: not even the header.
+        let mut lines = Lines {
+            file: Small {
+                bytes: Vec::new(),
+                room: 1,
+            },
+            len: 0,
+        };
+        assert!(lines.write(b"h\n").is_err());
+        assert!(lines.file.bytes.is_empty());
     }
 
     #[test]
