@@ -249,7 +249,8 @@ fn at_51_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
             let (dir, s, code) = run_against(&format!("track-{exchange}"), &[&set, SLOWED, PATIENT], &[]);
             let ticks = s["ticks"].as_u64().unwrap();
             let trace = Csv::read(&dir.join("trace.csv"));
-            assert!((ticks..=ticks + 1).contains(&(trace.rows.len() as u64)));
+            // A row for every integrated tick and T = 0's, however it ended.
+            assert_eq!(trace.rows.len() as u64, ticks + 1);
             assert_error_is_the_readings(&dir, &s);
             if code != Some(0) {
                 assert_disturbed(exchange, &s, code);

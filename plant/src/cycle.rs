@@ -179,17 +179,36 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
     let (schedule, scales) = (&plan.schedule, &plan.scales);
     let tick = schedule.tick;
     let mut last: Option<(u64, f64, State)> = None;
-    // `ticks`: those fully integrated, as `sim::run` counts them — n for a
-    // stop at tick n, n − 1 when the model failed integrating towards n. The
-    // time and state are the last recorded sample's.
-    let stop = |ticks: u64, last: Option<(u64, f64, State)>, error: RunError<O::Error>| {
-        let (_, t, state) = last.unwrap_or_default();
+    // `ticks`: those integrated, as `sim::run` counts them, each with its
+    // row: the trace has `ticks + 1` rows (T = 0's, then one a tick) however
+    // the run stopped. A stop before tick n's reading (a signal, the model
+    // failing towards n, a device that gave none) leaves n − 1; a stop after
+    // it (the link lost mid-exchange, a refused write) records the reading
+    // first. The time and state are the last recorded sample's.
+    let stop = |last: Option<(u64, f64, State)>, error: RunError<O::Error>| {
+        let (ticks, t, state) = last.unwrap_or_default();
         Outcome {
             ticks,
             t,
             state,
             error: Some(error),
         }
+    };
+    // Tick n's reading, recorded when the run stops before a command is
+    // applied for it: from there on the driver's deactivation applies the
+    // safe voltage. Whether it could be recorded.
+    let last_row = |observer: &mut O, n: u64, t: f64, state: State, state_t: f64| {
+        let safe = scales.from_volts(plan.safe_volts);
+        let record = Record {
+            n,
+            t,
+            state,
+            state_t,
+            voltage: safe,
+            control: Some(ControlTerms::safe(safe)),
+            served: Served::Safe,
+        };
+        observer.record(&record).is_ok()
     };
     let device = |t, e: DriverError| match e {
         DriverError::Model(stop) => stop.into(),
@@ -199,7 +218,7 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         },
     };
     if let Err(e) = driver.activate() {
-        return stop(0, None, device(0.0, e));
+        return stop(None, device(0.0, e));
     }
     let mut next_strobe = 0u64;
     let mut last_figures = LinkFigures::default();
@@ -211,12 +230,11 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
     for n in 0..=schedule.ticks {
         let t = n as f64 * tick;
         if let Err(reason) = link.await_tick(n) {
-            return stop(n, last, RunError::Source { t, reason });
+            return stop(last, RunError::Source { t, reason });
         }
         let reading = match driver.read().and_then(finite) {
             Ok(r) => r,
-            Err(DriverError::Model(e)) => return stop(n.saturating_sub(1), last, e.into()),
-            Err(e) => return stop(n, last, device(t, e)),
+            Err(e) => return stop(last, device(t, e)),
         };
         let stale = reading.status == ReadStatus::Dropped;
         let rate = reading.stretch_rate.map(|r| scales.rate_from_si(r));
@@ -229,24 +247,29 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         let measured_t = t - age / scales.seconds;
         let sample = SampleMsg::new(n, t, reading.stretch, rate, flags, applied).measured_at(measured_t);
         *dropped += u64::from(stale);
-        let command = match link.exchange(&sample) {
-            Ok(command) => command,
-            Err(reason) => return stop(n, last, RunError::Source { t, reason }),
-        };
-        let commanded = scales.to_volts(command.terms.voltage);
-        let volts = match driver.write(commanded) {
-            Ok(v) => v,
-            Err(e) => return stop(n, last, device(t, e)),
-        };
-        applied = Applied {
-            seq: command.seq,
-            voltage: scales.from_volts(volts),
-        };
         // A real device knows only its readings, of when they were taken; a
         // driver without λ1' records 0.
         let (state, state_t) = match driver.truth() {
             Some(truth) => (truth, t),
             None => (State::new(sample.lambda1, rate.unwrap_or(0.0)), measured_t),
+        };
+        let stopped_here = |observer: &mut O| {
+            last_row(observer, n, t, state, state_t)
+                .then_some((n, t, state))
+                .or(last)
+        };
+        let command = match link.exchange(&sample) {
+            Ok(command) => command,
+            Err(reason) => return stop(stopped_here(observer), RunError::Source { t, reason }),
+        };
+        let commanded = scales.to_volts(command.terms.voltage);
+        let volts = match driver.write(commanded) {
+            Ok(v) => v,
+            Err(e) => return stop(stopped_here(observer), device(t, e)),
+        };
+        applied = Applied {
+            seq: command.seq,
+            voltage: scales.from_volts(volts),
         };
         let record = Record {
             n,
@@ -281,7 +304,9 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         });
         last_figures = figures;
         if let Err(error) = recorded {
-            return stop(n, Some((n, t, state)), RunError::Observer { t, error });
+            // The row did not reach the trace (a full disk): the last whole
+            // one is the previous tick's.
+            return stop(last, RunError::Observer { t, error });
         }
         if let Some(log) = sides.log.as_deref_mut() {
             log.row(&reading, commanded, volts);
@@ -387,14 +412,19 @@ mod tests {
         }
     }
 
-    /// A controller that answers 0.2 (8 kV) until `lost_at`.
+    /// A controller that answers 0.2 (8 kV) until `lost_at`; a signal
+    /// before tick `interrupted_at`.
     struct FakeLink {
         lost_at: Option<u64>,
+        interrupted_at: Option<u64>,
     }
 
     impl Exchanger for FakeLink {
-        fn await_tick(&mut self, _: u64) -> Result<(), SourceStop> {
-            Ok(())
+        fn await_tick(&mut self, n: u64) -> Result<(), SourceStop> {
+            match self.interrupted_at {
+                Some(at) if at == n => Err(SourceStop::Interrupted),
+                _ => Ok(()),
+            }
         }
         fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop> {
             let n = sample.seq;
@@ -449,7 +479,13 @@ mod tests {
     #[test]
     fn a_complete_run_ends_at_the_safe_voltage() {
         let mut device = FakeDevice::new(None);
-        let (finished, recorded) = cycle(&mut device, &mut FakeLink { lost_at: None });
+        let (finished, recorded) = cycle(
+            &mut device,
+            &mut FakeLink {
+                lost_at: None,
+                interrupted_at: None,
+            },
+        );
         assert!(finished.outcome.error.is_none());
         assert_eq!((finished.outcome.ticks, recorded), (1000, 1001));
         assert_eq!((device.deactivations, device.applied), (1, SAFE_VOLTS));
@@ -459,20 +495,53 @@ mod tests {
     #[test]
     fn a_failed_read_stops_the_run_keeps_the_record_and_deactivates() {
         let mut device = FakeDevice::new(Some(300));
-        let (finished, recorded) = cycle(&mut device, &mut FakeLink { lost_at: None });
+        let (finished, recorded) = cycle(
+            &mut device,
+            &mut FakeLink {
+                lost_at: None,
+                interrupted_at: None,
+            },
+        );
         let error = finished.outcome.error.expect("stopped");
         assert!(
             matches!(&error, RunError::Source { reason: SourceStop::Device(m), .. } if m == "sensor unplugged"),
             "{error}"
         );
-        assert_eq!((finished.outcome.ticks, recorded), (300, 300));
+        assert_eq!((finished.outcome.ticks, recorded), (299, 300));
         assert_eq!((device.deactivations, device.applied), (1, SAFE_VOLTS));
+    }
+
+    #[test]
+    fn a_signal_before_a_tick_leaves_a_row_for_every_integrated_tick() {
+        // Stopped waiting for tick 300: ticks 1..=299 integrated, and the
+        // trace has their rows and T = 0's.
+        let mut device = FakeDevice::new(None);
+        let link = &mut FakeLink {
+            lost_at: None,
+            interrupted_at: Some(300),
+        };
+        let (finished, recorded) = cycle(&mut device, link);
+        assert!(matches!(
+            finished.outcome.error,
+            Some(RunError::Source {
+                reason: SourceStop::Interrupted,
+                ..
+            })
+        ));
+        assert_eq!((finished.outcome.ticks, recorded), (299, 300));
+        assert_eq!(finished.outcome.t, 299.0 * 0.01);
     }
 
     #[test]
     fn a_lost_controller_stops_the_run_and_deactivates() {
         let mut device = FakeDevice::new(None);
-        let (finished, recorded) = cycle(&mut device, &mut FakeLink { lost_at: Some(42) });
+        let (finished, recorded) = cycle(
+            &mut device,
+            &mut FakeLink {
+                lost_at: Some(42),
+                interrupted_at: None,
+            },
+        );
         assert!(matches!(
             finished.outcome.error,
             Some(RunError::Source {
@@ -480,7 +549,7 @@ mod tests {
                 ..
             })
         ));
-        assert_eq!((finished.outcome.ticks, recorded), (42, 42));
+        assert_eq!((finished.outcome.ticks, recorded), (42, 43));
         assert_eq!((device.deactivations, device.applied), (1, SAFE_VOLTS));
     }
 
@@ -490,7 +559,13 @@ mod tests {
             stuck: true,
             ..FakeDevice::new(None)
         };
-        let (finished, _) = cycle(&mut stuck, &mut FakeLink { lost_at: None });
+        let (finished, _) = cycle(
+            &mut stuck,
+            &mut FakeLink {
+                lost_at: None,
+                interrupted_at: None,
+            },
+        );
         assert_eq!(finished.left_volts, Some(8000.0));
         let error = finished.outcome.error.expect("the run fails").to_string();
         assert!(
@@ -505,7 +580,13 @@ mod tests {
             inf_at: Some(7),
             ..FakeDevice::new(None)
         };
-        let (finished, recorded) = cycle(&mut broken, &mut FakeLink { lost_at: None });
+        let (finished, recorded) = cycle(
+            &mut broken,
+            &mut FakeLink {
+                lost_at: None,
+                interrupted_at: None,
+            },
+        );
         assert_eq!(recorded, 6);
         assert!(finished
             .outcome
@@ -532,7 +613,13 @@ mod tests {
         };
         let tick_seconds = SCALES.to_seconds(PLAN.schedule.tick);
         let mut mock = MockRig::new(FakeDevice::new(Some(500)), rig, tick_seconds, SAFE_VOLTS);
-        let (finished, _) = cycle(&mut mock, &mut FakeLink { lost_at: None });
+        let (finished, _) = cycle(
+            &mut mock,
+            &mut FakeLink {
+                lost_at: None,
+                interrupted_at: None,
+            },
+        );
         assert!(finished.outcome.error.is_some());
         assert_eq!(finished.left_volts, Some(SAFE_VOLTS));
         assert_eq!(mock.inner().applied, SAFE_VOLTS);
