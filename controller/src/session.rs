@@ -84,7 +84,54 @@ pub struct Session {
     /// never cleared: a sequence that starts again below it (a restarted
     /// plant the controller did not see go silent) stays frozen until it.
     frozen_until: Option<u64>,
+    /// The bumpless transfer after an outage.
+    ramp: Ramp,
     served: ControllerStats,
+}
+
+/// Back from the safe voltage, the voltage ramps from it to the law's over
+/// `ticks` ticks, counted from the last sample of the outage
+/// (`safety.resume_ramp`, a bumpless transfer): the law's own answer then
+/// carries the whole error the outage built up (the balloon sagged on the
+/// safe voltage while its reference went on), and one tick of it can throw
+/// the balloon past its snap-through, from where no voltage brings it back
+/// (a voltage only inflates). The law itself runs on unchanged, and learns
+/// nothing meanwhile: learning is frozen for a period after an outage.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Ramp {
+    ticks: u64,
+    /// The voltage the plant applied in the outage, and its last sample.
+    from: Option<(f64, u64)>,
+}
+
+impl Ramp {
+    /// The voltage at tick `n`: `law`'s, or on the way to it. The first
+    /// tick after the outage's last sample gets `1/ticks` of the way.
+    fn at(&self, n: u64, law: f64) -> f64 {
+        match self.from {
+            Some((from, last)) if n < last => from,
+            Some((from, last)) if n - last + 1 < self.ticks => {
+                from + (law - from) * ((n - last + 1) as f64 / self.ticks as f64)
+            }
+            _ => law,
+        }
+    }
+
+    /// Ramp `command` (its own tick's voltage and its plan's) for the ticks
+    /// it covers; the ramp ends at the command whose tick it reaches.
+    fn apply(&mut self, command: &mut CommandMsg) {
+        let Some((_, last)) = self.from else {
+            return;
+        };
+        command.voltage = self.at(command.seq, command.voltage);
+        let len = (command.plan_len as usize).min(PLAN_TICKS);
+        for (k, v) in command.plan[..len].iter_mut().enumerate() {
+            *v = self.at(command.seq + 1 + k as u64, *v);
+        }
+        if command.seq + 1 >= last + self.ticks {
+            self.from = None;
+        }
+    }
 }
 
 impl Session {
@@ -100,6 +147,10 @@ impl Session {
             sample_timeout: Duration::from_secs_f64(scene.safety.sample_timeout),
             plant: Plant::NotSeen,
             frozen_until: None,
+            ramp: Ramp {
+                ticks: scene.resume_ramp_ticks(),
+                from: None,
+            },
             served: ControllerStats {
                 restored_period,
                 ..ControllerStats::default()
@@ -136,9 +187,15 @@ impl Session {
             // to u64::MAX is no plant's.
             self.frozen_until = Some(msg.seq.wrapping_add(self.period_ticks.unwrap_or(0)));
         }
+        if msg.flags & SAMPLE_OUTAGE != 0 && self.ramp.ticks > 0 && msg.applied_voltage.is_finite() {
+            self.ramp.from = Some((msg.applied_voltage, msg.seq));
+        }
         let learn = self.frozen_until.is_none_or(|f| msg.seq >= f) && msg.flags & SAMPLE_STALE == 0;
         self.served.replaced_inputs += u64::from(msg.replaced_input().is_some());
-        let command = answer(self.law.as_mut(), msg, self.use_rate, learn, &self.safe, self.plans);
+        let mut command = answer(self.law.as_mut(), msg, self.use_rate, learn, &self.safe, self.plans);
+        if command.flags & COMMAND_SAFE == 0 {
+            self.ramp.apply(&mut command);
+        }
         if command.flags & COMMAND_SAFE != 0 {
             self.served.safe += 1;
         } else {
@@ -249,6 +306,7 @@ pub fn answer(
 mod tests {
     use super::*;
     use balloon_core::control;
+    use balloon_core::scene::Safety;
     use std::sync::{Arc, Mutex};
 
     /// The default period: 50 t0 of 0.01 t0 ticks.
@@ -611,5 +669,180 @@ mod tests {
             (cmd.voltage, cmd.flags & COMMAND_SAFE, cmd.plan_len),
             (0.25, COMMAND_SAFE, 0)
         );
+    }
+
+    /// The rig's loop (`config/rig-realtime-g5.toml`) in this process: the
+    /// balloon, a session, and the plant's handling of a controller that
+    /// stalls for `len` ticks from tick `start` (its answers stop; the plant
+    /// applies the last command's plan for `safety.command_timeout`, then
+    /// the safe voltage, and flags its samples `OUTAGE`; the controller's
+    /// first sample after it is the outage's last). The largest λ1 from the
+    /// outage on, or ∞ if the balloon left the model's domain (the run's
+    /// exit 3).
+    fn peak_after_outage(resume_ramp: f64, start: u64, len: u64) -> f64 {
+        use balloon_core::model::{Dynamics, Held, State};
+        use balloon_core::scene::{dispatch, SceneVisitor};
+        use balloon_core::wire::Applied;
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/rig-realtime-g5.toml");
+        let scene = Scene::load(
+            std::path::Path::new(path),
+            &[format!("safety.resume_ramp={resume_ramp}")],
+        )
+        .unwrap();
+        let begin = balloon_core::job::start(&scene).unwrap();
+        let lambda_eq = begin.lambda_eq().unwrap();
+        struct Loop<'a> {
+            scene: &'a Scene,
+            x0: State,
+            lambda_eq: f64,
+            start: u64,
+            len: u64,
+        }
+        impl SceneVisitor for Loop<'_> {
+            type Output = f64;
+            fn visit<M: Dynamics, I: balloon_core::integrate::Integrator + Clone>(
+                self,
+                model: M,
+                mut integrator: I,
+            ) -> f64 {
+                let scene = self.scene;
+                let mut session = Session::new(scene, control::from_scene(scene, self.lambda_eq), None);
+                let (tick, timeout) = (scene.run.tick, scene.command_timeout_ticks());
+                let safe = scene.safety.safe_voltage;
+                let (mut x, mut last, mut applied) = (
+                    self.x0,
+                    None::<CommandMsg>,
+                    Applied {
+                        seq: None,
+                        voltage: safe,
+                    },
+                );
+                let mut peak: f64 = 0.0;
+                let outage = self.start..self.start + self.len;
+                for n in 0..self.start + self.len + 1000 {
+                    let stalled = outage.contains(&n);
+                    let on_safe = n > self.start + timeout && n <= outage.end;
+                    let flags = if on_safe { SAMPLE_OUTAGE } else { 0 };
+                    let msg = SampleMsg::new(n, n as f64 * tick, x[0], Some(x[1]), flags, applied);
+                    let voltage = if stalled {
+                        let c = last.expect("a command before the outage");
+                        if n - self.start < timeout {
+                            c.planned(n).unwrap_or(c.voltage)
+                        } else {
+                            safe
+                        }
+                    } else {
+                        let Step::Answer { command, .. } = session.on_sample(&msg) else {
+                            panic!("no end sample here")
+                        };
+                        last = Some(command);
+                        command.voltage
+                    }
+                    .clamp(0.0, scene.control.v_max.unwrap_or(f64::INFINITY));
+                    applied = Applied {
+                        seq: (!stalled).then_some(n),
+                        voltage,
+                    };
+                    x = match balloon_core::tick::advance(
+                        &model,
+                        &mut integrator,
+                        Held(voltage),
+                        n as f64 * tick,
+                        x,
+                        tick,
+                    ) {
+                        Ok(next) => next,
+                        Err(_) => return f64::INFINITY,
+                    };
+                    if n >= self.start {
+                        peak = peak.max(x[0]);
+                    }
+                }
+                peak
+            }
+        }
+        dispatch(
+            &scene,
+            Loop {
+                scene: &scene,
+                x0: begin.x0,
+                lambda_eq,
+                start,
+                len,
+            },
+        )
+    }
+
+    #[test]
+    fn after_an_outage_the_ramp_takes_the_kick_out_of_the_return() {
+        // Outages of 30 to 200 ticks (18–120 ms at 1.6 kHz) from every
+        // sixth tick of a period, once ILC-PD has converged (period 20). The
+        // balloon at rest on its reference peaks at 1.888; the law's first
+        // answer without a ramp throws it to 2.03, a third of the way to the
+        // unstable equilibrium at the safe voltage (3.10, `balloon
+        // equilibrium --set load.v_dc=0`), past which it snaps through.
+        let worst = |ramp: f64| {
+            let mut worst = (0.0f64, 0, 0);
+            for len in [30, 45, 61, 78, 100, 140, 200] {
+                for phase in (0..100).step_by(6) {
+                    let peak = peak_after_outage(ramp, 2000 + phase, len);
+                    if peak > worst.0 {
+                        worst = (peak, len, phase);
+                    }
+                }
+            }
+            worst
+        };
+        let (without, with) = (worst(0.0), worst(Safety::default().resume_ramp));
+        eprintln!("worst peaks (λ1, outage ticks, phase): without a ramp {without:?}, with {with:?}");
+        assert!(without.0 > 2.0, "without a ramp: {without:?}");
+        assert!(with.0 < 1.9, "with the ramp: {with:?}");
+    }
+
+    #[test]
+    fn the_ramp_goes_from_the_safe_voltage_to_the_law_in_its_ticks_plan_included() {
+        let mut ramp = Ramp {
+            ticks: 4,
+            from: Some((0.0, 10)),
+        };
+        let mut cmd = CommandMsg::from_terms(10, 0.1, &ControlTerms::safe(0.0));
+        cmd.voltage = 0.4;
+        cmd.flags = 0;
+        let cmd = cmd.with_plan(&[0.4; 5]);
+        let mut first = cmd;
+        ramp.apply(&mut first);
+        // Ticks 10, 11, 12 get 1/4, 2/4, 3/4 of the way; 13 on, the law.
+        assert_eq!(first.voltage, 0.1);
+        assert_eq!(&first.plan[..5], &[0.2, 0.30000000000000004, 0.4, 0.4, 0.4]);
+        assert!(ramp.from.is_some(), "the ramp goes on to tick 13");
+        let mut later = CommandMsg { seq: 13, ..cmd };
+        ramp.apply(&mut later);
+        assert_eq!((later.voltage, ramp.from), (0.4, None));
+        // Once over, nothing is changed.
+        let mut after = CommandMsg { seq: 14, ..cmd };
+        ramp.apply(&mut after);
+        assert_eq!(after, CommandMsg { seq: 14, ..cmd });
+    }
+
+    #[test]
+    fn an_outage_sample_starts_the_ramp_and_without_outage_the_law_goes_out_unchanged() {
+        let mut plain = session_in("realtime");
+        let mut ramped = session_in("realtime");
+        let law = command(plain.on_sample(&sample(100, 0)));
+        let first = command(ramped.on_sample(&SampleMsg {
+            applied_voltage: SAFE_VOLTAGE,
+            ..sample(100, SAMPLE_OUTAGE)
+        }));
+        let ticks = scene("realtime").resume_ramp_ticks() as f64;
+        assert!(ticks > 1.0);
+        let expected = SAFE_VOLTAGE + (law.voltage - SAFE_VOLTAGE) / ticks;
+        assert!(
+            (first.voltage - expected).abs() < 1e-12,
+            "{} vs {expected}",
+            first.voltage
+        );
+        // A session that saw no outage answers as its law does.
+        let mut again = session_in("realtime");
+        assert_eq!(command(again.on_sample(&sample(100, 0))), law);
     }
 }

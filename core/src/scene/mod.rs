@@ -150,6 +150,12 @@ impl RawScene {
             .max(1.0) as u64
     }
 
+    /// `safety.resume_ramp` in ticks (0: no ramp).
+    pub fn resume_ramp_ticks(&self) -> u64 {
+        let tick_seconds = self.run.tick * self.time_unit_seconds();
+        ((self.safety.resume_ramp / tick_seconds) * (1.0 - 1e-12)).ceil() as u64
+    }
+
     /// Wall-clock period of a realtime tick, seconds.
     pub fn realtime_period_seconds(&self) -> f64 {
         self.run.tick * self.time_unit_seconds() * self.realtime.time_scale

@@ -23,6 +23,13 @@ pub struct Safety {
     /// Seconds a lockstep plant waits for each answer before it counts the
     /// command as missing and goes on.
     pub lockstep_wait: f64,
+    /// Seconds of the balloon's time over which the controller's voltage
+    /// ramps from the safe voltage back to its law's after an outage (a
+    /// bumpless transfer): the law's first answer after the safe voltage
+    /// carries the whole error the outage built up, and at once it can throw
+    /// the balloon past its snap-through. Counted in ticks as
+    /// `command_timeout` is; 0 turns it off.
+    pub resume_ramp: f64,
 }
 
 impl Default for Safety {
@@ -32,6 +39,7 @@ impl Default for Safety {
             safe_voltage: 0.0,
             sample_timeout: 0.5,
             lockstep_wait: 0.2,
+            resume_ramp: 0.02,
         }
     }
 }
@@ -47,7 +55,16 @@ impl Safety {
             ));
         }
         positive("safety.sample_timeout", self.sample_timeout)?;
-        positive("safety.lockstep_wait", self.lockstep_wait)
+        positive("safety.lockstep_wait", self.lockstep_wait)?;
+        let ramp = self.resume_ramp;
+        if !(0.0..=1.0).contains(&ramp) {
+            return Err(SceneError::range(
+                "safety.resume_ramp",
+                ramp,
+                "must be in [0, 1] seconds of the balloon's time (0: no ramp)",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -81,5 +98,17 @@ mod tests {
             ..Safety::default()
         };
         assert_refused(negative.validate(), "safety.lockstep_wait");
+        for resume_ramp in [-0.1, 1.5, f64::NAN] {
+            let ramp = Safety {
+                resume_ramp,
+                ..Safety::default()
+            };
+            assert_refused(ramp.validate(), "safety.resume_ramp");
+        }
+        let off = Safety {
+            resume_ramp: 0.0,
+            ..Safety::default()
+        };
+        assert_eq!(off.validate(), Ok(()));
     }
 }
