@@ -7,64 +7,89 @@ use balloon::scene::{RawScene, Scene};
 use balloon::wire::CommandMsg;
 use proptest::prelude::*;
 
-/// Every dotted key a scene has.
-const KEYS: &[&str] = &[
-    "material.law",
-    "material.jlim",
-    "geometry.r1_over_h1",
-    "passive.enabled",
-    "passive.g",
-    "passive.m",
-    "passive.density_ratio",
-    "load.pressure",
-    "load.v_dc",
-    "load.v_ac",
-    "load.omega",
-    "initial.lambda1",
-    "initial.lambda1_dot",
-    "run.mode",
-    "run.duration",
-    "run.tick",
-    "run.substeps",
-    "run.integrator",
-    "run.rtol",
-    "run.atol",
-    "control.kind",
-    "control.kp",
-    "control.kd",
-    "control.amplitude",
-    "control.ilc_start",
-    "control.ilc_ramp",
-    "control.v_max",
-    "control.derivative",
-    "metrics.steady_periods",
-    "realtime.time_scale",
-    "realtime.wait",
-    "realtime.deadline",
-    "ipc.timeout",
-    "safety.command_timeout",
-    "safety.safe_voltage",
-    "safety.sample_timeout",
-    "safety.lockstep_wait",
-    "supervise.restart",
-    "supervise.backoff",
-    "supervise.max_restarts",
-    "output.decimate",
-    "units.permittivity",
-    "units.shear_modulus",
-    "units.density",
-    "units.r1",
-    "units.h1",
-    "analysis.transient",
-    "analysis.duration",
-    "analysis.section",
-    "analysis.samples_per_period",
-    "analysis.integrator",
-    "analysis.seed",
-    "passive.colour",
-    "nosuch.key",
-    "run",
-];
+/// Every dotted key a scene has, asked of the scene's own definition: a
+/// key it does not know is refused with the list of those it does
+/// (`deny_unknown_fields`), and a key that is a table answers the same way
+/// one level down. A key added to a section is fuzzed without a word here.
+fn scene_keys() -> Vec<String> {
+    fn known(section: &str) -> Option<Vec<String>> {
+        let text = if section.is_empty() {
+            "[nosuch]\nx = 1\n".to_string()
+        } else {
+            format!("[{section}]\nnosuch = 1\n")
+        };
+        let message = Scene::from_toml(&text, "keys", &[]).err()?.to_string();
+        let probe = if section.is_empty() {
+            "`nosuch`".to_string()
+        } else {
+            format!("`{section}.nosuch`")
+        };
+        // serde says "expected `a`", "expected `a` or `b`" or "expected one
+        // of `a`, `b`, …".
+        let (_, list) = message.split_once(&format!("{probe}: unknown field `nosuch`, expected "))?;
+        let list = list.lines().next()?.trim_start_matches("one of ");
+        Some(
+            list.split(", ")
+                .flat_map(|k| k.split(" or "))
+                .map(|k| k.trim_matches('`').to_string())
+                .collect(),
+        )
+    }
+    fn walk(section: &str, keys: &mut Vec<String>) {
+        for key in known(section).unwrap_or_default() {
+            let dotted = if section.is_empty() {
+                key
+            } else {
+                format!("{section}.{key}")
+            };
+            match known(&dotted) {
+                Some(_) => walk(&dotted, keys),
+                None => keys.push(dotted),
+            }
+        }
+    }
+    let mut keys = Vec::new();
+    walk("", &mut keys);
+    keys
+}
+
+/// [`scene_keys`], and a few no scene has.
+fn keys() -> &'static [String] {
+    static KEYS: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+    KEYS.get_or_init(|| {
+        let mut keys = scene_keys();
+        keys.extend(["passive.colour", "nosuch.key", "run"].map(String::from));
+        keys
+    })
+}
+
+#[test]
+fn the_fuzzed_keys_are_every_key_of_the_scene() {
+    let keys = scene_keys();
+    // Keys of every section, nested tables' among them, that a hand-kept
+    // list had lost.
+    for key in [
+        "material.law",
+        "plant.noise",
+        "plant.modbus.address",
+        "plant.modbus.sensor.register",
+        "expect.max_faults",
+        "control.q_filter",
+        "control.learning_gain",
+        "control.rate_filter",
+        "output.mcap",
+        "ipc.telemetry",
+        "safety.resume_ramp",
+        "analysis.seed",
+    ] {
+        assert!(keys.iter().any(|k| k == key), "{key} is not in {keys:?}");
+    }
+    assert!(keys.len() > 90, "{} keys: {keys:?}", keys.len());
+    assert!(
+        !keys.iter().any(|k| k.ends_with(".nosuch") || k.contains('`')),
+        "{keys:?}"
+    );
+}
 
 /// Values of every kind, good and bad.
 fn value() -> impl Strategy<Value = String> {
@@ -114,9 +139,10 @@ proptest! {
 
     /// 20 000 TOML files of known sections and keys with random values.
     #[test]
-    fn scene_files_of_known_keys_never_panic(entries in prop::collection::vec((0..KEYS.len(), value()), 0..6)) {
+    fn scene_files_of_known_keys_never_panic(entries in prop::collection::vec((0..keys().len(), value()), 0..6)) {
         let text: String = entries.iter().map(|(k, v)| {
-            let (section, key) = KEYS[*k].split_once('.').unwrap_or(("run", KEYS[*k]));
+            let dotted = keys()[*k].as_str();
+            let (section, key) = dotted.rsplit_once('.').unwrap_or(("run", dotted));
             format!("[{section}]\n{key} = {v}\n")
         }).collect();
         if let Ok(scene) = Scene::from_toml(&text, "fuzz", &[]) {
@@ -126,8 +152,8 @@ proptest! {
 
     /// 20 000 lists of `--set key=value`.
     #[test]
-    fn overrides_never_panic(sets in prop::collection::vec((0..KEYS.len(), value()), 0..5)) {
-        let sets: Vec<String> = sets.iter().map(|(k, v)| format!("{}={v}", KEYS[*k])).collect();
+    fn overrides_never_panic(sets in prop::collection::vec((0..keys().len(), value()), 0..5)) {
+        let sets: Vec<String> = sets.iter().map(|(k, v)| format!("{}={v}", keys()[*k])).collect();
         if let Ok(scene) = Scene::builtin(&sets) {
             assert_usable(&scene);
         }
