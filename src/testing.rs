@@ -17,6 +17,8 @@
 //! stderr), so that a failed assertion can show it: cargo's test runner does
 //! not capture a child's output, it would be lost among other tests' output.
 
+pub mod campaign;
+
 use crate::output::expectations::Expectation;
 use crate::output::Summary;
 use crate::scene::Scene;
@@ -401,6 +403,56 @@ impl Running {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// Processes whose command line mentions `instance` (this process aside):
+/// a launch's supervisor and daemons carry it.
+pub fn processes_of(instance: &str) -> Vec<String> {
+    let me = std::process::id() as i32;
+    command_lines()
+        .into_iter()
+        .filter(|(pid, args)| *pid != me && args.iter().any(|a| a.contains(instance)))
+        .map(|(_, args)| args.join(" "))
+        .collect()
+}
+
+/// PIDs of `program` (`balloon-plant`, `balloon-controller`) serving `instance`.
+pub fn pids(program: &str, instance: &str) -> Vec<i32> {
+    command_lines()
+        .into_iter()
+        .filter(|(_, args)| args.first().is_some_and(|a| a.ends_with(program)) && args.iter().any(|a| a == instance))
+        .map(|(pid, _)| pid)
+        .collect()
+}
+
+/// Send `signal` to every `program` serving `instance`; how many there were.
+pub fn signal_all(program: &str, instance: &str, signal: nix::sys::signal::Signal) -> usize {
+    let found = pids(program, instance);
+    for &pid in &found {
+        let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), signal);
+    }
+    found.len()
+}
+
+/// Every process's id and arguments (from `/proc/PID/cmdline`; a zombie's
+/// are empty).
+fn command_lines() -> Vec<(i32, Vec<String>)> {
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter_map(|entry| {
+            let pid: i32 = entry.file_name().to_str()?.parse().ok()?;
+            let cmdline = std::fs::read(entry.path().join("cmdline")).ok()?;
+            let args = cmdline
+                .split(|&b| b == 0)
+                .filter(|a| !a.is_empty())
+                .map(|a| String::from_utf8_lossy(a).into_owned())
+                .collect();
+            Some((pid, args))
+        })
+        .collect()
 }
 
 /// What a launch has beyond its supervisor's [`crate::launch::wind_down`]

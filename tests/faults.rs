@@ -322,7 +322,11 @@ fn sigterm_to_launch_stops_cleanly_and_keeps_every_tick() {
     let ticks = s["ticks"].as_u64().unwrap();
     assert!(ticks > 1000 && ticks < 20_000, "stopped mid-run: {ticks}");
     let rows = trace(&dir);
-    assert_eq!(rows.len() as u64, ticks, "a row for every integrated tick");
+    assert_eq!(
+        rows.len() as u64,
+        ticks + 1,
+        "a row for every integrated tick, and T = 0's"
+    );
     assert_eq!(
         rows.last().unwrap()[0],
         s["t_end"].as_f64().unwrap(),
@@ -571,4 +575,35 @@ fn a_hung_controller_the_supervisor_kills_leaves_nothing_behind() {
         other => panic!("exit 5 without a summary expected: {other:?}"),
     }
     assert_nothing_left(&instance);
+}
+
+/// The short fault campaign (docs/campaign.md): seed 1's first 11 runs of
+/// the rig's scene, every kind of fault among them, and every invariant
+/// after every run. The long one is `benches/campaign.sh`.
+#[test]
+fn a_short_fault_campaign_of_every_kind_keeps_every_invariant() {
+    use balloon::testing::campaign::{self, Campaign, Kind};
+    let _serial = serial();
+    let campaign = Campaign {
+        seed: 1,
+        runs: 11,
+        mix: Kind::ALL.to_vec(),
+        scene: "config/rig-realtime-g5.toml".into(),
+        out: scratch("campaign"),
+        only: None,
+        sets: Vec::new(),
+        keep: false,
+    };
+    let reports = campaign::run(&campaign, |r| eprintln!("{}", serde_json::to_string(r).unwrap())).unwrap();
+    let table = campaign::table(&campaign, &reports);
+    eprintln!("{table}");
+    for kind in Kind::ALL {
+        let injected = reports
+            .iter()
+            .flat_map(|r| &r.faults)
+            .any(|f| f.fault.kind == kind && f.injected_ms.is_some());
+        assert!(injected, "no {} was injected:\n{table}", kind.name());
+    }
+    assert!(reports.iter().all(|r| r.ok), "invariants violated:\n{table}");
+    assert_eq!(reports.iter().map(|r| r.rows_lost).sum::<u64>(), 0, "{table}");
 }

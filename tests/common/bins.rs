@@ -1,7 +1,6 @@
 //! The workspace's binaries as the tests run them, and their output files.
 
-use nix::sys::signal::{kill, Signal};
-use nix::unistd::Pid;
+pub use balloon::testing::{pids, processes_of, signal_all};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -24,24 +23,6 @@ pub fn run(name: &str, args: &[&str]) -> Output {
 /// A service-name prefix no other test (or run) uses.
 pub fn instance(test: &str) -> String {
     format!("balloon-test-{test}-{}", std::process::id())
-}
-
-/// Processes whose command line mentions `instance` (this test process aside).
-pub fn processes_of(instance: &str) -> Vec<String> {
-    let me = std::process::id().to_string();
-    let mut found = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        if entry.file_name().to_str() == Some(me.as_str()) {
-            continue;
-        }
-        if let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) {
-            let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
-            if cmdline.contains(instance) {
-                found.push(cmdline);
-            }
-        }
-    }
-    found
 }
 
 /// No process, no iceoryx2 service and no iceoryx2 node of `instance` is
@@ -118,34 +99,6 @@ impl Csv {
     pub fn column(&self, name: &str) -> Vec<f64> {
         self.text(name).iter().map(|v| v.parse().unwrap()).collect()
     }
-}
-
-/// PIDs of `program` serving `instance`.
-pub fn pids(program: &str, instance: &str) -> Vec<i32> {
-    let mut found = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        if let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) {
-            let args: Vec<String> = cmdline
-                .split(|&b| b == 0)
-                .map(|a| String::from_utf8_lossy(a).into_owned())
-                .collect();
-            if args.first().is_some_and(|a| a.ends_with(program)) && args.iter().any(|a| a == instance) {
-                found.push(pid);
-            }
-        }
-    }
-    found
-}
-
-pub fn signal_all(program: &str, instance: &str, sig: Signal) -> usize {
-    let found = pids(program, instance);
-    for &pid in &found {
-        let _ = kill(Pid::from_raw(pid), sig);
-    }
-    found.len()
 }
 
 /// Wait until `program` serves `instance` (it has started), at most 10 s.

@@ -1,5 +1,6 @@
 //! Helpers shared by the integration tests.
-#![allow(dead_code)]
+// Each test binary uses a part of them: the rest is unused there.
+#![allow(dead_code, unused_imports)]
 
 pub mod bins;
 pub mod tmux;
