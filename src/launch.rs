@@ -240,6 +240,9 @@ pub struct Restart {
     pub ended: String,
     /// Seconds since the launch began.
     pub at_seconds: f64,
+    /// The same instant, seconds since the UNIX epoch: where it falls among
+    /// the plant's ticks.
+    pub at_unix: f64,
     /// Whether it started the daemon again (else the plant ran on alone).
     pub restarted: bool,
     /// What the supervisor did.
@@ -330,19 +333,19 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                     continue; // it answered the plant's end of run
                 }
                 let count = restarts.iter().filter(|r| r.restarted).count() as u32;
-                let at_seconds = started.elapsed().as_secs_f64();
+                let (at_seconds, at_unix) = (started.elapsed().as_secs_f64(), crate::usage::unix_seconds());
                 let allowed = policy.restart == RestartPolicy::OnFailure && count < policy.max_restarts;
                 if !allowed || signal_seen.is_some() {
                     // The plant keeps ticking on the safe voltage to the end of its run.
                     let why = if signal_seen.is_some() { "stopping on a signal" } else { "supervise.restart or max_restarts" };
-                    restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, restarted: false, action: format!("not restarted ({why})") });
+                    restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, at_unix, restarted: false, action: format!("not restarted ({why})") });
                     continue;
                 }
                 let backoff = policy.restart_delay(count);
                 tracing::warn!("balloon-controller {ended}: restarting in {backoff:?} ({} of {})", count + 1, policy.max_restarts);
                 restart_due = Some(tokio::time::Instant::now() + backoff);
                 let action = format!("restarted after {:.3} s ({} of {})", backoff.as_secs_f64(), count + 1, policy.max_restarts);
-                restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, restarted: true, action });
+                restarts.push(Restart { daemon: "balloon-controller", ended, at_seconds, at_unix, restarted: true, action });
             }
             _ = sleep_until(restart_due) => {
                 restart_due = None;

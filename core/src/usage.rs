@@ -16,3 +16,11 @@ pub fn cpu_time() -> Duration {
 pub fn max_rss_kib() -> u64 {
     getrusage(UsageWho::RUSAGE_SELF).map_or(0, |u| u64::try_from(u.max_rss()).unwrap_or(0))
 }
+
+/// The wall clock, seconds since the UNIX epoch (0 if the clock is set
+/// before it).
+pub fn unix_seconds() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}

@@ -179,9 +179,15 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Option<T
     }
 }
 
-/// The supervisor's restarts join the plant's faults in `summary.json`; the
-/// i-th restart is paired with the plant's i-th controller outage for its times.
+/// The supervisor's restarts join the plant's faults in `summary.json`,
+/// each with the times of the controller outage it caused. In realtime that
+/// is the outage nearest to the death on the plant's ticks (the supervisor's
+/// wall clock against tick 0's, `realtime.started_unix`): the plant records
+/// every silence of two ticks or more, and a busy machine's short ones come
+/// before, between and after the deaths. In lockstep, where ticks keep no
+/// wall clock, the i-th restart takes the i-th outage.
 fn add_restarts(summary: &mut Summary, ended: &Ended) {
+    let tick = summary.scene.run.tick;
     let Some(stats) = summary.loop_stats.as_mut() else {
         return;
     };
@@ -191,8 +197,18 @@ fn add_restarts(summary: &mut Summary, ended: &Ended) {
         .filter(|f| f.kind == "controller-silent")
         .map(|f| (f.start_t, f.end_t))
         .collect();
+    let clock = stats
+        .realtime
+        .as_ref()
+        .and_then(|rt| Some((rt.started_unix?, rt.period_seconds)))
+        .filter(|(_, period)| *period > 0.0);
     let entries = ended.restarts.iter().enumerate().map(|(i, r)| {
-        let (start_t, end_t) = outages.get(i).copied().unwrap_or((None, None));
+        let at_t = clock.map(|(t0, period)| (r.at_unix - t0) / period * tick);
+        let (start_t, end_t) = match at_t {
+            Some(at) => nearest_outage(&outages, at),
+            None => outages.get(i).copied(),
+        }
+        .unwrap_or((None, None));
         Fault {
             kind: format!("{}-exit", r.daemon.trim_start_matches("balloon-")),
             start_t,
@@ -201,6 +217,25 @@ fn add_restarts(summary: &mut Summary, ended: &Ended) {
         }
     });
     stats.faults.extend(entries.collect::<Vec<_>>());
+}
+
+/// The outage (start, end; an open end lasted to the end of the run)
+/// nearest to time `at`: one that spans it, else the one that starts
+/// closest to it.
+fn nearest_outage(outages: &[(Option<f64>, Option<f64>)], at: f64) -> Option<(Option<f64>, Option<f64>)> {
+    let distance = |&(start, end): &(Option<f64>, Option<f64>)| {
+        let start = start.unwrap_or(f64::NEG_INFINITY);
+        let end = end.unwrap_or(f64::INFINITY);
+        if (start..=end).contains(&at) {
+            0.0
+        } else {
+            (start - at).abs().min((end - at).abs())
+        }
+    };
+    outages
+        .iter()
+        .min_by(|a, b| distance(a).total_cmp(&distance(b)))
+        .copied()
 }
 
 fn print_table(scene: &Scene, s: &Summary, ended: &Ended) {
@@ -298,4 +333,29 @@ fn us(p: &Percentiles) -> String {
         u(p.p999),
         u(p.max)
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::nearest_outage;
+
+    #[test]
+    fn a_death_takes_the_outage_it_falls_in_not_the_first_of_the_run() {
+        // A busy machine's short silences at T = 0.1 and 10, the death's at
+        // 250 (to 260), another short one at 300.
+        let outages = [
+            (Some(0.1), Some(0.2)),
+            (Some(10.0), Some(10.5)),
+            (Some(250.0), Some(260.0)),
+            (Some(300.0), Some(300.5)),
+        ];
+        // The supervisor sees the death a little after the plant's first
+        // silent tick, or (a hung controller) before it.
+        assert_eq!(nearest_outage(&outages, 250.4), Some((Some(250.0), Some(260.0))));
+        assert_eq!(nearest_outage(&outages, 249.0), Some((Some(250.0), Some(260.0))));
+        // A controller not restarted: its outage lasts to the end.
+        let open = [(Some(0.1), Some(0.2)), (Some(250.0), None)];
+        assert_eq!(nearest_outage(&open, 900.0), Some((Some(250.0), None)));
+        assert_eq!(nearest_outage(&[], 1.0), None);
+    }
 }

@@ -191,6 +191,10 @@ pub struct RealtimeStats {
     pub period_seconds: f64,
     /// Plant CPU time over wall time (1 = a full core).
     pub cpu_share: f64,
+    /// When tick 0 was, seconds since the UNIX epoch: the supervisor places
+    /// a daemon's death on the run's ticks by it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub started_unix: Option<f64>,
 }
 
 /// Something that went wrong during a run, and what was done about it.
