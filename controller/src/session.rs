@@ -117,16 +117,21 @@ impl Ramp {
         }
     }
 
-    /// Ramp `command` (its own tick's voltage and its plan's) for the ticks
-    /// it covers; the ramp ends at the command whose tick it reaches.
+    /// Ramp `command` for the ticks it covers; the ramp ends at the command
+    /// whose tick it reaches. Its plan goes no further up the ramp than its
+    /// own tick: the plan holds the law's feedback, and on the way back that
+    /// is the large feedback of the error the outage built up. Ramped up
+    /// open loop while the controller is silent again, it drove the balloon
+    /// past its snap-through in the fault campaign (docs/campaign.md).
     fn apply(&mut self, command: &mut CommandMsg) {
         let Some((_, last)) = self.from else {
             return;
         };
-        command.voltage = self.at(command.seq, command.voltage);
+        let share = |v: f64| self.at(command.seq, v);
+        command.voltage = share(command.voltage);
         let len = (command.plan_len as usize).min(PLAN_TICKS);
-        for (k, v) in command.plan[..len].iter_mut().enumerate() {
-            *v = self.at(command.seq + 1 + k as u64, *v);
+        for v in &mut command.plan[..len] {
+            *v = share(*v);
         }
         if command.seq + 1 >= last + self.ticks {
             self.from = None;
@@ -680,6 +685,11 @@ mod tests {
     /// outage on, or ∞ if the balloon left the model's domain (the run's
     /// exit 3).
     fn peak_after_outage(resume_ramp: f64, start: u64, len: u64) -> f64 {
+        peak_after_outages(resume_ramp, &[(start, len)])
+    }
+
+    /// [`peak_after_outage`] with several outages, `(start, len)` in order.
+    fn peak_after_outages(resume_ramp: f64, outages: &[(u64, u64)]) -> f64 {
         use balloon_core::model::{Dynamics, Held, State};
         use balloon_core::scene::{dispatch, SceneVisitor};
         use balloon_core::wire::Applied;
@@ -695,8 +705,7 @@ mod tests {
             scene: &'a Scene,
             x0: State,
             lambda_eq: f64,
-            start: u64,
-            len: u64,
+            outages: &'a [(u64, u64)],
         }
         impl SceneVisitor for Loop<'_> {
             type Output = f64;
@@ -718,15 +727,17 @@ mod tests {
                     },
                 );
                 let mut peak: f64 = 0.0;
-                let outage = self.start..self.start + self.len;
-                for n in 0..self.start + self.len + 1000 {
-                    let stalled = outage.contains(&n);
-                    let on_safe = n > self.start + timeout && n <= outage.end;
+                let (first, &(last_start, last_len)) = (self.outages[0].0, self.outages.last().expect("an outage"));
+                for n in 0..last_start + last_len + 1000 {
+                    // The outage tick n is in, and the one whose end it is.
+                    let within = self.outages.iter().find(|(s, l)| (*s..s + l).contains(&n));
+                    let ending = self.outages.iter().find(|(s, l)| n == s + l);
+                    let on_safe = within.or(ending).is_some_and(|(s, _)| n > s + timeout);
                     let flags = if on_safe { SAMPLE_OUTAGE } else { 0 };
                     let msg = SampleMsg::new(n, n as f64 * tick, x[0], Some(x[1]), flags, applied);
-                    let voltage = if stalled {
+                    let voltage = if let Some((start, _)) = within {
                         let c = last.expect("a command before the outage");
-                        if n - self.start < timeout {
+                        if n - start < timeout {
                             c.planned(n).unwrap_or(c.voltage)
                         } else {
                             safe
@@ -740,7 +751,7 @@ mod tests {
                     }
                     .clamp(0.0, scene.control.v_max.unwrap_or(f64::INFINITY));
                     applied = Applied {
-                        seq: (!stalled).then_some(n),
+                        seq: within.is_none().then_some(n),
                         voltage,
                     };
                     x = match balloon_core::tick::advance(
@@ -754,7 +765,7 @@ mod tests {
                         Ok(next) => next,
                         Err(_) => return f64::INFINITY,
                     };
-                    if n >= self.start {
+                    if n >= first {
                         peak = peak.max(x[0]);
                     }
                 }
@@ -767,8 +778,7 @@ mod tests {
                 scene: &scene,
                 x0: begin.x0,
                 lambda_eq,
-                start,
-                len,
+                outages,
             },
         )
     }
@@ -812,8 +822,9 @@ mod tests {
         let mut first = cmd;
         ramp.apply(&mut first);
         // Ticks 10, 11, 12 get 1/4, 2/4, 3/4 of the way; 13 on, the law.
+        // Tick 10's plan stays at its share: it holds the law's feedback.
         assert_eq!(first.voltage, 0.1);
-        assert_eq!(&first.plan[..5], &[0.2, 0.30000000000000004, 0.4, 0.4, 0.4]);
+        assert_eq!(&first.plan[..5], &[0.1; 5]);
         assert!(ramp.from.is_some(), "the ramp goes on to tick 13");
         let mut later = CommandMsg { seq: 13, ..cmd };
         ramp.apply(&mut later);
@@ -844,5 +855,33 @@ mod tests {
         // A session that saw no outage answers as its law does.
         let mut again = session_in("realtime");
         assert_eq!(command(again.on_sample(&sample(100, 0))), law);
+    }
+
+    #[test]
+    fn a_second_outage_during_the_ramp_does_not_drive_the_balloon_up_open_loop() {
+        // The fault campaign's run 98 (seed 28): the controller back from an outage,
+        // ramping, then silent again for a few ticks. The plant applies the
+        // last command's plan: were it to go on up the ramp towards the
+        // law's large held feedback, it would drive the rising balloon on.
+        let mut worst = (0.0f64, 0, 0, 0);
+        for first in [30, 45, 61] {
+            for gap in [3, 6, 10, 15] {
+                for second in [13, 20, 30] {
+                    for phase in (0..100).step_by(12) {
+                        let start = 2000 + phase;
+                        let outages = [(start, first), (start + first + gap, second)];
+                        let peak = peak_after_outages(Safety::default().resume_ramp, &outages);
+                        if peak > worst.0 {
+                            worst = (peak, first, gap, second);
+                        }
+                    }
+                }
+            }
+        }
+        // Measured: 2.18 (45, 10, 20); no ramp, 2.24; the ramp's first
+        // version, whose plan went on up the ramp, 7.58: the snap-through
+        // to the stable large stretch the campaign's run 98 ended on (7.58).
+        eprintln!("worst peak (λ1, first outage, ticks between, second outage): {worst:?}");
+        assert!(worst.0 < 2.3, "{worst:?}");
     }
 }
