@@ -174,3 +174,32 @@ fn a_read_lockstep_run_sends_the_trace_and_the_summary_and_is_undisturbed() {
     );
     common::bins::assert_nothing_left(&instance);
 }
+
+#[test]
+fn readers_past_the_eight_slots_are_refused_as_such() {
+    use balloon::ipc::telemetry::{AttachError, TelemetryPublisher};
+    use balloon::ipc::LinkError;
+    use balloon::wire::telemetry::TELEMETRY_READERS;
+    let instance = instance("slots");
+    let name = ServiceNames::new(&instance).telemetry;
+    let plant = balloon::ipc::node(&format!("{instance}-plant")).unwrap();
+    let _publisher = TelemetryPublisher::open(&plant, &name).unwrap();
+    let nodes: Vec<_> = (0..=TELEMETRY_READERS)
+        .map(|i| balloon::ipc::node(&format!("{instance}-reader-{i}")).unwrap())
+        .collect();
+    let attached: Vec<_> = nodes[..TELEMETRY_READERS]
+        .iter()
+        .map(|n| TelemetryReader::open(n, &name).unwrap())
+        .collect();
+    match TelemetryReader::open(&nodes[TELEMETRY_READERS], &name) {
+        Err(AttachError::Link(e @ LinkError::SlotsTaken { slots: 8, .. })) => {
+            let message = e.to_string();
+            assert!(message.contains("all 8 reader slots of") && message.contains(&name), "{message}");
+        }
+        Err(e) => panic!("refused otherwise: {e}"),
+        Ok(_) => panic!("a ninth reader attached"),
+    }
+    // One detaches: its slot is free again.
+    drop(attached);
+    TelemetryReader::open(&nodes[TELEMETRY_READERS], &name).unwrap();
+}

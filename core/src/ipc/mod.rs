@@ -65,6 +65,16 @@ pub enum LinkError {
         #[source]
         source: Cause,
     },
+    /// Every slot of a service that takes several ports of a kind is taken
+    /// (telemetry's readers).
+    #[error("all {slots} {port} slots of `{service}` are taken: one frees when a {port} detaches")]
+    SlotsTaken {
+        port: &'static str,
+        service: String,
+        slots: usize,
+        #[source]
+        source: Cause,
+    },
     #[error("cannot create the {port} of `{service}`")]
     Port {
         port: &'static str,

@@ -95,8 +95,16 @@ impl TelemetryReader {
         };
         use iceoryx2::port::subscriber::SubscriberCreateError;
         let subscriber = service.subscriber_builder().create().map_err(|e| {
-            let taken = e == SubscriberCreateError::ExceedsMaxSupportedSubscribers;
-            port_error("subscriber", name, taken, e)
+            if e == SubscriberCreateError::ExceedsMaxSupportedSubscribers {
+                LinkError::SlotsTaken {
+                    port: "reader",
+                    service: name.to_string(),
+                    slots: TELEMETRY_READERS,
+                    source: Box::new(e),
+                }
+            } else {
+                port_error("subscriber", name, false, e)
+            }
         })?;
         Ok(Self { service, subscriber })
     }
