@@ -437,21 +437,26 @@ pub fn signal_all(program: &str, instance: &str, signal: nix::sys::signal::Signa
 /// Every process's id and arguments (from `/proc/PID/cmdline`; a zombie's
 /// are empty).
 fn command_lines() -> Vec<(i32, Vec<String>)> {
+    processes(|pid, dir| {
+        let cmdline = std::fs::read(dir.join("cmdline")).ok()?;
+        let args = cmdline
+            .split(|&b| b == 0)
+            .filter(|a| !a.is_empty())
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        Some((pid, args))
+    })
+}
+
+/// `read` of every process (its id and its `/proc/PID` folder) that it
+/// tells something of.
+fn processes<T>(read: impl Fn(i32, &Path) -> Option<T>) -> Vec<T> {
     let Ok(entries) = std::fs::read_dir("/proc") else {
         return Vec::new();
     };
     entries
         .flatten()
-        .filter_map(|entry| {
-            let pid: i32 = entry.file_name().to_str()?.parse().ok()?;
-            let cmdline = std::fs::read(entry.path().join("cmdline")).ok()?;
-            let args = cmdline
-                .split(|&b| b == 0)
-                .filter(|a| !a.is_empty())
-                .map(|a| String::from_utf8_lossy(a).into_owned())
-                .collect();
-            Some((pid, args))
-        })
+        .filter_map(|entry| read(entry.file_name().to_str()?.parse().ok()?, &entry.path()))
         .collect()
 }
 
@@ -462,19 +467,12 @@ pub const STOP_MARGIN: Duration = Duration::from_secs(10);
 
 /// The processes whose parent is `parent` (from `/proc/PID/stat`).
 fn children_of(parent: u32) -> Vec<i32> {
-    let Ok(entries) = std::fs::read_dir("/proc") else {
-        return Vec::new();
-    };
-    entries
-        .flatten()
-        .filter_map(|entry| {
-            let pid: i32 = entry.file_name().to_str()?.parse().ok()?;
-            let stat = std::fs::read_to_string(entry.path().join("stat")).ok()?;
-            // pid (comm) state ppid ...: the fields after the last ')'.
-            let ppid: u32 = stat.rsplit_once(')')?.1.split_whitespace().nth(1)?.parse().ok()?;
-            (ppid == parent).then_some(pid)
-        })
-        .collect()
+    processes(|pid, dir| {
+        let stat = std::fs::read_to_string(dir.join("stat")).ok()?;
+        // pid (comm) state ppid ...: the fields after the last ')'.
+        let ppid: u32 = stat.rsplit_once(')')?.1.split_whitespace().nth(1)?.parse().ok()?;
+        (ppid == parent).then_some(pid)
+    })
 }
 
 impl Drop for Running {

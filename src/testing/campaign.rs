@@ -178,10 +178,7 @@ pub fn plan(seed: u64, run: u32, mix: &[Kind]) -> Plan {
     } else {
         rng.between(0, 4)
     };
-    for _ in 0..count.min(survivable.len() as u64 * 4) {
-        if survivable.is_empty() {
-            break;
-        }
+    for _ in 0..if survivable.is_empty() { 0 } else { count } {
         let kind = survivable[rng.between(0, survivable.len() as u64 - 1) as usize];
         let kills = plan.faults.iter().filter(|f| f.kind == Kind::ControllerKill).count();
         if kind == Kind::ControllerKill && kills >= MAX_KILLS {
@@ -792,8 +789,9 @@ fn judge(
     }
 }
 
-/// Wait until no process of `instance` is left, at most the launch's
-/// wind-down and the margin; whether they went.
+/// Wait until no process of `instance` is left, at most 8 s (the wind-down
+/// of the campaign's `ipc.timeout = 2` and the supervisor's graces) and
+/// [`STOP_MARGIN`]; whether they went (those left are killed).
 fn await_gone(instance: &str) -> Result<(), Vec<String>> {
     let given_up = Instant::now() + Duration::from_secs(8) + STOP_MARGIN;
     loop {
@@ -802,7 +800,7 @@ fn await_gone(instance: &str) -> Result<(), Vec<String>> {
             return Ok(());
         }
         if Instant::now() > given_up {
-            for (program, _) in [("balloon-plant", 0), ("balloon-controller", 0)] {
+            for program in ["balloon-plant", "balloon-controller"] {
                 super::signal_all(program, instance, Signal::SIGKILL);
             }
             return Err(left);

@@ -224,39 +224,32 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_full_disk_keeps_whole_rows_only() {
-        let mut lines = Lines {
+    /// A file on a disk with `room` bytes.
+    fn small(room: usize) -> Lines<Small> {
+        Lines {
             file: Small {
                 bytes: Vec::new(),
-                room: 12,
+                room,
             },
             len: 0,
-        };
+        }
+    }
+
+    #[test]
+    fn a_full_disk_keeps_whole_rows_only() {
+        let mut lines = small(12);
         lines.write(b"h\n1,2\n").unwrap();
         // The second block reaches the disk up to the middle of `5,6`.
         let e = lines.write(b"3,4\n5,6\n7,8\n").unwrap_err();
         assert_eq!(e.kind(), io::ErrorKind::StorageFull);
         assert_eq!(String::from_utf8(lines.file.bytes.clone()).unwrap(), "h\n1,2\n3,4\n");
         // Nothing of a block fits: the file stays as it was.
-        let mut lines = Lines {
-            file: Small {
-                bytes: Vec::new(),
-                room: 6,
-            },
-            len: 0,
-        };
+        let mut lines = small(6);
         lines.write(b"h\n1,2\n").unwrap();
         assert!(lines.write(b"3,4\n").is_err());
         assert_eq!(lines.file.bytes, b"h\n1,2\n");
         // A row cut in the middle of the first block: not even the header.
-        let mut lines = Lines {
-            file: Small {
-                bytes: Vec::new(),
-                room: 1,
-            },
-            len: 0,
-        };
+        let mut lines = small(1);
         assert!(lines.write(b"h\n").is_err());
         assert!(lines.file.bytes.is_empty());
     }
