@@ -194,7 +194,10 @@ fn readers_past_the_eight_slots_are_refused_as_such() {
     match TelemetryReader::open(&nodes[TELEMETRY_READERS], &name) {
         Err(AttachError::Link(e @ LinkError::SlotsTaken { slots: 8, .. })) => {
             let message = e.to_string();
-            assert!(message.contains("all 8 reader slots of") && message.contains(&name), "{message}");
+            assert!(
+                message.contains("all 8 reader slots of") && message.contains(&name),
+                "{message}"
+            );
         }
         Err(e) => panic!("refused otherwise: {e}"),
         Ok(_) => panic!("a ninth reader attached"),

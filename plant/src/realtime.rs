@@ -113,7 +113,9 @@ impl<P: Port> Realtime<P> {
             } else {
                 cpu.as_secs_f64() / wall.as_secs_f64()
             },
-            started_unix: self.started.map(|_| balloon_core::usage::unix_seconds() - wall.as_secs_f64()),
+            started_unix: self
+                .started
+                .map(|_| balloon_core::usage::unix_seconds() - wall.as_secs_f64()),
         };
         let ipc = IpcStats {
             round_trip_ns: self.answers.round_trips.percentiles(),
