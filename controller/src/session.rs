@@ -198,12 +198,10 @@ impl Session {
         let learn = self.frozen_until.is_none_or(|f| msg.seq >= f) && msg.flags & SAMPLE_STALE == 0;
         self.served.replaced_inputs += u64::from(msg.replaced_input().is_some());
         let mut command = answer(self.law.as_mut(), msg, self.use_rate, learn, &self.safe, self.plans);
-        if command.flags & COMMAND_SAFE == 0 {
-            self.ramp.apply(&mut command);
-        }
         if command.flags & COMMAND_SAFE != 0 {
             self.served.safe += 1;
         } else {
+            self.ramp.apply(&mut command);
             self.served.answered += 1;
         }
         let period_closed = self.period_ticks.and_then(|n| {

@@ -220,7 +220,7 @@ fn add_restarts(summary: &mut Summary, ended: &Ended) {
 }
 
 /// The outage (start, end; an open end lasted to the end of the run)
-/// nearest to time `at`: one that spans it, else the one that starts
+/// nearest to time `at`: one that spans it, else the one with an end
 /// closest to it.
 fn nearest_outage(outages: &[(Option<f64>, Option<f64>)], at: f64) -> Option<(Option<f64>, Option<f64>)> {
     let distance = |&(start, end): &(Option<f64>, Option<f64>)| {

@@ -178,7 +178,9 @@ pub fn plan(seed: u64, run: u32, mix: &[Kind]) -> Plan {
     } else {
         rng.between(0, 4)
     };
-    for _ in 0..if survivable.is_empty() { 0 } else { count } {
+    // Drawn whatever the mix, so that a schedule depends on the seed alone.
+    let count = if survivable.is_empty() { 0 } else { count };
+    for _ in 0..count {
         let kind = survivable[rng.between(0, survivable.len() as u64 - 1) as usize];
         let kills = plan.faults.iter().filter(|f| f.kind == Kind::ControllerKill).count();
         if kind == Kind::ControllerKill && kills >= MAX_KILLS {

@@ -144,16 +144,19 @@ impl RawScene {
 
     /// `safety.command_timeout` in ticks (at least one).
     pub fn command_timeout_ticks(&self) -> u64 {
-        let tick_seconds = self.run.tick * self.time_unit_seconds();
-        ((self.safety.command_timeout / tick_seconds) * (1.0 - 1e-12))
-            .ceil()
-            .max(1.0) as u64
+        self.ticks_of(self.safety.command_timeout).max(1)
     }
 
     /// `safety.resume_ramp` in ticks (0: no ramp).
     pub fn resume_ramp_ticks(&self) -> u64 {
+        self.ticks_of(self.safety.resume_ramp)
+    }
+
+    /// Seconds of the balloon's time as whole ticks, rounded up (a
+    /// relative 1e-12 under a whole number counts as it).
+    fn ticks_of(&self, seconds: f64) -> u64 {
         let tick_seconds = self.run.tick * self.time_unit_seconds();
-        ((self.safety.resume_ramp / tick_seconds) * (1.0 - 1e-12)).ceil() as u64
+        ((seconds / tick_seconds) * (1.0 - 1e-12)).ceil() as u64
     }
 
     /// Wall-clock period of a realtime tick, seconds.
