@@ -15,7 +15,9 @@
 //!
 //! The daemons (`balloon-plant`, `balloon-controller`) link the core only.
 
-pub use balloon_core::{control, daemon, exit, integrate, ipc, job, model, output, scene, tick, units, usage, wire};
+pub use balloon_core::{
+    control, daemon, exit, integrate, ipc, job, model, output, scene, scheduling, tick, units, usage, wire,
+};
 
 pub mod analysis;
 pub mod cli;

@@ -24,6 +24,7 @@ use balloon_core::ipc::{self, Link, LinkError, Pacer, Received, Wake, HYBRID_SPI
 use balloon_core::job::{self, JobError};
 use balloon_core::output::ControllerStats;
 use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
+use balloon_core::scheduling::{Claim, Request, Role, SchedulingError};
 use balloon_core::usage::{cpu_time, max_rss_kib};
 use balloon_core::wire::{CommandMsg, NodeNames, SampleMsg, ServiceNames};
 use std::path::PathBuf;
@@ -45,6 +46,8 @@ pub enum ControllerError {
     Job(#[from] JobError),
     #[error(transparent)]
     Link(LinkError),
+    #[error(transparent)]
+    Scheduling(#[from] SchedulingError),
     /// Only a port of the instance's services already taken, not any failure
     /// to open one.
     #[error("another controller already serves this instance")]
@@ -56,6 +59,7 @@ impl ControllerError {
         match self {
             Self::Job(e) => e.exit_code(),
             Self::Link(_) | Self::Refused(_) => balloon_core::exit::LOOP,
+            Self::Scheduling(_) => balloon_core::exit::BAD_INPUT,
         }
     }
 }
@@ -74,6 +78,8 @@ impl From<LinkError> for ControllerError {
 /// it asks for.
 pub fn run(options: &Options) -> Result<ControllerStats, ControllerError> {
     let scene = &options.scene;
+    // First, before any other thread: the checkpoint writer is not the loop's.
+    let claim = Claim::new(&Request::new(&scene.realtime, Role::Controller))?;
     let start = job::start(scene)?;
     let mut law = control::from_scene(scene, start.require_lambda_eq(scene)?);
     let checkpoint = options
@@ -96,6 +102,7 @@ pub fn run(options: &Options) -> Result<ControllerStats, ControllerError> {
     let sample_timeout = Duration::from_secs_f64(scene.safety.sample_timeout);
     // Wall and CPU time at the first sample answered, for the CPU share.
     let mut started: Option<(Instant, Duration)> = None;
+    let thread = claim.enter_loop();
     loop {
         let received = match &mut pacing {
             Some((arrivals, pacer)) => paced_recv(&link, &node, arrivals, pacer, sample_timeout)?,
@@ -125,6 +132,7 @@ pub fn run(options: &Options) -> Result<ControllerStats, ControllerError> {
     }
     let mut served = session.served();
     served.max_rss_kib = max_rss_kib();
+    served.scheduling = Some(claim.report(&thread));
     if let Some((_, pacer)) = &pacing {
         served.oversleep_ns = Some(pacer.oversleep());
         tracing::debug!(margin = ?pacer.margin(), "paced wait's margin at the end");

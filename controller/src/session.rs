@@ -170,7 +170,7 @@ impl Session {
 
     /// The counters so far (the daemon adds its measurements).
     pub fn served(&self) -> ControllerStats {
-        self.served
+        self.served.clone()
     }
 
     /// A sample came: its answer, or the end of the run.

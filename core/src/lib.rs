@@ -13,6 +13,8 @@
 //! - [`output`]: traces and summaries, written as the run goes.
 //! - [`wire`]: the messages between plant and controller; [`ipc`]: the iceoryx2 link.
 //! - [`units`]: the one crossing between the core's units and SI.
+//! - [`scheduling`]: the loop thread's claim on the machine (real-time
+//!   priority, pinned CPUs, locked memory).
 //! - [`daemon`], [`exit`], [`usage`]: what every process shares at its edge.
 //!
 //! Dependencies point one way: `model` ← `integrate` ← `control` ← `tick` ←
@@ -29,6 +31,7 @@ pub mod job;
 pub mod model;
 pub mod output;
 pub mod scene;
+pub mod scheduling;
 pub mod tick;
 pub mod units;
 pub mod usage;

@@ -24,6 +24,7 @@ use balloon_core::ipc::{self, LinkError, PeerWait};
 use balloon_core::job::{self, JobError};
 use balloon_core::output::{IpcStats, LoopStats, Summary};
 use balloon_core::scene::{DriverKind, LoopMode, Scene};
+use balloon_core::scheduling::{Claim, Request, Role, SchedulingError};
 use balloon_core::wire::{NodeNames, ServiceNames};
 use cycle::Sides;
 use driver_log::DriverLog;
@@ -51,6 +52,8 @@ pub enum PlantError {
     Link(#[from] LinkError),
     #[error(transparent)]
     Prepare(#[from] select::PrepareError),
+    #[error(transparent)]
+    Scheduling(#[from] SchedulingError),
     #[error("interrupted before the controller connected")]
     Interrupted,
 }
@@ -61,16 +64,23 @@ impl PlantError {
         match self {
             Self::Job(e) => e.exit_code(),
             Self::Link(_) => balloon_core::exit::LOOP,
-            Self::Prepare(_) => balloon_core::exit::BAD_INPUT,
+            Self::Prepare(_) | Self::Scheduling(_) => balloon_core::exit::BAD_INPUT,
             Self::Interrupted => balloon_core::exit::OK,
         }
     }
 }
 
 /// Check that `scene` can start — its equilibrium, its driver's inputs (a
-/// replay file is read and checked) — without connecting to anything.
+/// replay file is read and checked), what both loops ask of the machine
+/// (`[realtime]`'s scheduling, claimed and let go) — without connecting to
+/// anything.
 pub fn check(scene: &Scene) -> Result<(), PlantError> {
     job::start(scene)?;
+    for role in [Role::Plant, Role::Controller] {
+        let request = Request::new(&scene.realtime, role);
+        // On a thread of its own: the claim changes the thread that makes it.
+        std::thread::scope(|s| s.spawn(|| Claim::new(&request).map(drop)).join()).unwrap_or_else(|_| Ok(()))?;
+    }
     select::prepare(scene)?;
     Ok(())
 }
@@ -79,6 +89,9 @@ pub fn check(scene: &Scene) -> Result<(), PlantError> {
 /// are written as the run goes.
 pub fn run(options: &Options) -> Result<Summary, PlantError> {
     let scene = &options.scene;
+    // First, before any other thread: the threads started from here on
+    // (telemetry, the writers) are not the loop's.
+    let claim = Claim::new(&Request::new(&scene.realtime, Role::Plant))?;
     let start = job::start(scene)?;
     let prepared = select::prepare(scene)?;
     let nodes = NodeNames::new(&options.instance);
@@ -106,6 +119,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             log: log.as_mut(),
             watcher: telemetry.as_mut().map(|t| t as &mut dyn cycle::Watcher),
         };
+        let thread = claim.enter_loop();
         let (report, driver, stats) = match scene.run.mode {
             LoopMode::Lockstep => {
                 let mut link = lockstep::Lockstep::new(exchange, scene);
@@ -137,6 +151,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             faults_unlisted,
             driver,
             plant_max_rss_kib: balloon_core::usage::max_rss_kib(),
+            scheduling: Some(claim.report(&thread)),
         };
         Ok((report, Some(loop_stats)))
     });

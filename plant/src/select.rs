@@ -51,7 +51,7 @@ pub fn prepare(scene: &Scene) -> Result<Prepared, PrepareError> {
             let (_, safe) = boundary(scene);
             let tick = std::time::Duration::from_secs_f64(scene.realtime_period_seconds());
             ModbusDriver::connect(cfg, safe, tick, scene.realtime.time_scale)
-                .map(|d| Prepared::Modbus(Box::new(d)))
+                .map(|d| Prepared::Modbus(Box::new(d.at_priority(scene.realtime.priority))))
                 .map_err(|(key, message)| PrepareError::Modbus { key, message })
         }
         PlantDriver::Model | PlantDriver::MockRig => Ok(Prepared::Model),

@@ -286,7 +286,7 @@ fn print_table(scene: &Scene, s: &Summary, ended: &Ended) {
         let controller_cpu = s
             .daemons
             .as_ref()
-            .and_then(|d| d.controller)
+            .and_then(|d| d.controller.as_ref())
             .map_or(f64::NAN, |c| c.cpu_share);
         println!(
             "  realtime: period {:.1} µs, late {} / missing {} of {} ticks, longest gap {} ticks, CPU plant {:.2} controller {:.2}",
@@ -302,6 +302,15 @@ fn print_table(scene: &Scene, s: &Summary, ended: &Ended) {
             println!("  steady window: {n} ticks served by a late, held or safe command");
         }
         println!("  tick lateness: {}", us(&rt.lateness_ns));
+    }
+    let controller = s.daemons.as_ref().and_then(|d| d.controller.as_ref());
+    for (daemon, granted) in [
+        ("plant", stats.scheduling.as_ref()),
+        ("controller", controller.and_then(|c| c.scheduling.as_ref())),
+    ] {
+        if let Some(g) = granted {
+            println!("  {daemon} loop thread: {}", crate::scheduling::describe(g));
+        }
     }
     if let Some(e) = &s.error {
         println!("  stopped: {e}");

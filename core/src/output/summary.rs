@@ -85,7 +85,7 @@ pub struct Daemons {
 }
 
 /// What the controller daemon did over a run.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct ControllerStats {
     /// Samples answered by the control law.
     pub answered: u64,
@@ -104,6 +104,9 @@ pub struct ControllerStats {
     pub oversleep_ns: Option<Percentiles>,
     /// The controller's peak resident memory, KiB.
     pub max_rss_kib: u64,
+    /// What the controller's loop thread was granted and what the run cost it.
+    #[serde(default)]
+    pub scheduling: Option<crate::scheduling::LoopScheduling>,
 }
 
 /// Percentiles of a latency, nanoseconds.
@@ -226,6 +229,10 @@ pub struct LoopStats {
     pub driver: DriverStats,
     /// The plant's peak resident memory, KiB (flat in the run's length).
     pub plant_max_rss_kib: u64,
+    /// What the plant's loop thread was granted (`[realtime]`'s scheduling)
+    /// and what the run cost it.
+    #[serde(default)]
+    pub scheduling: Option<crate::scheduling::LoopScheduling>,
 }
 
 /// What the plant's driver did.

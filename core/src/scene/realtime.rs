@@ -20,6 +20,27 @@ pub enum WaitStrategy {
     Paced,
 }
 
+/// How a daemon keeps its loop's CPUs from falling into deep idle between
+/// ticks (a halted CPU takes tens of µs to ms to wake).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CpuIdle {
+    /// Whatever the machine does.
+    #[default]
+    Os,
+    /// Hold `/dev/cpu_dma_latency` at 0 for the run, as cyclictest does:
+    /// the cpuidle governor then keeps to the shallowest state. Does nothing
+    /// on a machine without a cpuidle driver (a VM that halts its CPUs).
+    Shallow,
+    /// A thread at `SCHED_IDLE` on each of the loop's CPUs polls whenever
+    /// nothing else runs there, so the CPU never halts: the fastest wake-up,
+    /// at the cost of those CPUs shown 100 % busy. Needs pinned loops.
+    Poll,
+}
+
+/// The highest SCHED_FIFO priority Linux gives.
+pub const MAX_PRIORITY: u8 = 99;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Realtime {
@@ -30,6 +51,19 @@ pub struct Realtime {
     /// Fraction of a tick the plant waits for the answer to its sample
     /// before it holds the previous command (realtime mode).
     pub deadline: f64,
+    /// The loop threads' scheduling: 0 the normal scheduler, 1–99
+    /// SCHED_FIFO at that priority (both daemons, and the Modbus I/O thread
+    /// the plant waits on).
+    pub priority: u8,
+    /// CPUs the plant's loop thread runs on (empty: wherever the process may).
+    pub plant_cpus: Vec<usize>,
+    /// CPUs the controller's loop thread runs on (empty: wherever the process may).
+    pub controller_cpus: Vec<usize>,
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)` in both daemons before their
+    /// loops start: no page of theirs is ever paged out or faulted in on a tick.
+    pub lock_memory: bool,
+    /// How the loop's CPUs are kept awake between ticks.
+    pub cpu_idle: CpuIdle,
 }
 
 impl Default for Realtime {
@@ -38,9 +72,17 @@ impl Default for Realtime {
             time_scale: 100.0,
             wait: WaitStrategy::Hybrid,
             deadline: 0.5,
+            priority: 0,
+            plant_cpus: Vec::new(),
+            controller_cpus: Vec::new(),
+            lock_memory: false,
+            cpu_idle: CpuIdle::Os,
         }
     }
 }
+
+/// A CPU index Linux can name (its `CPU_SETSIZE`).
+pub const CPU_LIMIT: usize = 1024;
 
 impl Realtime {
     pub(super) fn validate(&self) -> Result<(), SceneError> {
@@ -52,8 +94,66 @@ impl Realtime {
                 "must lie in (0, 1] (a fraction of the tick)",
             ));
         }
+        if self.priority > MAX_PRIORITY {
+            return Err(SceneError::range(
+                "realtime.priority",
+                self.priority,
+                "must be 0 (the normal scheduler) or 1-99 (SCHED_FIFO)",
+            ));
+        }
+        for (key, cpus) in [
+            ("realtime.plant_cpus", &self.plant_cpus),
+            ("realtime.controller_cpus", &self.controller_cpus),
+        ] {
+            check_cpus(key, cpus)?;
+            if self.cpu_idle == CpuIdle::Poll && cpus.is_empty() {
+                return Err(SceneError::range(
+                    key,
+                    "[]",
+                    "must name the loop's CPUs with realtime.cpu_idle = \"poll\" (the poll threads go there)",
+                ));
+            }
+        }
+        if self.priority > 0 && self.wait == WaitStrategy::Spin && !self.loops_apart() {
+            return Err(SceneError::range(
+                "realtime.wait",
+                "\"spin\"",
+                format!(
+                    "spins without pause, and with realtime.priority = {} two spinning loops that may share a CPU \
+                     lock each other out; pin them apart (realtime.plant_cpus and realtime.controller_cpus \
+                     with no CPU in common), or wait \"hybrid\" or \"paced\"",
+                    self.priority
+                ),
+            ));
+        }
         Ok(())
     }
+
+    /// Whether both loops are pinned and share no CPU.
+    pub fn loops_apart(&self) -> bool {
+        !self.plant_cpus.is_empty()
+            && !self.controller_cpus.is_empty()
+            && self.plant_cpus.iter().all(|c| !self.controller_cpus.contains(c))
+    }
+}
+
+fn check_cpus(key: &str, cpus: &[usize]) -> Result<(), SceneError> {
+    let shown = || format!("{cpus:?}");
+    if let Some(cpu) = cpus.iter().find(|&&c| c >= CPU_LIMIT) {
+        return Err(SceneError::range(
+            key,
+            shown(),
+            format!("names CPU {cpu}: CPUs are numbered 0-{}", CPU_LIMIT - 1),
+        ));
+    }
+    if let Some((i, cpu)) = cpus.iter().enumerate().find(|(i, c)| cpus[..*i].contains(c)) {
+        return Err(SceneError::range(
+            key,
+            shown(),
+            format!("names CPU {cpu} twice (at {i}): each CPU once"),
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -67,6 +167,7 @@ mod tests {
             time_scale: 1.0,
             wait: WaitStrategy::Paced,
             deadline: 1.0,
+            ..Realtime::default()
         };
         assert_eq!(rig.validate(), Ok(()));
         let stopped = Realtime {
@@ -81,5 +182,40 @@ mod tests {
             };
             assert_refused(late.validate(), "realtime.deadline");
         }
+    }
+
+    #[test]
+    fn scheduling_keys_are_checked_before_any_machine_is_asked() {
+        let fifo = |wait, plant: &[usize], controller: &[usize]| Realtime {
+            priority: 80,
+            wait,
+            plant_cpus: plant.to_vec(),
+            controller_cpus: controller.to_vec(),
+            ..Realtime::default()
+        };
+        assert_eq!(fifo(WaitStrategy::Hybrid, &[], &[]).validate(), Ok(()));
+        assert_eq!(fifo(WaitStrategy::Spin, &[1], &[0]).validate(), Ok(()));
+        for (plant, controller) in [(&[][..], &[0][..]), (&[1], &[]), (&[0, 1], &[1])] {
+            assert_refused(fifo(WaitStrategy::Spin, plant, controller).validate(), "realtime.wait");
+        }
+        let too_high = Realtime {
+            priority: 100,
+            ..Realtime::default()
+        };
+        assert_refused(too_high.validate(), "realtime.priority");
+        assert_refused(
+            fifo(WaitStrategy::Hybrid, &[1, 1], &[]).validate(),
+            "realtime.plant_cpus",
+        );
+        assert_refused(
+            fifo(WaitStrategy::Hybrid, &[], &[CPU_LIMIT]).validate(),
+            "realtime.controller_cpus",
+        );
+        let poll_unpinned = Realtime {
+            cpu_idle: CpuIdle::Poll,
+            plant_cpus: vec![1],
+            ..Realtime::default()
+        };
+        assert_refused(poll_unpinned.validate(), "realtime.controller_cpus");
     }
 }

@@ -90,9 +90,19 @@ pub struct ModbusDriver {
     time_scale: f64,
     last: Sample,
     seen: u64,
+    /// The loop's real-time priority (`realtime.priority`), which the I/O
+    /// thread the loop waits on runs at too.
+    priority: u8,
 }
 
 impl ModbusDriver {
+    /// Run the I/O thread at the loop's real-time priority (0: the normal
+    /// scheduler); its CPUs are the loop's, which it inherits.
+    pub fn at_priority(mut self, priority: u8) -> Self {
+        self.priority = priority;
+        self
+    }
+
     /// Connect to the box and read the sensor and the DAC register once, so
     /// that an address nothing listens on or a register the device does not
     /// have is found before the loop starts. `tick` is the loop's period,
@@ -143,6 +153,7 @@ impl ModbusDriver {
             time_scale,
             last: sample,
             seen: 0,
+            priority: 0,
         };
         if cfg.exchange == ModbusExchange::ReadWrite {
             // Try function 23 now, writing what the DAC holds (or, unread,
@@ -378,10 +389,17 @@ impl Driver for ModbusDriver {
         // The thread sleeps between exchanges; the idle wait only bounds how
         // long it takes to notice a stop if the loop never writes.
         let idle = self.tick.max(Duration::from_millis(1)) * 4;
+        let priority = self.priority;
         self.io = Some(
             std::thread::Builder::new()
                 .name("modbus-io".into())
-                .spawn(move || serve(link, cfg, shared, idle))
+                .spawn(move || {
+                    // The loop's claim was granted this priority already.
+                    if let Err(e) = balloon_core::scheduling::join_loop(priority) {
+                        tracing::warn!("the Modbus I/O thread stays at the normal scheduler: {e}");
+                    }
+                    serve(link, cfg, shared, idle)
+                })
                 .map_err(|e| DriverError::Device(format!("cannot start the Modbus I/O thread: {e}")))?,
         );
         Ok(())
