@@ -1,7 +1,8 @@
 //! `plant.driver = "modbus"` against a real Modbus TCP server: `balloon-daq`
 //! (tokio-modbus's server, plant/src/daq_emulator.rs) laid out as a LabJack
 //! T7, with the balloon model integrated on the wall clock behind its
-//! registers. A closed ILC-PD loop through the registers at 51 Hz with
+//! registers. A closed ILC-PD loop through the registers at 823 Hz (the
+//! rig scene's real-time scheduling, the box at a priority above it) with
 //! either exchange, compared with the same loop on the model driver, its
 //! recorded error recomputed from the driver's log; the server killed
 //! mid-run (exit 5, the fault recorded, the trace kept); a slow server
@@ -30,6 +31,21 @@ const ONE_ROUND_TRIP: &str = "plant.modbus.exchange=\"read-write\"";
 /// the runs or more; at 206 Hz it still did in a busy quarter of an hour
 /// (4 runs in 6); at 51 Hz the same stall is a tick or two.
 const SLOWED: &str = "realtime.time_scale=32";
+
+/// A rig's rate: the loop at 823 Hz (a 1.2 ms tick), the balloon at half
+/// its own speed. The rig scene's keys run both loops at SCHED_FIFO 80 on
+/// CPUs of their own, which is what lets the VM's stalls pass them by
+/// (docs/loop-bench.md); at the normal scheduler this rate lost 10 runs in
+/// 12 in a busy quarter of an hour.
+const RIG_RATE: &str = "realtime.time_scale=2";
+
+/// With [`RIG_RATE`]: 20 ms a request (16 ticks) before it counts as timed
+/// out, not the LabJack scene's 5 ms (4 ticks).
+const RIG_PATIENT: &str = "plant.modbus.timeout=0.02";
+
+/// The box's own priority, above the loop's: hardware does not slow down
+/// when the PC is busy, and the box in software stands in for it.
+const BOX_PRIORITY: [&str; 2] = ["--priority", "90"];
 
 /// With [`SLOWED`]: 100 ms a request before it counts as timed out (five
 /// ticks), not the LabJack scene's 5 ms, which a stall of this VM exceeds
@@ -232,11 +248,11 @@ fn assert_error_is_the_readings(dir: &Path, s: &serde_json::Value) {
 }
 
 #[test]
-fn at_51_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
+fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
     let _turn = turn();
-    // The LabJack scene at 51 Hz ([`SLOWED`]; its own 1.6 kHz is
+    // The LabJack scene at 823 Hz ([`RIG_RATE`]; its own 1.6 kHz is
     // benches/modbus.sh's), through either exchange (function 23 in one
-    // round trip, or 16 then 3).
+    // round trip, or 16 then 3), the box at [`BOX_PRIORITY`].
     // Up to three runs each, until one completes: every run, whatever the
     // VM did, records the error of its readings and ends cleanly or as a
     // device fault the VM's stalls explain; the tight bound is for a run
@@ -246,7 +262,11 @@ fn at_51_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
         let set = format!("plant.modbus.exchange=\"{exchange}\"");
         let mut completed = false;
         for attempt in 1..=3 {
-            let (dir, s, code) = run_against(&format!("track-{exchange}"), &[&set, SLOWED, PATIENT], &[]);
+            let (dir, s, code) = run_against(
+                &format!("track-{exchange}"),
+                &[&set, RIG_RATE, RIG_PATIENT],
+                &BOX_PRIORITY,
+            );
             let ticks = s["ticks"].as_u64().unwrap();
             let trace = Csv::read(&dir.join("trace.csv"));
             // A row for every integrated tick and T = 0's, however it ended.
@@ -261,7 +281,7 @@ fn at_51_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
             let (median, worst) = late_periods(&s);
             let dropped = s["driver"]["dropped_readings"].as_u64().unwrap();
             eprintln!(
-                "{exchange} at 51 Hz, run {attempt}: PD phase {pd:.2} % of A, periods 10–20 median {median:.2} %, \
+                "{exchange} at 823 Hz, run {attempt}: PD phase {pd:.2} % of A, periods 10–20 median {median:.2} %, \
                  worst {worst:.2} %, {dropped} of {ticks} ticks without a new reading, lateness p99 {} ns, \
                  exchange {}; on the model: {model_pd:.2} %, {model_steady:.4} %",
                 s["realtime"]["lateness_ns"]["p99"], s["driver"]["request_ns"]

@@ -95,8 +95,13 @@ pub enum SchedulingError {
          wait \"hybrid\" or \"paced\", or pin the loops so that a CPU is left over"
     )]
     SpinTakesEveryCpu { priority: u8, cpus: String },
-    #[error("realtime.priority = {priority}: SCHED_FIFO refused ({error}): {why}")]
-    Priority { priority: u8, error: String, why: String },
+    #[error("{key} = {priority}: SCHED_FIFO refused ({error}): {why}")]
+    Priority {
+        key: &'static str,
+        priority: u8,
+        error: String,
+        why: String,
+    },
     #[error("realtime.lock_memory = true: {what}: {why}")]
     Memory { what: String, why: String },
     #[error("realtime.cpu_idle: {0}")]
@@ -110,19 +115,20 @@ pub enum SchedulingError {
 }
 
 /// How to allow real-time priority, for the refusal.
-fn priority_hint(priority: u8, errno: nix::errno::Errno) -> String {
+fn priority_hint(key: &str, priority: u8, errno: nix::errno::Errno) -> String {
     let limit = machine::soft_limit(Resource::RLIMIT_RTPRIO);
     let nice = machine::has_capability(CAP_SYS_NICE);
     if errno == nix::errno::Errno::EPERM && (nice == Some(true) || limit.is_none_or(|l| l >= u64::from(priority))) {
-        return "the limits allow it, so the process's control group has no real-time budget \
-                (cpu.rt_runtime_us = 0 in its cgroup, as in a container or a systemd slice); give the group a \
-                budget, or set realtime.priority = 0 (the normal scheduler)"
-            .into();
+        return format!(
+            "the limits allow it, so the process's control group has no real-time budget \
+             (cpu.rt_runtime_us = 0 in its cgroup, as in a container or a systemd slice); give the group a \
+             budget, or set {key} = 0 (the normal scheduler)"
+        );
     }
     format!(
         "this process has no CAP_SYS_NICE and RLIMIT_RTPRIO is {}; allow it with `@realtime - rtprio {priority}` in \
          /etc/security/limits.conf (then log in again), `sudo setcap cap_sys_nice+ep <binary>`, or LimitRTPRIO={priority} \
-         in a systemd unit; or set realtime.priority = 0 (the normal scheduler)",
+         in a systemd unit; or set {key} = 0 (the normal scheduler)",
         limit.map_or("unlimited".to_string(), |l| l.to_string())
     )
 }
@@ -230,11 +236,7 @@ impl Claim {
             });
         }
         if request.priority > 0 {
-            set_fifo(request.priority, true).map_err(|errno| SchedulingError::Priority {
-                priority: request.priority,
-                error: errno.desc().to_string(),
-                why: priority_hint(request.priority, errno),
-            })?;
+            set_fifo(request.priority, true).map_err(|errno| refused(PRIORITY_KEY, request.priority, errno))?;
         }
         if request.lock_memory {
             lock_memory()?;
@@ -369,11 +371,46 @@ pub fn join_loop(priority: u8) -> Result<(), SchedulingError> {
     if priority == 0 {
         return Ok(());
     }
-    set_fifo(priority, false).map_err(|errno| SchedulingError::Priority {
+    set_fifo(priority, false).map_err(|errno| refused(PRIORITY_KEY, priority, errno))
+}
+
+/// The scene key of the loops' priority.
+const PRIORITY_KEY: &str = "realtime.priority";
+
+fn refused(key: &'static str, priority: u8, errno: nix::errno::Errno) -> SchedulingError {
+    SchedulingError::Priority {
+        key,
         priority,
         error: errno.desc().to_string(),
-        why: priority_hint(priority, errno),
-    })
+        why: priority_hint(key, priority, errno),
+    }
+}
+
+/// A whole process at one priority on `cpus` (the DAQ box in software,
+/// which stands in for hardware the PC's load does not reach): the calling
+/// thread and every thread it starts after. `keys` name the priority and
+/// the CPUs in a refusal (the box's flags).
+pub fn whole_process(keys: (&'static str, &'static str), priority: u8, cpus: &[usize]) -> Result<(), SchedulingError> {
+    let allowed = machine::allowed_cpus();
+    if let Some(&cpu) = cpus.iter().find(|c| !allowed.contains(c)) {
+        return Err(SchedulingError::NoSuchCpu {
+            key: keys.1,
+            cpus: cpus.to_vec(),
+            cpu,
+            allowed: cpu_list(&allowed),
+        });
+    }
+    if !cpus.is_empty() {
+        sched_setaffinity(Pid::from_raw(0), &cpu_set(cpus)).map_err(|e| SchedulingError::Affinity {
+            key: keys.1,
+            cpus: cpu_list(cpus),
+            error: e.desc().to_string(),
+        })?;
+    }
+    if priority > 0 {
+        set_fifo(priority, false).map_err(|errno| refused(keys.0, priority, errno))?;
+    }
+    Ok(())
 }
 
 /// The loop thread while it runs: its usage at the first tick.

@@ -31,6 +31,14 @@ struct Args {
     /// How late, in milliseconds.
     #[arg(long, value_name = "MS", default_value_t = 0.0)]
     slow_ms: f64,
+    /// Run the box at SCHED_FIFO this priority (1-99; 0: the normal
+    /// scheduler): hardware is not slowed by the PC's load, and a box in
+    /// software stands in for it best above the loop's own priority.
+    #[arg(long, value_name = "P", default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
+    priority: u8,
+    /// Run the box on these CPUs only (comma-separated, e.g. `1` or `0,1`).
+    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    cpus: Vec<usize>,
 }
 
 fn main() -> ExitCode {
@@ -46,6 +54,10 @@ fn main() -> ExitCode {
             args.slow_ms
         );
         return ExitCode::from(balloon_core::exit::BAD_INPUT);
+    }
+    // Before any thread of the box exists: they all inherit it.
+    if let Err(e) = balloon_core::scheduling::whole_process(("--priority", "--cpus"), args.priority, &args.cpus) {
+        return balloon_core::daemon::report_failure(&e, balloon_core::exit::BAD_INPUT);
     }
     let options = Options {
         listen: args.listen,
