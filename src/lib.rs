@@ -26,6 +26,7 @@ pub mod launch;
 pub mod live;
 pub mod monitor;
 pub mod plot;
+pub mod procfs;
 pub mod simulate;
 pub mod stability;
 pub mod study;

@@ -354,6 +354,25 @@ fn the_dashboard_follows_a_real_realtime_launch_and_quits_on_q() {
         "{more} ticks in about a second:\n{second}"
     );
     assert!(number_after(&second, "ticks ") <= 20_001);
+    // The rig scene's loop threads, as the kernel granted them: FIFO 80,
+    // the plant on CPU 1 and the controller on CPU 0, memory locked.
+    let out = once(&instance, "5");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let snapshot: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let threads = snapshot["loop_threads"].as_array().unwrap();
+    for (daemon, cpu) in [("plant", "1"), ("controller", "0")] {
+        let t = threads
+            .iter()
+            .find(|t| t["daemon"] == daemon)
+            .unwrap_or_else(|| panic!("{snapshot}"));
+        assert_eq!(
+            (t["policy"].as_str(), t["priority"].as_u64()),
+            (Some("fifo"), Some(80)),
+            "{t}"
+        );
+        assert_eq!(t["cpus"], cpu, "{t}");
+        assert!(t["locked_kib"].as_u64().unwrap() > 1024, "{t}");
+    }
     tm.send("q");
     assert_eq!(tm.wait_exit(Duration::from_secs(10)), 0);
     assert!(launch.wait().unwrap().success());

@@ -166,6 +166,8 @@ pub fn run<D: Driver, X: Exchanger, O: Observer>(
 pub struct Sides<'a> {
     pub log: Option<&'a mut DriverLog>,
     pub watcher: Option<&'a mut dyn Watcher>,
+    /// The loop thread's usage, counted from the first tick on.
+    pub thread: Option<&'a balloon_core::scheduling::LoopThread>,
 }
 
 fn ticks<D: Driver, X: Exchanger, O: Observer>(
@@ -227,6 +229,9 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         seq: None,
         voltage: scales.from_volts(plan.safe_volts),
     };
+    if let Some(thread) = sides.thread {
+        thread.ticks_begin();
+    }
     for n in 0..=schedule.ticks {
         let t = n as f64 * tick;
         if let Err(reason) = link.await_tick(n) {

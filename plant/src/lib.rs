@@ -115,11 +115,12 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
                 DriverLog::create(&options.out).map_err(|e| JobError::output(&options.out.join("driver.csv"), e))?,
             ),
         };
+        let thread = claim.enter_loop();
         let sides = Sides {
             log: log.as_mut(),
             watcher: telemetry.as_mut().map(|t| t as &mut dyn cycle::Watcher),
+            thread: Some(&thread),
         };
-        let thread = claim.enter_loop();
         let (report, driver, stats) = match scene.run.mode {
             LoopMode::Lockstep => {
                 let mut link = lockstep::Lockstep::new(exchange, scene);

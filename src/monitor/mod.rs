@@ -13,6 +13,7 @@
 
 pub mod model;
 pub mod snapshot;
+pub mod threads;
 pub mod view;
 
 use crate::ipc::telemetry::{AttachError, TelemetryReader};
@@ -171,8 +172,13 @@ where
         paused: false,
     };
     let mut next_frame = Instant::now();
+    let mut next_look = Instant::now();
     loop {
         feed.pump(&mut model, Instant::now())?;
+        if Instant::now() >= next_look {
+            model.loop_threads = threads::read(instance);
+            next_look = Instant::now() + threads::REFRESH;
+        }
         if interrupted() {
             return Ok(());
         }
@@ -224,6 +230,7 @@ where
         if feed.pump(&mut model, now)? {
             std::thread::sleep(DRAIN);
             feed.pump(&mut model, Instant::now())?;
+            model.loop_threads = threads::read(instance);
             return Ok(model);
         }
         if now >= deadline {

@@ -121,6 +121,8 @@ pub struct Model {
     plant: Option<bool>,
     /// How long since the last message (the feed's clock).
     silence: std::time::Duration,
+    /// The daemons' loop threads, as last read from the kernel.
+    pub loop_threads: Vec<super::threads::LoopThread>,
 }
 
 impl Model {
@@ -130,6 +132,7 @@ impl Model {
         if self.run != Some(msg.run) {
             *self = Self {
                 plant: self.plant,
+                loop_threads: std::mem::take(&mut self.loop_threads),
                 run: Some(msg.run),
                 next_batch: msg.batch,
                 ..Self::default()

@@ -36,6 +36,8 @@ pub struct Snapshot {
     pub ended: bool,
     /// How the run ended (the RUN_END event's text), when it did.
     pub end: Option<String>,
+    /// The daemons' loop threads as the kernel has them (running daemons only).
+    pub loop_threads: Vec<super::threads::LoopThread>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -139,6 +141,7 @@ impl Snapshot {
                 .collect(),
             ended: end.is_some(),
             end: end.filter(|t| !t.is_empty()),
+            loop_threads: model.loop_threads.clone(),
         })
     }
 }

@@ -6,6 +6,7 @@
 //! the charts and lengthens the event log.
 
 use super::model::{ilc_name, LoopState, Model, Point};
+use super::threads::LoopThread;
 use crate::wire::telemetry::{PercentilesMsg, StatusMsg};
 use ratatui::layout::{Constraint, Layout};
 use ratatui::style::{Color, Modifier, Style};
@@ -310,7 +311,33 @@ fn figures_panel<'a>(model: &Model) -> Paragraph<'a> {
         percentiles_row("lateness", &s.lateness_ns),
         percentiles_row("round trip", &s.round_trip_ns),
     ];
+    let lines = lines
+        .into_iter()
+        .chain(model.loop_threads.iter().flat_map(loop_thread_rows));
     Paragraph::new(lines.into_iter().map(Line::from).collect::<Vec<_>>()).block(block)
+}
+
+/// A daemon's loop thread in two rows: `plant fifo 80 cpu 1 locked 214M`,
+/// then its page faults and preemptions so far.
+fn loop_thread_rows(t: &LoopThread) -> [String; 2] {
+    let policy = match t.policy {
+        "other" => "normal".to_string(),
+        p => format!("{p} {}", t.priority),
+    };
+    [
+        format!(
+            "{:<5} {policy} cpu {} locked {}M",
+            if t.daemon == "controller" { "ctrl" } else { t.daemon },
+            t.cpus,
+            t.locked_kib / 1024
+        ),
+        format!(
+            "      faults {} ({} major) preempted {}",
+            t.minor_faults + t.major_faults,
+            t.major_faults,
+            t.involuntary_switches
+        ),
+    ]
 }
 
 /// The last `rows` events, newest last.
@@ -423,6 +450,21 @@ pub(crate) mod tests {
                 m.apply(&x);
             }
         }
+        let thread = |daemon, policy, priority, cpus: &str| LoopThread {
+            daemon,
+            pid: 7,
+            policy,
+            priority,
+            cpus: cpus.into(),
+            locked_kib: 220_000,
+            minor_faults: 140,
+            major_faults: 2,
+            involuntary_switches: 3,
+        };
+        m.loop_threads = vec![
+            thread("plant", "fifo", 80, "1"),
+            thread("controller", "other", 0, "0-1"),
+        ];
         m
     }
 
@@ -447,6 +489,11 @@ pub(crate) mod tests {
             // Above a millisecond in whole µs, the columns still apart.
             assert_shows(&s, "round trip    2.1    3.2   5489  29786");
             assert_shows(&s, "CPU 12.5 %");
+            if h >= 48 {
+                assert_shows(&s, "plant fifo 80 cpu 1 locked 214M");
+                assert_shows(&s, "ctrl  normal cpu 0-1 locked 214M");
+                assert_shows(&s, "      faults 142 (2 major) preempted 3");
+            }
             assert_shows(&s, "lost 1 msgs here, 0 records plant");
             assert_shows(&s, "ILC ramping  K_ILC 0.750");
             assert_shows(&s, "t    26.000 fault     sensor-dropout: holding λ1");

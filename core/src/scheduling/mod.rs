@@ -280,7 +280,7 @@ impl Claim {
         }
         touch_stack();
         LoopThread {
-            start: ThreadUsage::now(),
+            start: std::cell::Cell::new(ThreadUsage::now()),
         }
     }
 
@@ -288,7 +288,7 @@ impl Claim {
     /// (call it on the loop's thread at the end of the loop).
     pub fn report(&self, thread: &LoopThread) -> LoopScheduling {
         let (policy, priority) = current_policy();
-        let used = ThreadUsage::now().since(&thread.start);
+        let used = ThreadUsage::now().since(&thread.start.get());
         LoopScheduling {
             policy,
             priority,
@@ -325,6 +325,15 @@ fn loops_cpus(request: &Request, allowed: &[usize]) -> Vec<usize> {
 /// Lock every page the process has and will have, and refuse a limit that
 /// leaves too little for what the run still allocates.
 fn lock_memory() -> Result<(), SchedulingError> {
+    // As the real-time wiki's recipe says: memory the allocator frees stays
+    // with the process (no trimming, no mmap of large blocks that munmap
+    // gives back), so that a block freed and allocated again on a tick is
+    // not mapped, locked and faulted in anew.
+    // SAFETY: mallopt only sets the allocator's tunables.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_MAX, 0);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, -1);
+    }
     mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE).map_err(|e| SchedulingError::Memory {
         what: format!("mlockall refused ({})", e.desc()),
         why: memory_hint(),
@@ -413,9 +422,19 @@ pub fn whole_process(keys: (&'static str, &'static str), priority: u8, cpus: &[u
     Ok(())
 }
 
-/// The loop thread while it runs: its usage at the first tick.
+/// The loop thread while it runs: its usage when it entered the loop, or
+/// when its first tick began.
 pub struct LoopThread {
-    start: ThreadUsage,
+    start: std::cell::Cell<ThreadUsage>,
+}
+
+impl LoopThread {
+    /// Count from here: what the loop set up before its first tick (a
+    /// driver's activation, its histograms, under `mlockall` each mapped
+    /// and faulted in at once) is not the tick path's.
+    pub fn ticks_begin(&self) {
+        self.start.set(ThreadUsage::now());
+    }
 }
 
 /// A thread's page faults and context switches so far.
@@ -467,8 +486,8 @@ pub struct LoopScheduling {
     pub locked_bytes: u64,
     /// What kept the loop's CPUs awake.
     pub cpu_idle: String,
-    /// The loop thread's page faults over the loop: minor (a page mapped
-    /// in) and major (read from disk).
+    /// The loop thread's page faults from its first tick to the end: minor
+    /// (a page mapped in) and major (read from disk).
     pub minor_faults: u64,
     pub major_faults: u64,
     /// Times the kernel took the CPU from the loop thread (involuntary) and
