@@ -302,8 +302,9 @@ fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
                 // get no new reading, at random, which no period repeats.
                 // Measured in runs that kept their deadlines: the median of
                 // periods 10–20 at 1.29–1.35 % of A at 206–823 Hz with either
-                // exchange (benches/modbus.sh); at 51 Hz 1.2–2.0 % in a busy
-                // quarter of an hour.
+                // exchange (benches/modbus.sh); here at 823 Hz with the rig
+                // keys 1.29–1.30 %, one tick in 2000 without a new reading,
+                // while another build kept the machine busy.
                 assert!(median < 5.0, "{exchange}: median of periods 10–20 {median} % of A");
                 assert!(
                     dropped * 10 <= ticks,

@@ -118,3 +118,60 @@ fn poll_while_idle(cpu: usize, stop: &AtomicBool) {
         std::hint::spin_loop();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Read as _;
+
+    /// The CPU-wide PM QoS request in force, µs (what the governors read).
+    fn dma_latency_in_force() -> i32 {
+        let mut bytes = [0u8; 4];
+        std::fs::File::open(DMA_LATENCY).unwrap().read_exact(&mut bytes).unwrap();
+        i32::from_ne_bytes(bytes)
+    }
+
+    #[test]
+    fn shallow_holds_the_latency_request_at_0_while_it_lives() {
+        if !nix::unistd::Uid::effective().is_root() {
+            // The device is root's: the refusal names it.
+            let refused = Keeper::start(CpuIdle::Shallow, &[]).err().unwrap().to_string();
+            assert!(refused.contains(DMA_LATENCY), "{refused}");
+            return;
+        }
+        let before = dma_latency_in_force();
+        let keeper = Keeper::start(CpuIdle::Shallow, &[]).unwrap();
+        assert_eq!(dma_latency_in_force(), 0);
+        drop(keeper);
+        assert_eq!(dma_latency_in_force(), before);
+    }
+
+    #[test]
+    fn poll_threads_sit_on_their_cpus_at_sched_idle_and_stop_with_the_keeper() {
+        let cpu = *super::super::machine::allowed_cpus().last().unwrap();
+        let keeper = Keeper::start(CpuIdle::Poll, &[cpu]).unwrap();
+        let name = format!("idle-poll-{cpu}");
+        // The thread pins itself first: wait for it to have (its first act).
+        let found = (0..1000).find_map(|_| {
+            let seen = std::fs::read_dir("/proc/self/task").unwrap().find_map(|task| {
+                let dir = task.ok()?.path();
+                let comm = std::fs::read_to_string(dir.join("comm")).ok()?;
+                (comm.trim() == name).then_some(dir)
+            })?;
+            let stat = std::fs::read_to_string(seen.join("stat")).ok()?;
+            let fields: Vec<String> = stat.rsplit_once(") ")?.1.split_whitespace().map(String::from).collect();
+            let status = std::fs::read_to_string(seen.join("status")).ok()?;
+            let cpus = status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:"))?.trim().to_string();
+            // policy is the 41st field: SCHED_IDLE once the thread has set it.
+            (fields[38] == libc::SCHED_IDLE.to_string())
+                .then_some(cpus)
+                .or_else(|| {
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                    None
+                })
+        });
+        assert_eq!(found.as_deref(), Some(cpu.to_string().as_str()));
+        assert!(keeper.describe().contains("1 SCHED_IDLE poll thread"));
+        drop(keeper);
+    }
+}
