@@ -9,6 +9,7 @@
 //! - [`tradeoff`]: the speed-against-accuracy tables.
 //! - [`analysis`]: Lyapunov exponents, the 0-1 test, classification, bifurcation diagrams.
 //! - [`launch`]: the supervisor of the two daemons.
+//! - [`latency`]: how late this machine wakes a loop, before a rig runs on it.
 //! - [`monitor`]: the live dashboard of a running loop's telemetry.
 //! - [`live`]: `balloon launch --foxglove`, the running loop served to Foxglove.
 //! - [`cli`]: the `balloon` command line.
@@ -22,6 +23,7 @@ pub use balloon_core::{
 pub mod analysis;
 pub mod cli;
 pub mod junit;
+pub mod latency;
 pub mod launch;
 pub mod live;
 pub mod monitor;

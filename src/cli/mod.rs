@@ -3,6 +3,7 @@
 mod analyze;
 mod bifurcation;
 mod equilibrium;
+mod latency;
 mod launch;
 mod monitor;
 mod scene;
@@ -62,6 +63,65 @@ pub enum Command {
     /// (`q` quits, `p` pauses, `+`/`-` change the time window), or with
     /// `--once` its latest status as JSON.
     Monitor(MonitorArgs),
+    /// Qualify this PC before a rig runs on it: how late a timed sleep and
+    /// an iceoryx2 event from another process wake a loop at a tick rate,
+    /// priority and CPUs, against a deadline; a table (or --json), DIR/
+    /// latency.json and DIR/latency.png.
+    Latency(LatencyArgs),
+    /// The peer process of `balloon latency` (it runs itself as this).
+    #[command(name = crate::latency::PEER_COMMAND, hide = true)]
+    LatencyPeer(LatencyPeerArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct LatencyArgs {
+    /// Ticks per second of both loops.
+    #[arg(long, value_name = "HZ", default_value_t = 1600.0)]
+    pub rate: f64,
+    /// How long each of the two measurements runs: rate × seconds wake-ups each.
+    #[arg(long, value_name = "S", default_value_t = 10.0)]
+    pub seconds: f64,
+    /// The waking threads' scheduling, as realtime.priority: 0 the normal
+    /// scheduler, 1-99 SCHED_FIFO.
+    #[arg(long, value_name = "0-99", default_value_t = 0)]
+    pub priority: u8,
+    /// CPUs of the thread that is woken, as realtime.plant_cpus and as Linux
+    /// lists them (`1`, `0-2,5`); default: any.
+    #[arg(long, value_name = "LIST", default_value = "")]
+    pub cpus: String,
+    /// CPUs of the peer process that sleeps and notifies, as
+    /// realtime.controller_cpus; default: any.
+    #[arg(long, value_name = "LIST", default_value = "")]
+    pub peer_cpus: String,
+    /// The deadline, as realtime.deadline: the fraction of a tick a wake-up
+    /// may take before it counts as late.
+    #[arg(long, value_name = "FRACTION", default_value_t = 0.5)]
+    pub deadline: f64,
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "out/latency")]
+    pub out: PathBuf,
+    /// Print the result as JSON on stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct LatencyPeerArgs {
+    /// The probe's iceoryx2 services.
+    #[arg(long)]
+    pub service: String,
+    #[arg(long)]
+    pub ticks: u64,
+    #[arg(long)]
+    pub period_ns: u64,
+    #[arg(long)]
+    pub priority: u8,
+    /// The peer's CPUs (empty: any).
+    #[arg(long, allow_hyphen_values = true)]
+    pub cpus: String,
+    /// The measuring thread's CPUs.
+    #[arg(long, allow_hyphen_values = true)]
+    pub other_cpus: String,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -256,6 +316,8 @@ pub fn run(cli: Cli) -> u8 {
         Command::Analyze(args) => analyze::run(&args),
         Command::Bifurcation(args) => bifurcation::run(&args),
         Command::Monitor(args) => monitor::run(&args),
+        Command::Latency(args) => latency::run(&args),
+        Command::LatencyPeer(args) => latency::peer(&args),
     }
 }
 

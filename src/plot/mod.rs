@@ -5,8 +5,10 @@
 //! than looked up with fontconfig: the plots need no system library, no
 //! `-dev` package to build and no installed font, on any machine.
 
+mod latency;
 mod run;
 
+pub use latency::latency;
 pub use run::draw_run;
 
 use plotters::prelude::*;

@@ -6,6 +6,7 @@
 //! an event service of the same name whose notifications wake a reader that
 //! blocks. How a side waits is a [`WaitStrategy`].
 
+pub mod probe;
 pub mod telemetry;
 
 use crate::output::{Latency, Percentiles};
@@ -40,6 +41,10 @@ const SIGNAL_CHECK_POLLS: u32 = 1 << 14;
 
 /// An iceoryx2 error, kept as the cause of a [`LinkError`].
 pub type Cause = Box<dyn std::error::Error + Send + Sync>;
+
+/// A process's iceoryx2 node ([`node`]), for the crates that name it
+/// without depending on iceoryx2.
+pub type IpcNode = Node<ipc::Service>;
 
 /// What went wrong on the link; the iceoryx2 error is kept as the source.
 #[derive(Debug, thiserror::Error)]

@@ -152,6 +152,24 @@ impl Latency {
         self.0.is_empty()
     }
 
+    /// The samples in bins `width` ns wide from 0, as (bin's lowest ns,
+    /// samples), the empty bins left out: what a histogram plot draws.
+    pub fn bins(&self, width: u64) -> Vec<(u64, u64)> {
+        if self.0.is_empty() {
+            return Vec::new();
+        }
+        self.0
+            .iter_linear(width.max(1))
+            .filter(|v| v.count_since_last_iteration() > 0)
+            .map(|v| {
+                (
+                    (v.value_iterated_to() + 1).saturating_sub(width.max(1)),
+                    v.count_since_last_iteration(),
+                )
+            })
+            .collect()
+    }
+
     /// p50, p99, p99.9 and max; all zero for no samples.
     pub fn percentiles(&self) -> Percentiles {
         if self.0.is_empty() {
@@ -300,6 +318,16 @@ mod tests {
             assert!((got as f64 - exact).abs() <= 1e-3 * exact, "{got} vs {exact}");
         }
         assert_eq!(l.len(), 100_000);
+        // Bins of 10 µs: ten of about 10 000 samples each (a sample near a
+        // bin's edge may fall in the next, within the histogram's 0.1 %),
+        // none lost.
+        let bins = l.bins(10_000);
+        assert_eq!(bins.len(), 10, "{bins:?}");
+        assert_eq!(bins.iter().map(|b| b.1).sum::<u64>(), 100_000);
+        for (i, &(low, n)) in bins.iter().enumerate() {
+            assert_eq!(low, i as u64 * 10_000);
+            assert!(n.abs_diff(10_000) <= 100, "{bins:?}");
+        }
         assert_eq!(Latency::new().percentiles(), Percentiles::default());
         // Out of range: kept as the highest value, never lost.
         l.record(u64::MAX);

@@ -137,7 +137,9 @@ impl Realtime {
     }
 }
 
-fn check_cpus(key: &str, cpus: &[usize]) -> Result<(), SceneError> {
+/// CPUs `key` may name: each once, each one Linux can name (`balloon
+/// latency`'s `--cpus` are checked as the scene's are).
+pub fn check_cpus(key: &str, cpus: &[usize]) -> Result<(), SceneError> {
     let shown = || format!("{cpus:?}");
     if let Some(cpu) = cpus.iter().find(|&&c| c >= CPU_LIMIT) {
         return Err(SceneError::range(

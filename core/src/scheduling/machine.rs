@@ -58,6 +58,27 @@ pub fn cpu_list(cpus: &[usize]) -> String {
     parts.join(",")
 }
 
+/// CPUs written as Linux lists them (`0-2,5`, `` for none), back into
+/// indices in the order written; `None` if `text` is not such a list.
+pub fn parse_cpu_list(text: &str) -> Option<Vec<usize>> {
+    let mut cpus = Vec::new();
+    for part in text.split(',').filter(|p| !p.trim().is_empty()) {
+        let (lo, hi): (usize, usize) = match part.split_once('-') {
+            Some((lo, hi)) => (lo.trim().parse().ok()?, hi.trim().parse().ok()?),
+            None => {
+                let c = part.trim().parse().ok()?;
+                (c, c)
+            }
+        };
+        // A range is at most the CPUs Linux can name (not a runaway list).
+        if lo > hi || hi - lo >= crate::scene::CPU_LIMIT {
+            return None;
+        }
+        cpus.extend(lo..=hi);
+    }
+    Some(cpus)
+}
+
 /// A kB figure of this process's `/proc/self/status` (`VmLck`, `VmRSS`), in bytes.
 pub fn status_bytes(key: &str) -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -94,6 +115,13 @@ mod tests {
         assert_eq!(cpu_list(&[]), "");
         assert_eq!(cpu_list(&[3]), "3");
         assert_eq!(cpu_list(&[0, 1, 2, 5, 7, 8]), "0-2,5,7-8");
+        for cpus in [vec![], vec![3], vec![0, 1, 2, 5, 7, 8]] {
+            assert_eq!(parse_cpu_list(&cpu_list(&cpus)), Some(cpus));
+        }
+        assert_eq!(parse_cpu_list("1, 3"), Some(vec![1, 3]));
+        for bad in ["a", "1-", "3-1", "-1", "0-100000"] {
+            assert_eq!(parse_cpu_list(bad), None, "{bad}");
+        }
     }
 
     #[test]

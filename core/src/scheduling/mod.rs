@@ -35,19 +35,36 @@ pub enum Role {
     Controller,
 }
 
-impl Role {
-    fn cpus_key(self) -> &'static str {
-        match self {
-            Self::Plant => "realtime.plant_cpus",
-            Self::Controller => "realtime.controller_cpus",
+/// The names a refusal gives what was asked, so that it points at what the
+/// user wrote: a daemon's scene keys, or `balloon latency`'s flags.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Keys {
+    pub priority: &'static str,
+    /// This loop's CPUs.
+    pub cpus: &'static str,
+    /// The other loop's CPUs.
+    pub other_cpus: &'static str,
+}
+
+impl Keys {
+    /// A daemon's `[realtime]` keys.
+    pub fn of(role: Role) -> Self {
+        let (cpus, other_cpus) = match role {
+            Role::Plant => ("realtime.plant_cpus", "realtime.controller_cpus"),
+            Role::Controller => ("realtime.controller_cpus", "realtime.plant_cpus"),
+        };
+        Self {
+            priority: "realtime.priority",
+            cpus,
+            other_cpus,
         }
     }
 }
 
-/// What a daemon asks of the machine for its loop.
+/// What a loop asks of the machine.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Request {
-    pub role: Role,
+    pub keys: Keys,
     /// 0: the normal scheduler; 1–99: SCHED_FIFO.
     pub priority: u8,
     /// This loop's CPUs (empty: any).
@@ -68,7 +85,7 @@ impl Request {
             Role::Controller => (&realtime.controller_cpus, &realtime.plant_cpus),
         };
         Self {
-            role,
+            keys: Keys::of(role),
             priority: realtime.priority,
             cpus: cpus.clone(),
             other_cpus: other_cpus.clone(),
@@ -95,8 +112,13 @@ pub enum SchedulingError {
          wait \"hybrid\" or \"paced\", or pin the loops so that a CPU is left over"
     )]
     SpinTakesEveryCpu { priority: u8, cpus: String },
-    #[error("realtime.priority = {priority}: SCHED_FIFO refused ({error}): {why}")]
-    Priority { priority: u8, error: String, why: String },
+    #[error("{key} = {priority}: SCHED_FIFO refused ({error}): {why}")]
+    Priority {
+        key: &'static str,
+        priority: u8,
+        error: String,
+        why: String,
+    },
     #[error("realtime.lock_memory = true: {what}: {why}")]
     Memory { what: String, why: String },
     #[error("realtime.cpu_idle: {0}")]
@@ -110,19 +132,20 @@ pub enum SchedulingError {
 }
 
 /// How to allow real-time priority, for the refusal.
-fn priority_hint(priority: u8, errno: nix::errno::Errno) -> String {
+fn priority_hint(key: &str, priority: u8, errno: nix::errno::Errno) -> String {
     let limit = machine::soft_limit(Resource::RLIMIT_RTPRIO);
     let nice = machine::has_capability(CAP_SYS_NICE);
     if errno == nix::errno::Errno::EPERM && (nice == Some(true) || limit.is_none_or(|l| l >= u64::from(priority))) {
-        return "the limits allow it, so the process's control group has no real-time budget \
-                (cpu.rt_runtime_us = 0 in its cgroup, as in a container or a systemd slice); give the group a \
-                budget, or set realtime.priority = 0 (the normal scheduler)"
-            .into();
+        return format!(
+            "the limits allow it, so the process's control group has no real-time budget \
+             (cpu.rt_runtime_us = 0 in its cgroup, as in a container or a systemd slice); give the group a \
+             budget, or set {key} = 0 (the normal scheduler)"
+        );
     }
     format!(
         "this process has no CAP_SYS_NICE and RLIMIT_RTPRIO is {}; allow it with `@realtime - rtprio {priority}` in \
          /etc/security/limits.conf (then log in again), `sudo setcap cap_sys_nice+ep <binary>`, or LimitRTPRIO={priority} \
-         in a systemd unit; or set realtime.priority = 0 (the normal scheduler)",
+         in a systemd unit; or set {key} = 0 (the normal scheduler)",
         limit.map_or("unlimited".to_string(), |l| l.to_string())
     )
 }
@@ -210,8 +233,8 @@ impl Claim {
     pub fn new(request: &Request) -> Result<Self, SchedulingError> {
         let allowed = machine::allowed_cpus();
         for (key, cpus) in [
-            (request.role.cpus_key(), &request.cpus),
-            (other_key(request.role), &request.other_cpus),
+            (request.keys.cpus, &request.cpus),
+            (request.keys.other_cpus, &request.other_cpus),
         ] {
             if let Some(&cpu) = cpus.iter().find(|c| !allowed.contains(c)) {
                 return Err(SchedulingError::NoSuchCpu {
@@ -231,9 +254,10 @@ impl Claim {
         }
         if request.priority > 0 {
             set_fifo(request.priority, true).map_err(|errno| SchedulingError::Priority {
+                key: request.keys.priority,
                 priority: request.priority,
                 error: errno.desc().to_string(),
-                why: priority_hint(request.priority, errno),
+                why: priority_hint(request.keys.priority, request.priority, errno),
             })?;
         }
         if request.lock_memory {
@@ -245,7 +269,7 @@ impl Claim {
         let rest: Vec<usize> = allowed.iter().copied().filter(|c| !loops.contains(c)).collect();
         if !rest.is_empty() && rest.len() < allowed.len() {
             sched_setaffinity(Pid::from_raw(0), &cpu_set(&rest)).map_err(|e| SchedulingError::Affinity {
-                key: request.role.cpus_key(),
+                key: request.keys.cpus,
                 cpus: cpu_list(&rest),
                 error: e.desc().to_string(),
             })?;
@@ -271,7 +295,7 @@ impl Claim {
         if let Err(e) = sched_setaffinity(Pid::from_raw(0), &cpu_set(cpus)) {
             tracing::warn!(
                 "{}: cannot move the loop onto CPUs {}: {}",
-                self.request.role.cpus_key(),
+                self.request.keys.cpus,
                 cpu_list(cpus),
                 e.desc()
             );
@@ -298,13 +322,6 @@ impl Claim {
             involuntary_switches: used.involuntary_switches,
             voluntary_switches: used.voluntary_switches,
         }
-    }
-}
-
-fn other_key(role: Role) -> &'static str {
-    match role {
-        Role::Plant => Role::Controller.cpus_key(),
-        Role::Controller => Role::Plant.cpus_key(),
     }
 }
 
@@ -370,9 +387,10 @@ pub fn join_loop(priority: u8) -> Result<(), SchedulingError> {
         return Ok(());
     }
     set_fifo(priority, false).map_err(|errno| SchedulingError::Priority {
+        key: "realtime.priority",
         priority,
         error: errno.desc().to_string(),
-        why: priority_hint(priority, errno),
+        why: priority_hint("realtime.priority", priority, errno),
     })
 }
 
@@ -464,7 +482,7 @@ mod tests {
 
     fn request(cpus: &[usize], other: &[usize]) -> Request {
         Request {
-            role: Role::Plant,
+            keys: Keys::of(Role::Plant),
             priority: 0,
             cpus: cpus.to_vec(),
             other_cpus: other.to_vec(),
