@@ -230,7 +230,7 @@ pub fn measure(settings: &Settings, progress: &dyn Fn(u64)) -> Result<Measured, 
     // on the measuring thread's.
     let allowed = crate::scheduling::machine::allowed_cpus();
     let claim = Claim::new(&request(KEYS, settings.priority, &settings.cpus, &settings.peer_cpus))?;
-    let node = ipc::node(&format!("balloon-latency-{}", std::process::id()))?;
+    let node = ipc::node(&node_name())?;
     let thread = claim.enter_loop();
     let mut interrupted = false;
     let timed = sleep_to_ticks(settings, &node, progress, &mut interrupted);
@@ -315,12 +315,18 @@ impl Drop for Peer {
     }
 }
 
-/// The probe's services: this process and the time, so that two runs never meet.
+/// The probe's services: this process's node name ([`node_name`]) and the
+/// time, so that two runs never meet.
 fn service_name() -> String {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos());
-    format!("balloon-latency-{}-{nanos}", std::process::id())
+    format!("{}-{nanos}", node_name())
+}
+
+/// The measuring process's node: every node and service of a run starts with it.
+fn node_name() -> String {
+    format!("balloon-latency-{}", std::process::id())
 }
 
 fn spawn_peer(settings: &Settings, service: &str, allowed: &[usize]) -> Result<Peer, LatencyError> {
@@ -388,6 +394,7 @@ fn woken_by_peer(
     let (ticks, every) = (settings.ticks(), check_every(settings));
     let mut last_tick = None;
     let mut heard = Instant::now();
+    let mut next_check = every;
     while last_tick.is_none_or(|t| t + 1 < ticks) {
         let woken = sleeper.wait(node, Duration::from_secs(1), |stamp, late| {
             tally.record(late);
@@ -402,8 +409,14 @@ fn woken_by_peer(
             }
         }
         let n = tally.count;
-        if n % every == 0 {
+        if n >= next_check {
+            next_check = n + every;
             progress(ticks + n);
+            // A signal that came while this thread was awake interrupted no wait.
+            if node.wait(Duration::ZERO).is_err() {
+                *interrupted = true;
+                break;
+            }
         }
     }
     Ok(tally)
@@ -447,7 +460,8 @@ pub fn peer(settings: &PeerSettings) -> Result<(), LatencyError> {
             gone.store(true, Ordering::Relaxed);
         });
     }
-    let node = ipc::node(&format!("balloon-latency-peer-{}", std::process::id()))?;
+    // Named after the parent's service: a run's nodes and services share its prefix.
+    let node = ipc::node(&format!("{}-peer", settings.service))?;
     let waker = Waker::open(&node, &settings.service)?;
     let first = match start_rx.recv_timeout(PEER_WAIT) {
         Ok(Some(first)) => first,

@@ -16,10 +16,6 @@ pub fn run(args: &LatencyArgs) -> u8 {
         Ok(s) => s,
         Err(e) => return fail(e, exit::BAD_INPUT),
     };
-    // Before the measurement, so that an unusable folder costs no run.
-    if let Err(e) = std::fs::create_dir_all(&args.out) {
-        return fail(format!("--out {}: {e}", args.out.display()), exit::OUTPUT);
-    }
     let bar = progress_bar(2 * settings.ticks(), "wake-ups");
     let measured = latency::measure(&settings, &|n| bar.set_position(n));
     bar.finish_and_clear();
@@ -27,6 +23,10 @@ pub fn run(args: &LatencyArgs) -> u8 {
         Ok(m) => (m.report, m.timed, m.event),
         Err(e) => return fail(crate::daemon::Chain(&e), e.exit_code()),
     };
+    // Only now: a request the machine refuses is bad input, and writes nothing.
+    if let Err(e) = std::fs::create_dir_all(&args.out) {
+        return fail(format!("--out {}: {e}", args.out.display()), exit::OUTPUT);
+    }
     if let Err(e) = write_json_atomic(&args.out.join("latency.json"), &report) {
         return fail(
             format!("{}: {e}", args.out.join("latency.json").display()),

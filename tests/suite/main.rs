@@ -1,7 +1,7 @@
 //! The integration tests that need no running loop, in one harness (one
 //! binary to build and link instead of eleven): the physics against published
 //! and independent values, the integrators' orders, the control laws against
-//! Table 1 and Fig. 5, the command line's refusals, fuzzing, the sweeps and
+//! Table 1 and Fig. 5, the command line's refusals, `balloon latency`, fuzzing, the sweeps and
 //! trade-off tables, the SciPy peer and the dynamics analysis. The daemon
 //! tests (daemons, drivers, faults, memory, realtime, python_plant) stay one
 //! binary each: each runs its loops alone, as their timing needs.
@@ -15,6 +15,7 @@ mod control;
 mod extremes;
 mod fuzz;
 mod integrators;
+mod latency;
 mod peer;
 mod physics;
 mod stability;
