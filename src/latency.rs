@@ -268,7 +268,7 @@ fn sleep_to_ticks(settings: &Settings, node: &Node, progress: &dyn Fn(u64), inte
         let instant = start + tick * period;
         probe::sleep_until(instant);
         tally.record(probe::monotonic_ns().saturating_sub(instant));
-        if (tick + 1) % check_every(settings) == 0 {
+        if (tick + 1).is_multiple_of(check_every(settings)) {
             progress(tick + 1);
             if node.wait(Duration::ZERO).is_err() {
                 *interrupted = true;
@@ -497,7 +497,7 @@ fn grouped(n: u64) -> String {
     let digits = n.to_string();
     let mut out = String::new();
     for (i, c) in digits.chars().enumerate() {
-        if i > 0 && (digits.len() - i) % 3 == 0 {
+        if i > 0 && (digits.len() - i).is_multiple_of(3) {
             out.push(' ');
         }
         out.push(c);

@@ -57,10 +57,10 @@ pub struct Stamp {
 /// (the daemons' links keep 4; a lost stamp here would be a lost figure).
 const BACKLOG: usize = 8192;
 
-fn services(
-    node: &Node<ipc::Service>,
-    name: &str,
-) -> Result<(PubSubFactory<ipc::Service, Stamp, ()>, EventFactory<ipc::Service>), LinkError> {
+/// The probe's two services: the stamps, and the wake-ups that announce them.
+type Services = (PubSubFactory<ipc::Service, Stamp, ()>, EventFactory<ipc::Service>);
+
+fn services(node: &Node<ipc::Service>, name: &str) -> Result<Services, LinkError> {
     let service = ServiceName::new(name).map_err(|e| service_error(name, e))?;
     let stamps = retry_open(name, || {
         node.service_builder(&service)
