@@ -169,7 +169,8 @@ pub struct Report {
     /// The deadline as a fraction of the tick, and in ns.
     pub deadline: f64,
     pub deadline_ns: u64,
-    /// As asked: the measuring thread's CPUs and the peer's (empty: any).
+    /// As asked: the priority, the measuring thread's CPUs and the peer's
+    /// (as Linux lists them; empty: any).
     pub priority: u8,
     pub cpus: String,
     pub peer_cpus: String,

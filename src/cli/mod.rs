@@ -117,10 +117,10 @@ pub struct LatencyPeerArgs {
     #[arg(long)]
     pub priority: u8,
     /// The peer's CPUs (empty: any).
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long)]
     pub cpus: String,
     /// The measuring thread's CPUs.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long)]
     pub other_cpus: String,
 }
 

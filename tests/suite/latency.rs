@@ -110,3 +110,34 @@ fn bad_flags_are_refused_by_name_with_exit_code_2_and_write_nothing() {
         assert!(!dir.exists(), "{args:?} wrote {}", dir.display());
     }
 }
+
+/// A run killed outright (SIGKILL: no handler, no cleanup) takes its peer
+/// with it: the peer's stdin ends with the run, and it leaves.
+#[test]
+fn the_peer_leaves_when_the_run_is_killed() {
+    use std::time::{Duration, Instant};
+    let dir = scratch("latency-killed");
+    let mut child = Command::new(bin("balloon"))
+        .args(["latency", "--seconds", "3", "--rate", "500", "--json", "--out"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let peer = format!("balloon-latency-{}-", child.id());
+    // The peer starts once the timed sleeps are done (3 s); the run is
+    // killed while it measures the event (were it too slow to see it, the
+    // peer would have left on its own, and the test would still hold).
+    let started = Instant::now();
+    while processes_of(&peer).is_empty() {
+        assert!(started.elapsed() < Duration::from_secs(30), "no peer started");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let killed = Instant::now();
+    while !processes_of(&peer).is_empty() {
+        assert!(killed.elapsed() < Duration::from_secs(10), "the peer outlived its run");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
