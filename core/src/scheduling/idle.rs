@@ -127,7 +127,10 @@ mod tests {
     /// The CPU-wide PM QoS request in force, µs (what the governors read).
     fn dma_latency_in_force() -> i32 {
         let mut bytes = [0u8; 4];
-        std::fs::File::open(DMA_LATENCY).unwrap().read_exact(&mut bytes).unwrap();
+        std::fs::File::open(DMA_LATENCY)
+            .unwrap()
+            .read_exact(&mut bytes)
+            .unwrap();
         i32::from_ne_bytes(bytes)
     }
 
@@ -161,7 +164,11 @@ mod tests {
             let stat = std::fs::read_to_string(seen.join("stat")).ok()?;
             let fields: Vec<String> = stat.rsplit_once(") ")?.1.split_whitespace().map(String::from).collect();
             let status = std::fs::read_to_string(seen.join("status")).ok()?;
-            let cpus = status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:"))?.trim().to_string();
+            let cpus = status
+                .lines()
+                .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))?
+                .trim()
+                .to_string();
             // policy is the 41st field: SCHED_IDLE once the thread has set it.
             (fields[38] == libc::SCHED_IDLE.to_string())
                 .then_some(cpus)

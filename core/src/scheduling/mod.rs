@@ -35,19 +35,36 @@ pub enum Role {
     Controller,
 }
 
-impl Role {
-    fn cpus_key(self) -> &'static str {
-        match self {
-            Self::Plant => "realtime.plant_cpus",
-            Self::Controller => "realtime.controller_cpus",
+/// The names a refusal gives what was asked, so that it points at what the
+/// user wrote: a daemon's scene keys, or `balloon latency`'s flags.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Keys {
+    pub priority: &'static str,
+    /// This loop's CPUs.
+    pub cpus: &'static str,
+    /// The other loop's CPUs.
+    pub other_cpus: &'static str,
+}
+
+impl Keys {
+    /// A daemon's `[realtime]` keys.
+    pub fn of(role: Role) -> Self {
+        let (cpus, other_cpus) = match role {
+            Role::Plant => ("realtime.plant_cpus", "realtime.controller_cpus"),
+            Role::Controller => ("realtime.controller_cpus", "realtime.plant_cpus"),
+        };
+        Self {
+            priority: PRIORITY_KEY,
+            cpus,
+            other_cpus,
         }
     }
 }
 
-/// What a daemon asks of the machine for its loop.
+/// What a loop asks of the machine.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Request {
-    pub role: Role,
+    pub keys: Keys,
     /// 0: the normal scheduler; 1–99: SCHED_FIFO.
     pub priority: u8,
     /// This loop's CPUs (empty: any).
@@ -68,7 +85,7 @@ impl Request {
             Role::Controller => (&realtime.controller_cpus, &realtime.plant_cpus),
         };
         Self {
-            role,
+            keys: Keys::of(role),
             priority: realtime.priority,
             cpus: cpus.clone(),
             other_cpus: other_cpus.clone(),
@@ -216,8 +233,8 @@ impl Claim {
     pub fn new(request: &Request) -> Result<Self, SchedulingError> {
         let allowed = machine::allowed_cpus();
         for (key, cpus) in [
-            (request.role.cpus_key(), &request.cpus),
-            (other_key(request.role), &request.other_cpus),
+            (request.keys.cpus, &request.cpus),
+            (request.keys.other_cpus, &request.other_cpus),
         ] {
             if let Some(&cpu) = cpus.iter().find(|c| !allowed.contains(c)) {
                 return Err(SchedulingError::NoSuchCpu {
@@ -236,7 +253,8 @@ impl Claim {
             });
         }
         if request.priority > 0 {
-            set_fifo(request.priority, true).map_err(|errno| refused(PRIORITY_KEY, request.priority, errno))?;
+            set_fifo(request.priority, true)
+                .map_err(|errno| refused(request.keys.priority, request.priority, errno))?;
         }
         if request.lock_memory {
             lock_memory()?;
@@ -247,7 +265,7 @@ impl Claim {
         let rest: Vec<usize> = allowed.iter().copied().filter(|c| !loops.contains(c)).collect();
         if !rest.is_empty() && rest.len() < allowed.len() {
             sched_setaffinity(Pid::from_raw(0), &cpu_set(&rest)).map_err(|e| SchedulingError::Affinity {
-                key: request.role.cpus_key(),
+                key: request.keys.cpus,
                 cpus: cpu_list(&rest),
                 error: e.desc().to_string(),
             })?;
@@ -273,7 +291,7 @@ impl Claim {
         if let Err(e) = sched_setaffinity(Pid::from_raw(0), &cpu_set(cpus)) {
             tracing::warn!(
                 "{}: cannot move the loop onto CPUs {}: {}",
-                self.request.role.cpus_key(),
+                self.request.keys.cpus,
                 cpu_list(cpus),
                 e.desc()
             );
@@ -300,13 +318,6 @@ impl Claim {
             involuntary_switches: used.involuntary_switches,
             voluntary_switches: used.voluntary_switches,
         }
-    }
-}
-
-fn other_key(role: Role) -> &'static str {
-    match role {
-        Role::Plant => Role::Controller.cpus_key(),
-        Role::Controller => Role::Plant.cpus_key(),
     }
 }
 
@@ -520,7 +531,7 @@ mod tests {
 
     fn request(cpus: &[usize], other: &[usize]) -> Request {
         Request {
-            role: Role::Plant,
+            keys: Keys::of(Role::Plant),
             priority: 0,
             cpus: cpus.to_vec(),
             other_cpus: other.to_vec(),
