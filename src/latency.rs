@@ -152,9 +152,9 @@ impl Tally {
         }
     }
 
-    /// The histogram's bins `width` ns wide (see [`Latency::bins`]).
-    pub fn bins(&self, width: u64) -> Vec<(u64, u64)> {
-        self.histogram.bins(width)
+    /// The histogram's bins on a log axis (see [`Latency::log_bins`]).
+    pub fn log_bins(&self, first: u64, ratio: f64) -> Vec<(u64, u64, u64)> {
+        self.histogram.log_bins(first, ratio)
     }
 }
 

@@ -1,5 +1,6 @@
 //! `balloon latency`'s plot: the two wake-up latencies' histograms on one
-//! axis, counts on a log scale (the tail that decides a verdict is a few
+//! plot, both axes on a log scale (the body of a few µs and a tail of
+//! milliseconds on one axis; the tail that decides a verdict is a few
 //! samples in thousands), with the deadline drawn across them.
 
 use super::{register_font, SIZE};
@@ -7,23 +8,33 @@ use crate::latency::{duration, Report, Tally};
 use plotters::prelude::*;
 use std::path::Path;
 
-/// Bins across the widest latency, about (a few µs each at 1 ms).
-const BINS: u64 = 300;
+/// The first bin: 0 to 1 µs.
+const FIRST_BIN_NS: u64 = 1_000;
+/// Each bin 5 % wider than the one before: about 190 bins from 1 µs to 10 ms.
+const BIN_RATIO: f64 = 1.05;
 
 /// Draw `timed` and `event` (the tallies `report` was made of) into a PNG at `path`.
 pub fn latency(path: &Path, report: &Report, timed: &Tally, event: &Tally) -> Result<(), String> {
     register_font()?;
     let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
-    let widest = report.timed.max_ns.max(report.event.max_ns).max(report.deadline_ns);
-    // Bins of whole 100 ns, so that the axis reads in round µs.
-    let width = (widest / BINS).div_ceil(100).max(1) * 100;
     let series = [
-        ("timed sleep", timed.bins(width), RGBColor(31, 119, 180)),
-        ("iceoryx2 event", event.bins(width), RGBColor(255, 127, 14)),
+        (
+            "timed sleep",
+            timed.log_bins(FIRST_BIN_NS, BIN_RATIO),
+            RGBColor(31, 119, 180),
+        ),
+        (
+            "iceoryx2 event",
+            event.log_bins(FIRST_BIN_NS, BIN_RATIO),
+            RGBColor(255, 127, 14),
+        ),
     ];
-    let top = series.iter().flat_map(|s| s.1.iter().map(|b| b.1)).max().unwrap_or(1) as f64;
+    let top = series.iter().flat_map(|s| s.1.iter().map(|b| b.2)).max().unwrap_or(1) as f64;
     let us = |ns: u64| ns as f64 / 1e3;
-    let x_max = us(widest + width) * 1.05;
+    // The first bin starts at 0, which a log axis has not: it is drawn from 0.5 µs.
+    let x_min = 0.5;
+    let widest = report.timed.max_ns.max(report.event.max_ns).max(report.deadline_ns);
+    let x_max = us(widest) * 1.5;
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let caption = format!(
@@ -35,13 +46,13 @@ pub fn latency(path: &Path, report: &Report, timed: &Tally, event: &Tally) -> Re
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(70)
-        .build_cartesian_2d(0.0..x_max, (0.5..top * 2.0).log_scale())
+        .build_cartesian_2d((x_min..x_max).log_scale(), (0.5..top * 2.0).log_scale())
         .map_err(|e| err(&e))?;
     chart
         .configure_mesh()
         .x_desc("latency, µs")
-        .y_desc("wake-ups per bin")
-        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_desc("wake-ups per bin (bins 5 % wide)")
+        .x_label_formatter(&|v| format!("{v}"))
         .y_label_formatter(&|v| format!("{v:.0}"))
         .label_style(("sans-serif", 16))
         .axis_desc_style(("sans-serif", 20))
@@ -50,8 +61,11 @@ pub fn latency(path: &Path, report: &Report, timed: &Tally, event: &Tally) -> Re
     for (label, bins, color) in &series {
         let color = *color;
         chart
-            .draw_series(bins.iter().map(|&(low, n)| {
-                Rectangle::new([(us(low), 0.5), (us(low + width), n as f64)], color.mix(0.6).filled())
+            .draw_series(bins.iter().map(|&(low, high, n)| {
+                Rectangle::new(
+                    [(us(low).max(x_min), 0.5), (us(high + 1), n as f64)],
+                    color.mix(0.6).filled(),
+                )
             }))
             .map_err(|e| err(&e))?
             .label(*label)

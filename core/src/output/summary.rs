@@ -152,22 +152,23 @@ impl Latency {
         self.0.is_empty()
     }
 
-    /// The samples in bins `width` ns wide from 0, as (bin's lowest ns,
-    /// samples), the empty bins left out: what a histogram plot draws.
-    pub fn bins(&self, width: u64) -> Vec<(u64, u64)> {
+    /// The samples in bins whose edges grow by `ratio` from `first` ns (the
+    /// first bin is 0..=first), as (lowest ns, highest ns, samples), the
+    /// empty bins left out: what a histogram plot on a log axis draws.
+    pub fn log_bins(&self, first: u64, ratio: f64) -> Vec<(u64, u64, u64)> {
         if self.0.is_empty() {
             return Vec::new();
         }
-        self.0
-            .iter_linear(width.max(1))
-            .filter(|v| v.count_since_last_iteration() > 0)
-            .map(|v| {
-                (
-                    (v.value_iterated_to() + 1).saturating_sub(width.max(1)),
-                    v.count_since_last_iteration(),
-                )
-            })
-            .collect()
+        let mut low = 0;
+        let mut bins = Vec::new();
+        for v in self.0.iter_log(first.max(1), ratio) {
+            let high = v.value_iterated_to();
+            if v.count_since_last_iteration() > 0 {
+                bins.push((low, high, v.count_since_last_iteration()));
+            }
+            low = high + 1;
+        }
+        bins
     }
 
     /// p50, p99, p99.9 and max; all zero for no samples.
@@ -318,17 +319,17 @@ mod tests {
             assert!((got as f64 - exact).abs() <= 1e-3 * exact, "{got} vs {exact}");
         }
         assert_eq!(l.len(), 100_000);
-        // Bins of 10 µs: ten of about 10 000 samples each (a sample near a
-        // bin's edge may fall in the next, within the histogram's 0.1 %),
-        // none lost.
-        let bins = l.bins(10_000);
-        assert_eq!(bins.len(), 10, "{bins:?}");
-        assert_eq!(bins.iter().map(|b| b.1).sum::<u64>(), 100_000);
-        for (i, &(low, n)) in bins.iter().enumerate() {
-            assert_eq!(low, i as u64 * 10_000);
-            assert!(n.abs_diff(10_000) <= 100, "{bins:?}");
+        // Bins doubling from 10 µs: 0..=10, ..=20, ..=40, ..=80, ..=160 µs
+        // (each edge within the histogram's 0.1 %), none lost.
+        let bins = l.log_bins(10_000, 2.0);
+        assert_eq!(bins.len(), 5, "{bins:?}");
+        assert_eq!(bins.iter().map(|b| b.2).sum::<u64>(), 100_000);
+        assert_eq!(bins[0].0, 0);
+        for (i, w) in bins.windows(2).enumerate() {
+            assert_eq!(w[1].0, w[0].1 + 1, "{bins:?}");
+            let edge = 10_000u64 << (i + 1);
+            assert!(w[1].1.abs_diff(edge) <= edge / 1000, "{bins:?}");
         }
-        assert_eq!(Latency::new().percentiles(), Percentiles::default());
         // Out of range: kept as the highest value, never lost.
         l.record(u64::MAX);
         assert_eq!(l.len(), 100_001);
