@@ -11,6 +11,10 @@ use crate::scheduling::machine::parse_cpu_list;
 /// beyond what a timed sleep can pace).
 const MAX_RATE: f64 = 100_000.0;
 
+/// The fewest: a peer silent for longer than its wait for the other side
+/// (10 s) is taken as gone, so a tick must be shorter than that.
+const MIN_RATE: f64 = 1.0;
+
 pub fn run(args: &LatencyArgs) -> u8 {
     let settings = match settings(args) {
         Ok(s) => s,
@@ -55,11 +59,11 @@ pub fn run(args: &LatencyArgs) -> u8 {
 
 /// The flags checked: each refusal names its flag, the value and what is allowed.
 fn settings(args: &LatencyArgs) -> Result<Settings, SceneError> {
-    if !(args.rate > 0.0 && args.rate <= MAX_RATE) {
+    if !(MIN_RATE..=MAX_RATE).contains(&args.rate) {
         return Err(SceneError::range(
             "--rate",
             args.rate,
-            format!("must be a number of ticks per second in (0, {MAX_RATE}]"),
+            format!("must be a number of ticks per second in [{MIN_RATE}, {MAX_RATE}]"),
         ));
     }
     if !(args.seconds > 0.0 && args.seconds.is_finite()) {

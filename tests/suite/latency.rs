@@ -87,6 +87,7 @@ fn bad_flags_are_refused_by_name_with_exit_code_2_and_write_nothing() {
     let cases: &[(&[&str], &str)] = &[
         (&["--rate", "0"], "--rate"),
         (&["--rate=-5"], "--rate"),
+        (&["--rate", "0.5"], "--rate"),
         (&["--seconds", "0"], "--seconds"),
         (&["--cpus", "4096"], "--cpus"),
         (&["--cpus", &missing], "--cpus"),
