@@ -339,7 +339,7 @@ fn the_dashboard_follows_a_real_realtime_launch_and_quits_on_q() {
     let live = |s: &str| s.contains("running") && s.contains("ticks ") && number_after(s, "ticks ") > 0;
     let first = tm.wait_for(Duration::from_secs(30), live);
     assert!(
-        first.contains("ILC-PD Kp=2 Kd=8 · G=5 · realtime 1646 Hz · wait hybrid · driver model"),
+        first.contains("ILC-PD Kp=2 Kd=8 · G=5 · realtime 1646 Hz · wait paced · driver model"),
         "{first}"
     );
     let ticks = number_after(&first, "ticks ");

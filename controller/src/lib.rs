@@ -97,7 +97,13 @@ pub fn run(options: &Options) -> Result<ControllerStats, ControllerError> {
     // Only realtime samples come on a schedule; lockstep's come back to back.
     let mut pacing = (wait == WaitStrategy::Paced && scene.run.mode == LoopMode::Realtime).then(|| {
         let period = Duration::from_secs_f64(scene.realtime_period_seconds());
-        (Arrivals::new(period), Pacer::new(wait, period))
+        let pacer = Pacer::new(wait, period);
+        let pacer = if scene.realtime.priority > 0 {
+            pacer.at_real_time_priority(period)
+        } else {
+            pacer
+        };
+        (Arrivals::new(period), pacer)
     });
     let sample_timeout = Duration::from_secs_f64(scene.safety.sample_timeout);
     // Wall and CPU time at the first sample answered, for the CPU share.
@@ -175,6 +181,6 @@ fn paced_recv(
         return Ok(Received::Interrupted);
     }
     let left = timeout.saturating_sub(slept_from.elapsed());
-    let spin = due.saturating_duration_since(Instant::now()) + pacer.margin() + HYBRID_SPIN;
+    let spin = (due.saturating_duration_since(Instant::now()) + pacer.margin() + HYBRID_SPIN).min(pacer.spin_cap());
     link.spin_then_block(node, spin, left)
 }

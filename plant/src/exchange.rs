@@ -56,7 +56,7 @@ impl<'n> Exchange<'n> {
             node,
             link,
             wait,
-            pacer: Pacer::new(wait, Duration::from_secs_f64(scene.realtime_period_seconds())),
+            pacer: pacer(wait, scene),
         })
     }
 
@@ -96,6 +96,18 @@ impl Port for Exchange<'_> {
 
     fn peer_restarts(&self) -> u64 {
         self.link.peer_changes()
+    }
+}
+
+/// The plant's pacer for the scene's ticks (capped in its polling at
+/// real-time priority: [`Pacer::at_real_time_priority`]).
+fn pacer(wait: WaitStrategy, scene: &Scene) -> Pacer {
+    let period = Duration::from_secs_f64(scene.realtime_period_seconds());
+    let pacer = Pacer::new(wait, period);
+    if scene.realtime.priority > 0 {
+        pacer.at_real_time_priority(period)
+    } else {
+        pacer
     }
 }
 

@@ -661,6 +661,8 @@ pub struct Pacer {
     max_margin: Duration,
     /// How late each timed sleep woke, ns.
     oversleep: Latency,
+    /// At real-time priority, the longest it polls before an instant.
+    spin_cap: Option<Duration>,
 }
 
 impl Pacer {
@@ -672,7 +674,25 @@ impl Pacer {
             margin: HYBRID_SLEEP_MARGIN.min(max_margin),
             max_margin,
             oversleep: Latency::new(),
+            spin_cap: None,
         }
+    }
+
+    /// For a loop at real-time priority: poll at most half the period
+    /// before an instant, and sleep however short the sleep. The kernel
+    /// lets real-time threads have 95 % of each second of a CPU
+    /// (`sched_rt_runtime_us`), then stops them for the rest: a loop that
+    /// polls nearly all of its period (hybrid's 150 µs margin at 8 kHz, a
+    /// 122 µs tick) loses 50 ms at once every second. At that priority a
+    /// timed sleep wakes within tens of µs, so the sleep costs little.
+    pub fn at_real_time_priority(mut self, period: Duration) -> Self {
+        self.spin_cap = Some(period / 2);
+        self
+    }
+
+    /// The longest a wait paced by this pacer polls in one go.
+    pub fn spin_cap(&self) -> Duration {
+        self.spin_cap.unwrap_or(Duration::MAX)
     }
 
     /// How late the timed sleeps woke (what the margin has to cover).
@@ -685,7 +705,7 @@ impl Pacer {
         match self.strategy {
             WaitStrategy::Block => Duration::ZERO,
             WaitStrategy::Spin => Duration::MAX,
-            WaitStrategy::Hybrid => HYBRID_SLEEP_MARGIN,
+            WaitStrategy::Hybrid => HYBRID_SLEEP_MARGIN.min(self.spin_cap()),
             WaitStrategy::Paced => self.margin,
         }
     }
@@ -695,7 +715,7 @@ impl Pacer {
     /// `Interrupted` if SIGINT or SIGTERM came meanwhile.
     pub fn sleep_before(&mut self, node: &Node<ipc::Service>, target: Instant) -> Wake {
         let min_sleep = match self.strategy {
-            WaitStrategy::Paced => PACED_MIN_SLEEP,
+            WaitStrategy::Paced if self.spin_cap.is_none() => PACED_MIN_SLEEP,
             _ => Duration::ZERO,
         };
         if let Some(wake) = target.checked_sub(self.margin()) {
