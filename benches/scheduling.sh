@@ -3,10 +3,11 @@
 # scheduling (issue 29): config/rig-realtime-g5.toml at 1.6 and 8 kHz, 6000
 # and 30 000 ticks (3.7 s each), on an idle machine and under stress-ng on
 # every CPU (--cpu), memory pressure (--vm) and disk I/O (--hdd), at
-#   normal: the normal scheduler, no pinning, memory not locked;
-#   fifo:   realtime.priority = 80 only;
-#   rig:    the rig scene's keys (FIFO 80, plant on CPU 1, controller on CPU 0, memory locked);
-#   rig+paced: the same with realtime.wait = "paced" (1.6 kHz, idle and --cpu);
+#   normal: the normal scheduler, no pinning, memory not locked, hybrid waits (before issue 29);
+#   fifo:   the same at realtime.priority = 80;
+#   rig:    the rig scene's keys (FIFO 80, plant on CPU 1, controller on CPU 0, memory locked,
+#           paced waits);
+#   rig+hybrid: the same with hybrid waits (1.6 kHz, idle and --cpu);
 #   rig+poll: the same with realtime.cpu_idle = "poll" (1.6 kHz, idle and --cpu).
 # The true steady error (periods 50–60, the model's exact state against the
 # reference) is set against lockstep's at the same tick.
@@ -17,11 +18,13 @@ out=${1:-out/bench-scheduling}
 bin=target/release/balloon
 cargo build --release --workspace -q
 mkdir -p "$out"
-normal=(--set realtime.priority=0 --set "realtime.plant_cpus=[]" --set "realtime.controller_cpus=[]" --set realtime.lock_memory=false)
-fifo=(--set realtime.priority=80 --set "realtime.plant_cpus=[]" --set "realtime.controller_cpus=[]" --set realtime.lock_memory=false)
+normal=(--set realtime.priority=0 --set "realtime.plant_cpus=[]" --set "realtime.controller_cpus=[]" --set realtime.lock_memory=false
+  --set 'realtime.wait="hybrid"')
+fifo=(--set realtime.priority=80 --set "realtime.plant_cpus=[]" --set "realtime.controller_cpus=[]" --set realtime.lock_memory=false
+  --set 'realtime.wait="hybrid"')
 rig=()
 poll=(--set 'realtime.cpu_idle="poll"')
-paced=(--set 'realtime.wait="paced"')
+hybrid=(--set 'realtime.wait="hybrid"')
 declare -A ticks=([1.6]=0.5 [8]=0.1)
 declare -A substeps=([1.6]=1 [8]=2)
 declare -A loads=([idle]="" [cpu]="--cpu 0" [vm]="--vm 2 --vm-bytes 25%" [hdd]="--hdd 2")
@@ -54,13 +57,13 @@ for rate in 1.6 8; do
     "${sets[@]}" "${normal[@]}" --out "$out/$rate-lockstep" >/dev/null
   for load in idle cpu vm hdd; do
     schedules=(normal fifo rig)
-    [ "$rate" = 1.6 ] && [ "$load" != vm ] && [ "$load" != hdd ] && schedules+=(rig+paced rig+poll)
+    [ "$rate" = 1.6 ] && [ "$load" != vm ] && [ "$load" != hdd ] && schedules+=(rig+hybrid rig+poll)
     for sched in "${schedules[@]}"; do
       case $sched in
         normal) keys=("${normal[@]}") ;;
         fifo) keys=("${fifo[@]}") ;;
         rig) keys=("${rig[@]}") ;;
-        rig+paced) keys=("${paced[@]}") ;;
+        rig+hybrid) keys=("${hybrid[@]}") ;;
         rig+poll) keys=("${poll[@]}") ;;
       esac
       stress=""

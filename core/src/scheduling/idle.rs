@@ -136,7 +136,8 @@ mod tests {
 
     #[test]
     fn shallow_holds_the_latency_request_at_0_while_it_lives() {
-        if !nix::unistd::Uid::effective().is_root() {
+        // SAFETY: geteuid has no preconditions.
+        if unsafe { libc::geteuid() } != 0 {
             // The device is root's: the refusal names it.
             let refused = Keeper::start(CpuIdle::Shallow, &[]).err().unwrap().to_string();
             assert!(refused.contains(DMA_LATENCY), "{refused}");
