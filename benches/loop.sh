@@ -60,7 +60,11 @@ echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
 # tick 50/N and a rate N/(50·t0); N = 61, 122, 304, 608 are 1.00, 2.01, 5.00, 10.01 kHz.
 for n in 61 122 304 608; do
   tick=$(python3 -c "print(50/$n)")
-  sets=(--set run.tick="$tick" --set run.duration=3000 --set "metrics.steady_periods=[15, 60]")
+  # At the normal scheduler, as this table was made before the rig scene
+  # claimed real-time scheduling (benches/scheduling.sh measures that).
+  sets=(--set run.tick="$tick" --set run.duration=3000 --set "metrics.steady_periods=[15, 60]"
+    --set realtime.priority=0 --set "realtime.plant_cpus=[]" --set "realtime.controller_cpus=[]"
+    --set realtime.lock_memory=false)
   "$bin" launch --scene config/rig-realtime-g5.toml --mode lockstep --instance "bench-pt-ls-$n" \
     "${sets[@]}" --out "$out/physical-$n-lockstep" >/dev/null
   for wait in spin block hybrid paced; do

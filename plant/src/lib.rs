@@ -79,7 +79,8 @@ pub fn check(scene: &Scene) -> Result<(), PlantError> {
     for role in [Role::Plant, Role::Controller] {
         let request = Request::new(&scene.realtime, role);
         // On a thread of its own: the claim changes the thread that makes it.
-        std::thread::scope(|s| s.spawn(|| Claim::new(&request).map(drop)).join()).unwrap_or_else(|_| Ok(()))?;
+        std::thread::scope(|s| s.spawn(|| Claim::new(&request).map(drop)).join())
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic))?;
     }
     select::prepare(scene)?;
     Ok(())

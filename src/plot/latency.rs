@@ -80,12 +80,6 @@ pub fn latency(path: &Path, report: &Report, timed: &Tally, event: &Tally) -> Re
         .map_err(|e| err(&e))?
         .label(format!("deadline, {}", duration(report.deadline_ns)))
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], RED.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 16))
-        .draw()
-        .map_err(|e| err(&e))?;
+    super::draw_legend(&mut chart).map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))
 }
