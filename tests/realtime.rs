@@ -448,16 +448,9 @@ fn the_loop_threads_get_what_the_scene_asks_and_the_other_threads_do_not() {
     }
 }
 
-/// `0-2,5` as Linux writes CPU lists.
+/// `0-2,5` as Linux writes CPU lists (`Cpus_allowed_list`).
 fn parse_cpu_list(list: &str) -> Vec<usize> {
-    let mut cpus = Vec::new();
-    for part in list.split(',').filter(|p| !p.is_empty()) {
-        match part.split_once('-') {
-            Some((a, b)) => cpus.extend(a.parse::<usize>().unwrap()..=b.parse().unwrap()),
-            None => cpus.push(part.parse().unwrap()),
-        }
-    }
-    cpus
+    balloon::scheduling::machine::parse_cpu_list(list).unwrap_or_else(|| panic!("not a CPU list: {list}"))
 }
 
 /// What the machine refuses is exit 2 before any loop starts, with the key

@@ -97,13 +97,10 @@ pub fn run(options: &Options) -> Result<ControllerStats, ControllerError> {
     // Only realtime samples come on a schedule; lockstep's come back to back.
     let mut pacing = (wait == WaitStrategy::Paced && scene.run.mode == LoopMode::Realtime).then(|| {
         let period = Duration::from_secs_f64(scene.realtime_period_seconds());
-        let pacer = Pacer::new(wait, period);
-        let pacer = if scene.realtime.priority > 0 {
-            pacer.at_real_time_priority(period)
-        } else {
-            pacer
-        };
-        (Arrivals::new(period), pacer)
+        (
+            Arrivals::new(period),
+            Pacer::new(wait, period).at_priority(scene.realtime.priority, period),
+        )
     });
     let sample_timeout = Duration::from_secs_f64(scene.safety.sample_timeout);
     // Wall and CPU time at the first sample answered, for the CPU share.

@@ -52,11 +52,12 @@ impl<'n> Exchange<'n> {
             (_, wait) => wait,
         };
         let link = Link::open(node, &names.sample, &names.command, wait.notifies())?;
+        let period = Duration::from_secs_f64(scene.realtime_period_seconds());
         Ok(Self {
             node,
             link,
             wait,
-            pacer: pacer(wait, scene),
+            pacer: Pacer::new(wait, period).at_priority(scene.realtime.priority, period),
         })
     }
 
@@ -96,18 +97,6 @@ impl Port for Exchange<'_> {
 
     fn peer_restarts(&self) -> u64 {
         self.link.peer_changes()
-    }
-}
-
-/// The plant's pacer for the scene's ticks (capped in its polling at
-/// real-time priority: [`Pacer::at_real_time_priority`]).
-fn pacer(wait: WaitStrategy, scene: &Scene) -> Pacer {
-    let period = Duration::from_secs_f64(scene.realtime_period_seconds());
-    let pacer = Pacer::new(wait, period);
-    if scene.realtime.priority > 0 {
-        pacer.at_real_time_priority(period)
-    } else {
-        pacer
     }
 }
 

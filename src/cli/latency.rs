@@ -4,7 +4,7 @@ use super::{fail, progress_bar, LatencyArgs, LatencyPeerArgs};
 use crate::exit;
 use crate::latency::{self, Figures, PeerSettings, Report, Settings};
 use crate::output::write_json_atomic;
-use crate::scene::{check_cpus, SceneError, MAX_PRIORITY};
+use crate::scene::{check_cpus, check_deadline, check_priority, SceneError};
 use crate::scheduling::machine::parse_cpu_list;
 
 /// The most ticks a second the loops are measured at (a 10 µs tick: well
@@ -80,20 +80,8 @@ fn settings(args: &LatencyArgs) -> Result<Settings, SceneError> {
             format!("at --rate {} that is no tick at all: at least 1 / rate", args.rate),
         ));
     }
-    if !(args.deadline > 0.0 && args.deadline <= 1.0) {
-        return Err(SceneError::range(
-            "--deadline",
-            args.deadline,
-            "must lie in (0, 1] (a fraction of the tick)",
-        ));
-    }
-    if args.priority > MAX_PRIORITY {
-        return Err(SceneError::range(
-            "--priority",
-            args.priority,
-            "must be 0 (the normal scheduler) or 1-99 (SCHED_FIFO)",
-        ));
-    }
+    check_deadline("--deadline", args.deadline)?;
+    check_priority("--priority", args.priority)?;
     Ok(Settings {
         rate: args.rate,
         seconds: args.seconds,

@@ -46,14 +46,7 @@ fn of(daemon: &'static str, pid: i32) -> Option<LoopThread> {
     let field = |n: usize| fields.get(n - 3).and_then(|f| f.parse::<u64>().ok());
     let status = std::fs::read_to_string(format!("{task}/status")).ok()?;
     let line = |key: &str| status.lines().find_map(|l| l.strip_prefix(key)).map(str::trim);
-    let policy = match field(41)? {
-        0 => "other",
-        1 => "fifo",
-        2 => "rr",
-        3 => "batch",
-        5 => "idle",
-        _ => "unknown",
-    };
+    let policy = crate::scheduling::machine::policy_name(i32::try_from(field(41)?).ok()?);
     Some(LoopThread {
         daemon,
         pid,

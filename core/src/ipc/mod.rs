@@ -678,15 +678,18 @@ impl Pacer {
         }
     }
 
-    /// For a loop at real-time priority: poll at most half the period
-    /// before an instant, and sleep however short the sleep. The kernel
+    /// For a loop at real-time `priority` (0: the normal scheduler, no
+    /// change): poll at most half the period before an instant, and sleep
+    /// however short the sleep. The kernel
     /// lets real-time threads have 95 % of each second of a CPU
     /// (`sched_rt_runtime_us`), then stops them for the rest: a loop that
     /// polls nearly all of its period (hybrid's 150 µs margin at 8 kHz, a
     /// 122 µs tick) loses 50 ms at once every second. At that priority a
     /// timed sleep wakes within tens of µs, so the sleep costs little.
-    pub fn at_real_time_priority(mut self, period: Duration) -> Self {
-        self.spin_cap = Some(period / 2);
+    pub fn at_priority(mut self, priority: u8, period: Duration) -> Self {
+        if priority > 0 {
+            self.spin_cap = Some(period / 2);
+        }
         self
     }
 

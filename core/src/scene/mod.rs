@@ -53,7 +53,7 @@ pub use output::Output;
 pub use overrides::{parse_value, split_key};
 pub use passive::Passive;
 pub use plant::{DriverKind, Plant, PlantDriver};
-pub use realtime::{check_cpus, CpuIdle, Realtime, WaitStrategy, CPU_LIMIT, MAX_PRIORITY};
+pub use realtime::{check_cpus, check_deadline, check_priority, CpuIdle, Realtime, WaitStrategy, CPU_LIMIT};
 pub use run::{IntegratorKind, LoopMode, Run};
 pub use safety::Safety;
 pub use supervise::{RestartPolicy, Supervise};

@@ -87,20 +87,8 @@ pub const CPU_LIMIT: usize = 1024;
 impl Realtime {
     pub(super) fn validate(&self) -> Result<(), SceneError> {
         positive("realtime.time_scale", self.time_scale)?;
-        if !(self.deadline > 0.0 && self.deadline <= 1.0) {
-            return Err(SceneError::range(
-                "realtime.deadline",
-                self.deadline,
-                "must lie in (0, 1] (a fraction of the tick)",
-            ));
-        }
-        if self.priority > MAX_PRIORITY {
-            return Err(SceneError::range(
-                "realtime.priority",
-                self.priority,
-                "must be 0 (the normal scheduler) or 1-99 (SCHED_FIFO)",
-            ));
-        }
+        check_deadline("realtime.deadline", self.deadline)?;
+        check_priority("realtime.priority", self.priority)?;
         for (key, cpus) in [
             ("realtime.plant_cpus", &self.plant_cpus),
             ("realtime.controller_cpus", &self.controller_cpus),
@@ -134,6 +122,33 @@ impl Realtime {
         !self.plant_cpus.is_empty()
             && !self.controller_cpus.is_empty()
             && self.plant_cpus.iter().all(|c| !self.controller_cpus.contains(c))
+    }
+}
+
+/// A deadline `key` may give: a fraction of the tick in (0, 1] (`balloon
+/// latency`'s `--deadline` is checked as the scene's is).
+pub fn check_deadline(key: &str, deadline: f64) -> Result<(), SceneError> {
+    if deadline > 0.0 && deadline <= 1.0 {
+        Ok(())
+    } else {
+        Err(SceneError::range(
+            key,
+            deadline,
+            "must lie in (0, 1] (a fraction of the tick)",
+        ))
+    }
+}
+
+/// A priority `key` may give: 0 or a SCHED_FIFO priority.
+pub fn check_priority(key: &str, priority: u8) -> Result<(), SceneError> {
+    if priority <= MAX_PRIORITY {
+        Ok(())
+    } else {
+        Err(SceneError::range(
+            key,
+            priority,
+            "must be 0 (the normal scheduler) or 1-99 (SCHED_FIFO)",
+        ))
     }
 }
 

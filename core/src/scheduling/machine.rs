@@ -39,6 +39,18 @@ pub fn members(set: &CpuSet) -> Vec<usize> {
         .collect()
 }
 
+/// A scheduling policy's name, as `summary.json` and `balloon monitor` give it.
+pub fn policy_name(policy: i32) -> &'static str {
+    match policy {
+        libc::SCHED_OTHER => "other",
+        libc::SCHED_FIFO => "fifo",
+        libc::SCHED_RR => "rr",
+        libc::SCHED_BATCH => "batch",
+        libc::SCHED_IDLE => "idle",
+        _ => "unknown",
+    }
+}
+
 /// CPUs as Linux lists them: `0-2,5`.
 pub fn cpu_list(cpus: &[usize]) -> String {
     let mut parts = Vec::new();

@@ -123,7 +123,7 @@ pub enum SchedulingError {
     Memory { what: String, why: String },
     #[error("realtime.cpu_idle: {0}")]
     CpuIdle(String),
-    #[error("{key}: cannot keep the other threads on CPUs {cpus}: {error}")]
+    #[error("{key}: cannot keep threads on CPUs {cpus}: {error}")]
     Affinity {
         key: &'static str,
         cpus: String,
@@ -178,15 +178,7 @@ fn current_policy() -> (String, u8) {
     } else {
         0
     };
-    let name = match policy {
-        libc::SCHED_OTHER => "other",
-        libc::SCHED_FIFO => "fifo",
-        libc::SCHED_RR => "rr",
-        libc::SCHED_BATCH => "batch",
-        libc::SCHED_IDLE => "idle",
-        _ => "unknown",
-    };
-    (name.to_string(), priority)
+    (machine::policy_name(policy).to_string(), priority)
 }
 
 /// Put the calling thread at SCHED_FIFO `priority`; the threads it starts
@@ -232,19 +224,8 @@ impl Claim {
     /// the machine refused.
     pub fn new(request: &Request) -> Result<Self, SchedulingError> {
         let allowed = machine::allowed_cpus();
-        for (key, cpus) in [
-            (request.keys.cpus, &request.cpus),
-            (request.keys.other_cpus, &request.other_cpus),
-        ] {
-            if let Some(&cpu) = cpus.iter().find(|c| !allowed.contains(c)) {
-                return Err(SchedulingError::NoSuchCpu {
-                    key,
-                    cpus: cpus.clone(),
-                    cpu,
-                    allowed: cpu_list(&allowed),
-                });
-            }
-        }
+        check_allowed(request.keys.cpus, &request.cpus, &allowed)?;
+        check_allowed(request.keys.other_cpus, &request.other_cpus, &allowed)?;
         let loops = loops_cpus(request, &allowed);
         if request.priority > 0 && request.spins && loops.len() >= allowed.len() {
             return Err(SchedulingError::SpinTakesEveryCpu {
@@ -264,11 +245,7 @@ impl Claim {
         // no loop runs on, where there are any.
         let rest: Vec<usize> = allowed.iter().copied().filter(|c| !loops.contains(c)).collect();
         if !rest.is_empty() && rest.len() < allowed.len() {
-            sched_setaffinity(Pid::from_raw(0), &cpu_set(&rest)).map_err(|e| SchedulingError::Affinity {
-                key: request.keys.cpus,
-                cpus: cpu_list(&rest),
-                error: e.desc().to_string(),
-            })?;
+            pin(request.keys.cpus, &rest)?;
         }
         Ok(Self {
             request: request.clone(),
@@ -288,13 +265,8 @@ impl Claim {
         } else {
             &self.request.cpus
         };
-        if let Err(e) = sched_setaffinity(Pid::from_raw(0), &cpu_set(cpus)) {
-            tracing::warn!(
-                "{}: cannot move the loop onto CPUs {}: {}",
-                self.request.keys.cpus,
-                cpu_list(cpus),
-                e.desc()
-            );
+        if let Err(e) = pin(self.request.keys.cpus, cpus) {
+            tracing::warn!("{e}");
         }
         touch_stack();
         LoopThread {
@@ -319,6 +291,28 @@ impl Claim {
             voluntary_switches: used.voluntary_switches,
         }
     }
+}
+
+/// Every CPU `key` names is one of the `allowed`.
+fn check_allowed(key: &'static str, cpus: &[usize], allowed: &[usize]) -> Result<(), SchedulingError> {
+    match cpus.iter().find(|c| !allowed.contains(c)) {
+        None => Ok(()),
+        Some(&cpu) => Err(SchedulingError::NoSuchCpu {
+            key,
+            cpus: cpus.to_vec(),
+            cpu,
+            allowed: cpu_list(allowed),
+        }),
+    }
+}
+
+/// Keep the calling thread (and the threads it starts after) on `cpus`.
+fn pin(key: &'static str, cpus: &[usize]) -> Result<(), SchedulingError> {
+    sched_setaffinity(Pid::from_raw(0), &cpu_set(cpus)).map_err(|e| SchedulingError::Affinity {
+        key,
+        cpus: cpu_list(cpus),
+        error: e.desc().to_string(),
+    })
 }
 
 /// The CPUs the two loops may run on together: all the process's CPUs if
@@ -411,21 +405,9 @@ fn refused(key: &'static str, priority: u8, errno: nix::errno::Errno) -> Schedul
 /// thread and every thread it starts after. `keys` name the priority and
 /// the CPUs in a refusal (the box's flags).
 pub fn whole_process(keys: (&'static str, &'static str), priority: u8, cpus: &[usize]) -> Result<(), SchedulingError> {
-    let allowed = machine::allowed_cpus();
-    if let Some(&cpu) = cpus.iter().find(|c| !allowed.contains(c)) {
-        return Err(SchedulingError::NoSuchCpu {
-            key: keys.1,
-            cpus: cpus.to_vec(),
-            cpu,
-            allowed: cpu_list(&allowed),
-        });
-    }
+    check_allowed(keys.1, cpus, &machine::allowed_cpus())?;
     if !cpus.is_empty() {
-        sched_setaffinity(Pid::from_raw(0), &cpu_set(cpus)).map_err(|e| SchedulingError::Affinity {
-            key: keys.1,
-            cpus: cpu_list(cpus),
-            error: e.desc().to_string(),
-        })?;
+        pin(keys.1, cpus)?;
     }
     if priority > 0 {
         set_fifo(priority, false).map_err(|errno| refused(keys.0, priority, errno))?;
