@@ -35,3 +35,4 @@ pub mod study;
 pub mod sweep;
 pub mod testing;
 pub mod tradeoff;
+pub mod truth;

@@ -1,10 +1,13 @@
 //! `plant.driver = "modbus"` against a real Modbus TCP server: `balloon-daq`
-//! (tokio-modbus's server, plant/src/daq_emulator.rs) laid out as a LabJack
+//! (tokio-modbus's server, plant/src/daq_emulator/) laid out as a LabJack
 //! T7, with the balloon model integrated on the wall clock behind its
 //! registers. A closed ILC-PD loop through the registers at 823 Hz (the
 //! rig scene's real-time scheduling, the box at a priority above it) with
 //! either exchange, compared with the same loop on the model driver, its
-//! recorded error recomputed from the driver's log; the server killed
+//! recorded error recomputed from the driver's log, and its true error
+//! judged against the box's own record of its balloon (`balloon truth`,
+//! itself checked against the box's readings); the box's own clock
+//! stamping the readings, through a crystal 200 ppm fast; the server killed
 //! mid-run (exit 5, the fault recorded, the trace kept); a slow server
 //! (late readings counted, the loop survives); and the addresses and
 //! registers that cannot work (exit 2, one line naming the key).
@@ -119,6 +122,23 @@ impl Daq {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+
+    /// Stop the box as a user does (SIGTERM): it flushes its truth record
+    /// and ends with 0.
+    fn stop(&mut self) {
+        let pid = i32::try_from(self.child.id()).unwrap();
+        // SAFETY: kill(2) on our own child's pid.
+        assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+        let started = Instant::now();
+        let status = loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                break status;
+            }
+            assert!(started.elapsed() < Duration::from_secs(30), "the box ignored SIGTERM");
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        assert!(status.success(), "the box stopped with {status}");
+    }
 }
 
 impl Drop for Daq {
@@ -155,13 +175,122 @@ fn launch(test: &str, address: &str, extra: &[&str]) -> (PathBuf, std::process::
 }
 
 /// A whole run of the scene with `sets` against a server started for it
-/// with `daq_args`: its folder, summary and exit code.
-fn run_against(test: &str, sets: &[&str], daq_args: &[&str]) -> (PathBuf, serde_json::Value, Option<i32>) {
-    let daq = Daq::start(&scratch(&format!("modbus-{test}-daq")), sets, daq_args);
+/// with `daq_args`, recording its truth: the run's folder, summary and exit
+/// code, and the box's record (stopped and flushed once the run ended).
+fn run_against(test: &str, sets: &[&str], daq_args: &[&str]) -> (PathBuf, serde_json::Value, Option<i32>, PathBuf) {
+    let root = scratch(&format!("modbus-{test}-daq"));
+    let truth = root.join("box.csv");
+    let mut args = vec!["--truth", truth.to_str().unwrap()];
+    args.extend(daq_args);
+    let mut daq = Daq::start(&root, sets, &args);
     let extra: Vec<&str> = sets.iter().flat_map(|s| ["--set", s]).collect();
     let (dir, out) = launch(test, &daq.address, &extra);
+    daq.stop();
     let s = summary(&dir);
-    (dir, s, out.status.code())
+    (dir, s, out.status.code(), truth)
+}
+
+/// `balloon truth --json` of a run against its box's record.
+fn judge(dir: &Path, truth: &Path) -> serde_json::Value {
+    let out = run(
+        "balloon",
+        &[
+            "truth",
+            "--run",
+            dir.to_str().unwrap(),
+            "--box",
+            truth.to_str().unwrap(),
+            "--json",
+        ],
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        std::fs::read_to_string(dir.join("truth.json"))
+            .map(|t| serde_json::from_str::<serde_json::Value>(&t).unwrap())
+            .ok(),
+        Some(j.clone())
+    );
+    j
+}
+
+/// The median of periods 10–20's worst true error, % of A, computed here
+/// from the box's `read` rows alone (the balloon's λ1 when each reading was
+/// taken, against the reference at that instant placed on the run's clock),
+/// not from the steps `balloon truth` interpolates at the ticks: an
+/// independent computation of the same figure at other instants.
+fn true_median_at_the_readings(s: &serde_json::Value, truth: &Path) -> f64 {
+    let (a, lambda_eq) = (s["amplitude"].as_f64().unwrap(), s["lambda_eq"].as_f64().unwrap());
+    let omega = s["scene"]["load"]["omega"].as_f64().unwrap();
+    let tick = s["scene"]["run"]["tick"].as_f64().unwrap();
+    let origin = s["realtime"]["origin_monotonic_ns"].as_u64().unwrap() as f64;
+    let ns_per_unit = s["realtime"]["period_seconds"].as_f64().unwrap() / tick * 1e9;
+    let period = std::f64::consts::TAU / omega;
+    let text = std::fs::read_to_string(truth).unwrap();
+    let mut worst = [0.0f64; 20];
+    for row in text.lines().filter(|l| l.starts_with("read,")) {
+        let cols: Vec<&str> = row.split(',').collect();
+        let t = (cols[1].parse::<f64>().unwrap() - origin) / ns_per_unit;
+        let k = (t / period).floor();
+        if (0.0..20.0).contains(&k) {
+            let e = lambda_eq + a * (omega * t).sin() - cols[3].parse::<f64>().unwrap();
+            worst[k as usize] = worst[k as usize].max(100.0 * e.abs() / a);
+        }
+    }
+    let mut late = worst[9..20].to_vec();
+    late.sort_by(f64::total_cmp);
+    late[5]
+}
+
+/// What `balloon truth` says of a completed run, checked against what the
+/// run and the box recorded; the true and the sensed median of periods
+/// 10–20 (% of A) and the stamping error's worst (µs).
+fn assert_judged(test: &str, dir: &Path, s: &serde_json::Value, truth: &Path) -> (f64, f64, f64) {
+    let j = judge(dir, truth);
+    let (median, sensed) = (
+        j["true_error"]["median_10_20_pct"].as_f64().unwrap(),
+        j["sensed_error"]["median_10_20_pct"].as_f64().unwrap(),
+    );
+    // The judge's figure, from the box's steps at the ticks, and this
+    // test's, from its readings: measured 0.001 % of A apart. Placing the
+    // box's record a tick off on the run's clock moves it by A·Ω·tick, 6 %.
+    let independent = true_median_at_the_readings(s, truth);
+    assert!(
+        (median - independent).abs() < 0.05,
+        "{test}: true median {median} % of A at the ticks, {independent} % at the readings"
+    );
+    // The sensed figure is the run's own.
+    assert_eq!(sensed, late_periods(s).0, "{test}");
+    // Every fresh reading is in the box's record, by its value bit for bit
+    // (the box logs the words it served as the driver decodes them).
+    assert_eq!(
+        j["stamping"]["matched"], j["stamping"]["readings"],
+        "{test}: {}",
+        j["stamping"]
+    );
+    let tick_us = j["tick_us"].as_f64().unwrap();
+    let stamp = &j["stamping"]["error"];
+    // A reading's stamp is where the box took it to a few µs (measured
+    // p50 5–9 µs of a 1215 µs tick); one a tick off would be 1215.
+    assert!(stamp["p50_abs_us"].as_f64().unwrap() < 0.1 * tick_us, "{test}: {stamp}");
+    // The setpoints land after their tick was due, within it (measured
+    // p50 95–100 µs), nearly all of them.
+    let (landed, ticks) = (
+        j["input"]["landed"].as_u64().unwrap(),
+        j["input"]["ticks"].as_u64().unwrap(),
+    );
+    assert!(
+        landed * 100 >= ticks * 99,
+        "{test}: {landed} of {ticks} setpoints landed"
+    );
+    let delay = j["input"]["delay"]["p50_abs_us"].as_f64().unwrap();
+    assert!((0.0..0.5 * tick_us).contains(&delay), "{test}: {}", j["input"]);
+    eprintln!(
+        "{test}: true {median:.3} % of A, sensed {sensed:.3} %, at the readings {independent:.3} %; \
+         stamping {stamp}; input {}",
+        j["input"]["delay"]
+    );
+    (median, sensed, stamp["max_abs_us"].as_f64().unwrap())
 }
 
 /// A run the VM disturbed may end only as a device fault (exit 5): a stall
@@ -262,7 +391,7 @@ fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
         let set = format!("plant.modbus.exchange=\"{exchange}\"");
         let mut completed = false;
         for attempt in 1..=3 {
-            let (dir, s, code) = run_against(
+            let (dir, s, code, truth) = run_against(
                 &format!("track-{exchange}"),
                 &[&set, RIG_RATE, RIG_PATIENT],
                 &BOX_PRIORITY,
@@ -279,6 +408,7 @@ fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
             let periods = periods_pct(&s);
             let pd = periods[1];
             let (median, worst) = late_periods(&s);
+            let (true_median, _, _) = assert_judged(exchange, &dir, &s, &truth);
             let dropped = s["driver"]["dropped_readings"].as_u64().unwrap();
             eprintln!(
                 "{exchange} at 823 Hz, run {attempt}: PD phase {pd:.2} % of A, periods 10–20 median {median:.2} %, \
@@ -295,17 +425,22 @@ fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
                 "{exchange}: PD phase {pd} % of A, {model_pd} % on the model"
             );
             if kept_deadlines(&s) {
-                // Learning takes it to a few % of A, not to the model's
-                // 0.10 %: the reading's instant is known to half a round trip
-                // (0.05–0.1 ms: A·Ω·δ is 0.6 % of A at 1.6 kHz), the setpoint
-                // reaches the box 0.1–0.3 ms into the tick, and some ticks
-                // get no new reading, at random, which no period repeats.
-                // Measured in runs that kept their deadlines: the median of
-                // periods 10–20 at 1.29–1.35 % of A at 206–823 Hz with either
-                // exchange (benches/modbus.sh); here at 823 Hz with the rig
-                // keys 1.29–1.30 %, one tick in 2000 without a new reading,
-                // while another build kept the machine busy.
-                assert!(median < 5.0, "{exchange}: median of periods 10–20 {median} % of A");
+                // Learning takes the balloon to about what it reaches on the
+                // model (0.10 %): measured true medians 0.10–0.15 % of A at
+                // 823 Hz in runs that kept their deadlines, 0.55 % in one a
+                // 2 ms stall of the VM hit (the law keeps a disturbance it
+                // learned for some periods: config/rig-realtime-g5.toml),
+                // against 1.26 % with the scene's former filters (q_filter
+                // 3, learning gain 0.5). The sensed figure is within 0.03–
+                // 0.08 % of A of the true one (the stamps' errors).
+                assert!(
+                    true_median < 1.0,
+                    "{exchange}: true median of periods 10–20 {true_median} % of A"
+                );
+                assert!(
+                    (median - true_median).abs() < 0.2,
+                    "{exchange}: sensed {median} % of A, true {true_median} %"
+                );
                 assert!(
                     dropped * 10 <= ticks,
                     "{exchange}: {dropped} of {ticks} ticks without a new reading"
@@ -325,6 +460,54 @@ fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
         assert!(completed, "{exchange}: in three runs the VM never let the loop through");
     }
 }
+#[test]
+fn the_box_clock_stamps_each_reading_where_the_box_took_it_through_a_crystal_200_ppm_fast() {
+    let _turn = turn();
+    // The box's clock in the two registers after AIN0's, counting 40 MHz as
+    // a T7's CORE_TIMER does, but 200 ppm fast: unmapped, its stamps would
+    // drift 0.5 ms (0.4 tick) over the run; mapped with offset and drift from
+    // the fastest exchanges, they stay within a few µs of the box's instants
+    // however long each round trip took (measured worst 11–32 µs; the
+    // midpoint of each round trip, without the clock: 80–260 µs).
+    let clock = "plant.modbus.clock={register = 2, hz = 40e6}";
+    let (dir, s, truth) = (1..=3)
+        .find_map(|_| {
+            let (dir, s, code, truth) = run_against(
+                "clock",
+                &[ONE_ROUND_TRIP, RIG_RATE, RIG_PATIENT, clock],
+                &[BOX_PRIORITY[0], BOX_PRIORITY[1], "--clock-ppm", "200"],
+            );
+            if code == Some(0) {
+                return Some((dir, s, truth));
+            }
+            assert_disturbed("clock", &s, code);
+            None
+        })
+        .expect("in three runs the VM never let the loop through");
+    let (true_median, sensed, worst_stamp) = assert_judged("clock", &dir, &s, &truth);
+    let tick_us = s["realtime"]["period_seconds"].as_f64().unwrap() * 1e6;
+    assert!(
+        worst_stamp < 0.1 * tick_us,
+        "worst stamp {worst_stamp} µs of a {tick_us} µs tick"
+    );
+    // The driver found the crystal's error (measured 199.6–200.4 ppm).
+    let drift = s["driver"]["box_clock_drift_ppm"]
+        .as_f64()
+        .expect("the box clock was fitted");
+    assert!(
+        (drift - 200.0).abs() < 20.0,
+        "fitted {drift} ppm for a box 200 ppm fast"
+    );
+    if kept_deadlines(&s) {
+        // Measured 0.096–0.104 % of A true, sensed 0.03 % above it.
+        assert!(true_median < 1.0, "true median {true_median} % of A");
+        assert!(
+            (sensed - true_median).abs() < 0.1,
+            "sensed {sensed} %, true {true_median} %"
+        );
+    }
+}
+
 #[test]
 fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
     let _turn = turn();
@@ -382,7 +565,7 @@ fn a_slow_server_gives_dropped_readings_and_the_loop_goes_on() {
     // Up to three runs: one the VM disturbed may end as a device fault.
     let (dir, s) = (1..=3)
         .find_map(|_| {
-            let (dir, s, code) = run_against(
+            let (dir, s, code, _) = run_against(
                 "slow",
                 &[ONE_ROUND_TRIP, SLOWED, PATIENT],
                 &["--slow-every", "100", "--slow-ms", "45"],

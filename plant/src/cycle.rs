@@ -14,6 +14,7 @@ use balloon_core::wire::telemetry::{EventMsg, EVENT_CONTROLLER_RESTART, EVENT_FA
 #[cfg(doc)]
 use balloon_core::wire::COMMAND_FROZEN;
 use balloon_core::wire::{Applied, SampleMsg, SAMPLE_STALE};
+use std::time::Instant;
 
 /// What the plant applies over a tick, and how it came by it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,6 +36,11 @@ pub trait Exchanger {
     /// The link's figures after the last exchange, for the telemetry.
     fn figures(&self) -> LinkFigures {
         LinkFigures::default()
+    }
+    /// When the tick awaited last was due on the wall clock (realtime; a
+    /// lockstep tick has no instant).
+    fn due(&self) -> Option<Instant> {
+        None
     }
 }
 
@@ -236,6 +242,9 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         let t = n as f64 * tick;
         if let Err(reason) = link.await_tick(n) {
             return stop(last, RunError::Source { t, reason });
+        }
+        if let Some(due) = link.due() {
+            driver.due(due);
         }
         let reading = match driver.read().and_then(finite) {
             Ok(r) => r,

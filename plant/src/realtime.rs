@@ -31,6 +31,8 @@ pub struct Realtime<P> {
     deadline: Duration,
     /// The instant of tick 0, and the CPU time used by then.
     started: Option<(Instant, Duration)>,
+    /// That instant on CLOCK_MONOTONIC, ns, for the summary.
+    origin_monotonic_ns: Option<u64>,
     /// How long sample 0 waits for its answer: the clock starts once the
     /// controller has answered (`safety.lockstep_wait`), so a controller
     /// still warming up costs no ticks at the safe voltage.
@@ -45,6 +47,8 @@ pub struct Realtime<P> {
     applied: Option<CommandMsg>,
     /// How late each tick started against its schedule (the last one's, ns).
     lateness: Latency,
+    /// When the tick awaited last was due.
+    last_due: Option<Instant>,
     last_lateness: u64,
     /// Ticks in a row without a fresh command, now and at most.
     gap: (u64, u64),
@@ -71,12 +75,14 @@ impl<P: Port> Realtime<P> {
             period,
             deadline: period.mul_f64(scene.realtime.deadline),
             started: None,
+            origin_monotonic_ns: None,
             first_wait: Duration::from_secs_f64(scene.safety.lockstep_wait),
             watchdog: Watchdog::new(scene),
             ledger: Ledger::default(),
             published: 0,
             applied: None,
             lateness: Latency::new(),
+            last_due: None,
             last_lateness: 0,
             gap: (0, 0),
             last: None,
@@ -121,6 +127,7 @@ impl<P: Port> Realtime<P> {
             started_unix: self
                 .started
                 .map(|_| balloon_core::usage::unix_seconds() - wall.as_secs_f64()),
+            origin_monotonic_ns: self.origin_monotonic_ns,
         };
         let ipc = IpcStats {
             round_trip_ns: self.answers.round_trips.percentiles(),
@@ -134,11 +141,16 @@ impl<P: Port> Exchanger for Realtime<P> {
     /// The driver is read at the tick's instant, not before.
     fn await_tick(&mut self, n: u64) -> Result<(), SourceStop> {
         let scheduled = self.scheduled(n);
+        self.last_due = Some(scheduled);
         self.port.sleep_until(scheduled)?;
         let late = self.port.now().saturating_duration_since(scheduled);
         self.last_lateness = late.as_nanos() as u64;
         self.lateness.record(self.last_lateness);
         Ok(())
+    }
+
+    fn due(&self) -> Option<Instant> {
+        self.last_due
     }
 
     fn figures(&self) -> LinkFigures {
@@ -179,6 +191,7 @@ impl<P: Port> Exchanger for Realtime<P> {
             // Tick 1 is due a period after the controller's first answer (or
             // after the wait for it).
             self.started = Some((self.port.now(), cpu_time()));
+            self.origin_monotonic_ns = Some(balloon_core::ipc::probe::monotonic_ns());
         }
         self.ledger.deadline_passed();
         // Fresh only from the wait for this sample's answer: a command

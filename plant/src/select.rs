@@ -79,12 +79,13 @@ pub fn run<X: Exchanger>(
         scales,
         safe,
     };
-    let mut request_ns = None;
+    let (mut request_ns, mut box_clock_drift_ppm) = (None, None);
     let (finished, counts, stretch_limit) = match prepared {
         Prepared::Replay(mut replay) => (context.cycle(&mut replay), StepCounts::default(), f64::INFINITY),
         Prepared::Modbus(mut daq) => {
             let finished = context.cycle(daq.as_mut());
             request_ns = Some(daq.request_latency());
+            box_clock_drift_ppm = daq.clock_drift_ppm();
             (finished, StepCounts::default(), f64::INFINITY)
         }
         Prepared::Model => dispatch(scene, context),
@@ -94,6 +95,7 @@ pub fn run<X: Exchanger>(
         dropped_readings: finished.dropped,
         volts_after_stop: finished.left_volts,
         request_ns,
+        box_clock_drift_ppm,
     };
     let report = Report {
         equilibria: start.equilibria.clone(),

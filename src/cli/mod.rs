@@ -11,6 +11,7 @@ mod simulate;
 mod study;
 mod sweep;
 mod tradeoff;
+mod truth;
 
 use crate::daemon::{fail, init_logging, Chain, SceneArgs};
 use crate::exit;
@@ -68,6 +69,11 @@ pub enum Command {
     /// priority and CPUs, against a deadline; a table (or --json), DIR/
     /// latency.json and DIR/latency.png.
     Latency(LatencyArgs),
+    /// Judge a run through `balloon-daq` against the box's own record of its
+    /// balloon (`balloon-daq --truth FILE`): the true tracking error beside
+    /// the sensed one, each reading's stamp against when the box took it,
+    /// and when each setpoint landed; a table (or --json) and DIR/truth.json.
+    Truth(TruthArgs),
     /// The peer process of `balloon latency` (it runs itself as this).
     #[command(name = crate::latency::PEER_COMMAND, hide = true)]
     LatencyPeer(LatencyPeerArgs),
@@ -101,6 +107,19 @@ pub struct LatencyArgs {
     #[arg(long, value_name = "DIR", default_value = "out/latency")]
     pub out: PathBuf,
     /// Print the result as JSON on stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct TruthArgs {
+    /// The run's folder (`balloon launch --out DIR` through the box).
+    #[arg(long, value_name = "DIR")]
+    pub run: PathBuf,
+    /// The box's record of the same run (`balloon-daq --truth FILE`).
+    #[arg(long = "box", value_name = "FILE")]
+    pub truth: PathBuf,
+    /// Print the judgement as JSON on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
 }
@@ -318,6 +337,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Monitor(args) => monitor::run(&args),
         Command::Latency(args) => latency::run(&args),
         Command::LatencyPeer(args) => latency::peer(&args),
+        Command::Truth(args) => truth::run(&args),
     }
 }
 

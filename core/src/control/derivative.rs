@@ -16,6 +16,14 @@
 //! The first sample assumes rest (every scene starts at rest unless
 //! `initial.lambda1_dot` says otherwise); the second uses the first-order
 //! difference.
+//!
+//! The spacing is that of the instants the stretches were measured at, not
+//! of the ticks: a DAQ box's readings are taken a varying fraction of a tick
+//! after the tick that asked for them (0.1–0.3 ms of a 1.2 ms tick through
+//! Modbus on loopback), and differencing them as if they were a tick apart
+//! makes the rate wrong by that fraction, which the derivative gain then
+//! feeds back. A reading of its own tick (a model, a mock rig) has an offset
+//! of exactly 0 and the spacing is the ticks' to the bit.
 
 /// Rate from the last three stretch samples, low-passed when a cut-off is
 /// set.
@@ -33,6 +41,8 @@ pub struct RateEstimator {
     tick: f64,
     /// The last two real stretch samples, newest first.
     history: [f64; 2],
+    /// How far from its tick's instant each of `history` was measured.
+    offsets: [f64; 2],
     /// Ticks between the two samples of `history`.
     gap: u32,
     /// Ticks from the newest sample of `history` to the next one.
@@ -49,6 +59,7 @@ impl RateEstimator {
         Self {
             tick,
             history: [0.0; 2],
+            offsets: [0.0; 2],
             gap: 1,
             since: 1,
             seen: 0,
@@ -63,21 +74,28 @@ impl RateEstimator {
         self
     }
 
-    /// Take the newest sample and return the rate estimate at its instant.
-    pub fn update(&mut self, lambda: f64) -> f64 {
+    /// Take the newest sample, measured `offset` from its tick's instant
+    /// (`measured_t − t`: 0 for a reading of its own tick, negative for an
+    /// older one), and return the rate estimate at its instant.
+    pub fn update(&mut self, lambda: f64, offset: f64) -> f64 {
         let [prev, prev2] = self.history;
-        let (h1, h2) = (f64::from(self.gap) * self.tick, f64::from(self.since) * self.tick);
+        let [off1, off2] = self.offsets;
+        // `+ 0.0` leaves a tick multiple as it is: on the tick grid the
+        // spacing is bit for bit the ticks'.
+        let h1 = f64::from(self.gap) * self.tick + (off1 - off2);
+        let h2 = f64::from(self.since) * self.tick + (offset - off1);
         let rate = match self.seen {
             0 => 0.0,
             1 => (lambda - prev) / h2,
             // Even spacing, in the even formula's own operation order.
-            _ if self.gap == self.since => (3.0 * lambda - 4.0 * prev + prev2) / (2.0 * h2),
+            _ if h1 == h2 => (3.0 * lambda - 4.0 * prev + prev2) / (2.0 * h2),
             _ => {
                 let h = h1 + h2;
                 lambda * (2.0 * h2 + h1) / (h2 * h) - prev * h / (h1 * h2) + prev2 * h2 / (h1 * h)
             }
         };
         self.history = [lambda, prev];
+        self.offsets = [offset, off1];
         self.gap = self.since;
         self.since = 1;
         self.seen = self.seen.saturating_add(1).min(2);
@@ -114,7 +132,7 @@ mod tests {
         let f = |t: f64| 1.0 + 2.0 * t - 3.0 * t * t;
         let mut last = 0.0;
         for n in 0..10 {
-            last = est.update(f(n as f64 * h));
+            last = est.update(f(n as f64 * h), 0.0);
         }
         let t = 9.0 * h;
         assert!((last - (2.0 - 6.0 * t)).abs() < 1e-12);
@@ -130,7 +148,7 @@ mod tests {
         let mut worst: f64 = 0.0;
         for n in 0..20_000 {
             let t = n as f64 * h;
-            let r = est.update((omega * t).sin());
+            let r = est.update((omega * t).sin(), 0.0);
             if t > 20.0 {
                 worst = worst.max((r - omega * gain * (omega * t - phase).cos()).abs());
             }
@@ -144,8 +162,8 @@ mod tests {
         let (mut a, mut b): (f64, f64) = (0.0, 0.0);
         for n in 0..1000 {
             let x = if n % 2 == 0 { 1e-4 } else { -1e-4 };
-            a = a.max(est.update(x).abs());
-            b = b.max(raw.update(x).abs());
+            a = a.max(est.update(x, 0.0).abs());
+            b = b.max(raw.update(x, 0.0).abs());
         }
         assert!(a < 0.05 * b, "filtered {a}, raw {b}");
     }
@@ -156,11 +174,11 @@ mod tests {
         let (mut est, mut gapped) = (RateEstimator::new(h), RateEstimator::new(h));
         let f = |n: usize| 2.0 + 0.5 * n as f64 * h;
         for n in 0..20 {
-            let exact = est.update(f(n));
+            let exact = est.update(f(n), 0.0);
             let held = if n == 10 || n == 11 {
                 gapped.hold()
             } else {
-                gapped.update(f(n))
+                gapped.update(f(n), 0.0)
             };
             if n > 2 {
                 assert!((held - exact).abs() < 1e-12, "tick {n}: {held} vs {exact}");
@@ -178,7 +196,7 @@ mod tests {
         let fresh = [0, 1, 3, 4, 7, 9, 10];
         for n in 0..=10 {
             if fresh.contains(&n) {
-                let r = est.update(f(n));
+                let r = est.update(f(n), 0.0);
                 if n >= 3 {
                     assert!((r - df(n)).abs() < 1e-12, "tick {n}: {r} vs {}", df(n));
                 }
@@ -186,6 +204,36 @@ mod tests {
                 est.hold();
             }
         }
+    }
+
+    #[test]
+    fn readings_off_their_ticks_are_differenced_over_their_real_spacing() {
+        // A box's readings, taken 0.1–0.3 of a tick after their ticks, with
+        // one dropped: the estimate is the quadratic's exact rate where each
+        // was taken. Differenced as if a tick apart, it is off by about the
+        // jitter's share of the rate (asserted below, so the case can tell).
+        let h = 0.5;
+        let f = |t: f64| 1.8 + 0.3 * t - 0.07 * t * t;
+        let df = |t: f64| 0.3 - 0.14 * t;
+        let jitter = [0.1, 0.3, 0.15, 0.25, 0.1, 0.2, 0.3, 0.12];
+        let (mut est, mut naive) = (RateEstimator::new(h), RateEstimator::new(h));
+        let mut naive_worst: f64 = 0.0;
+        for (n, j) in jitter.iter().enumerate() {
+            if n == 4 {
+                est.hold();
+                naive.hold();
+                continue;
+            }
+            let offset = -h * (1.0 - j);
+            let t = n as f64 * h + offset;
+            let r = est.update(f(t), offset);
+            let r0 = naive.update(f(t), 0.0);
+            if n >= 2 {
+                assert!((r - df(t)).abs() < 1e-12, "tick {n}: {r} vs {}", df(t));
+                naive_worst = naive_worst.max((r0 - df(t)).abs());
+            }
+        }
+        assert!(naive_worst > 0.05, "{naive_worst}");
     }
 
     #[test]
@@ -202,7 +250,7 @@ mod tests {
                 est.hold();
                 continue;
             }
-            let r = est.update(if n == 10 { 1.801 } else { 1.8 });
+            let r = est.update(if n == 10 { 1.801 } else { 1.8 }, 0.0);
             if n >= 16 {
                 worst_after = worst_after.max(r.abs());
             }
@@ -218,7 +266,7 @@ mod tests {
             let n = (1.0 / h).round() as usize;
             let mut last = 0.0;
             for i in 0..=n {
-                last = est.update((i as f64 * h).sin());
+                last = est.update((i as f64 * h).sin(), 0.0);
             }
             (last - 1f64.cos()).abs()
         };

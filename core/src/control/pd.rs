@@ -97,7 +97,7 @@ impl Pd {
         let rate = match s.lambda1_dot {
             Some(rate) => rate,
             None if s.stale => self.rate.hold(),
-            None => self.rate.update(s.lambda1),
+            None => self.rate.update(s.lambda1, s.measured_t - s.t),
         };
         let error = lambda_d - s.lambda1;
         let error_dot = lambda_d_dot - rate;

@@ -6,6 +6,7 @@
 mod blocks;
 pub mod channels;
 mod csv;
+pub mod daq_truth;
 pub mod expectations;
 mod mcap;
 mod recorder;

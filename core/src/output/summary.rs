@@ -219,6 +219,11 @@ pub struct RealtimeStats {
     /// a daemon's death on the run's ticks by it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub started_unix: Option<f64>,
+    /// The same instant on CLOCK_MONOTONIC, ns, the clock every process of
+    /// the machine shares: tick n ≥ 1 was due at this + n·`period_seconds`.
+    /// `balloon truth` places a DAQ box's own records on the run's ticks by it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub origin_monotonic_ns: Option<u64>,
 }
 
 /// Something that went wrong during a run, and what was done about it.
@@ -267,6 +272,10 @@ pub struct DriverStats {
     /// (setpoint written and sensor read), ns.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub request_ns: Option<Percentiles>,
+    /// A box with its own clock (`plant.modbus.clock`): how many parts per
+    /// million it ran fast against the loop's clock, as the driver fitted it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub box_clock_drift_ppm: Option<f64>,
 }
 
 impl Summary {

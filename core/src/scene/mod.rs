@@ -48,7 +48,10 @@ pub use ipc::Ipc;
 pub use load::Load;
 pub use material::{Law, Material};
 pub use metrics::Metrics;
-pub use modbus::{Exchange as ModbusExchange, Input, Modbus, Output as ModbusOutput, RegisterFormat, RegisterKind};
+pub use modbus::{
+    Clock as ModbusClock, Exchange as ModbusExchange, Input, Modbus, Output as ModbusOutput, RegisterFormat,
+    RegisterKind,
+};
 pub use output::Output;
 pub use overrides::{parse_value, split_key};
 pub use passive::Passive;

@@ -153,6 +153,18 @@ impl Output {
     }
 }
 
+/// The box's own clock: a 32-bit counter (two registers, high word first,
+/// as LabJack's `CORE_TIMER`) counting `hz` a second, in the registers right
+/// before or right after the sensor's, so that one request reads both and
+/// the count is of the instant the sensor was read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Clock {
+    pub register: u16,
+    /// Counts a second (LabJack T7: 40e6, half its 80 MHz core clock).
+    pub hz: f64,
+}
+
 /// `[plant.modbus]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -176,6 +188,10 @@ pub struct Modbus {
     pub rate: Option<Input>,
     /// The amplifier.
     pub amplifier: Output,
+    /// The box's own clock, where it has one next to the sensor: readings
+    /// are then stamped with it rather than with the middle of the round trip.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub clock: Option<Clock>,
 }
 
 impl Default for Modbus {
@@ -190,6 +206,7 @@ impl Default for Modbus {
             stretch_range: [0.5, 20.0],
             rate: None,
             amplifier: Output::default(),
+            clock: None,
         }
     }
 }
@@ -241,7 +258,61 @@ impl Modbus {
                 "function 23 reads holding registers only: plant.modbus.sensor.kind = \"input\" needs exchange = \"separate\"",
             ));
         }
+        if let Some(clock) = &self.clock {
+            self.validate_clock(clock)?;
+        }
         Ok(())
+    }
+
+    fn validate_clock(&self, clock: &Clock) -> Result<(), SceneError> {
+        if !(clock.hz.is_finite() && (1e3..=1e10).contains(&clock.hz)) {
+            return Err(SceneError::range(
+                "plant.modbus.clock.hz",
+                clock.hz,
+                "must lie in [1e3, 1e10] counts a second (a LabJack T7's CORE_TIMER: 40e6)",
+            ));
+        }
+        let (s, words) = (u32::from(self.sensor.register), u32::from(self.sensor.format.words()));
+        let c = u32::from(clock.register);
+        if c != s + words && c + 2 != s {
+            return Err(SceneError::range(
+                "plant.modbus.clock.register",
+                clock.register,
+                format!(
+                    "must be right after the sensor's registers ({}) or right before them ({}), \
+                     so that one request reads both",
+                    s + words,
+                    s.saturating_sub(2)
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The registers one reading takes: the sensor's, and the clock's where
+    /// there is one (first address, count).
+    pub fn reading_span(&self) -> (u16, u16) {
+        let (s, words) = (self.sensor.register, self.sensor.format.words());
+        match &self.clock {
+            Some(c) => (s.min(c.register), words + 2),
+            None => (s, words),
+        }
+    }
+
+    /// A reading's words split into the sensor's and the clock's count.
+    pub fn split_reading<'w>(&self, words: &'w [u16]) -> (&'w [u16], Option<u32>) {
+        let n = usize::from(self.sensor.format.words());
+        match &self.clock {
+            Some(c) if words.len() == n + 2 => {
+                let (sensor, count) = if c.register < self.sensor.register {
+                    (&words[2..], &words[..2])
+                } else {
+                    (&words[..n], &words[n..])
+                };
+                (sensor, Some(u32::from(count[0]) << 16 | u32::from(count[1])))
+            }
+            _ => (words, None),
+        }
     }
 }
 
@@ -300,6 +371,45 @@ mod tests {
             ..Modbus::default()
         };
         assert!(m.validate().is_ok());
+    }
+
+    #[test]
+    fn the_clock_must_sit_next_to_the_sensor_and_splits_from_it() {
+        let with = |register| Modbus {
+            clock: Some(Clock { register, hz: 40e6 }),
+            sensor: Input {
+                register: 10,
+                ..Input::default()
+            },
+            ..Modbus::default()
+        };
+        // Right after AIN's two registers, or right before them.
+        for register in [12, 8] {
+            assert!(with(register).validate().is_ok(), "{register}");
+        }
+        for register in [11, 13, 9, 61520] {
+            let e = with(register).validate().unwrap_err().to_string();
+            assert!(
+                e.contains("plant.modbus.clock.register") && e.contains(&register.to_string()),
+                "{e}"
+            );
+        }
+        let mut slow = with(12);
+        slow.clock.as_mut().unwrap().hz = 10.0;
+        assert!(slow
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("plant.modbus.clock.hz"));
+        // One read of four registers; the count high word first.
+        let after = with(12);
+        assert_eq!(after.reading_span(), (10, 4));
+        let words = [0x4020, 0, 0x0001, 0x0002];
+        assert_eq!(after.split_reading(&words), (&words[..2], Some(0x0001_0002)));
+        let before = with(8);
+        assert_eq!(before.reading_span(), (8, 4));
+        assert_eq!(before.split_reading(&words), (&words[2..], Some(0x4020_0000)));
+        assert_eq!(Modbus::default().reading_span(), (0, 2));
     }
 
     #[test]

@@ -36,6 +36,16 @@ struct Args {
     /// software stands in for it best above the loop's own priority.
     #[arg(long, value_name = "P", default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
     priority: u8,
+    /// Record what the box's balloon did to FILE (CSV, CLOCK_MONOTONIC
+    /// stamps): every integration step, every setpoint that landed, every
+    /// reading taken. `balloon truth --run DIR --box FILE` judges a run
+    /// against it.
+    #[arg(long, value_name = "FILE")]
+    truth: Option<PathBuf>,
+    /// Make the box's clock counter (`plant.modbus.clock`) run this many
+    /// parts per million fast, as a crystal's error does.
+    #[arg(long, value_name = "PPM", default_value_t = 0.0, allow_hyphen_values = true)]
+    clock_ppm: f64,
     /// Run the box on these CPUs only (comma-separated, e.g. `1` or `0,1`).
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
     cpus: Vec<usize>,
@@ -55,6 +65,13 @@ fn main() -> ExitCode {
         );
         return ExitCode::from(balloon_core::exit::BAD_INPUT);
     }
+    if !(args.clock_ppm.is_finite() && args.clock_ppm.abs() <= 1000.0) {
+        eprintln!(
+            "error: --clock-ppm {}: must be a number of parts per million in [-1000, 1000]",
+            args.clock_ppm
+        );
+        return ExitCode::from(balloon_core::exit::BAD_INPUT);
+    }
     // Before any thread of the box exists: they all inherit it.
     if let Err(e) = balloon_core::scheduling::whole_process(("--priority", "--cpus"), args.priority, &args.cpus) {
         return balloon_core::daemon::report_failure(&e, balloon_core::exit::BAD_INPUT);
@@ -64,6 +81,8 @@ fn main() -> ExitCode {
         ready: args.ready,
         slow_every: args.slow_every,
         slow_by: Duration::from_secs_f64(args.slow_ms / 1000.0),
+        truth: args.truth,
+        clock_ppm: args.clock_ppm,
     };
     match daq_emulator::serve(&scene, &options) {
         Ok(()) => ExitCode::SUCCESS,

@@ -18,11 +18,15 @@
 //! before a run.
 //!
 //! `--slow-every N --slow-ms MS` answers every N-th reading MS late, with
-//! the stretch of when it is answered: a busy box.
+//! the stretch of when it is answered: a busy box. `--truth FILE` records
+//! what the balloon did ([`balloon_core::output::daq_truth`]). SIGTERM or
+//! SIGINT stops the box with that record flushed.
 
 use balloon_core::integrate::Integrator;
+use balloon_core::ipc::probe::monotonic_ns;
 use balloon_core::job;
 use balloon_core::model::{Dynamics, Held, State};
+use balloon_core::output::daq_truth::TruthLog;
 use balloon_core::scene::{dispatch, PlantDriver, Scene, SceneVisitor};
 use balloon_core::scene::{Input, Modbus, RegisterFormat, RegisterKind};
 use balloon_core::tick;
@@ -33,7 +37,7 @@ use std::path::PathBuf;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tokio::sync::oneshot;
 use tokio_modbus::prelude::{ExceptionCode, Request, Response};
 
@@ -48,6 +52,11 @@ pub struct Options {
     pub slow_every: u64,
     /// How late.
     pub slow_by: Duration,
+    /// Where to record the balloon's truth ([`TruthLog`]), if anywhere.
+    pub truth: Option<PathBuf>,
+    /// How many parts per million the box's clock counter
+    /// (`plant.modbus.clock`) runs fast: a crystal's error.
+    pub clock_ppm: f64,
 }
 
 /// Why the box could not be served.
@@ -63,9 +72,12 @@ pub enum EmulatorError {
     Listen { address: String, error: std::io::Error },
     #[error("--ready {path}: {error}")]
     Ready { path: PathBuf, error: std::io::Error },
+    #[error("--truth {path}: {error}")]
+    Truth { path: PathBuf, error: std::io::Error },
 }
 
-/// Serve the box of `scene` until the process is stopped.
+/// Serve the box of `scene` until the process is stopped (SIGTERM or
+/// SIGINT: the truth record is flushed first).
 pub fn serve(scene: &Scene, options: &Options) -> Result<(), EmulatorError> {
     let PlantDriver::Modbus(cfg) = scene.plant_driver() else {
         return Err(EmulatorError::NotModbus);
@@ -73,8 +85,16 @@ pub fn serve(scene: &Scene, options: &Options) -> Result<(), EmulatorError> {
     let cfg = (**cfg).clone();
     let address = options.listen.clone().unwrap_or_else(|| cfg.address.clone());
     let x0 = job::start(scene).map_err(|e| EmulatorError::Start(e.to_string()))?.x0;
+    let truth = match &options.truth {
+        Some(path) => Some(TruthLog::create(path).map_err(|error| EmulatorError::Truth {
+            path: path.clone(),
+            error,
+        })?),
+        None => None,
+    };
     let (requests, inbox) = mpsc::channel();
     let firmware = Firmware {
+        truth,
         cfg,
         scales: Scales::of(scene),
         tick: scene.run.tick,
@@ -82,9 +102,11 @@ pub fn serve(scene: &Scene, options: &Options) -> Result<(), EmulatorError> {
         x0,
         dc_volts: Scales::of(scene).to_volts(scene.load.v_dc),
         inbox,
+        started_ns: monotonic_ns(),
+        clock_ppm: options.clock_ppm,
     };
     let scene = scene.clone();
-    std::thread::Builder::new()
+    let firmware = std::thread::Builder::new()
         .name("daq-firmware".into())
         .spawn(move || dispatch(&scene, firmware))
         .map_err(|e| EmulatorError::Start(e.to_string()))?;
@@ -92,7 +114,36 @@ pub fn serve(scene: &Scene, options: &Options) -> Result<(), EmulatorError> {
         .enable_all()
         .build()
         .map_err(|e| EmulatorError::Start(e.to_string()))?;
-    runtime.block_on(listen(address, options.clone(), requests))
+    let served = runtime.block_on(async {
+        tokio::select! {
+            served = listen(address, options.clone(), requests) => served,
+            () = stopped() => Ok(()),
+        }
+    });
+    // The connections' tasks hold the firmware's inbox open: once they are
+    // gone, it finishes its record and ends.
+    drop(runtime);
+    let recorded = firmware.join().unwrap_or(Ok(()));
+    served?;
+    recorded.map_err(|error| EmulatorError::Truth {
+        path: options.truth.clone().unwrap_or_default(),
+        error,
+    })
+}
+
+/// SIGTERM or SIGINT.
+async fn stopped() {
+    use tokio::signal::unix::{signal, SignalKind};
+    match (signal(SignalKind::terminate()), signal(SignalKind::interrupt())) {
+        (Ok(mut term), Ok(mut int)) => {
+            tokio::select! {
+                _ = term.recv() => {}
+                _ = int.recv() => {}
+            }
+        }
+        // No handler: the default action (the process ends) stands.
+        _ => std::future::pending().await,
+    }
 }
 
 async fn listen(address: String, options: Options, requests: mpsc::Sender<Op>) -> Result<(), EmulatorError> {
@@ -215,6 +266,7 @@ impl tokio_modbus::server::Service for Service {
 
 /// The box's own thread: it owns the balloon and answers [`Op`]s.
 struct Firmware {
+    truth: Option<TruthLog>,
     cfg: Modbus,
     scales: Scales,
     tick: f64,
@@ -223,6 +275,9 @@ struct Firmware {
     x0: State,
     dc_volts: f64,
     inbox: mpsc::Receiver<Op>,
+    /// When the box came up: its clock counter's zero.
+    started_ns: u64,
+    clock_ppm: f64,
 }
 
 /// How often the firmware brings the balloon to the present between
@@ -230,25 +285,30 @@ struct Firmware {
 const FOLLOW: Duration = Duration::from_millis(5);
 
 impl SceneVisitor for Firmware {
-    type Output = ();
+    /// What became of the truth record.
+    type Output = std::io::Result<()>;
 
-    fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, integrator: I) {
+    fn visit<M: Dynamics, I: Integrator + Clone>(mut self, model: M, integrator: I) -> Self::Output {
         let mut balloon = Balloon {
             model,
             integrator,
             x: Ok(self.x0),
             t: 0.0,
-            last: Instant::now(),
+            last_ns: monotonic_ns(),
             setpoint: self.cfg.amplifier.units(self.dc_volts),
+            truth: self.truth.take(),
         };
         loop {
             let op = match self.inbox.recv_timeout(FOLLOW) {
                 Ok(op) => op,
                 Err(mpsc::RecvTimeoutError::Timeout) => {
                     balloon.follow(&self);
+                    if let Some(log) = &mut balloon.truth {
+                        log.hand_off();
+                    }
                     continue;
                 }
-                Err(mpsc::RecvTimeoutError::Disconnected) => return,
+                Err(mpsc::RecvTimeoutError::Disconnected) => return balloon.truth.map_or(Ok(()), TruthLog::finish),
             };
             balloon.follow(&self);
             let answer = self.apply(&mut balloon, op.write, op.read);
@@ -272,6 +332,9 @@ impl Firmware {
                 return Err(ExceptionCode::IllegalDataAddress);
             }
             balloon.setpoint = amp.format.decode(&words).ok_or(ExceptionCode::IllegalDataValue)?;
+            if let (Some(log), Ok(x)) = (&mut balloon.truth, balloon.x) {
+                log.write(balloon.last_ns, balloon.t, &x, amp.volts(balloon.setpoint));
+            }
         }
         let Some((kind, address, count)) = read else {
             return Ok(Vec::new());
@@ -287,18 +350,34 @@ impl Firmware {
         if let Some(rate) = &self.cfg.rate {
             input(rate, self.scales.rate_to_si(x[1]));
         }
+        if let Some(clock) = self.cfg.clock.as_ref().filter(|_| kind == self.cfg.sensor.kind) {
+            // A 32-bit counter, high word first, as LabJack's CORE_TIMER.
+            let seconds = (balloon.last_ns - self.started_ns) as f64 * 1e-9;
+            let count = (seconds * clock.hz * (1.0 + self.clock_ppm * 1e-6)) as u64 as u32;
+            map.push((clock.register, vec![(count >> 16) as u16, count as u16]));
+        }
         if kind == RegisterKind::Holding {
             let words = amp.format.encode(balloon.setpoint).unwrap_or_default();
             map.push((amp.register, words));
         }
-        (address..address.saturating_add(count))
+        let words: Vec<u16> = (address..address.saturating_add(count))
             .map(|a| {
                 map.iter()
                     .find_map(|(first, words)| words.get(usize::from(a.wrapping_sub(*first))).filter(|_| a >= *first))
                     .copied()
                     .ok_or(ExceptionCode::IllegalDataAddress)
             })
-            .collect()
+            .collect::<Result<_, _>>()?;
+        let sensor = &self.cfg.sensor;
+        if let Some(log) = &mut balloon.truth {
+            if kind == sensor.kind && (address, count) == self.cfg.reading_span() {
+                // As the driver maps the words it is served.
+                let (words, _) = self.cfg.split_reading(&words);
+                let reading = sensor.scale * sensor.format.decode(words).unwrap_or(f64::NAN) + sensor.offset;
+                log.read(balloon.last_ns, balloon.t, &x, amp.volts(balloon.setpoint), reading);
+            }
+        }
+        Ok(words)
     }
 }
 
@@ -328,10 +407,11 @@ struct Balloon<M, I> {
     x: Result<State, ()>,
     /// Its time, in the model's units.
     t: f64,
-    /// The wall-clock instant `t` stands for.
-    last: Instant,
+    /// The instant `t` stands for, CLOCK_MONOTONIC ns.
+    last_ns: u64,
     /// The DAC's register value.
     setpoint: f64,
+    truth: Option<TruthLog>,
 }
 
 impl<M: Dynamics, I: Integrator> Balloon<M, I> {
@@ -339,18 +419,26 @@ impl<M: Dynamics, I: Integrator> Balloon<M, I> {
     /// of a tick: the box's balloon stands for a continuous one, and where
     /// the requests split its steps must not show.
     fn follow(&mut self, fw: &Firmware) {
-        let now = Instant::now();
-        let mut left = now.duration_since(self.last).as_secs_f64() / fw.wall_per_unit;
-        self.last = now;
-        let phi = fw.scales.from_volts(fw.cfg.amplifier.volts(self.setpoint));
+        let (from_ns, now_ns) = (self.last_ns, monotonic_ns().max(self.last_ns));
+        let mut left = (now_ns - from_ns) as f64 * 1e-9 / fw.wall_per_unit;
+        self.last_ns = now_ns;
+        let volts = fw.cfg.amplifier.volts(self.setpoint);
+        let phi = fw.scales.from_volts(volts);
+        let (t0, mut done) = (self.t, 0.0);
         while left > 0.0 {
             let Ok(x) = self.x else { return };
             let step = left.min(fw.tick / 8.0);
-            self.x = tick::advance(&self.model, &mut self.integrator, Held(phi), self.t, x, step).map_err(|stop| {
+            self.x = tick::advance(&self.model, &mut self.integrator, Held(phi), t0 + done, x, step).map_err(|stop| {
                 tracing::warn!("the balloon behind the box: {stop}");
             });
-            self.t += step;
+            done += step;
             left -= step;
+            if let (Some(log), Ok(x)) = (&mut self.truth, self.x) {
+                // Where this step ends on the clock the whole follow spans.
+                let at = from_ns + ((done * fw.wall_per_unit * 1e9) as u64).min(now_ns - from_ns);
+                log.state(if left > 0.0 { at } else { now_ns }, t0 + done, &x, volts);
+            }
         }
+        self.t = t0 + done;
     }
 }

@@ -59,6 +59,11 @@ pub enum DriverError {
 pub trait Driver {
     /// Bring the device up with the safe voltage applied.
     fn activate(&mut self) -> Result<(), DriverError>;
+    /// In realtime, before each `read`: when the loop's clock meant the tick
+    /// to start. A driver that stamps its readings on the wall clock counts
+    /// their time from it, so that a tick the loop starts late does not make
+    /// its reading look older than it is.
+    fn due(&mut self, _at: std::time::Instant) {}
     /// The measurement at the start of the tick. Time moves on between reads
     /// by one tick (a simulated device advances itself; a real one is read
     /// when the loop's clock says so).

@@ -18,8 +18,10 @@
 //! where `amplifier.read_back` says the register allows. A real amplifier
 //! needs its own hardware interlock as well (docs/drivers.md).
 
+mod clock;
 mod link;
 
+pub use clock::BoxClock;
 pub use link::{Link, LinkError};
 
 use super::{Driver, DriverError, ReadStatus, Reading};
@@ -30,7 +32,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 /// One sensor reading: λ1, dλ1/dt in 1/s if there is a rate register, and
-/// when the box took it: the middle of the request's round trip (the box
+/// when the box took it: by the box's own clock where the scene names one
+/// ([`BoxClock`]), else the middle of the request's round trip (the box
 /// reads its input when the request arrives; on a symmetric link that is
 /// half the round trip after it went out).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -61,6 +64,8 @@ struct Slot {
     link: Option<Link>,
     /// How long each exchange that got a reading took.
     latency: Latency,
+    /// The box's clock against the loop's, as last fitted (ppm fast).
+    clock_drift_ppm: Option<f64>,
 }
 
 struct Shared {
@@ -93,6 +98,10 @@ pub struct ModbusDriver {
     /// The loop's real-time priority (`realtime.priority`), which the I/O
     /// thread the loop waits on runs at too.
     priority: u8,
+    /// When the tick about to be read was due, if the loop said.
+    due: Option<Instant>,
+    /// The box's clock, mapped, until the I/O thread takes it over.
+    clock: Option<BoxClock>,
 }
 
 impl ModbusDriver {
@@ -120,7 +129,13 @@ impl ModbusDriver {
                 format!("cannot connect to {}: {e}", cfg.address),
             )
         })?;
-        let sample = read_sample(&mut link, cfg).map_err(|f| ("plant.modbus.sensor.register", f.message()))?;
+        let mut clock = cfg.clock.as_ref().map(|c| BoxClock::new(c.hz));
+        let register = if cfg.clock.is_some() {
+            "plant.modbus.clock.register"
+        } else {
+            "plant.modbus.sensor.register"
+        };
+        let sample = read_sample(&mut link, cfg, &mut clock).map_err(|f| (register, f.message()))?;
         let held = if cfg.amplifier.read_back {
             Some(
                 link.read(
@@ -154,6 +169,8 @@ impl ModbusDriver {
             last: sample,
             seen: 0,
             priority: 0,
+            due: None,
+            clock,
         };
         if cfg.exchange == ModbusExchange::ReadWrite {
             // Try function 23 now, writing what the DAC holds (or, unread,
@@ -161,7 +178,7 @@ impl ModbusDriver {
             // the loop starts.
             let words = held.unwrap_or_else(|| driver.setpoint(safe_volts).0);
             if let Some(link) = driver.link.as_mut() {
-                write_read_sample(link, cfg, &words).map_err(|f| {
+                write_read_sample(link, cfg, &words, &mut driver.clock).map_err(|f| {
                     (
                         "plant.modbus.exchange",
                         format!("read-write (function 23): {}", f.message()),
@@ -206,6 +223,12 @@ impl ModbusDriver {
         self.shared.lock().latency.percentiles()
     }
 
+    /// How many ppm fast the box's clock ran against the loop's, as fitted
+    /// (`plant.modbus.clock`).
+    pub fn clock_drift_ppm(&self) -> Option<f64> {
+        self.shared.lock().clock_drift_ppm
+    }
+
     /// Stop the I/O thread and take the connection back, if it still has one.
     fn stop_io(&mut self) {
         if let Some(io) = self.io.take() {
@@ -217,35 +240,61 @@ impl ModbusDriver {
     }
 }
 
-/// `request`'s answer and the middle of its round trip.
-fn timed<T>(request: impl FnOnce() -> T) -> (T, Instant) {
+/// `a − b` in seconds, negative where `a` is earlier.
+fn signed_seconds(a: Instant, b: Instant) -> f64 {
+    match a.checked_duration_since(b) {
+        Some(d) => d.as_secs_f64(),
+        None => -b.duration_since(a).as_secs_f64(),
+    }
+}
+
+/// `request`'s answer, when it was sent and when it was answered.
+fn timed<T>(request: impl FnOnce() -> T) -> (T, Instant, Instant) {
     let sent = Instant::now();
     let answer = request();
-    (answer, sent + sent.elapsed() / 2)
+    (answer, sent, Instant::now())
 }
 
-/// Read the sensor (and the rate register) once, mapped and range-checked.
-fn read_sample(link: &mut Link, cfg: &Modbus) -> Result<Sample, Failure> {
-    let s = &cfg.sensor;
-    let (words, at) = timed(|| link.read(s.kind, s.register, s.format.words()));
-    let words = words.map_err(|e| classify(cfg, e, s.register))?;
-    sample(link, cfg, &words, at).map_err(Failure::Fatal)
+/// Read the sensor (with the box's clock, and the rate register) once,
+/// mapped and range-checked.
+fn read_sample(link: &mut Link, cfg: &Modbus, clock: &mut Option<BoxClock>) -> Result<Sample, Failure> {
+    let (first, count) = cfg.reading_span();
+    let (words, sent, answered) = timed(|| link.read(cfg.sensor.kind, first, count));
+    let words = words.map_err(|e| classify(cfg, e, first))?;
+    sample(link, cfg, &words, (sent, answered), clock).map_err(Failure::Fatal)
 }
 
-/// Write the DAC and read the sensor in one request (function 23), then
-/// the rate register if there is one.
-fn write_read_sample(link: &mut Link, cfg: &Modbus, setpoint: &[u16]) -> Result<Sample, Failure> {
-    let s = &cfg.sensor;
-    let (words, at) = timed(|| link.write_read(cfg.amplifier.register, setpoint, s.register, s.format.words()));
-    let words = words.map_err(|e| classify(cfg, e, s.register))?;
-    sample(link, cfg, &words, at).map_err(Failure::Fatal)
+/// Write the DAC and read the sensor (with the box's clock) in one request
+/// (function 23), then the rate register if there is one.
+fn write_read_sample(
+    link: &mut Link,
+    cfg: &Modbus,
+    setpoint: &[u16],
+    clock: &mut Option<BoxClock>,
+) -> Result<Sample, Failure> {
+    let (first, count) = cfg.reading_span();
+    let (words, sent, answered) = timed(|| link.write_read(cfg.amplifier.register, setpoint, first, count));
+    let words = words.map_err(|e| classify(cfg, e, first))?;
+    sample(link, cfg, &words, (sent, answered), clock).map_err(Failure::Fatal)
 }
 
-/// The sensor's `words` as λ1, range-checked, with the rate register read
-/// if there is one; `at` is when the box took the reading.
-fn sample(link: &mut Link, cfg: &Modbus, words: &[u16], at: Instant) -> Result<Sample, String> {
+/// The reading's `words` as λ1, range-checked, with the rate register read
+/// if there is one; `exchange` is when its request was sent and answered,
+/// which with the box's count says when the box took it.
+fn sample(
+    link: &mut Link,
+    cfg: &Modbus,
+    words: &[u16],
+    (sent, answered): (Instant, Instant),
+    clock: &mut Option<BoxClock>,
+) -> Result<Sample, String> {
     let map = |input: &balloon_core::scene::Input, words: &[u16]| {
         input.scale * input.format.decode(words).unwrap_or(f64::NAN) + input.offset
+    };
+    let (words, count) = cfg.split_reading(words);
+    let at = match (clock.as_mut(), count) {
+        (Some(clock), Some(count)) => clock.stamp(count, sent, answered),
+        _ => sent + answered.saturating_duration_since(sent) / 2,
     };
     let stretch = map(&cfg.sensor, words);
     let [lo, hi] = cfg.stretch_range;
@@ -273,7 +322,7 @@ fn sample(link: &mut Link, cfg: &Modbus, words: &[u16], at: Instant) -> Result<S
 
 /// The I/O thread: one exchange (setpoint, then sensor) each time the loop
 /// wakes it, until told to stop or the device fails.
-fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, idle: Duration) {
+fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, idle: Duration, mut clock: Option<BoxClock>) {
     let mut timeouts = 0u32;
     loop {
         let setpoint = {
@@ -293,12 +342,12 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, idle: Duration) {
         };
         let began = Instant::now();
         let result = match (&setpoint, cfg.exchange) {
-            (Some(words), ModbusExchange::ReadWrite) => write_read_sample(&mut link, &cfg, words),
+            (Some(words), ModbusExchange::ReadWrite) => write_read_sample(&mut link, &cfg, words, &mut clock),
             (Some(words), ModbusExchange::Separate) => link
                 .write(cfg.amplifier.register, words)
                 .map_err(|e| classify(&cfg, e, cfg.amplifier.register))
-                .and_then(|()| read_sample(&mut link, &cfg)),
-            (None, _) => read_sample(&mut link, &cfg),
+                .and_then(|()| read_sample(&mut link, &cfg, &mut clock)),
+            (None, _) => read_sample(&mut link, &cfg, &mut clock),
         };
         let failure = match result {
             Ok(sample) => {
@@ -308,6 +357,7 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, idle: Duration) {
                 slot.taken += 1;
                 slot.sample = Some(sample);
                 slot.latency.record(took);
+                slot.clock_drift_ppm = clock.as_ref().and_then(BoxClock::drift_ppm);
                 continue;
             }
             Err(f) => f,
@@ -381,7 +431,7 @@ impl Driver for ModbusDriver {
             .ok_or_else(|| DriverError::Device(format!("{}: not connected", self.cfg.address)))?;
         link.write(self.cfg.amplifier.register, &words)
             .map_err(|e| DriverError::Device(format!("{}: writing the safe voltage: {e}", self.cfg.address)))?;
-        self.last = read_sample(link, &self.cfg).map_err(|f| DriverError::Device(f.message()))?;
+        self.last = read_sample(link, &self.cfg, &mut self.clock).map_err(|f| DriverError::Device(f.message()))?;
         let Some(link) = self.link.take() else {
             return Err(DriverError::Device(format!("{}: not connected", self.cfg.address)));
         };
@@ -389,7 +439,7 @@ impl Driver for ModbusDriver {
         // The thread sleeps between exchanges; the idle wait only bounds how
         // long it takes to notice a stop if the loop never writes.
         let idle = self.tick.max(Duration::from_millis(1)) * 4;
-        let priority = self.priority;
+        let (priority, clock) = (self.priority, self.clock.take());
         self.io = Some(
             std::thread::Builder::new()
                 .name("modbus-io".into())
@@ -398,21 +448,27 @@ impl Driver for ModbusDriver {
                     if let Err(e) = balloon_core::scheduling::join_loop(priority) {
                         tracing::warn!("the Modbus I/O thread stays at the normal scheduler: {e}");
                     }
-                    serve(link, cfg, shared, idle)
+                    serve(link, cfg, shared, idle, clock)
                 })
                 .map_err(|e| DriverError::Device(format!("cannot start the Modbus I/O thread: {e}")))?,
         );
         Ok(())
     }
 
+    fn due(&mut self, at: Instant) {
+        self.due = Some(at);
+    }
+
     fn read(&mut self) -> Result<Reading, DriverError> {
         self.fault()?;
-        // The loop reads at its tick: this read is tick n, at n·tick of the
-        // balloon's time, and the reading is as old as the time since the
-        // box took it (in the balloon's seconds), so the controller compares
-        // it with its reference where it was taken. (A tick the loop starts
-        // late makes the reading look that much older than it is.)
+        // The loop reads at its tick: this read is tick n, due at n·tick of
+        // the balloon's time, and the reading is of when the box took it,
+        // counted from that instant (from now where the loop gives none), so
+        // that the controller compares it with its reference where it was
+        // taken. Counted from the read itself, a tick the loop starts late
+        // made its reading look that much older than it was.
         let now = Instant::now();
+        let due = self.due.take().unwrap_or(now);
         let n = self.reads;
         self.reads += 1;
         let status = {
@@ -427,12 +483,12 @@ impl Driver for ModbusDriver {
                 _ => ReadStatus::Dropped,
             }
         };
-        let age = now.saturating_duration_since(self.last.at).as_secs_f64();
+        let since_due = signed_seconds(self.last.at, due);
         let tick = self.tick.as_secs_f64();
         Ok(Reading {
             stretch: self.last.stretch,
             stretch_rate: self.last.rate,
-            time: (n as f64 * tick - age) / self.time_scale,
+            time: (n as f64 * tick + since_due) / self.time_scale,
             status,
         })
     }
