@@ -133,17 +133,13 @@ type DriverRow = (f64, f64, bool, f64);
 
 /// Judge the run in `run` against the box's record `truth`.
 pub fn judge(run: &Path, truth: &Path) -> Result<Judgement, TruthError> {
-    let file = |path: &Path, why: String| TruthError::File {
-        path: path.to_path_buf(),
-        why,
-    };
     let scene_path = run.join("scene.toml");
-    let scene = Scene::load(&scene_path, &[]).map_err(|e| file(&scene_path, e.to_string()))?;
+    let scene = Scene::load(&scene_path, &[]).map_err(|e| file_error(&scene_path, e))?;
     let summary_path = run.join("summary.json");
     let summary: serde_json::Value = std::fs::read_to_string(&summary_path)
         .map_err(|e| e.to_string())
         .and_then(|text| serde_json::from_str(&text).map_err(|e| e.to_string()))
-        .map_err(|why| file(&summary_path, why))?;
+        .map_err(|why| file_error(&summary_path, why))?;
     let realtime = &summary["realtime"];
     let (Some(origin), Some(period)) = (
         realtime["origin_monotonic_ns"].as_u64(),
@@ -276,17 +272,8 @@ impl Record {
 
 /// The box's record, or why it cannot be read.
 fn read_truth(path: &Path) -> Result<Record, TruthError> {
-    let err = |why: String| TruthError::File {
-        path: path.to_path_buf(),
-        why,
-    };
-    let f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
-    let mut lines = BufReader::new(f).lines();
-    let header = lines
-        .next()
-        .transpose()
-        .map_err(|e| err(e.to_string()))?
-        .unwrap_or_default();
+    let err = |why: String| file_error(path, why);
+    let (header, lines) = open_csv(path)?;
     if header != TRUTH_HEADER {
         return Err(err(format!(
             "not a record of balloon-daq --truth (its header is `{TRUTH_HEADER}`)"
@@ -319,18 +306,9 @@ fn read_truth(path: &Path) -> Result<Record, TruthError> {
 
 /// driver.csv's rows, tick by tick.
 fn read_driver(path: &Path) -> Result<Vec<DriverRow>, TruthError> {
-    let err = |why: String| TruthError::File {
-        path: path.to_path_buf(),
-        why,
-    };
-    let f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+    let err = |why: String| file_error(path, why);
+    let (header, lines) = open_csv(path)?;
     let mut rows = Vec::new();
-    let mut lines = BufReader::new(f).lines();
-    let header = lines
-        .next()
-        .transpose()
-        .map_err(|e| err(e.to_string()))?
-        .unwrap_or_default();
     let names: Vec<&str> = header.split(',').collect();
     let col = |name: &str| {
         names
@@ -355,6 +333,26 @@ fn read_driver(path: &Path) -> Result<Vec<DriverRow>, TruthError> {
         rows.push((num(time)?, num(stretch)?, num(dropped)? != 0.0, num(applied)?));
     }
     Ok(rows)
+}
+
+/// A file's fault, named by its path.
+fn file_error(path: &Path, why: impl std::fmt::Display) -> TruthError {
+    TruthError::File {
+        path: path.to_path_buf(),
+        why: why.to_string(),
+    }
+}
+
+/// A CSV file's header and the lines after it.
+fn open_csv(path: &Path) -> Result<(String, std::io::Lines<BufReader<std::fs::File>>), TruthError> {
+    let f = std::fs::File::open(path).map_err(|e| file_error(path, e))?;
+    let mut lines = BufReader::new(f).lines();
+    let header = lines
+        .next()
+        .transpose()
+        .map_err(|e| file_error(path, e))?
+        .unwrap_or_default();
+    Ok((header, lines))
 }
 
 #[cfg(test)]
