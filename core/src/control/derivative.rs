@@ -84,6 +84,11 @@ impl RateEstimator {
         // spacing is bit for bit the ticks'.
         let h1 = f64::from(self.gap) * self.tick + (off1 - off2);
         let h2 = f64::from(self.since) * self.tick + (offset - off1);
+        if self.seen > 0 && h2 <= 0.0 {
+            // Measured no later than the last one (a delayed sensor showing
+            // its first stretch again): no news of the rate.
+            return self.hold();
+        }
         let rate = match self.seen {
             0 => 0.0,
             1 => (lambda - prev) / h2,
@@ -234,6 +239,22 @@ mod tests {
             }
         }
         assert!(naive_worst > 0.05, "{naive_worst}");
+    }
+
+    #[test]
+    fn a_reading_of_the_same_instant_again_holds_the_estimate() {
+        // A sensor two ticks late shows its first stretch at ticks 0–2.
+        let h = 0.5;
+        let mut est = RateEstimator::new(h);
+        let f = |t: f64| 1.8 + 0.2 * t;
+        for n in 0..8 {
+            let t = (n as f64 - 2.0).max(0.0) * h;
+            let r = est.update(f(t), t - n as f64 * h);
+            assert!(r.is_finite(), "tick {n}: {r}");
+            if n >= 5 {
+                assert!((r - 0.2).abs() < 1e-12, "tick {n}: {r}");
+            }
+        }
     }
 
     #[test]
