@@ -34,6 +34,7 @@ mod plant;
 mod realtime;
 mod run;
 mod safety;
+mod serial;
 mod supervise;
 mod units;
 
@@ -56,6 +57,7 @@ pub use plant::{DriverKind, Plant, PlantDriver};
 pub use realtime::{check_cpus, check_deadline, check_priority, CpuIdle, Realtime, WaitStrategy, CPU_LIMIT};
 pub use run::{IntegratorKind, LoopMode, Run};
 pub use safety::Safety;
+pub use serial::{Parity, Serial, Transport as ModbusTransport};
 pub use supervise::{RestartPolicy, Supervise};
 pub use units::Units;
 

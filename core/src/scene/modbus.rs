@@ -1,10 +1,11 @@
 //! `[plant.modbus]`: a DAQ box on Modbus TCP (LabJack T4/T7, Advantech
-//! ADAM-6000, WAGO): where the stretch sensor and the amplifier sit in its
+//! ADAM-6000, WAGO) or on Modbus RTU over a serial line (`serial.rs`): where the stretch sensor and the amplifier sit in its
 //! registers, and how their values map to λ1 and to volts at the balloon.
 //! The driver is `plant/src/driver/modbus.rs`; docs/drivers.md has a LabJack
 //! T7 and a 16-bit module as examples.
 
 use super::checks::{finite, positive};
+use super::serial::{Serial, Transport};
 use super::SceneError;
 use serde::{Deserialize, Serialize};
 
@@ -157,9 +158,15 @@ impl Output {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Modbus {
-    /// The server, `host:port`.
+    /// TCP (`address`) or RTU (`serial`).
+    #[serde(skip_serializing_if = "Transport::is_tcp")]
+    pub transport: Transport,
+    /// The server, `host:port` (TCP only).
     pub address: String,
-    /// The unit id (slave id) of the device.
+    /// The serial line (RTU only; absent: its defaults).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub serial: Option<Serial>,
+    /// The unit id (slave id) of the device: on a serial line its address.
     pub unit: u8,
     /// How long one request may take, s, before it counts as timed out.
     pub timeout: f64,
@@ -181,7 +188,9 @@ pub struct Modbus {
 impl Default for Modbus {
     fn default() -> Self {
         Self {
+            transport: Transport::Tcp,
             address: "127.0.0.1:502".into(),
+            serial: None,
             unit: 1,
             timeout: 0.05,
             max_timeouts: 3,
@@ -195,9 +204,44 @@ impl Default for Modbus {
 }
 
 impl Modbus {
-    /// Check every key; the address is checked for its form here and
-    /// connected to when the plant starts.
+    /// The serial line, if the transport is RTU.
+    pub fn line(&self) -> Option<Serial> {
+        (self.transport == Transport::Rtu).then(|| self.serial.clone().unwrap_or_default())
+    }
+
+    /// What the box is reached at, as messages name it: the address (TCP)
+    /// or the serial device (RTU).
+    pub fn peer(&self) -> String {
+        self.line().map_or_else(|| self.address.clone(), |l| l.device)
+    }
+
+    /// The key that says where the box is: the one a box that cannot be
+    /// reached is reported under.
+    pub fn peer_key(&self) -> &'static str {
+        match self.transport {
+            Transport::Tcp => "plant.modbus.address",
+            Transport::Rtu => "plant.modbus.serial.device",
+        }
+    }
+
+    /// Check every key; the address (or the device) is checked for its form
+    /// here and connected to when the plant starts.
     pub(super) fn validate(&self) -> Result<(), SceneError> {
+        match (self.transport, &self.serial) {
+            (Transport::Tcp, None) => self.validate_address()?,
+            (Transport::Tcp, Some(_)) => {
+                return Err(SceneError::range(
+                    "plant.modbus.serial",
+                    "(set)",
+                    "is the serial line of plant.modbus.transport = \"rtu\" only",
+                ))
+            }
+            (Transport::Rtu, _) => self.validate_line()?,
+        }
+        self.validate_registers()
+    }
+
+    fn validate_address(&self) -> Result<(), SceneError> {
         let (host, port) = self.address.rsplit_once(':').unwrap_or(("", ""));
         if host.is_empty() || port.parse::<u16>().map_or(true, |p| p == 0) {
             return Err(SceneError::range(
@@ -206,6 +250,40 @@ impl Modbus {
                 "must be host:port, e.g. 192.168.1.207:502",
             ));
         }
+        Ok(())
+    }
+
+    /// The serial keys, the unit as a slave address, and a timeout the
+    /// line's own time fits in.
+    fn validate_line(&self) -> Result<(), SceneError> {
+        let line = self.line().unwrap_or_default();
+        line.validate()?;
+        if !(1..=247).contains(&self.unit) {
+            return Err(SceneError::range(
+                "plant.modbus.unit",
+                self.unit,
+                "must be a slave address in [1, 247] on a serial line (0 is a broadcast, which no device answers)",
+            ));
+        }
+        // The longest answer: a read of the sensor's registers (5 bytes and
+        // 2 a register), after the silence that ends the request.
+        let words = self.sensor.format.words().max(self.rate.as_ref().map_or(0, |r| r.format.words()));
+        let answer = line.silence() + line.wire(5 + 2 * usize::from(words));
+        if self.timeout <= answer.as_secs_f64() {
+            return Err(SceneError::range(
+                "plant.modbus.timeout",
+                self.timeout,
+                format!(
+                    "must be longer than an answer takes on the line at {} baud ({:.3} ms with the silence before it)",
+                    line.baud,
+                    answer.as_secs_f64() * 1e3
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn validate_registers(&self) -> Result<(), SceneError> {
         if !(1e-4..=10.0).contains(&self.timeout) {
             return Err(SceneError::range(
                 "plant.modbus.timeout",
@@ -300,6 +378,52 @@ mod tests {
             ..Modbus::default()
         };
         assert!(m.validate().is_ok());
+    }
+
+    #[test]
+    fn rtu_checks_its_line_the_unit_and_the_timeout_by_name() {
+        let rtu = Modbus {
+            transport: Transport::Rtu,
+            address: "not used".into(),
+            ..Modbus::default()
+        };
+        assert!(rtu.validate().is_ok(), "RTU does not read the address");
+        assert_eq!(rtu.peer(), "/dev/ttyUSB0");
+        assert_eq!(rtu.peer_key(), "plant.modbus.serial.device");
+        for (bad, key) in [
+            (
+                Modbus {
+                    unit: 0,
+                    ..rtu.clone()
+                },
+                "plant.modbus.unit",
+            ),
+            (
+                Modbus {
+                    unit: 248,
+                    ..rtu.clone()
+                },
+                "plant.modbus.unit",
+            ),
+            // 19 200 baud 8E1: the silence (2.0 ms) and a 9-byte answer (5.2 ms).
+            (
+                Modbus {
+                    timeout: 0.005,
+                    ..rtu.clone()
+                },
+                "plant.modbus.timeout",
+            ),
+            (
+                Modbus {
+                    serial: Some(Serial::default()),
+                    ..Modbus::default()
+                },
+                "plant.modbus.serial",
+            ),
+        ] {
+            let e = bad.validate().unwrap_err().to_string();
+            assert!(e.contains(key), "{e}");
+        }
     }
 
     #[test]
