@@ -267,7 +267,11 @@ impl Modbus {
         }
         // The longest answer: a read of the sensor's registers (5 bytes and
         // 2 a register), after the silence that ends the request.
-        let words = self.sensor.format.words().max(self.rate.as_ref().map_or(0, |r| r.format.words()));
+        let words = self
+            .sensor
+            .format
+            .words()
+            .max(self.rate.as_ref().map_or(0, |r| r.format.words()));
         let answer = line.silence() + line.wire(5 + 2 * usize::from(words));
         if self.timeout <= answer.as_secs_f64() {
             return Err(SceneError::range(
@@ -391,13 +395,7 @@ mod tests {
         assert_eq!(rtu.peer(), "/dev/ttyUSB0");
         assert_eq!(rtu.peer_key(), "plant.modbus.serial.device");
         for (bad, key) in [
-            (
-                Modbus {
-                    unit: 0,
-                    ..rtu.clone()
-                },
-                "plant.modbus.unit",
-            ),
+            (Modbus { unit: 0, ..rtu.clone() }, "plant.modbus.unit"),
             (
                 Modbus {
                     unit: 248,

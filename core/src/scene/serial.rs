@@ -112,7 +112,11 @@ impl Serial {
             ));
         }
         if !(1..=2).contains(&self.stop_bits) {
-            return Err(SceneError::range("plant.modbus.serial.stop_bits", self.stop_bits, "must be 1 or 2"));
+            return Err(SceneError::range(
+                "plant.modbus.serial.stop_bits",
+                self.stop_bits,
+                "must be 1 or 2",
+            ));
         }
         if let Some(s) = self.silence {
             if !(s.is_finite() && s > 0.0 && s <= 0.1) {

@@ -22,9 +22,15 @@ struct Args {
     /// `plant.modbus.address`.
     #[arg(long, value_name = "ADDRESS")]
     listen: Option<String>,
-    /// Write the address listened on to FILE once the box is up.
+    /// Write the address listened on (RTU: the serial device) to FILE once
+    /// the box is up.
     #[arg(long, value_name = "FILE")]
     ready: Option<PathBuf>,
+    /// For plant.modbus.transport = "rtu": serve a new pseudo-terminal,
+    /// paced at the scene's baud, and make LINK a symlink to its slave
+    /// device (the plant's plant.modbus.serial.device).
+    #[arg(long, value_name = "LINK")]
+    pty: Option<PathBuf>,
     /// Answer every N-th reading late (a busy box); 0 for never.
     #[arg(long, value_name = "N", default_value_t = 0)]
     slow_every: u64,
@@ -64,6 +70,7 @@ fn main() -> ExitCode {
         ready: args.ready,
         slow_every: args.slow_every,
         slow_by: Duration::from_secs_f64(args.slow_ms / 1000.0),
+        pty: args.pty,
     };
     match daq_emulator::serve(&scene, &options) {
         Ok(()) => ExitCode::SUCCESS,

@@ -19,6 +19,11 @@
 //!
 //! `--slow-every N --slow-ms MS` answers every N-th reading MS late, with
 //! the stretch of when it is answered: a busy box.
+//!
+//! With `plant.modbus.transport = "rtu"` the box serves a pseudo-terminal
+//! instead, at the pace of the scene's serial line (`rtu.rs`).
+
+mod rtu;
 
 use balloon_core::integrate::Integrator;
 use balloon_core::job;
@@ -48,6 +53,8 @@ pub struct Options {
     pub slow_every: u64,
     /// How late.
     pub slow_by: Duration,
+    /// RTU: the symlink to the slave of the pseudo-terminal served.
+    pub pty: Option<PathBuf>,
 }
 
 /// Why the box could not be served.
@@ -63,6 +70,14 @@ pub enum EmulatorError {
     Listen { address: String, error: std::io::Error },
     #[error("--ready {path}: {error}")]
     Ready { path: PathBuf, error: std::io::Error },
+    #[error("--pty: plant.modbus.transport = \"rtu\" is served on a pseudo-terminal: give --pty LINK")]
+    NoPty,
+    #[error(
+        "--pty: the box serves a pseudo-terminal for plant.modbus.transport = \"rtu\" only, the scene's is \"tcp\""
+    )]
+    PtyForTcp,
+    #[error("--pty {path}: {error}")]
+    Pty { path: PathBuf, error: std::io::Error },
 }
 
 /// Serve the box of `scene` until the process is stopped.
@@ -71,6 +86,10 @@ pub fn serve(scene: &Scene, options: &Options) -> Result<(), EmulatorError> {
         return Err(EmulatorError::NotModbus);
     };
     let cfg = (**cfg).clone();
+    let (line, unit) = (cfg.line(), cfg.unit);
+    if line.is_none() && options.pty.is_some() {
+        return Err(EmulatorError::PtyForTcp);
+    }
     let address = options.listen.clone().unwrap_or_else(|| cfg.address.clone());
     let x0 = job::start(scene).map_err(|e| EmulatorError::Start(e.to_string()))?.x0;
     let (requests, inbox) = mpsc::channel();
@@ -92,7 +111,10 @@ pub fn serve(scene: &Scene, options: &Options) -> Result<(), EmulatorError> {
         .enable_all()
         .build()
         .map_err(|e| EmulatorError::Start(e.to_string()))?;
-    runtime.block_on(listen(address, options.clone(), requests))
+    match line {
+        Some(line) => rtu::serve(&runtime, &line, unit, options, rtu::service(requests, options)),
+        None => runtime.block_on(listen(address, options.clone(), requests)),
+    }
 }
 
 async fn listen(address: String, options: Options, requests: mpsc::Sender<Op>) -> Result<(), EmulatorError> {

@@ -1,10 +1,14 @@
-//! One Modbus TCP connection, request by request, each within a deadline:
-//! the frames are rmodbus's (built and checked there), the socket is std's,
-//! so no runtime sits in the plant. An answer that comes after its request
-//! timed out is recognised by its transaction id and skipped, so the
-//! connection never falls one answer behind.
+//! One Modbus connection, request by request, each within a deadline:
+//! the frames are rmodbus's (built and checked there), the transport a
+//! choice of the scene's (`plant.modbus.transport`): a TCP socket (std's)
+//! or a serial line (`rtu.rs`, serialport's), so no runtime sits in the
+//! plant. On TCP an answer that comes after its request timed out is
+//! recognised by its transaction id and skipped, so the connection never
+//! falls one answer behind; RTU has no transaction id, and waits a late
+//! answer out instead (`rtu.rs`).
 
-use balloon_core::scene::RegisterKind;
+use super::rtu;
+use balloon_core::scene::{Modbus, RegisterKind};
 use rmodbus::client::ModbusRequest;
 use rmodbus::{guess_response_frame_len, ModbusProto};
 use std::io::{self, Read, Write};
@@ -39,43 +43,46 @@ pub enum LinkError {
     Refused(String),
 }
 
-/// A connection to `address`, unit `unit`.
+/// What the frames travel on.
+enum Wire {
+    Tcp(Tcp),
+    Rtu(rtu::Port),
+}
+
+/// A connection to the box of `[plant.modbus]`, unit `unit`.
 pub struct Link {
-    stream: TcpStream,
+    wire: Wire,
     unit: u8,
-    next_id: u16,
     timeout: Duration,
-    /// A timeout cut an answer in the middle: the stream is out of frame
-    /// and the link must be connected again.
-    broken: bool,
-    pub address: SocketAddr,
+    /// Where a TCP link connects again.
+    address: String,
 }
 
 impl Link {
-    /// Resolve `address` (host:port) and connect within `timeout`.
-    pub fn connect(address: &str, unit: u8, timeout: Duration) -> Result<Self, LinkError> {
-        let addrs: Vec<SocketAddr> = address.to_socket_addrs().map_err(LinkError::Lost)?.collect();
-        let mut last = io::Error::new(io::ErrorKind::NotFound, "the host has no address");
-        for a in addrs {
-            match TcpStream::connect_timeout(&a, timeout) {
-                Ok(stream) => {
-                    stream.set_nodelay(true).map_err(LinkError::Lost)?;
-                    return Ok(Self {
-                        stream,
-                        unit,
-                        next_id: 1,
-                        timeout,
-                        broken: false,
-                        address: a,
-                    });
-                }
-                Err(e) => last = e,
-            }
-        }
-        Err(match last.kind() {
-            io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock => LinkError::Timeout(timeout),
-            _ => LinkError::Lost(last),
+    /// Connect to the box within `timeout`: resolve `cfg.address`
+    /// (host:port) and connect, or open the serial line of RTU.
+    pub fn connect(cfg: &Modbus, timeout: Duration) -> Result<Self, LinkError> {
+        let wire = match cfg.line() {
+            Some(line) => Wire::Rtu(rtu::Port::open(&line, cfg.unit)?),
+            None => Wire::Tcp(Tcp::connect(&cfg.address, timeout)?),
+        };
+        Ok(Self {
+            wire,
+            unit: cfg.unit,
+            timeout,
+            address: cfg.address.clone(),
         })
+    }
+
+    /// Get back in step after a timeout: TCP connects again (the late
+    /// answer may still come, and some servers, pymodbus, then stamp two
+    /// answers with the newer transaction id: only a new connection is
+    /// surely in step); RTU's next request waits the late answer out.
+    pub fn recover(&mut self) -> Result<(), LinkError> {
+        if let Wire::Tcp(_) = self.wire {
+            self.wire = Wire::Tcp(Tcp::connect(&self.address, self.timeout)?);
+        }
+        Ok(())
     }
 
     /// How long each request may take from now on.
@@ -83,15 +90,21 @@ impl Link {
         self.timeout = timeout;
     }
 
-    /// Whether a timeout left the stream out of frame (connect again).
+    /// Whether a timeout left a TCP stream out of frame (connect again; a
+    /// serial line waits the rest out on its next request instead).
     pub fn broken(&self) -> bool {
-        self.broken
+        matches!(&self.wire, Wire::Tcp(t) if t.broken)
     }
 
     fn request(&mut self) -> ModbusRequest {
-        let id = self.next_id;
-        self.next_id = self.next_id.wrapping_add(1).max(1);
-        ModbusRequest::new_tcp_udp(self.unit, id)
+        match &mut self.wire {
+            Wire::Tcp(t) => {
+                let id = t.next_id;
+                t.next_id = t.next_id.wrapping_add(1).max(1);
+                ModbusRequest::new_tcp_udp(self.unit, id)
+            }
+            Wire::Rtu(_) => ModbusRequest::new(self.unit, ModbusProto::Rtu),
+        }
     }
 
     /// Read `count` registers from `register` of table `kind`.
@@ -139,25 +152,38 @@ impl Link {
         count: u16,
     ) -> Result<Vec<u16>, LinkError> {
         let req = self.request();
-        let pdu_len = 10 + 2 * words.len();
-        let mut frame = Vec::with_capacity(7 + pdu_len);
-        frame.extend(req.tr_id.to_be_bytes());
-        frame.extend([0, 0]);
-        frame.extend(u16::try_from(1 + pdu_len).unwrap_or(u16::MAX).to_be_bytes());
-        frame.push(self.unit);
-        frame.push(READ_WRITE_MULTIPLE);
-        frame.extend(read_at.to_be_bytes());
-        frame.extend(count.to_be_bytes());
-        frame.extend(write_at.to_be_bytes());
-        frame.extend(u16::try_from(words.len()).unwrap_or(u16::MAX).to_be_bytes());
-        frame.push(u8::try_from(2 * words.len()).unwrap_or(u8::MAX));
+        let mut pdu = Vec::with_capacity(10 + 2 * words.len());
+        pdu.push(READ_WRITE_MULTIPLE);
+        pdu.extend(read_at.to_be_bytes());
+        pdu.extend(count.to_be_bytes());
+        pdu.extend(write_at.to_be_bytes());
+        pdu.extend(u16::try_from(words.len()).unwrap_or(u16::MAX).to_be_bytes());
+        pdu.push(u8::try_from(2 * words.len()).unwrap_or(u8::MAX));
         for w in words {
-            frame.extend(w.to_be_bytes());
+            pdu.extend(w.to_be_bytes());
         }
+        let frame = match self.wire {
+            // MBAP: transaction id, protocol 0, length, unit.
+            Wire::Tcp(_) => {
+                let mut frame = Vec::with_capacity(7 + pdu.len());
+                frame.extend(req.tr_id.to_be_bytes());
+                frame.extend([0, 0]);
+                frame.extend(u16::try_from(1 + pdu.len()).unwrap_or(u16::MAX).to_be_bytes());
+                frame.push(self.unit);
+                frame.extend(pdu);
+                frame
+            }
+            Wire::Rtu(_) => rtu::seal([vec![self.unit], pdu].concat()),
+        };
         let answer = self.exchange(&req, &frame)?;
-        // MBAP (7 bytes), function, then a byte count and the registers, or
-        // function | 0x80 and an exception code.
-        match answer.get(7..) {
+        // After the MBAP (7 bytes) or the unit (1; the CRC, 2, at the end,
+        // checked by the line): function, then a byte count and the
+        // registers, or function | 0x80 and an exception code.
+        let pdu = match self.wire {
+            Wire::Tcp(_) => answer.get(7..),
+            Wire::Rtu(_) => answer.get(1..answer.len().saturating_sub(2)),
+        };
+        match pdu {
             Some([f, code, ..]) if *f == READ_WRITE_MULTIPLE | 0x80 => Err(LinkError::Refused(format!(
                 "exception {code} ({}) to function 23",
                 exception(*code)
@@ -177,22 +203,64 @@ impl Link {
         }
     }
 
-    /// Send `frame` and read frames until the one answering `req` (older
-    /// answers are dropped), all within the timeout.
+    /// Send `frame` and read the answer to `req`, within the timeout.
     fn exchange(&mut self, req: &ModbusRequest, frame: &[u8]) -> Result<Vec<u8>, LinkError> {
-        let deadline = Instant::now() + self.timeout;
+        match &mut self.wire {
+            Wire::Tcp(t) => t.exchange(req.tr_id, frame, self.timeout),
+            Wire::Rtu(p) => p.exchange(frame, self.timeout),
+        }
+    }
+}
+
+/// A Modbus TCP connection.
+struct Tcp {
+    stream: TcpStream,
+    next_id: u16,
+    /// A timeout cut an answer in the middle: the stream is out of frame
+    /// and the link must be connected again.
+    broken: bool,
+}
+
+impl Tcp {
+    /// Resolve `address` (host:port) and connect within `timeout`.
+    fn connect(address: &str, timeout: Duration) -> Result<Self, LinkError> {
+        let addrs: Vec<SocketAddr> = address.to_socket_addrs().map_err(LinkError::Lost)?.collect();
+        let mut last = io::Error::new(io::ErrorKind::NotFound, "the host has no address");
+        for a in addrs {
+            match TcpStream::connect_timeout(&a, timeout) {
+                Ok(stream) => {
+                    stream.set_nodelay(true).map_err(LinkError::Lost)?;
+                    return Ok(Self {
+                        stream,
+                        next_id: 1,
+                        broken: false,
+                    });
+                }
+                Err(e) => last = e,
+            }
+        }
+        Err(match last.kind() {
+            io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock => LinkError::Timeout(timeout),
+            _ => LinkError::Lost(last),
+        })
+    }
+
+    /// Send `frame` and read frames until the one with transaction id
+    /// `tr_id` (older answers are dropped), all within `timeout`.
+    fn exchange(&mut self, tr_id: u16, frame: &[u8], timeout: Duration) -> Result<Vec<u8>, LinkError> {
+        let deadline = Instant::now() + timeout;
         self.stream.write_all(frame).map_err(LinkError::Lost)?;
         loop {
             let mut head = [0u8; 6];
-            self.read_exact(&mut head, deadline, false)?;
+            self.read_exact(&mut head, deadline, timeout, false)?;
             let len = guess_response_frame_len(&head, ModbusProto::TcpUdp).map_err(|e| {
                 self.broken = true;
                 LinkError::Refused(format!("{e:?}"))
             })?;
             let mut answer = vec![0u8; usize::from(len)];
             answer[..6].copy_from_slice(&head);
-            self.read_exact(&mut answer[6..], deadline, true)?;
-            if u16::from_be_bytes([answer[0], answer[1]]) == req.tr_id {
+            self.read_exact(&mut answer[6..], deadline, timeout, true)?;
+            if u16::from_be_bytes([answer[0], answer[1]]) == tr_id {
                 return Ok(answer);
             }
         }
@@ -200,13 +268,19 @@ impl Link {
 
     /// Fill `buf` before `deadline`; `in_frame` says a frame's first bytes
     /// were read already, so that a timeout now leaves the stream broken.
-    fn read_exact(&mut self, mut buf: &mut [u8], deadline: Instant, in_frame: bool) -> Result<(), LinkError> {
+    fn read_exact(
+        &mut self,
+        mut buf: &mut [u8],
+        deadline: Instant,
+        timeout: Duration,
+        in_frame: bool,
+    ) -> Result<(), LinkError> {
         let whole = buf.len();
         while !buf.is_empty() {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 self.broken |= in_frame || buf.len() < whole;
-                return Err(LinkError::Timeout(self.timeout));
+                return Err(LinkError::Timeout(timeout));
             }
             self.stream.set_read_timeout(Some(left)).map_err(LinkError::Lost)?;
             match self.stream.read(buf) {
@@ -219,7 +293,7 @@ impl Link {
                 Ok(n) => buf = &mut buf[n..],
                 Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => {
                     self.broken |= in_frame || buf.len() < whole;
-                    return Err(LinkError::Timeout(self.timeout));
+                    return Err(LinkError::Timeout(timeout));
                 }
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
                 Err(e) => return Err(LinkError::Lost(e)),

@@ -19,6 +19,7 @@
 //! needs its own hardware interlock as well (docs/drivers.md).
 
 mod link;
+pub(crate) mod rtu;
 
 pub use link::{Link, LinkError};
 
@@ -114,12 +115,13 @@ impl ModbusDriver {
         time_scale: f64,
     ) -> Result<Self, (&'static str, String)> {
         let timeout = Duration::from_secs_f64(cfg.timeout);
-        let mut link = Link::connect(&cfg.address, cfg.unit, PROBE_TIMEOUT.max(timeout)).map_err(|e| {
-            (
-                "plant.modbus.address",
-                format!("cannot connect to {}: {e}", cfg.address),
-            )
-        })?;
+        // The messages name the box by `address`: on a serial line, its device.
+        let cfg = &Modbus {
+            address: cfg.peer(),
+            ..cfg.clone()
+        };
+        let mut link = Link::connect(cfg, PROBE_TIMEOUT.max(timeout))
+            .map_err(|e| (cfg.peer_key(), format!("cannot connect to {}: {e}", cfg.address)))?;
         let sample = read_sample(&mut link, cfg).map_err(|f| ("plant.modbus.sensor.register", f.message()))?;
         let held = if cfg.amplifier.read_back {
             Some(
@@ -323,12 +325,8 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, idle: Duration) {
                         slot.setpoint = setpoint;
                     }
                 }
-                // The late answer may still come, and some servers (pymodbus)
-                // then stamp two answers with the newer transaction id: only
-                // a new connection is surely in step.
-                let reconnect =
-                    Link::connect(&cfg.address, cfg.unit, Duration::from_secs_f64(cfg.timeout)).map(|l| link = l);
-                let why = match reconnect {
+                // The late answer may still come (Link::recover).
+                let why = match link.recover() {
                     Err(e) => Some(format!("lost the connection to {}: {e}", cfg.address)),
                     Ok(()) if timeouts >= cfg.max_timeouts => Some(format!(
                         "no answer from {} to {timeouts} requests in a row (plant.modbus.timeout = {} s)",
@@ -455,7 +453,7 @@ impl Driver for ModbusDriver {
         // One attempt: on the link the thread handed back, or a new one.
         let mut link = match self.link.take() {
             Some(l) if !l.broken() => l,
-            _ => Link::connect(&self.cfg.address, self.cfg.unit, self.timeout)
+            _ => Link::connect(&self.cfg, self.timeout)
                 .map_err(|e| device("reconnecting to write the safe voltage", e))?,
         };
         link.write(self.cfg.amplifier.register, &words)
