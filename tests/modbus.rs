@@ -10,6 +10,8 @@
 //! registers that cannot work (exit 2, one line naming the key).
 
 mod common;
+#[path = "modbus/rtu.rs"]
+mod rtu;
 
 use common::bins::{instance, run, summary, Csv};
 use common::scratch;
@@ -70,18 +72,19 @@ impl Daq {
     /// A box for the scene with `sets` (as the plant gets them), and
     /// `extra` arguments of `balloon-daq`.
     fn start(dir: &Path, sets: &[&str], extra: &[&str]) -> Self {
+        Self::serve(dir, SCENE, &["--listen", "127.0.0.1:0"], sets, extra)
+    }
+
+    /// A box for `scene` served `at` (`--listen ADDRESS`, or `--pty LINK`:
+    /// then `address` is the serial device its ready file names).
+    fn serve(dir: &Path, scene: &str, at: &[&str], sets: &[&str], extra: &[&str]) -> Self {
         std::fs::create_dir_all(dir).unwrap();
         let ready = dir.join("daq.ready");
         let _ = std::fs::remove_file(&ready);
         let mut command = Command::new(common::bins::bin("balloon-daq"));
-        command.args([
-            "--scene",
-            SCENE,
-            "--listen",
-            "127.0.0.1:0",
-            "--ready",
-            ready.to_str().unwrap(),
-        ]);
+        command
+            .args(["--scene", scene, "--ready", ready.to_str().unwrap()])
+            .args(at);
         for set in sets {
             command.args(["--set", set]);
         }

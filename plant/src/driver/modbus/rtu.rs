@@ -148,8 +148,7 @@ impl Port {
                     return Err(LinkError::Timeout(timeout));
                 }
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(e) if e.kind() == io::ErrorKind::BrokenPipe => return Err(LinkError::Lost(hung_up())),
-                Err(e) => return Err(LinkError::Lost(e)),
+                Err(e) => return Err(LinkError::Lost(failed(e))),
             }
         }
         Ok(())
@@ -176,8 +175,7 @@ impl Port {
                 Ok(_) => {}
                 Err(e) if e.kind() == io::ErrorKind::TimedOut => break,
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(e) if e.kind() == io::ErrorKind::BrokenPipe => return Err(LinkError::Lost(hung_up())),
-                Err(e) => return Err(LinkError::Lost(e)),
+                Err(e) => return Err(LinkError::Lost(failed(e))),
             }
         }
         self.stale = false;
@@ -190,6 +188,15 @@ impl Port {
 /// pseudo-terminal's box ended).
 fn hung_up() -> io::Error {
     io::Error::new(io::ErrorKind::BrokenPipe, "the serial line hung up")
+}
+
+/// A read that failed otherwise: a hangup, or the port's own error (an
+/// unplugged adapter or a closed pseudo-terminal is an I/O error), said so.
+fn failed(e: io::Error) -> io::Error {
+    match e.kind() {
+        io::ErrorKind::BrokenPipe => hung_up(),
+        kind => io::Error::new(kind, format!("the serial line failed ({e}): hung up or unplugged?")),
+    }
 }
 
 #[cfg(test)]
