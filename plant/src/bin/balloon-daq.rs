@@ -12,7 +12,10 @@ use std::time::Duration;
 /// `[plant.modbus]`, with the scene's balloon behind them in real time
 /// (slowed by `realtime.time_scale`). Rehearse a rig's scene against it:
 /// `balloon-daq --scene S --listen 127.0.0.1:1502`, then `balloon launch
-/// --scene S --set plant.modbus.address='"127.0.0.1:1502"'`.
+/// --scene S --set plant.modbus.address='"127.0.0.1:1502"'`. A scene with
+/// `plant.modbus.transport = "rtu"` is served on a pseudo-terminal paced at
+/// its baud: `--pty /tmp/daq-line`, then `--set
+/// plant.modbus.serial.device='"/tmp/daq-line"'`.
 #[derive(Debug, Parser)]
 #[command(name = "balloon-daq", version, about)]
 struct Args {
