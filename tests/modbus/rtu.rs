@@ -4,8 +4,8 @@
 //! silences): ILC-PD tracks through the line with either exchange as it does
 //! through TCP, each exchange takes at least the line's own time, and the
 //! recorded error is the readings'; a box killed mid-run is exit 5 with every
-//! tick kept; a device that does not exist, or a key the line cannot take, is
-//! exit 2 naming the key.
+//! tick kept; a device that does not exist, a key the line cannot take, or
+//! a unit no slave answers, is exit 2 naming the key.
 //!
 //! The loop runs at 51 Hz (the scene's `time_scale = 32`): two requests a
 //! tick take about 10 ms on the line, and a stall of this VM is a tick or
@@ -182,11 +182,21 @@ fn serial_devices_and_keys_that_cannot_work_exit_2_naming_the_key() {
         ),
         (vec!["plant.modbus.transport=\"tcp\""], "plant.modbus.serial"),
     ] {
-        let (_, out) = launch_rtu("bad", &sets);
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{sets:?}: {err}");
-        let last = err.trim_end().lines().last().unwrap_or("");
-        assert!(last.contains(key), "{sets:?}: {err}");
-        assert!(!err.contains("panicked"), "{sets:?}: {err}");
+        assert_refused(&sets, key);
     }
+    // A box that is slave 1: unit 2 gets no answer, which the plant says
+    // is the unit (or the line's settings), not the sensor's register.
+    let (_daq, _link, device) = rtu_box(&scratch("modbus-rtu-bad-daq"), &[], &[]);
+    assert_refused(&[device.as_str(), "plant.modbus.unit=2"], "plant.modbus.unit");
+}
+
+/// `balloon launch` of the RTU scene with `sets` is exit 2, its last line
+/// naming `key`.
+fn assert_refused(sets: &[&str], key: &str) {
+    let (_, out) = launch_rtu("bad", sets);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{sets:?}: {err}");
+    let last = err.trim_end().lines().last().unwrap_or("");
+    assert!(last.contains(key), "{sets:?}: {err}");
+    assert!(!err.contains("panicked"), "{sets:?}: {err}");
 }

@@ -122,7 +122,21 @@ impl ModbusDriver {
         };
         let mut link = Link::connect(cfg, PROBE_TIMEOUT.max(timeout))
             .map_err(|e| (cfg.peer_key(), format!("cannot connect to {}: {e}", cfg.address)))?;
-        let sample = read_sample(&mut link, cfg).map_err(|f| ("plant.modbus.sensor.register", f.message()))?;
+        let sample = read_sample(&mut link, cfg).map_err(|f| match (f, cfg.line()) {
+            // Nothing at all on a serial line: most often the wrong slave
+            // address or line settings, which no register can be blamed for.
+            (Failure::Timeout(m), Some(line)) => (
+                "plant.modbus.unit",
+                format!(
+                    "{m}: no slave answers unit {} at {} baud, parity {}, {} stop bit(s)",
+                    cfg.unit,
+                    line.baud,
+                    line.parity.name(),
+                    line.stop_bits
+                ),
+            ),
+            (f, _) => ("plant.modbus.sensor.register", f.message()),
+        })?;
         let held = if cfg.amplifier.read_back {
             Some(
                 link.read(
