@@ -1,6 +1,7 @@
 //! `plant.driver = "modbus"`: a DAQ box on Modbus TCP (LabJack T4/T7,
 //! Advantech ADAM-6000, WAGO) with the stretch sensor on an ADC input and
-//! the high-voltage amplifier on a DAC output (`[plant.modbus]`).
+//! the high-voltage amplifier on a DAC output (`[plant.modbus]`), or on
+//! Modbus RTU over a serial line (`transport = "rtu"`, `rtu.rs`).
 //!
 //! A round trip to such a box takes a quarter of a millisecond on loopback
 //! and milliseconds on a network, longer than a tick at the balloon's own
