@@ -18,9 +18,9 @@
 # fraction of ticks without a new reading, the median of periods 10–20's
 # worst errors and the steady error of periods 15–20 (% of A, or why the run
 # stopped), and the loop's own lateness p99.
-# Measured on this 2-core VM (2026-12-23, one run a cell; the per-rate table and
+# Measured on this 2-core VM (2026-12-23, two runs of REPS 1; the per-rate table and
 # what it means: docs/drivers.md, "Modbus RTU on a serial line"):
-# | baud | silence (µs) | exchange | bytes a tick | silences a tick | the line a tick | highest rate it allows | exchange p50 measured (µs): at 51 Hz / back to back | highest rate measured with ≤ 1 % of ticks without a new reading |
+# | baud | silence (µs) | exchange | bytes a tick | silences a tick | the line a tick | highest rate it allows | exchange p50 measured, first run (µs): at 51 Hz / back to back | highest rate measured with ≤ 1 % of ticks without a new reading |
 # |---|---|---|---|---|---|---|---|---|
 # | 115 200 | 1 750 (spec) | separate | 38: 3 299 µs | 4 × 1 750 | 10 299 µs | 97 Hz | 8 946 / 10 592–10 707 | 51 Hz (0.05 %; 103 Hz: 9.4 %) |
 # | 115 200 | 1 750 (spec) | read-write | 26: 2 257 µs | 2 × 1 750 | 5 757 µs | 174 Hz | 4 248 / 5 976–6 103 | 103 Hz (0.05 %; 206 Hz: 18.9 %) |
@@ -29,7 +29,7 @@
 # | 1 000 000 | 1 750 (spec) | separate | 38: 380 µs | 4 × 1 750 | 7 380 µs | 136 Hz | 6 013 / 7 770–7 832 | 103 Hz (0.55 %; 206 Hz: 38.2 %) |
 # | 1 000 000 | 1 750 (spec) | read-write | 26: 260 µs | 2 × 1 750 | 3 760 µs | 266 Hz | 2 212 / 3 908–3 973 | 206 Hz (0.30 %; 411 Hz: 39.2 %) |
 # | 1 000 000 | 35 (3.5 chars) | separate | 38: 380 µs | 4 × 35 | 520 µs | 1 923 Hz | 807 / 694–845 | 823 Hz (0.75 %; 1 646 Hz: 24.8 %) |
-# | 1 000 000 | 35 (3.5 chars) | read-write | 26: 260 µs | 2 × 35 | 330 µs | 3 030 Hz | 483 / 400–608 | 1 646 Hz (0.70 %), the fastest loop run |
+# | 1 000 000 | 35 (3.5 chars) | read-write | 26: 260 µs | 2 × 35 | 330 µs | 3 030 Hz | 483 / 400–608 | 823 Hz (0.20–0.60 %); 1 646 Hz, the fastest loop run, at its edge (0.70 %, 5.25 %) |
 # Usage: benches/modbus_rtu.sh [OUT_DIR] [REPS]   (prints Markdown tables)
 set -euo pipefail
 cd "$(dirname "$0")/.."
