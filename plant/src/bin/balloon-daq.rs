@@ -12,7 +12,10 @@ use std::time::Duration;
 /// `[plant.modbus]`, with the scene's balloon behind them in real time
 /// (slowed by `realtime.time_scale`). Rehearse a rig's scene against it:
 /// `balloon-daq --scene S --listen 127.0.0.1:1502`, then `balloon launch
-/// --scene S --set plant.modbus.address='"127.0.0.1:1502"'`.
+/// --scene S --set plant.modbus.address='"127.0.0.1:1502"'`. A scene with
+/// `plant.modbus.transport = "rtu"` is served on a pseudo-terminal paced at
+/// its baud: `--pty /tmp/daq-line`, then `--set
+/// plant.modbus.serial.device='"/tmp/daq-line"'`.
 #[derive(Debug, Parser)]
 #[command(name = "balloon-daq", version, about)]
 struct Args {
@@ -22,9 +25,15 @@ struct Args {
     /// `plant.modbus.address`.
     #[arg(long, value_name = "ADDRESS")]
     listen: Option<String>,
-    /// Write the address listened on to FILE once the box is up.
+    /// Write the address listened on (RTU: the serial device) to FILE once
+    /// the box is up.
     #[arg(long, value_name = "FILE")]
     ready: Option<PathBuf>,
+    /// For plant.modbus.transport = "rtu": serve a new pseudo-terminal,
+    /// paced at the scene's baud, and make LINK a symlink to its slave
+    /// device (the plant's plant.modbus.serial.device).
+    #[arg(long, value_name = "LINK")]
+    pty: Option<PathBuf>,
     /// Answer every N-th reading late (a busy box); 0 for never.
     #[arg(long, value_name = "N", default_value_t = 0)]
     slow_every: u64,
@@ -83,6 +92,7 @@ fn main() -> ExitCode {
         slow_by: Duration::from_secs_f64(args.slow_ms / 1000.0),
         truth: args.truth,
         clock_ppm: args.clock_ppm,
+        pty: args.pty,
     };
     match daq_emulator::serve(&scene, &options) {
         Ok(()) => ExitCode::SUCCESS,

@@ -21,6 +21,11 @@
 //! the stretch of when it is answered: a busy box. `--truth FILE` records
 //! what the balloon did ([`balloon_core::output::daq_truth`]). SIGTERM or
 //! SIGINT stops the box with that record flushed.
+//!
+//! With `plant.modbus.transport = "rtu"` the box serves a pseudo-terminal
+//! instead, at the pace of the scene's serial line (`rtu.rs`).
+
+mod rtu;
 
 use balloon_core::integrate::Integrator;
 use balloon_core::ipc::probe::monotonic_ns;
@@ -35,7 +40,7 @@ use std::future::Future;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::pin::Pin;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 use tokio::sync::oneshot;
@@ -57,6 +62,8 @@ pub struct Options {
     /// How many parts per million the box's clock counter
     /// (`plant.modbus.clock`) runs fast: a crystal's error.
     pub clock_ppm: f64,
+    /// RTU: the symlink to the slave of the pseudo-terminal served.
+    pub pty: Option<PathBuf>,
 }
 
 /// Why the box could not be served.
@@ -74,6 +81,14 @@ pub enum EmulatorError {
     Ready { path: PathBuf, error: std::io::Error },
     #[error("--truth {path}: {error}")]
     Truth { path: PathBuf, error: std::io::Error },
+    #[error("--pty: plant.modbus.transport = \"rtu\" is served on a pseudo-terminal: give --pty LINK")]
+    NoPty,
+    #[error(
+        "--pty: the box serves a pseudo-terminal for plant.modbus.transport = \"rtu\" only, the scene's is \"tcp\""
+    )]
+    PtyForTcp,
+    #[error("--pty {path}: {error}")]
+    Pty { path: PathBuf, error: std::io::Error },
 }
 
 /// Serve the box of `scene` until the process is stopped (SIGTERM or
@@ -83,6 +98,10 @@ pub fn serve(scene: &Scene, options: &Options) -> Result<(), EmulatorError> {
         return Err(EmulatorError::NotModbus);
     };
     let cfg = (**cfg).clone();
+    let (line, unit) = (cfg.line(), cfg.unit);
+    if line.is_none() && options.pty.is_some() {
+        return Err(EmulatorError::PtyForTcp);
+    }
     let address = options.listen.clone().unwrap_or_else(|| cfg.address.clone());
     let x0 = job::start(scene).map_err(|e| EmulatorError::Start(e.to_string()))?.x0;
     let truth = match &options.truth {
@@ -93,6 +112,7 @@ pub fn serve(scene: &Scene, options: &Options) -> Result<(), EmulatorError> {
         None => None,
     };
     let (requests, inbox) = mpsc::channel();
+    let stop = Arc::new(AtomicBool::new(false));
     let firmware = Firmware {
         truth,
         cfg,
@@ -104,6 +124,7 @@ pub fn serve(scene: &Scene, options: &Options) -> Result<(), EmulatorError> {
         inbox,
         started_ns: monotonic_ns(),
         clock_ppm: options.clock_ppm,
+        stop: Arc::clone(&stop),
     };
     let scene = scene.clone();
     let firmware = std::thread::Builder::new()
@@ -114,15 +135,39 @@ pub fn serve(scene: &Scene, options: &Options) -> Result<(), EmulatorError> {
         .enable_all()
         .build()
         .map_err(|e| EmulatorError::Start(e.to_string()))?;
-    let served = runtime.block_on(async {
-        tokio::select! {
-            served = listen(address, options.clone(), requests) => served,
-            () = stopped() => Ok(()),
+    let served = match line {
+        Some(line) => {
+            // The line blocks its thread on the pseudo-terminal: it is served
+            // on one of its own, and this one waits for the stop.
+            let (done, served) = oneshot::channel();
+            let (options, service) = (options.clone(), rtu::service(requests, options));
+            std::thread::Builder::new()
+                .name("daq-rtu".into())
+                .spawn(move || {
+                    let served = tokio::runtime::Builder::new_current_thread()
+                        .enable_all()
+                        .build()
+                        .map_err(|e| EmulatorError::Start(e.to_string()))
+                        .and_then(|runtime| rtu::serve(&runtime, &line, unit, &options, service));
+                    let _ = done.send(served);
+                })
+                .map_err(|e| EmulatorError::Start(e.to_string()))?;
+            runtime.block_on(async {
+                tokio::select! {
+                    served = served => served.unwrap_or(Ok(())),
+                    () = stopped() => Ok(()),
+                }
+            })
         }
-    });
-    // The connections' tasks hold the firmware's inbox open: once they are
-    // gone, it finishes its record and ends.
-    drop(runtime);
+        None => runtime.block_on(async {
+            tokio::select! {
+                served = listen(address, options.clone(), requests) => served,
+                () = stopped() => Ok(()),
+            }
+        }),
+    };
+    // The firmware finishes its record and ends.
+    stop.store(true, Ordering::Relaxed);
     let recorded = firmware.join().unwrap_or(Ok(()));
     served?;
     recorded.map_err(|error| EmulatorError::Truth {
@@ -278,6 +323,8 @@ struct Firmware {
     /// When the box came up: its clock counter's zero.
     started_ns: u64,
     clock_ppm: f64,
+    /// The box is stopping: the record is to be finished.
+    stop: Arc<AtomicBool>,
 }
 
 /// How often the firmware brings the balloon to the present between
@@ -299,6 +346,9 @@ impl SceneVisitor for Firmware {
             truth: self.truth.take(),
         };
         loop {
+            if self.stop.load(Ordering::Relaxed) {
+                return balloon.truth.map_or(Ok(()), TruthLog::finish);
+            }
             let op = match self.inbox.recv_timeout(FOLLOW) {
                 Ok(op) => op,
                 Err(mpsc::RecvTimeoutError::Timeout) => {

@@ -12,8 +12,9 @@
 //! stands against the loop's clock.
 //!
 //! The estimate: each exchange gives a point (the counter, unwrapped to
-//! seconds; the middle of its round trip on the loop's clock) whose error is
-//! at most half its round trip. NTP's lesson is that the fastest exchanges
+//! seconds; on the loop's clock, when the exchange says the box took it:
+//! the middle of its round trip on a network) whose error is at most half
+//! its round trip. NTP's lesson is that the fastest exchanges
 //! are the truest, so of every [`BLOCK`] exchanges only the fastest is kept,
 //! and a line — offset and drift, the box's crystal against the host's —
 //! is fitted by least squares through the last [`BLOCKS`] of those. Until
@@ -68,19 +69,20 @@ impl BoxClock {
         }
     }
 
-    /// Take an exchange: the count the box served, the request sent at
-    /// `sent` and answered at `answered`. Returns when the box took it, on
-    /// the loop's clock.
-    pub fn stamp(&mut self, count: u32, sent: Instant, answered: Instant) -> Instant {
-        let epoch = *self.epoch.get_or_insert(sent);
+    /// Take an exchange: the count the box served, when the exchange alone
+    /// says the box took it (on a network, the middle of the round trip) and
+    /// the round trip, the measure of that estimate's error. Returns when
+    /// the box took it, on the loop's clock.
+    pub fn stamp(&mut self, count: u32, estimate: Instant, round_trip: Duration) -> Instant {
+        let epoch = *self.epoch.get_or_insert(estimate);
         let total = match self.last {
             Some((prev, total)) => total + u64::from(count.wrapping_sub(prev)),
             None => u64::from(count),
         };
         self.last = Some((count, total));
         let boxed = total as f64 / self.hz;
-        let round_trip = answered.saturating_duration_since(sent).as_secs_f64();
-        let host = sent.saturating_duration_since(epoch).as_secs_f64() + round_trip / 2.0;
+        let round_trip = round_trip.as_secs_f64();
+        let host = estimate.saturating_duration_since(epoch).as_secs_f64();
         self.take(Point {
             boxed,
             host,
@@ -174,7 +176,11 @@ mod tests {
                 let read = sent + out;
                 let count = (first_count + read * hz * (1.0 + ppm * 1e-6)).rem_euclid(4_294_967_296.0) as u32;
                 let at = |s: f64| start + Duration::from_secs_f64(s);
-                let stamp = clock.stamp(count, at(sent), at(read + back));
+                let stamp = clock.stamp(
+                    count,
+                    at(sent + (out + back) / 2.0),
+                    Duration::from_secs_f64(out + back),
+                );
                 stamp.duration_since(start).as_secs_f64() - read
             })
             .collect();

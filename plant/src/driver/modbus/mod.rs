@@ -1,6 +1,7 @@
 //! `plant.driver = "modbus"`: a DAQ box on Modbus TCP (LabJack T4/T7,
 //! Advantech ADAM-6000, WAGO) with the stretch sensor on an ADC input and
-//! the high-voltage amplifier on a DAC output (`[plant.modbus]`).
+//! the high-voltage amplifier on a DAC output (`[plant.modbus]`), or on
+//! Modbus RTU over a serial line (`transport = "rtu"`, `rtu.rs`).
 //!
 //! A round trip to such a box takes a quarter of a millisecond on loopback
 //! and milliseconds on a network, longer than a tick at the balloon's own
@@ -20,6 +21,7 @@
 
 mod clock;
 mod link;
+pub(crate) mod rtu;
 
 pub use clock::BoxClock;
 pub use link::{Link, LinkError};
@@ -123,19 +125,30 @@ impl ModbusDriver {
         time_scale: f64,
     ) -> Result<Self, (&'static str, String)> {
         let timeout = Duration::from_secs_f64(cfg.timeout);
-        let mut link = Link::connect(&cfg.address, cfg.unit, PROBE_TIMEOUT.max(timeout)).map_err(|e| {
-            (
-                "plant.modbus.address",
-                format!("cannot connect to {}: {e}", cfg.address),
-            )
-        })?;
-        let mut clock = cfg.clock.as_ref().map(|c| BoxClock::new(c.hz));
-        let register = if cfg.clock.is_some() {
-            "plant.modbus.clock.register"
-        } else {
-            "plant.modbus.sensor.register"
+        // The messages name the box by `address`: on a serial line, its device.
+        let cfg = &Modbus {
+            address: cfg.peer(),
+            ..cfg.clone()
         };
-        let sample = read_sample(&mut link, cfg, &mut clock).map_err(|f| (register, f.message()))?;
+        let mut link = Link::connect(cfg, PROBE_TIMEOUT.max(timeout))
+            .map_err(|e| (cfg.peer_key(), format!("cannot connect to {}: {e}", cfg.address)))?;
+        let mut clock = cfg.clock.as_ref().map(|c| BoxClock::new(c.hz));
+        let sample = read_sample(&mut link, cfg, &mut clock).map_err(|f| match (f, cfg.line()) {
+            // Nothing at all on a serial line: most often the wrong slave
+            // address or line settings, which no register can be blamed for.
+            (Failure::Timeout(m), Some(line)) => (
+                "plant.modbus.unit",
+                format!(
+                    "{m}: no slave answers unit {} at {} baud, parity {}, {} stop bit(s)",
+                    cfg.unit,
+                    line.baud,
+                    line.parity.name(),
+                    line.stop_bits
+                ),
+            ),
+            (f, _) if cfg.clock.is_some() => ("plant.modbus.clock.register", f.message()),
+            (f, _) => ("plant.modbus.sensor.register", f.message()),
+        })?;
         let held = if cfg.amplifier.read_back {
             Some(
                 link.read(
@@ -255,6 +268,25 @@ fn timed<T>(request: impl FnOnce() -> T) -> (T, Instant, Instant) {
     (answer, sent, Instant::now())
 }
 
+/// When a box took a reading of `registers` whose request went out at
+/// `sent` and was answered at `answered`, as the exchange alone tells it.
+/// On a network, the middle of the round trip (the box reads its input when
+/// the request arrives). On a serial line, just before its answer went out:
+/// a slave reads once the request's last byte and the silence after it
+/// are in, and then sends, so only the answer's bytes on the wire (function
+/// 3 or 23: 5 + 2 a register) come after the reading; the middle of the
+/// round trip put the reading 1.1–1.7 ms early at 115 200 baud, and the
+/// sensed error 0.4–0.5 % of A below the balloon's.
+fn taken(cfg: &Modbus, registers: usize, sent: Instant, answered: Instant) -> Instant {
+    match cfg.line() {
+        Some(line) => answered
+            .checked_sub(line.wire(5 + 2 * registers))
+            .unwrap_or(sent)
+            .max(sent),
+        None => sent + answered.saturating_duration_since(sent) / 2,
+    }
+}
+
 /// Read the sensor (with the box's clock, and the rate register) once,
 /// mapped and range-checked.
 fn read_sample(link: &mut Link, cfg: &Modbus, clock: &mut Option<BoxClock>) -> Result<Sample, Failure> {
@@ -291,10 +323,11 @@ fn sample(
     let map = |input: &balloon_core::scene::Input, words: &[u16]| {
         input.scale * input.format.decode(words).unwrap_or(f64::NAN) + input.offset
     };
+    let estimate = taken(cfg, words.len(), sent, answered);
     let (words, count) = cfg.split_reading(words);
     let at = match (clock.as_mut(), count) {
-        (Some(clock), Some(count)) => clock.stamp(count, sent, answered),
-        _ => sent + answered.saturating_duration_since(sent) / 2,
+        (Some(clock), Some(count)) => clock.stamp(count, estimate, answered.saturating_duration_since(sent)),
+        _ => estimate,
     };
     let stretch = map(&cfg.sensor, words);
     let [lo, hi] = cfg.stretch_range;
@@ -373,12 +406,8 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, idle: Duration, mut c
                         slot.setpoint = setpoint;
                     }
                 }
-                // The late answer may still come, and some servers (pymodbus)
-                // then stamp two answers with the newer transaction id: only
-                // a new connection is surely in step.
-                let reconnect =
-                    Link::connect(&cfg.address, cfg.unit, Duration::from_secs_f64(cfg.timeout)).map(|l| link = l);
-                let why = match reconnect {
+                // The late answer may still come (Link::recover).
+                let why = match link.recover() {
                     Err(e) => Some(format!("lost the connection to {}: {e}", cfg.address)),
                     Ok(()) if timeouts >= cfg.max_timeouts => Some(format!(
                         "no answer from {} to {timeouts} requests in a row (plant.modbus.timeout = {} s)",
@@ -511,7 +540,7 @@ impl Driver for ModbusDriver {
         // One attempt: on the link the thread handed back, or a new one.
         let mut link = match self.link.take() {
             Some(l) if !l.broken() => l,
-            _ => Link::connect(&self.cfg.address, self.cfg.unit, self.timeout)
+            _ => Link::connect(&self.cfg, self.timeout)
                 .map_err(|e| device("reconnecting to write the safe voltage", e))?,
         };
         link.write(self.cfg.amplifier.register, &words)
