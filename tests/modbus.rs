@@ -379,6 +379,46 @@ fn assert_error_is_the_readings(dir: &Path, s: &serde_json::Value) {
     }
 }
 
+/// What a completed run through the box must show, TCP or RTU: PD alone
+/// does what it does on the model (the registers carry λ1 and the volts at
+/// their scale: a wrong gain, map or word order moves it far or trips the
+/// sensor's range; measured 44.5–46.7 % of A against 45.5 %, busy VM or
+/// not); learning at least halves the PD phase's error, busy or not
+/// (measured at 206 Hz on a busy VM: to 1/35–0.30 of it); and a run whose
+/// loop kept its deadlines takes the balloon's true error to about the
+/// model's 0.10 % (measured true medians 0.10–0.15 % of A at 823 Hz through
+/// TCP, 0.075–0.093 % at 51 Hz through RTU; 0.55 % in one run a 2 ms stall
+/// of the VM hit: the law keeps a disturbance it learned for some periods,
+/// config/rig-realtime-g5.toml; 1.26 % with the scene's former filters,
+/// q_filter 3 and learning gain 0.5) with at most a tenth of the ticks
+/// without a new reading.
+fn assert_tracks_as_on_the_model(test: &str, s: &serde_json::Value, model_pd: f64, true_median: f64) {
+    let pd = periods_pct(s)[1];
+    let (median, _) = late_periods(s);
+    assert!(
+        (0.9 * model_pd..1.15 * model_pd).contains(&pd),
+        "{test}: PD phase {pd} % of A, {model_pd} % on the model"
+    );
+    if kept_deadlines(s) {
+        assert!(
+            true_median < 1.0,
+            "{test}: true median of periods 10–20 {true_median} % of A"
+        );
+        let (dropped, ticks) = (
+            s["driver"]["dropped_readings"].as_u64().unwrap(),
+            s["ticks"].as_u64().unwrap(),
+        );
+        assert!(
+            dropped * 10 <= ticks,
+            "{test}: {dropped} of {ticks} ticks without a new reading"
+        );
+    }
+    assert!(
+        median < pd / 2.0,
+        "{test}: {median} % of A after learning, {pd} % before"
+    );
+}
+
 #[test]
 fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
     let _turn = turn();
@@ -419,44 +459,15 @@ fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
                  exchange {}; on the model: {model_pd:.2} %, {model_steady:.4} %",
                 s["realtime"]["lateness_ns"]["p99"], s["driver"]["request_ns"]
             );
-            // PD alone does what it does on the model: the registers carry
-            // λ1 and the volts at their scale (a wrong gain, map or word
-            // order moves it far or trips the sensor's range). Measured
-            // 44.5–46.7 % of A against 45.5 % on the model, busy VM or not.
-            assert!(
-                (0.9 * model_pd..1.15 * model_pd).contains(&pd),
-                "{exchange}: PD phase {pd} % of A, {model_pd} % on the model"
-            );
+            assert_tracks_as_on_the_model(exchange, &s, model_pd, true_median);
             if kept_deadlines(&s) {
-                // Learning takes the balloon to about what it reaches on the
-                // model (0.10 %): measured true medians 0.10–0.15 % of A at
-                // 823 Hz in runs that kept their deadlines, 0.55 % in one a
-                // 2 ms stall of the VM hit (the law keeps a disturbance it
-                // learned for some periods: config/rig-realtime-g5.toml),
-                // against 1.26 % with the scene's former filters (q_filter
-                // 3, learning gain 0.5). The sensed figure is within 0.03–
-                // 0.08 % of A of the true one (the stamps' errors).
-                assert!(
-                    true_median < 1.0,
-                    "{exchange}: true median of periods 10–20 {true_median} % of A"
-                );
+                // The sensed figure is within 0.03–0.08 % of A of the true
+                // one (the stamps' errors).
                 assert!(
                     (median - true_median).abs() < 0.2,
                     "{exchange}: sensed {median} % of A, true {true_median} %"
                 );
-                assert!(
-                    dropped * 10 <= ticks,
-                    "{exchange}: {dropped} of {ticks} ticks without a new reading"
-                );
             }
-            // Busy or not, learning works through the registers: it at
-            // least halves the PD phase's error (measured at 206 Hz on a busy
-            // VM: to 1/35–0.30 of it, the median of periods 10–20 at
-            // 1.3–13.4 % of A).
-            assert!(
-                median < pd / 2.0,
-                "{exchange}: {median} % of A after learning, {pd} % before"
-            );
             completed = true;
             break;
         }

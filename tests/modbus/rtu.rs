@@ -14,8 +14,8 @@
 use super::common::bins::{spawn_launch, summary, Csv};
 use super::common::scratch;
 use super::{
-    assert_disturbed, assert_error_is_the_readings, assert_judged, instance, kept_deadlines, late_periods,
-    on_the_model, periods_pct, turn, Daq, BOX_PRIORITY, PATIENT,
+    assert_disturbed, assert_error_is_the_readings, assert_judged, assert_tracks_as_on_the_model, instance,
+    kept_deadlines, late_periods, on_the_model, periods_pct, turn, Daq, BOX_PRIORITY, PATIENT,
 };
 use std::path::{Path, PathBuf};
 
@@ -101,25 +101,10 @@ fn rtu_ilc_pd_tracks_through_a_paced_serial_line_with_either_exchange() {
                 "{exchange}: exchange p50 {p50_us} µs, the line alone takes {} µs",
                 line_time_us(exchange)
             );
-            // PD alone does what it does on the model: the frames carry λ1
-            // and the volts at their scale.
-            assert!(
-                (0.9 * model_pd..1.15 * model_pd).contains(&pd),
-                "{exchange}: PD phase {pd} % of A, {model_pd} % on the model"
-            );
+            assert_tracks_as_on_the_model(&format!("RTU {exchange}"), &s, model_pd, true_median);
             if kept_deadlines(&s) {
-                // As through TCP: the balloon's true error as on the model.
-                assert!(true_median < 1.0, "{exchange}: true median {true_median} % of A");
                 assert!(median < 5.0, "{exchange}: median of periods 10–20 {median} % of A");
-                assert!(
-                    dropped * 10 <= ticks,
-                    "{exchange}: {dropped} of {ticks} ticks without a new reading"
-                );
             }
-            assert!(
-                median < pd / 2.0,
-                "{exchange}: {median} % of A after learning, {pd} % before"
-            );
             completed = true;
             break;
         }

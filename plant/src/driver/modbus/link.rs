@@ -85,6 +85,26 @@ impl Link {
         Ok(())
     }
 
+    /// When the box took a reading of `registers` whose request went out
+    /// at `sent` and was answered at `answered`, as the exchange alone
+    /// tells it. On a network, the middle of the round trip (the box reads
+    /// its input when the request arrives). On a serial line, just before
+    /// its answer went out: a slave reads once the request's last byte and
+    /// the silence after it are in, and then sends, so only the answer's
+    /// bytes on the wire (function 3 or 23: 5 + 2 a register) come after the
+    /// reading; the middle of the round trip put the reading 1.1–1.7 ms
+    /// early at 115 200 baud, and the sensed error 0.4–0.5 % of A below the
+    /// balloon's.
+    pub fn taken(&self, registers: usize, sent: Instant, answered: Instant) -> Instant {
+        match &self.wire {
+            Wire::Rtu(p) => answered
+                .checked_sub(p.wire(5 + 2 * registers))
+                .unwrap_or(sent)
+                .max(sent),
+            Wire::Tcp(_) => sent + answered.saturating_duration_since(sent) / 2,
+        }
+    }
+
     /// How long each request may take from now on.
     pub fn set_timeout(&mut self, timeout: Duration) {
         self.timeout = timeout;

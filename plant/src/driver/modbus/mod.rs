@@ -268,25 +268,6 @@ fn timed<T>(request: impl FnOnce() -> T) -> (T, Instant, Instant) {
     (answer, sent, Instant::now())
 }
 
-/// When a box took a reading of `registers` whose request went out at
-/// `sent` and was answered at `answered`, as the exchange alone tells it.
-/// On a network, the middle of the round trip (the box reads its input when
-/// the request arrives). On a serial line, just before its answer went out:
-/// a slave reads once the request's last byte and the silence after it
-/// are in, and then sends, so only the answer's bytes on the wire (function
-/// 3 or 23: 5 + 2 a register) come after the reading; the middle of the
-/// round trip put the reading 1.1–1.7 ms early at 115 200 baud, and the
-/// sensed error 0.4–0.5 % of A below the balloon's.
-fn taken(cfg: &Modbus, registers: usize, sent: Instant, answered: Instant) -> Instant {
-    match cfg.line() {
-        Some(line) => answered
-            .checked_sub(line.wire(5 + 2 * registers))
-            .unwrap_or(sent)
-            .max(sent),
-        None => sent + answered.saturating_duration_since(sent) / 2,
-    }
-}
-
 /// Read the sensor (with the box's clock, and the rate register) once,
 /// mapped and range-checked.
 fn read_sample(link: &mut Link, cfg: &Modbus, clock: &mut Option<BoxClock>) -> Result<Sample, Failure> {
@@ -323,7 +304,7 @@ fn sample(
     let map = |input: &balloon_core::scene::Input, words: &[u16]| {
         input.scale * input.format.decode(words).unwrap_or(f64::NAN) + input.offset
     };
-    let estimate = taken(cfg, words.len(), sent, answered);
+    let estimate = link.taken(words.len(), sent, answered);
     let (words, count) = cfg.split_reading(words);
     let at = match (clock.as_mut(), count) {
         (Some(clock), Some(count)) => clock.stamp(count, estimate, answered.saturating_duration_since(sent)),

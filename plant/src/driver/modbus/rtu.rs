@@ -97,6 +97,11 @@ impl Port {
         })
     }
 
+    /// How long `bytes` take on the line.
+    pub fn wire(&self, bytes: usize) -> Duration {
+        self.line.wire(bytes)
+    }
+
     /// Send `frame` (sealed) and read the answer, CRC and unit checked.
     pub fn exchange(&mut self, frame: &[u8], timeout: Duration) -> Result<Vec<u8>, LinkError> {
         if self.stale {
