@@ -9,7 +9,6 @@
 //! single-process `balloon simulate` bit for bit.
 
 pub mod cycle;
-pub mod daq_emulator;
 pub mod driver;
 mod driver_log;
 mod exchange;

@@ -2,7 +2,7 @@
 //! every process of the machine shares (CLOCK_MONOTONIC), so that a run
 //! through the box can be judged against the balloon itself rather than
 //! against what its sensor register said (`balloon truth`, docs/drivers.md).
-//! The box writes it (plant/src/daq_emulator), the application reads it
+//! The box writes it (daq/, `balloon-daq`), the application reads it
 //! (src/truth.rs): the columns are defined here once.
 //!
 //! One row per event, `event,clock_ns,t,lambda1,lambda1_dot,volts,reading`:

@@ -21,7 +21,9 @@
 
 mod clock;
 mod link;
-pub(crate) mod rtu;
+/// The RTU transport; its CRC framing ([`rtu::seal`], [`rtu::sealed`]) is the
+/// DAQ box's too (daq/), so a box and the driver seal a frame one way.
+pub mod rtu;
 
 pub use clock::BoxClock;
 pub use link::{Link, LinkError};

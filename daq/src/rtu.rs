@@ -21,8 +21,8 @@
 //! request.
 
 use super::{EmulatorError, Options, Service};
-use crate::driver::modbus::rtu::{seal, sealed};
 use balloon_core::scene::Serial;
+use balloon_plant::driver::modbus::rtu::{seal, sealed};
 use serialport::{SerialPort, TTYPort};
 use std::io::{self, Read, Write};
 use std::path::Path;

@@ -1,8 +1,8 @@
 //! `balloon-daq`: serve a scene's `[plant.modbus]` registers with the balloon
-//! behind them (balloon_plant::daq_emulator), until stopped.
+//! behind them (the `balloon_daq` library), until stopped.
 
 use balloon_core::daemon::SceneArgs;
-use balloon_plant::daq_emulator::{self, Options};
+use balloon_daq::Options;
 use clap::Parser;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -94,7 +94,7 @@ fn main() -> ExitCode {
         clock_ppm: args.clock_ppm,
         pty: args.pty,
     };
-    match daq_emulator::serve(&scene, &options) {
+    match balloon_daq::serve(&scene, &options) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => balloon_core::daemon::report_failure(&e, balloon_core::exit::BAD_INPUT),
     }
