@@ -73,10 +73,25 @@ impl DaemonArgs {
 /// Logs (ours and iceoryx2's, through tracing) to stderr; `RUST_LOG` sets the
 /// level, `warn` by default. The last [`LOG_TAIL_LINES`] lines are kept for
 /// [`log_tail`] (a `--junit` report of a run in this process holds them).
+///
+/// `RUST_LOG` takes `level` and `target=level` directives, comma-separated
+/// (`warn,balloon_plant=info`), as `EnvFilter` does, without its span and
+/// field filters: [`Targets`](tracing_subscriber::filter::Targets) needs no
+/// regular-expression engine, whose compilation `EnvFilter` added to every
+/// build (docs/build-profile.md). A value that does not parse is `warn`, as
+/// before.
 pub fn init_logging() {
+    use tracing_subscriber::filter::{LevelFilter, Targets};
+    use tracing_subscriber::prelude::*;
+    let filter = std::env::var("RUST_LOG")
+        .ok()
+        .filter(|s| !s.trim().is_empty())
+        .and_then(|s| s.parse::<Targets>().ok())
+        .unwrap_or_else(|| Targets::new().with_default(LevelFilter::WARN));
     tracing_subscriber::fmt()
         .with_writer(TeeToTail::default)
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .finish()
+        .with(filter)
         .init();
 }
 
