@@ -14,8 +14,13 @@
 //! seeking reader uses, and the counts).
 //!
 //! The `mcap` crate is Foxglove's reference writer (the one its own SDK
-//! uses). Chunks are zstd-compressed (MCAP's default, read by every MCAP
-//! reader) on the writer thread.
+//! uses). Chunks are LZ4-compressed on the writer thread: one of the two
+//! compressions the MCAP format names, read by every MCAP reader. The other,
+//! zstd (the `mcap` CLI's default), packs a little tighter (1.6:1 against
+//! about 1.4:1 on this JSON of full-precision numbers) but its C library was
+//! the longest unit of the release build, 74 s of one core before any of
+//! ours could link (docs/build-profile.md); LZ4's builds in a few seconds,
+//! and compresses faster.
 
 use super::blocks::{Blocks, Sink};
 use super::channels::{
@@ -26,11 +31,6 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io;
 use std::path::Path;
-
-/// zstd level 1, its fastest strategy: against the default 3, a fifth less
-/// of the writer's CPU and a file 7 % smaller (full-precision numbers in
-/// JSON compress about 1.6:1 at any level).
-const LEVEL: u32 = 1;
 
 /// Messages in a block: one chunk of about 100 KiB of JSON.
 pub const BLOCK_MESSAGES: usize = 512;
@@ -74,11 +74,10 @@ impl McapFile {
         let options = mcap::WriteOptions::new()
             .profile("")
             .library(concat!("balloon ", env!("CARGO_PKG_VERSION")))
-            .compression(Some(mcap::Compression::Zstd))
-            // On the writer thread itself: the crate's default, a thread per
-            // core, would compete with the plant's tick for the cores.
-            .compression_threads(0)
-            .compression_level(LEVEL)
+            // LZ4's default level, its fastest; on the writer thread itself
+            // (LZ4 in the `mcap` crate has no threads of its own to compete
+            // with the plant's tick for the cores).
+            .compression(Some(mcap::Compression::Lz4))
             // Chunks end where blocks end (`Channels::write`), not by size.
             .chunk_size(None);
         let mut writer = options.create(file).map_err(mcap_error)?;
