@@ -52,41 +52,42 @@ fn register_font() -> Result<(), String> {
 pub fn draw(path: &Path, frame: &Frame, style: Style, series: &[Series]) -> Result<(), String> {
     register_font()?;
     let (x_range, y_range) = bounds(series);
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(frame.caption, ("sans-serif", 26))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(70)
-        .build_cartesian_2d(x_range, y_range)
-        .map_err(|e| err(&e))?;
-    chart
-        .configure_mesh()
-        .x_desc(frame.x_label)
-        .y_desc(frame.y_label)
-        .label_style(("sans-serif", 16))
-        .axis_desc_style(("sans-serif", 20))
-        .draw()
-        .map_err(|e| err(&e))?;
-    for s in series {
-        let color = s.color;
-        let drawn = match style {
-            Style::Line => chart.draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(1))),
-            Style::Dots => chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 2, color.filled()))),
+    png(path, SIZE, |root| {
+        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let mut chart = ChartBuilder::on(root)
+            .caption(frame.caption, ("sans-serif", 26))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x_range, y_range)
+            .map_err(|e| err(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc(frame.x_label)
+            .y_desc(frame.y_label)
+            .label_style(("sans-serif", 16))
+            .axis_desc_style(("sans-serif", 20))
+            .draw()
+            .map_err(|e| err(&e))?;
+        for s in series {
+            let color = s.color;
+            let drawn = match style {
+                Style::Line => chart.draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(1))),
+                Style::Dots => chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 2, color.filled()))),
+            }
+            .map_err(|e| err(&e))?;
+            if series.len() > 1 {
+                drawn
+                    .label(s.label)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+            }
         }
-        .map_err(|e| err(&e))?;
         if series.len() > 1 {
-            drawn
-                .label(s.label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+            draw_legend(&mut chart).map_err(|e| err(&e))?;
         }
-    }
-    if series.len() > 1 {
-        draw_legend(&mut chart).map_err(|e| err(&e))?;
-    }
-    root.present().map_err(|e| err(&e))
+        Ok(())
+    })
 }
 
 /// The legend as every plot draws it: on a white box with a black border,
@@ -204,23 +205,47 @@ pub fn heat_maps(
     } else {
         (cols as u32 * 420, rows as u32 * 380 + 50)
     };
-    let root = BitMapBackend::new(path, (w + 140, h)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let (main, bar) = root.split_horizontally(w);
-    let main = if caption.is_empty() {
-        main
-    } else {
-        main.titled(caption, ("sans-serif", 24)).map_err(|e| err(&e))?
-    };
-    for (area, panel) in main.split_evenly((rows, cols)).iter().zip(panels) {
-        let size = if single { 20 } else { 16 };
-        draw_panel(area, panel, size, x_label, y_label, v_range).map_err(|e| err(&e))?;
-    }
-    colour_bar(&bar, v_range).map_err(|e| err(&e))?;
-    root.present().map_err(|e| err(&e))
+    png(path, (w + 140, h), |root| {
+        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let (main, bar) = root.split_horizontally(w);
+        let main = if caption.is_empty() {
+            main
+        } else {
+            main.titled(caption, ("sans-serif", 24)).map_err(|e| err(&e))?
+        };
+        for (area, panel) in main.split_evenly((rows, cols)).iter().zip(panels) {
+            let size = if single { 20 } else { 16 };
+            draw_panel(area, panel, size, x_label, y_label, v_range).map_err(|e| err(&e))?;
+        }
+        colour_bar(&bar, v_range).map_err(|e| err(&e))?;
+        Ok(())
+    })
 }
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+
+/// Draw a picture of `size` with `draw` and write it to `path` as a PNG.
+///
+/// plotters draws into memory and the `png` crate encodes it: plotters' own
+/// file output goes through the `image` crate (and its JPEG decoder), the
+/// longest of the plotting dependencies to build, for PNGs alone
+/// (docs/build-profile.md).
+fn png(path: &Path, size: (u32, u32), draw: impl FnOnce(&Area) -> Result<(), String>) -> Result<(), String> {
+    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let mut pixels = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, size).into_drawing_area();
+        draw(&root)?;
+        root.present().map_err(|e| err(&e))?;
+    }
+    let file = std::fs::File::create(path).map_err(|e| err(&e))?;
+    let mut encoder = ::png::Encoder::new(std::io::BufWriter::new(file), size.0, size.1);
+    encoder.set_color(::png::ColorType::Rgb);
+    encoder.set_depth(::png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(|e| err(&e))?;
+    writer.write_image_data(&pixels).map_err(|e| err(&e))?;
+    writer.finish().map_err(|e| err(&e))
+}
 type DrawResult = Result<(), DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>>;
 
 /// One heat map in `area`, coloured over `v_range`, its outlined region's
