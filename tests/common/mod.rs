@@ -10,6 +10,7 @@ use balloon::scene::Scene;
 use balloon::tick::{Observer, Record};
 use std::convert::Infallible;
 use std::path::PathBuf;
+use std::sync::{Condvar, Mutex};
 
 /// The Python the tests run: `BALLOON_PYTHON` (the environment `scripts/test`
 /// sets up, with tests/python-requirements.txt), else `python3`.
@@ -71,4 +72,36 @@ pub fn scratch(name: &str) -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
     let _ = std::fs::remove_dir_all(&dir);
     dir
+}
+
+/// Which test file has the loops' harness (tests/loops/), and how many of
+/// its tests hold it.
+static FILE: Mutex<(&str, usize)> = Mutex::new(("", 0));
+static FILE_FREED: Condvar = Condvar::new();
+
+/// A test file's turn in a harness of several files: held by any number of
+/// the file's tests at once, never by two files. The loops' tests were a
+/// binary each, so that one file's daemons never shared the two cores with
+/// another's; this keeps that in one binary. Taken before any lock of the
+/// file's own, so that no two tests wait on each other.
+pub fn file_turn(file: &'static str) -> FileTurn {
+    let mut held = FILE.lock().unwrap_or_else(|e| e.into_inner());
+    while held.1 > 0 && held.0 != file {
+        held = FILE_FREED.wait(held).unwrap_or_else(|e| e.into_inner());
+    }
+    *held = (file, held.1 + 1);
+    FileTurn
+}
+
+/// Gives the file's turn back when the test ends, passed or panicked.
+pub struct FileTurn;
+
+impl Drop for FileTurn {
+    fn drop(&mut self) {
+        let mut held = FILE.lock().unwrap_or_else(|e| e.into_inner());
+        held.1 -= 1;
+        if held.1 == 0 {
+            FILE_FREED.notify_all();
+        }
+    }
 }

@@ -4,7 +4,7 @@
 //! users' tests take); a realtime run completes with its lateness figures;
 //! nothing is left behind.
 
-mod common;
+use crate::common;
 
 use balloon::testing::Scenario;
 use common::bins::{assert_nothing_left, instance, run};
@@ -50,21 +50,25 @@ fn lockstep_equals_simulate(test: &str, scene: &str, expected_pct: f64, toleranc
 
 #[test]
 fn lockstep_pd_g5_equals_simulate() {
+    let _file = common::file_turn(module_path!());
     lockstep_equals_simulate("pd5", "config/fig3-pd-g5.toml", 45.4552, 0.003);
 }
 
 #[test]
 fn lockstep_ilc_g5_equals_simulate() {
+    let _file = common::file_turn(module_path!());
     lockstep_equals_simulate("ilc5", "config/fig4-ilc-g5.toml", 0.011493, 0.0005);
 }
 
 #[test]
 fn lockstep_ilc_g7_equals_simulate() {
+    let _file = common::file_turn(module_path!());
     lockstep_equals_simulate("ilc7", "config/fig4-ilc-g7.toml", 0.0005761, 0.00002);
 }
 
 #[test]
 fn realtime_completes_within_a_factor_of_lockstep() {
+    let _file = common::file_turn(module_path!());
     // Tick 0.05 (1000 per period) at time_scale 40: a 2.4 ms wall-clock tick,
     // 2001 ticks in about 5 s, with room on two busy cores.
     let pd = |test: &str, mode: &str| {
@@ -102,6 +106,7 @@ fn realtime_completes_within_a_factor_of_lockstep() {
 
 #[test]
 fn a_plant_without_controller_gives_up_with_exit_5() {
+    let _file = common::file_turn(module_path!());
     let dir = scratch("lonely-plant");
     let instance = instance("lonely");
     let out = run(
@@ -124,6 +129,7 @@ fn a_plant_without_controller_gives_up_with_exit_5() {
 
 #[test]
 fn bad_input_to_launch_and_daemons_exits_2_and_starts_nothing() {
+    let _file = common::file_turn(module_path!());
     let dir = scratch("launch-bad");
     let instance = instance("bad");
     for (program, args) in [

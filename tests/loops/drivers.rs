@@ -4,7 +4,7 @@
 //! the controller bit for bit; bad replay files are refused before anything
 //! starts.
 
-mod common;
+use crate::common;
 
 use common::bins::{instance, run, summary, Csv};
 use common::scratch;
@@ -74,6 +74,7 @@ fn rig(test: &str, extra: &[&str]) -> (Csv, Csv, Value) {
 
 #[test]
 fn sensor_noise_has_the_standard_deviation_set() {
+    let _file = common::file_turn(module_path!());
     let sigma = 1e-5;
     let (trace, log, _) = rig("noise", &["plant.noise=1e-5"]);
     let residuals: Vec<f64> = log
@@ -94,6 +95,7 @@ fn sensor_noise_has_the_standard_deviation_set() {
 
 #[test]
 fn quantised_readings_are_whole_steps_within_half_a_step() {
+    let _file = common::file_turn(module_path!());
     let q = 1e-4;
     let (trace, log, _) = rig("quantisation", &["plant.quantisation=1e-4"]);
     let mut levels = std::collections::BTreeSet::new();
@@ -109,6 +111,7 @@ fn quantised_readings_are_whole_steps_within_half_a_step() {
 
 #[test]
 fn delayed_readings_are_the_stretch_of_ticks_before() {
+    let _file = common::file_turn(module_path!());
     let d = 7;
     let (trace, log, s) = rig("delay", &["plant.delay_ticks=7"]);
     let (stretch, lambda1) = (log.text("stretch"), trace.text("lambda1"));
@@ -124,6 +127,7 @@ fn delayed_readings_are_the_stretch_of_ticks_before() {
 
 #[test]
 fn a_saturated_amplifier_applies_at_most_its_limit() {
+    let _file = common::file_turn(module_path!());
     let limit = 5000.0;
     let (trace, log, s) = rig("saturation", &["plant.saturation_kv=5"]);
     let (commanded, applied) = (log.column("volts_commanded"), log.column("volts_applied"));
@@ -141,6 +145,7 @@ fn a_saturated_amplifier_applies_at_most_its_limit() {
 
 #[test]
 fn a_slew_limited_amplifier_never_moves_faster_than_its_rate() {
+    let _file = common::file_turn(module_path!());
     let (_, log, s) = rig("slew", &["plant.slew_kv_per_s=100"]);
     let tick_seconds = 0.01 * s["time_unit_seconds"].as_f64().unwrap();
     let step = 100e3 * tick_seconds;
@@ -156,6 +161,7 @@ fn a_slew_limited_amplifier_never_moves_faster_than_its_rate() {
 
 #[test]
 fn dropped_readings_come_at_the_rate_set_and_repeat_the_last_good_one() {
+    let _file = common::file_turn(module_path!());
     let p = 0.2;
     let (_, log, s) = rig("dropout", &["plant.dropout=0.2"]);
     let (stretch, dropped) = (log.text("stretch"), log.column("dropped"));
@@ -175,6 +181,7 @@ fn dropped_readings_come_at_the_rate_set_and_repeat_the_last_good_one() {
 
 #[test]
 fn a_replayed_run_draws_the_same_commands_bit_for_bit() {
+    let _file = common::file_turn(module_path!());
     // ILC-PD learning from T = 100 on, λ1' measured: the replay must hand the
     // controller exactly the λ1 and λ1' the model gave it.
     let scene = ["run.duration=300", "metrics.steady_periods=[5, 6]"];
@@ -197,6 +204,7 @@ fn a_replayed_run_draws_the_same_commands_bit_for_bit() {
 
 #[test]
 fn bad_replay_files_are_refused_with_file_and_line_and_start_nothing() {
+    let _file = common::file_turn(module_path!());
     let files = scratch("drivers-bad-replay");
     std::fs::create_dir_all(&files).unwrap();
     let cases = [
@@ -257,6 +265,7 @@ fn bad_replay_files_are_refused_with_file_and_line_and_start_nothing() {
 
 #[test]
 fn under_sensor_noise_the_q_filter_keeps_the_learning_bounded() {
+    let _file = common::file_turn(module_path!());
     // σ = 1e-5 of stretch, λ1' estimated, 50 periods. The paper's law adds
     // the noise its PD term sees into the memory every period and never
     // forgets it: the error creeps up period after period. With Q (cut-off
@@ -298,6 +307,7 @@ fn under_sensor_noise_the_q_filter_keeps_the_learning_bounded() {
 
 #[test]
 fn the_laser_rig_scene_tracks_within_its_bound() {
+    let _file = common::file_turn(module_path!());
     // config/rig-laser-g5.toml: every imperfection at once (σ = 1e-4, 1e-5
     // resolution, a tick of delay, 0.1 % dropped, 8 kV, 2000 kV/s) with
     // docs/noise.md's filters. Measured 1.54 % of A over periods 50–60; the
@@ -329,6 +339,7 @@ fn the_laser_rig_scene_tracks_within_its_bound() {
 
 #[test]
 fn the_sim_driver_takes_poincare_points_between_ticks_as_simulate_does() {
+    let _file = common::file_turn(module_path!());
     // PD with Ω = 0.12345: the period 50.897… is no whole number of ticks,
     // so each stroboscopic instant lies between two; the sim driver
     // integrates a copy to it, as `balloon simulate` does.
@@ -358,6 +369,7 @@ fn the_sim_driver_takes_poincare_points_between_ticks_as_simulate_does() {
 
 #[test]
 fn dropped_readings_cost_the_learning_almost_nothing() {
+    let _file = common::file_turn(module_path!());
     // 1 % of the readings dropped, no noise: the controller carries its rate
     // estimate over each gap and learns nothing from the stale samples.
     // Measured 0.0114 % of A (0.0115 % with none dropped; 0.0111 % before
@@ -378,6 +390,7 @@ fn dropped_readings_cost_the_learning_almost_nothing() {
 
 #[test]
 fn every_other_reading_dropped_costs_the_pd_loop_little() {
+    let _file = common::file_turn(module_path!());
     // A link that needs about two ticks per reading drops every other one.
     // The rate estimate then differences the real readings over the ticks
     // between them. Filling the gaps with its own prediction, as it once did,
@@ -407,6 +420,7 @@ fn every_other_reading_dropped_costs_the_pd_loop_little() {
 
 #[test]
 fn a_stale_reading_holds_the_feedback_and_the_learning_keeps_its_accuracy() {
+    let _file = common::file_turn(module_path!());
     // ILC-PD at 1.6 kHz's tick (0.5) with 30 % of the readings dropped.
     // Answering a stale reading with feedback computed from the old stretch
     // against a reference that has moved on cost 5.57 % of A; holding the

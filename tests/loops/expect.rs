@@ -5,7 +5,7 @@
 //! `max_faults = 0` exiting 6 with the fault counted, and the `--junit`
 //! report read by junitparser with a failure per missed bound.
 
-mod common;
+use crate::common;
 
 use balloon::testing::{HarnessError, Run, Scenario};
 use common::bins::{await_start, pids, run, signal_all, summary};
@@ -60,6 +60,7 @@ fn measured(s: &Value, key: &str) -> f64 {
 
 #[test]
 fn each_bound_met_and_missed_in_simulate_sets_the_exit_code_the_summary_and_the_line() {
+    let _file = common::file_turn(module_path!());
     let (dir, out) = simulate("none", &[]);
     assert_eq!(out.status.code(), Some(0));
     let plain = summary(&dir);
@@ -141,6 +142,7 @@ fn each_bound_met_and_missed_in_simulate_sets_the_exit_code_the_summary_and_the_
 
 #[test]
 fn bounds_out_of_range_are_refused_with_exit_2_naming_the_key() {
+    let _file = common::file_turn(module_path!());
     for (set, key) in [
         ("expect.steady_max_error_pct=-1", "expect.steady_max_error_pct"),
         ("expect.max_late_fraction=1.5", "expect.max_late_fraction"),
@@ -161,6 +163,7 @@ fn bounds_out_of_range_are_refused_with_exit_2_naming_the_key() {
 
 #[test]
 fn a_run_that_fails_otherwise_keeps_its_code_and_evaluates_nothing() {
+    let _file = common::file_turn(module_path!());
     // Thrown at the Gent limit with a large rate and a coarse tick: RK4
     // overshoots and the run stops diverged (exit 3, as tests/suite/cli.rs).
     let dir = scratch("expect-diverged");
@@ -194,6 +197,7 @@ fn a_run_that_fails_otherwise_keeps_its_code_and_evaluates_nothing() {
 
 #[test]
 fn a_plot_that_cannot_be_drawn_is_exit_4_and_keeps_the_verdict() {
+    let _file = common::file_turn(module_path!());
     // The run finishes and is judged; its plot then meets a folder where
     // its file should go.
     let dir = scratch("expect-plot-blocked");
@@ -267,6 +271,7 @@ fn read_junit(path: &Path) -> Value {
 
 #[test]
 fn a_launch_reports_its_bounds_in_the_summary_the_table_and_a_junit_report() {
+    let _file = common::file_turn(module_path!());
     let run = launch("none", "lockstep", &[]);
     assert_eq!(run.exit_code, 0, "{}", run.stderr);
     let pct = run.summary.steady_max_error_pct.unwrap();
@@ -337,6 +342,7 @@ fn a_launch_reports_its_bounds_in_the_summary_the_table_and_a_junit_report() {
 
 #[test]
 fn a_killed_controller_with_max_faults_0_exits_6_with_the_fault_counted() {
+    let _file = common::file_turn(module_path!());
     let scenario = scenario(
         "killed",
         "realtime",
@@ -401,6 +407,7 @@ fn realtime_figures(s: &Value) -> (f64, f64) {
 
 #[test]
 fn a_realtime_launch_measures_its_deadlines_range_voltage_and_wall_time_met_and_missed() {
+    let _file = common::file_turn(module_path!());
     let base = [
         "realtime.time_scale=8.23",
         "run.duration=100",
@@ -474,6 +481,7 @@ fn a_realtime_launch_measures_its_deadlines_range_voltage_and_wall_time_met_and_
 
 #[test]
 fn a_restarted_controller_misses_max_restarts_0() {
+    let _file = common::file_turn(module_path!());
     let scenario = scenario(
         "restarted",
         "realtime",
@@ -527,6 +535,7 @@ fn cases(report: &Value) -> Vec<(String, String, String)> {
 
 #[test]
 fn a_run_that_ends_without_a_summary_still_writes_its_report_with_nothing_evaluated() {
+    let _file = common::file_turn(module_path!());
     // simulate into a folder it cannot create: exit 4 before any summary.
     let dir = scratch("expect-no-summary");
     std::fs::create_dir_all(&dir).unwrap();
@@ -605,6 +614,7 @@ fn a_run_that_ends_without_a_summary_still_writes_its_report_with_nothing_evalua
 
 #[test]
 fn a_launch_past_its_timeout_is_stopped_with_its_daemons_and_says_where_it_was() {
+    let _file = common::file_turn(module_path!());
     // A hung plant (SIGSTOP: the SIGTERM it is sent waits) must not outlive
     // the harness's timeout; a 12 s run, stopped at 3 s.
     let running = scenario(
@@ -631,6 +641,7 @@ fn a_launch_past_its_timeout_is_stopped_with_its_daemons_and_says_where_it_was()
 
 #[test]
 fn a_launch_stopped_by_sigterm_exits_0_with_nothing_evaluated_and_its_report_says_so() {
+    let _file = common::file_turn(module_path!());
     // Bounds a part of the run would meet (and one it would miss): a run
     // stopped before its end is judged on none of them.
     let running = scenario(

@@ -5,7 +5,7 @@
 //! periods) with blocking waits, so that a kill after a few seconds lands
 //! mid-run whatever the machine's speed.
 
-mod common;
+use crate::common;
 
 use balloon::ipc::{self, Link, LinkError, PeerWait, Received};
 use balloon::scene::WaitStrategy;
@@ -68,6 +68,7 @@ fn assert_succeeded(run: &Run) {
 
 #[test]
 fn killed_controller_is_restarted_and_learning_resumes_from_the_checkpoint() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let dir = scratch("fault-restart");
     let running = scenario(
@@ -132,6 +133,7 @@ fn killed_controller_is_restarted_and_learning_resumes_from_the_checkpoint() {
 
 #[test]
 fn killed_controller_without_restart_leaves_the_safe_voltage_within_the_timeout() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let dir = scratch("fault-norestart");
     let running = scenario(
@@ -235,6 +237,7 @@ fn killed_controller_without_restart_leaves_the_safe_voltage_within_the_timeout(
 
 #[test]
 fn killed_plant_gets_the_safe_voltage_and_a_new_plant_is_served() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let dir = scratch("fault-plantkill");
     let running = scenario(&dir, &REALTIME, &["safety.sample_timeout=0.3"])
@@ -308,6 +311,7 @@ fn killed_plant_gets_the_safe_voltage_and_a_new_plant_is_served() {
 
 #[test]
 fn sigterm_to_launch_stops_cleanly_and_keeps_every_tick() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let dir = scratch("fault-sigterm");
     let running = scenario(&dir, &REALTIME, &[]).spawn().unwrap();
@@ -337,6 +341,7 @@ fn sigterm_to_launch_stops_cleanly_and_keeps_every_tick() {
 
 #[test]
 fn a_launch_right_after_a_crashed_one_starts_and_passes() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let instance = instance("crash");
     let dir = scratch("fault-crash");
@@ -365,6 +370,7 @@ fn a_launch_right_after_a_crashed_one_starts_and_passes() {
 
 #[test]
 fn a_second_controller_is_refused_and_the_loop_is_undisturbed() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let dir = scratch("fault-second");
     let running = scenario(
@@ -406,6 +412,7 @@ fn a_second_controller_is_refused_and_the_loop_is_undisturbed() {
 
 #[test]
 fn another_user_cannot_open_the_loop() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     // Not skipped without it: scripts/test installs it (util-linux).
     assert!(
@@ -511,6 +518,7 @@ fn assert_called_off(dir: &Path, why: &str) {
 /// record says the restart was called off.
 #[test]
 fn a_signal_during_a_restart_backoff_stops_the_launch_at_once() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let dir = scratch("fault-backoff-signal");
     // 40 periods: 20 s of wall clock, longer than the test waits.
@@ -531,6 +539,7 @@ fn a_signal_during_a_restart_backoff_stops_the_launch_at_once() {
 /// exit 5.
 #[test]
 fn the_plant_ending_during_a_restart_backoff_ends_the_launch() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let dir = scratch("fault-backoff-end");
     let started = std::time::Instant::now();
@@ -557,6 +566,7 @@ fn the_plant_ending_during_a_restart_backoff_ends_the_launch() {
 /// it: the supervisor removes what it left before it ends.
 #[test]
 fn a_hung_controller_the_supervisor_kills_leaves_nothing_behind() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let dir = scratch("fault-hung-controller");
     let running = scenario(&dir, &REALTIME, &[]).spawn().unwrap();
@@ -582,6 +592,7 @@ fn a_hung_controller_the_supervisor_kills_leaves_nothing_behind() {
 /// after every run. The long one is `benches/campaign.sh`.
 #[test]
 fn a_short_fault_campaign_of_every_kind_keeps_every_invariant() {
+    let _file = common::file_turn(module_path!());
     use balloon::testing::campaign::Rig;
     let _serial = serial();
     short_campaign(Rig::Model, 1, 11, "campaign");
@@ -592,6 +603,7 @@ fn a_short_fault_campaign_of_every_kind_keeps_every_invariant() {
 /// restarted among the others.
 #[test]
 fn a_short_fault_campaign_through_the_modbus_box_keeps_every_invariant() {
+    let _file = common::file_turn(module_path!());
     use balloon::testing::campaign::{Kind, Rig};
     let _serial = serial();
     let reports = short_campaign(Rig::Box, 60, 8, "campaign-box");

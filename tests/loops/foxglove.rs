@@ -5,7 +5,7 @@
 //! address that cannot be bound starts nothing, and SIGINT still stops the
 //! launch; and the layout of docs/foxglove/ names only fields that exist.
 
-mod common;
+use crate::common;
 
 use balloon::output::channels::CHANNELS;
 use common::bins::{assert_nothing_left, bin, instance, run, summary, Csv};
@@ -181,6 +181,7 @@ fn check_handshake(got: &Value) {
 
 #[test]
 fn a_client_gets_the_channels_and_the_runs_values_during_a_realtime_launch() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let served = Served::new("foxglove-read");
     let started = Instant::now();
@@ -295,6 +296,7 @@ const LATE_OFF_TICKS: f64 = 20_001.0;
 
 #[test]
 fn a_client_that_never_reads_slows_neither_the_loop_nor_the_other_client() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let served = Served::new("foxglove-stall");
     // Every tick (10 000 a second allowed, 1 640 come) for 20 001 ticks,
@@ -350,6 +352,7 @@ fn a_client_that_never_reads_slows_neither_the_loop_nor_the_other_client() {
 
 #[test]
 fn an_address_that_cannot_be_bound_starts_nothing() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let taken = TcpListener::bind("127.0.0.1:0").unwrap();
     let in_use = format!("127.0.0.1:{}", taken.local_addr().unwrap().port());
@@ -395,6 +398,7 @@ fn an_address_that_cannot_be_bound_starts_nothing() {
 
 #[test]
 fn sigint_still_stops_a_served_launch() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let served = Served::new("foxglove-sigint");
     let launch = served.start(&["run.duration=20000"]);
@@ -440,6 +444,7 @@ fn panels_of(node: &Value, out: &mut Vec<String>) {
 
 #[test]
 fn the_layout_names_only_our_topics_and_their_fields() {
+    let _file = common::file_turn(module_path!());
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/foxglove/balloon-layout.json");
     let layout: Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     for key in ["configById", "layout", "globalVariables", "userNodes", "playbackConfig"] {

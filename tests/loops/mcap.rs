@@ -5,7 +5,7 @@
 //! clock docs/foxglove.md names, and a run killed part-way leaves a file the
 //! reader reads to its last complete chunk.
 
-mod common;
+use crate::common;
 
 use balloon::output::channels::CHANNELS;
 use common::bins::{await_start, bin, instance, pids, run, signal_all, spawn_launch, summary, Csv};
@@ -115,6 +115,7 @@ fn assert_channels_are_ours(read: &Read) {
 
 #[test]
 fn a_closed_loop_simulation_reads_back_as_its_trace_poincare_rows_and_summary() {
+    let _file = common::file_turn(module_path!());
     // ILC-PD at G = 5 over 8 periods, every 3rd tick recorded (and the last):
     // the decimation and the last row are the trace's.
     let dir = scratch("mcap-simulate");
@@ -206,6 +207,7 @@ fn a_closed_loop_simulation_reads_back_as_its_trace_poincare_rows_and_summary() 
 
 #[test]
 fn a_lockstep_launch_with_a_killed_controller_records_the_outage_as_it_starts_and_ends() {
+    let _file = common::file_turn(module_path!());
     // Lockstep ILC-PD, the controller SIGKILLed mid-run and restarted: the
     // faults channel has the outage's start and end and the restart, at the
     // times summary.json gives, and the states are the trace's rows.
@@ -292,6 +294,7 @@ fn a_lockstep_launch_with_a_killed_controller_records_the_outage_as_it_starts_an
 
 #[test]
 fn a_realtime_recording_is_logged_on_the_schedules_wall_clock() {
+    let _file = common::file_turn(module_path!());
     // 2001 ticks at 1.6 kHz (tick 0.5 at time_scale 1): log time n is the
     // run's start plus n periods, and the start is within the launch.
     let instance = instance("mcap-realtime");
@@ -325,6 +328,7 @@ fn a_realtime_recording_is_logged_on_the_schedules_wall_clock() {
 
 #[test]
 fn a_simulation_killed_part_way_leaves_a_file_read_to_its_last_complete_chunk() {
+    let _file = common::file_turn(module_path!());
     // 10⁷ ticks, SIGKILLed once 100 000 rows are on disk: no summary section,
     // no footer, but every message up to the last complete chunk reads, in
     // tick order from tick 0, each equal to its trace row; what is lost is

@@ -3,7 +3,7 @@
 //! (latencies go to fixed-size histograms, the plots keep a bounded thinned
 //! copy, the trace and the Poincaré section stream to disk).
 
-mod common;
+use crate::common;
 
 use common::bins::{assert_nothing_left, instance, run, summary};
 use common::scratch;
@@ -47,6 +47,7 @@ fn peak_rss(ticks: u64) -> (u64, u64) {
 
 #[test]
 fn peak_memory_is_flat_from_a_million_to_ten_million_ticks() {
+    let _file = common::file_turn(module_path!());
     let short = peak_rss(1_000_000);
     let long = peak_rss(10_000_000);
     eprintln!("peak RSS, KiB (plant, controller): 1e6 ticks {short:?}, 1e7 ticks {long:?}");

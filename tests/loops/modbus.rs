@@ -1,5 +1,5 @@
 //! `plant.driver = "modbus"` against a real Modbus TCP server: `balloon-daq`
-//! (tokio-modbus's server, plant/src/daq_emulator/) laid out as a LabJack
+//! (tokio-modbus's server, daq/) laid out as a LabJack
 //! T7, with the balloon model integrated on the wall clock behind its
 //! registers. A closed ILC-PD loop through the registers at 823 Hz (the
 //! rig scene's real-time scheduling, the box at a priority above it) with
@@ -12,8 +12,7 @@
 //! (late readings counted, the loop survives); and the addresses and
 //! registers that cannot work (exit 2, one line naming the key).
 
-mod common;
-#[path = "modbus/rtu.rs"]
+use crate::common;
 mod rtu;
 
 use common::bins::{instance, run, summary, Csv};
@@ -296,6 +295,35 @@ fn assert_judged(test: &str, dir: &Path, s: &serde_json::Value, truth: &Path) ->
     (median, sensed, stamp["max_abs_us"].as_f64().unwrap())
 }
 
+/// The sensed figure is the true one but for the stamps' errors, and by no
+/// more than they account for. A reading y stamped s but taken at t has the
+/// sensed error ref(s) − y and the true one ref(t) − y, so they differ by at
+/// most |ref'|·|s − t| ≤ A·Ω·|s − t|: 100·Ω·|s − t| in % of A, for each
+/// period's worst and so for their median. 0.1 % of A more covers the true
+/// figure's being taken at the ticks and a reading near a period's edge.
+/// A bound from the run's own worst stamp, not a fixed one: one round trip
+/// a VM stalls 200 µs moves a period's worst by 1 % of A at 823 Hz
+/// (measured: sensed 0.37 %, true 0.13 %, worst stamp 205 µs, on a busy CI
+/// machine), where a quiet run's stamps keep it within 0.03–0.08 %. A sensed
+/// error against the wrong reference (a tick off: 6 % of A) fails it.
+fn assert_sensed_is_the_truth_but_for_the_stamps(
+    test: &str,
+    s: &serde_json::Value,
+    true_median: f64,
+    sensed: f64,
+    worst_stamp_us: f64,
+) {
+    let omega = s["scene"]["load"]["omega"].as_f64().unwrap();
+    let tick = s["scene"]["run"]["tick"].as_f64().unwrap();
+    let us_per_unit = s["realtime"]["period_seconds"].as_f64().unwrap() / tick * 1e6;
+    let bound = 0.1 + 100.0 * omega * worst_stamp_us / us_per_unit;
+    assert!(
+        (sensed - true_median).abs() < bound,
+        "{test}: sensed {sensed} % of A, true {true_median} %, more apart than the worst stamp \
+         ({worst_stamp_us} µs) allows: {bound} %"
+    );
+}
+
 /// A run the VM disturbed may end only as a device fault (exit 5): a stall
 /// of tens of ms holds the balloon's input that long and λ1 leaves the
 /// sensor's range, or the box does not answer in time.
@@ -421,6 +449,7 @@ fn assert_tracks_as_on_the_model(test: &str, s: &serde_json::Value, model_pd: f6
 
 #[test]
 fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
+    let _file = common::file_turn(module_path!());
     let _turn = turn();
     // The LabJack scene at 823 Hz ([`RIG_RATE`]; its own 1.6 kHz is
     // benches/modbus.sh's), through either exchange (function 23 in one
@@ -451,7 +480,7 @@ fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
             let periods = periods_pct(&s);
             let pd = periods[1];
             let (median, worst) = late_periods(&s);
-            let (true_median, _, _) = assert_judged(exchange, &dir, &s, &truth);
+            let (true_median, _, worst_stamp) = assert_judged(exchange, &dir, &s, &truth);
             let dropped = s["driver"]["dropped_readings"].as_u64().unwrap();
             eprintln!(
                 "{exchange} at 823 Hz, run {attempt}: PD phase {pd:.2} % of A, periods 10–20 median {median:.2} %, \
@@ -460,14 +489,7 @@ fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
                 s["realtime"]["lateness_ns"]["p99"], s["driver"]["request_ns"]
             );
             assert_tracks_as_on_the_model(exchange, &s, model_pd, true_median);
-            if kept_deadlines(&s) {
-                // The sensed figure is within 0.03–0.08 % of A of the true
-                // one (the stamps' errors).
-                assert!(
-                    (median - true_median).abs() < 0.2,
-                    "{exchange}: sensed {median} % of A, true {true_median} %"
-                );
-            }
+            assert_sensed_is_the_truth_but_for_the_stamps(exchange, &s, true_median, median, worst_stamp);
             completed = true;
             break;
         }
@@ -476,6 +498,7 @@ fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
 }
 #[test]
 fn the_box_clock_stamps_each_reading_where_the_box_took_it_through_a_crystal_200_ppm_fast() {
+    let _file = common::file_turn(module_path!());
     let _turn = turn();
     // The box's clock in the two registers after AIN0's, counting 40 MHz as
     // a T7's CORE_TIMER does, but 200 ppm fast: unmapped, its stamps would
@@ -513,17 +536,16 @@ fn the_box_clock_stamps_each_reading_where_the_box_took_it_through_a_crystal_200
         "fitted {drift} ppm for a box 200 ppm fast"
     );
     if kept_deadlines(&s) {
-        // Measured 0.096–0.104 % of A true, sensed 0.03 % above it.
+        // Measured 0.096–0.104 % of A true.
         assert!(true_median < 1.0, "true median {true_median} % of A");
-        assert!(
-            (sensed - true_median).abs() < 0.1,
-            "sensed {sensed} %, true {true_median} %"
-        );
     }
+    // Measured sensed 0.03 % above the true figure.
+    assert_sensed_is_the_truth_but_for_the_stamps("clock", &s, true_median, sensed, worst_stamp);
 }
 
 #[test]
 fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
+    let _file = common::file_turn(module_path!());
     let _turn = turn();
     let root = scratch("modbus-kill");
     let mut daq = Daq::start(&root, &[ONE_ROUND_TRIP, SLOWED, PATIENT], &[]);
@@ -571,6 +593,7 @@ fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
 
 #[test]
 fn a_slow_server_gives_dropped_readings_and_the_loop_goes_on() {
+    let _file = common::file_turn(module_path!());
     let _turn = turn();
     // At 51 Hz (a 19 ms tick), every 100th reading answered 45 ms late
     // (within the 100 ms plant.modbus.timeout set here, two ticks and more
@@ -611,6 +634,7 @@ fn a_slow_server_gives_dropped_readings_and_the_loop_goes_on() {
 
 #[test]
 fn addresses_and_registers_that_cannot_work_exit_2_naming_the_key() {
+    let _file = common::file_turn(module_path!());
     let _turn = turn();
     let root = scratch("modbus-bad");
     let daq = Daq::start(&root, &[], &[]);

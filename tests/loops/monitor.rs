@@ -4,8 +4,7 @@
 //! whose figures are known, so what is shown can be checked against what
 //! was sent.
 
-#[path = "common/mod.rs"]
-mod common;
+use crate::common;
 
 use balloon::ipc::telemetry::TelemetryPublisher;
 use balloon::wire::telemetry::*;
@@ -160,6 +159,7 @@ fn shown_batch(screen: &str) -> u64 {
 
 #[test]
 fn the_dashboard_waits_then_shows_live_figures_and_the_end_and_quits_on_q() {
+    let _file = common::file_turn(module_path!());
     let instance = instance("monitor-tui");
     let term = tmux::monitor(&instance, 80, 24);
     term.wait_for(Duration::from_secs(10), |s| {
@@ -209,6 +209,7 @@ fn the_dashboard_waits_then_shows_live_figures_and_the_end_and_quits_on_q() {
 /// only catches a busy loop), and SIGTERM ending it as `q` does.
 #[test]
 fn a_larger_terminal_shows_the_same_figures_and_sigterm_quits() {
+    let _file = common::file_turn(module_path!());
     let instance = instance("monitor-large");
     let publisher = Publisher::start(&instance);
     let term = tmux::monitor(&instance, 160, 50);
@@ -243,6 +244,7 @@ fn once(instance: &str, wait: &str) -> std::process::Output {
 
 #[test]
 fn once_prints_the_published_figures_as_json() {
+    let _file = common::file_turn(module_path!());
     let instance = instance("monitor-once");
     let publisher = Publisher::start(&instance);
     // Let some messages go by: --once joins late and takes the history. On a
@@ -291,6 +293,7 @@ fn once_prints_the_published_figures_as_json() {
 
 #[test]
 fn once_without_a_loop_fails_naming_the_instance() {
+    let _file = common::file_turn(module_path!());
     let instance = instance("monitor-none");
     let out = once(&instance, "0.3");
     assert_eq!(out.status.code(), Some(5));
@@ -301,6 +304,7 @@ fn once_without_a_loop_fails_naming_the_instance() {
 
 #[test]
 fn bad_input_is_refused_naming_the_value() {
+    let _file = common::file_turn(module_path!());
     for (args, named) in [
         (vec!["monitor", "--once", "--instance", "rig λ"], "rig λ"),
         (vec!["monitor", "--once", "--wait=-1"], "`-1`"),
@@ -328,6 +332,7 @@ fn bad_input_is_refused_naming_the_value() {
 /// (1646 ticks/s, 12 s), watched in an 80×24 terminal.
 #[test]
 fn the_dashboard_follows_a_real_realtime_launch_and_quits_on_q() {
+    let _file = common::file_turn(module_path!());
     let instance = instance("monitor-live");
     let dir = common::scratch("monitor-live");
     let mut launch = spawn_launch(
@@ -384,6 +389,7 @@ fn the_dashboard_follows_a_real_realtime_launch_and_quits_on_q() {
 /// for byte.
 #[test]
 fn a_monitor_killed_outright_leaves_a_lockstep_loop_undisturbed() {
+    let _file = common::file_turn(module_path!());
     let instance = instance("monitor-kill");
     let dir = common::scratch("monitor-kill");
     let set = ["--set", "run.duration=4000", "--set", "output.decimate=10"];

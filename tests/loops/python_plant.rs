@@ -5,7 +5,7 @@
 //! steady error bound, and it agrees with the Rust plant (`balloon launch`)
 //! on the same scene to round-off. `.ci/run` installs the Python package.
 
-mod common;
+use crate::common;
 
 use common::bins::{assert_nothing_left, bin, instance, run, summary, Csv};
 use common::scratch;
@@ -109,6 +109,7 @@ fn resolve(dir: &Path, overrides: &[&str]) -> std::path::PathBuf {
 
 #[test]
 fn python_plant_meets_the_bound_and_agrees_with_the_rust_plant() {
+    let _file = common::file_turn(module_path!());
     require_iceoryx2();
     let dir = scratch("python-plant");
     let scene = resolve(&dir, &[]);
@@ -200,6 +201,7 @@ fn python_plant_meets_the_bound_and_agrees_with_the_rust_plant() {
 
 #[test]
 fn python_plant_refuses_what_it_does_not_implement_with_exit_2() {
+    let _file = common::file_turn(module_path!());
     require_iceoryx2();
     for (name, overrides) in [
         ("realtime", &["run.mode=realtime"][..]),

@@ -11,7 +11,7 @@
 //! `/proc` and `sched_getscheduler`, not from the daemons' own report, and
 //! the loop is run under `stress-ng` on every CPU.
 
-mod common;
+use crate::common;
 
 use balloon::ipc::{self, Link, Received};
 use balloon::scene::WaitStrategy;
@@ -140,6 +140,7 @@ fn physical_time_against_lockstep(test: &str, sets: &[&str], load: Option<fn() -
 
 #[test]
 fn at_1_6_khz_the_true_steady_error_is_within_1_5x_of_lockstep() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let (realtime, lockstep, rt) = physical_time_against_lockstep("rig-1k6", &[], None);
     assert_eq!(rt["realtime"]["ticks"], 2001);
@@ -153,6 +154,7 @@ fn at_1_6_khz_the_true_steady_error_is_within_1_5x_of_lockstep() {
 /// lost about 10 %): their figures belong to benches/loop.sh.
 #[test]
 fn under_stress_on_every_cpu_the_rig_keys_keep_the_1_6_khz_loop_at_lockstep_error() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let (realtime, lockstep, rt) = physical_time_against_lockstep("rig-1k6-stress", &[], Some(CpuLoad::start));
     let r = &rt["realtime"];
@@ -165,6 +167,7 @@ fn under_stress_on_every_cpu_the_rig_keys_keep_the_1_6_khz_loop_at_lockstep_erro
 
 #[test]
 fn at_8_khz_the_true_steady_error_is_within_2x_of_lockstep() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let (realtime, lockstep, rt) = physical_time_against_lockstep("rig-8k", &["run.tick=0.1", "run.substeps=2"], None);
     assert_eq!(rt["realtime"]["ticks"], 10001);
@@ -188,6 +191,7 @@ fn voltage(n: u64) -> f64 {
 
 #[test]
 fn injected_late_and_missing_answers_are_counted_exactly_and_recorded_truly() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     // PD at G = 5 on 40 ms ticks (tick 0.5, time_scale 65.8): 101 ticks in 4 s.
     let instance = instance("injected");
@@ -366,6 +370,7 @@ fn status_kb(pid: i32, key: &str) -> u64 {
 /// daemons' own report agrees, and neither loop had a major page fault.
 #[test]
 fn the_loop_threads_get_what_the_scene_asks_and_the_other_threads_do_not() {
+    let _file = common::file_turn(module_path!());
     let _serial = serial();
     let allowed: Vec<usize> = {
         let status = std::fs::read_to_string("/proc/self/status").unwrap();
@@ -460,6 +465,7 @@ fn parse_cpu_list(list: &str) -> Vec<usize> {
 /// anyone. The launch, the plant and the controller each refuse alike.
 #[test]
 fn a_request_the_machine_refuses_is_exit_2_with_the_way_to_allow_it() {
+    let _file = common::file_turn(module_path!());
     // Not skipped without it: scripts/test installs it (util-linux).
     assert!(
         Command::new("runuser").arg("--help").output().is_ok(),

@@ -6,8 +6,7 @@
 //! wait reports with its log and the merge refuses by name. Where Slurm
 //! cannot start, the test fails with the script's reason.
 
-#[path = "common/mod.rs"]
-mod common;
+use crate::common;
 
 use common::scratch;
 use std::path::{Path, PathBuf};
@@ -92,6 +91,7 @@ fn rows(dir: &Path) -> Vec<String> {
 
 #[test]
 fn a_study_as_a_slurm_job_array_is_the_study_run_in_one_process() {
+    let _file = common::file_turn(module_path!());
     let root = scratch("slurm");
     let slurm = Slurm::start(root.join("cluster"));
 

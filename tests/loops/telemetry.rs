@@ -2,7 +2,7 @@
 //! the records are the trace's rows, the last status is summary.json's, and
 //! a monitored lockstep trace is byte for byte the unmonitored one.
 
-mod common;
+use crate::common;
 
 use balloon::ipc::telemetry::TelemetryReader;
 use balloon::wire::telemetry::{StatusMsg, TelemetryMsg, EVENT_RUN_END};
@@ -50,6 +50,7 @@ impl Read {
 
 #[test]
 fn a_read_lockstep_run_sends_the_trace_and_the_summary_and_is_undisturbed() {
+    let _file = common::file_turn(module_path!());
     let instance = instance("telemetry-lockstep");
     let dir = scratch("telemetry-lockstep");
     let scene = "config/fig4-ilc-g5.toml";
@@ -177,6 +178,7 @@ fn a_read_lockstep_run_sends_the_trace_and_the_summary_and_is_undisturbed() {
 
 #[test]
 fn readers_past_the_eight_slots_are_refused_as_such() {
+    let _file = common::file_turn(module_path!());
     use balloon::ipc::telemetry::{AttachError, TelemetryPublisher};
     use balloon::ipc::LinkError;
     use balloon::wire::telemetry::TELEMETRY_READERS;

@@ -2,9 +2,8 @@
 //! binary to build and link instead of eleven): the physics against published
 //! and independent values, the integrators' orders, the control laws against
 //! Table 1 and Fig. 5, the command line's refusals, `balloon latency`, fuzzing, the sweeps and
-//! trade-off tables, the SciPy peer and the dynamics analysis. The daemon
-//! tests (daemons, drivers, faults, memory, realtime, python_plant) stay one
-//! binary each: each runs its loops alone, as their timing needs.
+//! trade-off tables, the SciPy peer and the dynamics analysis. The tests
+//! that run the loops are the other harness, tests/loops/.
 
 #[path = "../common/mod.rs"]
 mod common;

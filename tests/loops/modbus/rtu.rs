@@ -17,6 +17,7 @@ use super::{
     assert_disturbed, assert_error_is_the_readings, assert_judged, assert_tracks_as_on_the_model, instance,
     kept_deadlines, late_periods, on_the_model, periods_pct, turn, Daq, BOX_PRIORITY, PATIENT,
 };
+use crate::common;
 use std::path::{Path, PathBuf};
 
 const RTU_SCENE: &str = "config/rig-modbus-rtu.toml";
@@ -56,6 +57,7 @@ fn line_time_us(exchange: &str) -> f64 {
 
 #[test]
 fn rtu_ilc_pd_tracks_through_a_paced_serial_line_with_either_exchange() {
+    let _file = common::file_turn(module_path!());
     let _turn = turn();
     // Up to three runs each, until one completes, as the TCP test does:
     // every run records the error of its readings and ends cleanly or as a
@@ -114,6 +116,7 @@ fn rtu_ilc_pd_tracks_through_a_paced_serial_line_with_either_exchange() {
 
 #[test]
 fn an_rtu_box_killed_mid_run_ends_it_with_exit_5_and_every_tick_kept() {
+    let _file = common::file_turn(module_path!());
     let _turn = turn();
     let root = scratch("modbus-rtu-kill");
     let (mut daq, link, device) = rtu_box(&root, &[PATIENT], &[]);
@@ -156,6 +159,7 @@ fn an_rtu_box_killed_mid_run_ends_it_with_exit_5_and_every_tick_kept() {
 
 #[test]
 fn serial_devices_and_keys_that_cannot_work_exit_2_naming_the_key() {
+    let _file = common::file_turn(module_path!());
     let _turn = turn();
     let missing = scratch("modbus-rtu-bad").join("no-such-tty");
     let nowhere = format!("plant.modbus.serial.device=\"{}\"", missing.display());
