@@ -5,7 +5,7 @@
 # reading client; with it and one client that never reads
 # (tests/foxglove_client.py `stall`: a 4 KiB receive buffer); with a reading
 # client at output.foxglove_rate = 10000 (every tick sent). Table 2: the
-# stall test's run (tests/foxglove.rs: 20 001 ticks, every tick sent, about
+# stall test's run (tests/loops/foxglove.rs: 20 001 ticks, every tick sent, about
 # 5 MB to each client, a stalled and a reading client at once) against the
 # same run without --foxglove, LONG_REPS times each. Late and missing
 # answers min–max over the runs, faults (two or more ticks in a row without

@@ -1,4 +1,4 @@
-"""A Foxglove WebSocket client for tests/foxglove.rs and benches/foxglove.sh.
+"""A Foxglove WebSocket client for tests/loops/foxglove.rs and benches/foxglove.sh.
 
     foxglove_client.py URL read           # subscribe to every channel, read to the end
     foxglove_client.py URL stall          # subscribe, read nothing until a line on stdin

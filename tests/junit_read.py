@@ -1,6 +1,6 @@
 """Read a JUnit XML report with junitparser (the maintained Python JUnit
 library, pinned in tests/python-requirements.txt) and print what it found as
-JSON, for tests/expect.rs:
+JSON, for tests/loops/expect.rs:
 
     python tests/junit_read.py REPORT.xml
 

@@ -1,5 +1,5 @@
 """Read a run.mcap with the reference Python reader (the `mcap` package) and
-print what it holds as JSON lines, for tests/mcap.rs to check against the
+print what it holds as JSON lines, for tests/loops/mcap.rs to check against the
 run's CSV files.
 
     mcap_read.py FILE indexed   # a closed file, through its summary section

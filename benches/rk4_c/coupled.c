@@ -10,7 +10,7 @@
  * (Gent's lock-up branch included), so the comparison is of the same work.
  * One thing differs: the cube root. glibc's cbrt is 1 ulp off for about half
  * its arguments, Rust's f64::cbrt is correctly rounded, so the final states
- * agree to about 1e-13, not to the bit (tests/python_plant.rs meets the same
+ * agree to about 1e-13, not to the bit (tests/loops/python_plant.rs meets the same
  * difference). Build with -ffp-contract=off, as rustc never fuses a multiply
  * and an add by itself: with -march=native GCC would otherwise contract into
  * FMAs and compute something else.

@@ -1,5 +1,5 @@
 //! The controller binary on its own: help and bad input (the two-process tests
-//! are in the workspace's tests/daemons.rs; this file also makes
+//! are in the workspace's tests/loops/daemons.rs; this file also makes
 //! `cargo test --workspace` build the binary they start).
 
 use std::process::Command;

@@ -2,7 +2,7 @@
 //! Modbus TCP server (tokio-modbus's), with the scene's balloon behind them
 //! integrated on the wall clock. It is what `plant.driver = "modbus"` talks
 //! to when there is no hardware: a lab rehearses its scene against it, and
-//! tests/modbus.rs runs the driver through it.
+//! tests/loops/modbus.rs runs the driver through it.
 //!
 //! The box answers as a LabJack or an ADAM module does: the sensor register
 //! holds λ1 mapped back through `sensor.scale` and `sensor.offset` (and the

@@ -16,7 +16,7 @@ use std::process::{Child, ChildStderr, Command, Stdio};
 const SCENE: &str = "config/fig4-ilc-g5.toml";
 
 /// The Python plant's steady error (periods 15–20) must stay below this, in %
-/// of A. Measured: 0.011493 % (the Rust plant's figure, as tests/daemons.rs
+/// of A. Measured: 0.011493 % (the Rust plant's figure, as tests/loops/daemons.rs
 /// has it; the paper reports 0.068 %). The bound leaves a factor 4 for
 /// changes to the control law, and sits far below PD alone (45 % of A): a
 /// loop that loses the learned feed-forward on the way fails it.
@@ -148,7 +148,7 @@ fn python_plant_meets_the_bound_and_agrees_with_the_rust_plant() {
     assert_nothing_left(&py);
 
     // The Rust plant on the same resolved scene (its trace equals `balloon
-    // simulate`'s bit for bit, tests/daemons.rs).
+    // simulate`'s bit for bit, tests/loops/daemons.rs).
     let rs = instance("rust-plant");
     let rs_out = dir.join("rust");
     let out = run(

@@ -108,7 +108,7 @@ impl Drop for CpuLoad {
 /// The watchdog's timeout is raised to 15 ms (the plan still covers it: 128
 /// ticks are 16 ms at 8 kHz): this VM stalls a process for over 10 ms about
 /// once in twenty such runs, and the safe voltage then going on is the
-/// watchdog's job (tests/faults.rs), not a loss of tracking.
+/// watchdog's job (tests/loops/faults.rs), not a loss of tracking.
 fn physical_time_against_lockstep(test: &str, sets: &[&str], load: Option<fn() -> CpuLoad>) -> (f64, f64, Value) {
     let mut sets = sets.to_vec();
     sets.push("safety.command_timeout=0.015");

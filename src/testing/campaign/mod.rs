@@ -2,11 +2,11 @@
 //! drawn from a seeded schedule at random instants, and after every run the
 //! invariants a lab relies on, checked from what the run left behind.
 //!
-//! Faults one at a time have their tests (`tests/faults.rs`); a rig left
+//! Faults one at a time have their tests (`tests/loops/faults.rs`); a rig left
 //! running for hours meets them mixed, at moments nobody chose. This is the
 //! Jepsen way of asking what that costs: the same seed gives the same
 //! schedule (`--seed S --only K` replays run K alone), and a violated
-//! invariant names the run and its seed. `tests/faults.rs` runs a short
+//! invariant names the run and its seed. `tests/loops/faults.rs` runs a short
 //! campaign of every kind; `benches/campaign.sh` the long one behind the
 //! table in `docs/campaign.md`.
 //!
@@ -15,7 +15,7 @@
 //! 1.6 kHz) for 130 periods, 8 s of wall clock, with a voltage limit. On the
 //! box rig it is the LabJack scene (`config/rig-modbus-labjack.toml`)
 //! through `balloon-daq`, the DAQ box in software, at 51 Hz (the rate
-//! `tests/modbus.rs` holds on these machines) for 14 periods, 27 s; there
+//! `tests/loops/modbus.rs` holds on these machines) for 14 periods, 27 s; there
 //! the box itself is stalled, killed and restarted too. Run 0 has no
 //! faults: its error over the last periods is what a recovery is held to.
 
@@ -477,7 +477,7 @@ const V_MAX: f64 = 0.5;
 /// scene is the rig's (ILC-PD at the balloon's own time, 1.6 kHz, hybrid
 /// waits: 8 s of wall clock); on the box rig the LabJack scene slowed 32×
 /// (51 Hz, 27 s) with one round trip a tick and 100 ms a request, as
-/// `tests/modbus.rs` runs it.
+/// `tests/loops/modbus.rs` runs it.
 fn sets(rig: Rig) -> Vec<String> {
     let periods = rig.periods();
     let mut sets = vec![

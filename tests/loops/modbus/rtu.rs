@@ -9,7 +9,7 @@
 //!
 //! The loop runs at 51 Hz (the scene's `time_scale = 32`): two requests a
 //! tick take about 10 ms on the line, and a stall of this VM is a tick or
-//! two there (tests/modbus.rs, [`super::SLOWED`]).
+//! two there (tests/loops/modbus.rs, [`super::SLOWED`]).
 
 use super::common::bins::{spawn_launch, summary, Csv};
 use super::common::scratch;
