@@ -11,7 +11,8 @@ use std::process::ExitCode;
 #[derive(Debug, Clone, Args)]
 pub struct SceneArgs {
     /// Scene file (TOML, see config/README.md); without it the built-in
-    /// default scene runs (paper parameters, G = 5, open loop, 20 periods).
+    /// default scene runs (paper parameters, G = 5, 20 periods; open loop
+    /// unless the command's description says otherwise).
     #[arg(long, value_name = "FILE")]
     pub scene: Option<PathBuf>,
     /// Override a scene key, e.g. `--set passive.g=3` (repeatable, applied in order).

@@ -12,7 +12,9 @@ use std::process::ExitCode;
 struct Args {
     #[command(flatten)]
     daemon: DaemonArgs,
-    /// Output folder for trace.csv, summary.json and the plots.
+    /// Output folder for trace.csv, poincare.csv, summary.json, driver.csv
+    /// (a driver other than `model`) and run.mcap (`output.mcap`); the plant
+    /// draws no plots (`balloon launch` draws them from these files).
     #[arg(long, value_name = "DIR", default_value = "out/launch")]
     out: PathBuf,
     /// Only check the scene and the driver's inputs (a replay file), then

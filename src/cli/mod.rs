@@ -42,7 +42,9 @@ pub enum Command {
     /// (default: ILC-PD, G = 5, lockstep) and print a short table.
     Launch(LaunchArgs),
     /// Regenerate the speed-against-accuracy tables: work-precision of the
-    /// integrators, steady error against the tick, the stability limit.
+    /// integrators, steady error against the tick, the stability limit
+    /// (without --scene: the built-in scene at G = 8, Fig. 2's non-chaotic
+    /// case).
     Tradeoff(TradeoffArgs),
     /// Run a grid of PD / ILC-PD gains in parallel and map the steady error
     /// (paper Fig. 5).
@@ -193,7 +195,8 @@ pub struct TradeoffArgs {
     #[arg(long, value_name = "DIR", default_value = "out/tradeoff")]
     pub out: PathBuf,
     /// Also run the realtime table: the two daemons at 1 kHz and 10 kHz for
-    /// each wait strategy, 5 s each (about 30 s more).
+    /// each wait strategy (spin, hybrid, block, paced), 5 s each: eight
+    /// launches, about 40 s more.
     #[arg(long)]
     pub realtime: bool,
 }
