@@ -19,8 +19,8 @@ pub enum DriverKind {
     MockRig,
     /// The `lambda1`, `lambda1_dot` columns of a recorded `trace.csv`.
     Replay,
-    /// A DAQ box on Modbus TCP: the sensor on an ADC, the amplifier on a DAC
-    /// (`[plant.modbus]`).
+    /// A DAQ box on Modbus TCP or RTU: the sensor on an ADC, the amplifier on
+    /// a DAC (`[plant.modbus]`).
     Modbus,
 }
 
