@@ -1,4 +1,4 @@
-//! Process exit codes shared by every command (documented in the README).
+//! Process exit codes shared by every command (documented in docs/exit-codes.md).
 
 /// The run finished.
 pub const OK: u8 = 0;
