@@ -11,6 +11,7 @@ mod common;
 
 mod analysis;
 mod cli;
+mod commands_doc;
 mod control;
 mod extremes;
 mod fuzz;
