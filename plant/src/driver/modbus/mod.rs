@@ -20,11 +20,11 @@
 //! needs its own hardware interlock as well (docs/drivers.md).
 
 mod clock;
-mod link;
+mod connection;
 pub(crate) mod rtu;
 
 pub use clock::BoxClock;
-pub use link::{Link, LinkError};
+pub use connection::{Connection, ConnectionError};
 
 use super::{Driver, DriverError, ReadStatus, Reading};
 use balloon_core::output::{Latency, Percentiles};
@@ -63,7 +63,7 @@ struct Slot {
     /// Why the device cannot go on.
     fault: Option<String>,
     /// The connection, handed back when the thread ends.
-    link: Option<Link>,
+    connection: Option<Connection>,
     /// How long each exchange that got a reading took.
     latency: Latency,
     /// The box's clock against the loop's, as last fitted (ppm fast).
@@ -88,7 +88,7 @@ pub struct ModbusDriver {
     safe_volts: f64,
     timeout: Duration,
     tick: Duration,
-    link: Option<Link>,
+    connection: Option<Connection>,
     shared: Arc<Shared>,
     io: Option<JoinHandle<()>>,
     /// Reads so far: the next one is tick `reads`.
@@ -130,10 +130,10 @@ impl ModbusDriver {
             address: cfg.peer(),
             ..cfg.clone()
         };
-        let mut link = Link::connect(cfg, PROBE_TIMEOUT.max(timeout))
+        let mut connection = Connection::connect(cfg, PROBE_TIMEOUT.max(timeout))
             .map_err(|e| (cfg.peer_key(), format!("cannot connect to {}: {e}", cfg.address)))?;
         let mut clock = cfg.clock.as_ref().map(|c| BoxClock::new(c.hz));
-        let sample = read_sample(&mut link, cfg, &mut clock).map_err(|f| match (f, cfg.line()) {
+        let sample = read_sample(&mut connection, cfg, &mut clock).map_err(|f| match (f, cfg.line()) {
             // Nothing at all on a serial line: most often the wrong slave
             // address or line settings, which no register can be blamed for.
             (Failure::Timeout(m), Some(line)) => (
@@ -151,7 +151,7 @@ impl ModbusDriver {
         })?;
         let held = if cfg.amplifier.read_back {
             Some(
-                link.read(
+                connection.read(
                     balloon_core::scene::RegisterKind::Holding,
                     cfg.amplifier.register,
                     cfg.amplifier.format.words(),
@@ -171,7 +171,7 @@ impl ModbusDriver {
             safe_volts,
             timeout,
             tick,
-            link: Some(link),
+            connection: Some(connection),
             shared: Arc::new(Shared {
                 slot: Mutex::new(Slot::default()),
                 wake: Condvar::new(),
@@ -190,8 +190,8 @@ impl ModbusDriver {
             // the safe voltage), so that a device without it is found before
             // the loop starts.
             let words = held.unwrap_or_else(|| driver.setpoint(safe_volts).0);
-            if let Some(link) = driver.link.as_mut() {
-                write_read_sample(link, cfg, &words, &mut driver.clock).map_err(|f| {
+            if let Some(connection) = driver.connection.as_mut() {
+                write_read_sample(connection, cfg, &words, &mut driver.clock).map_err(|f| {
                     (
                         "plant.modbus.exchange",
                         format!("read-write (function 23): {}", f.message()),
@@ -199,8 +199,8 @@ impl ModbusDriver {
                 })?;
             }
         }
-        if let Some(link) = driver.link.as_mut() {
-            link.set_timeout(timeout);
+        if let Some(connection) = driver.connection.as_mut() {
+            connection.set_timeout(timeout);
         }
         Ok(driver)
     }
@@ -248,7 +248,7 @@ impl ModbusDriver {
             self.shared.lock().stop = true;
             self.shared.wake.notify_all();
             let _ = io.join();
-            self.link = self.shared.lock().link.take();
+            self.connection = self.shared.lock().connection.take();
         }
     }
 }
@@ -270,32 +270,32 @@ fn timed<T>(request: impl FnOnce() -> T) -> (T, Instant, Instant) {
 
 /// Read the sensor (with the box's clock, and the rate register) once,
 /// mapped and range-checked.
-fn read_sample(link: &mut Link, cfg: &Modbus, clock: &mut Option<BoxClock>) -> Result<Sample, Failure> {
+fn read_sample(connection: &mut Connection, cfg: &Modbus, clock: &mut Option<BoxClock>) -> Result<Sample, Failure> {
     let (first, count) = cfg.reading_span();
-    let (words, sent, answered) = timed(|| link.read(cfg.sensor.kind, first, count));
+    let (words, sent, answered) = timed(|| connection.read(cfg.sensor.kind, first, count));
     let words = words.map_err(|e| classify(cfg, e, first))?;
-    sample(link, cfg, &words, (sent, answered), clock).map_err(Failure::Fatal)
+    sample(connection, cfg, &words, (sent, answered), clock).map_err(Failure::Fatal)
 }
 
 /// Write the DAC and read the sensor (with the box's clock) in one request
 /// (function 23), then the rate register if there is one.
 fn write_read_sample(
-    link: &mut Link,
+    connection: &mut Connection,
     cfg: &Modbus,
     setpoint: &[u16],
     clock: &mut Option<BoxClock>,
 ) -> Result<Sample, Failure> {
     let (first, count) = cfg.reading_span();
-    let (words, sent, answered) = timed(|| link.write_read(cfg.amplifier.register, setpoint, first, count));
+    let (words, sent, answered) = timed(|| connection.write_read(cfg.amplifier.register, setpoint, first, count));
     let words = words.map_err(|e| classify(cfg, e, first))?;
-    sample(link, cfg, &words, (sent, answered), clock).map_err(Failure::Fatal)
+    sample(connection, cfg, &words, (sent, answered), clock).map_err(Failure::Fatal)
 }
 
 /// The reading's `words` as λ1, range-checked, with the rate register read
 /// if there is one; `exchange` is when its request was sent and answered,
 /// which with the box's count says when the box took it.
 fn sample(
-    link: &mut Link,
+    connection: &mut Connection,
     cfg: &Modbus,
     words: &[u16],
     (sent, answered): (Instant, Instant),
@@ -304,7 +304,7 @@ fn sample(
     let map = |input: &balloon_core::scene::Input, words: &[u16]| {
         input.scale * input.format.decode(words).unwrap_or(f64::NAN) + input.offset
     };
-    let estimate = link.taken(words.len(), sent, answered);
+    let estimate = connection.taken(words.len(), sent, answered);
     let (words, count) = cfg.split_reading(words);
     let at = match (clock.as_mut(), count) {
         (Some(clock), Some(count)) => clock.stamp(count, estimate, answered.saturating_duration_since(sent)),
@@ -320,7 +320,7 @@ fn sample(
     }
     let rate = match &cfg.rate {
         Some(r) => {
-            let words = link
+            let words = connection
                 .read(r.kind, r.register, r.format.words())
                 .map_err(|e| format!("{}: register {}: {e}", cfg.address, r.register))?;
             let v = map(r, &words);
@@ -336,7 +336,7 @@ fn sample(
 
 /// The I/O thread: one exchange (setpoint, then sensor) each time the loop
 /// wakes it, until told to stop or the device fails.
-fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, idle: Duration, mut clock: Option<BoxClock>) {
+fn serve(mut connection: Connection, cfg: Modbus, shared: Arc<Shared>, idle: Duration, mut clock: Option<BoxClock>) {
     let mut timeouts = 0u32;
     loop {
         let setpoint = {
@@ -348,7 +348,7 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, idle: Duration, mut c
                     .map_or_else(|p| p.into_inner().0, |(s, _)| s);
             }
             if slot.stop {
-                slot.link = Some(link);
+                slot.connection = Some(connection);
                 return;
             }
             slot.nudged = false;
@@ -356,12 +356,12 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, idle: Duration, mut c
         };
         let began = Instant::now();
         let result = match (&setpoint, cfg.exchange) {
-            (Some(words), ModbusExchange::ReadWrite) => write_read_sample(&mut link, &cfg, words, &mut clock),
-            (Some(words), ModbusExchange::Separate) => link
+            (Some(words), ModbusExchange::ReadWrite) => write_read_sample(&mut connection, &cfg, words, &mut clock),
+            (Some(words), ModbusExchange::Separate) => connection
                 .write(cfg.amplifier.register, words)
                 .map_err(|e| classify(&cfg, e, cfg.amplifier.register))
-                .and_then(|()| read_sample(&mut link, &cfg, &mut clock)),
-            (None, _) => read_sample(&mut link, &cfg, &mut clock),
+                .and_then(|()| read_sample(&mut connection, &cfg, &mut clock)),
+            (None, _) => read_sample(&mut connection, &cfg, &mut clock),
         };
         let failure = match result {
             Ok(sample) => {
@@ -387,8 +387,8 @@ fn serve(mut link: Link, cfg: Modbus, shared: Arc<Shared>, idle: Duration, mut c
                         slot.setpoint = setpoint;
                     }
                 }
-                // The late answer may still come (Link::recover).
-                let why = match link.recover() {
+                // The late answer may still come (Connection::recover).
+                let why = match connection.recover() {
                     Err(e) => Some(format!("lost the connection to {}: {e}", cfg.address)),
                     Ok(()) if timeouts >= cfg.max_timeouts => Some(format!(
                         "no answer from {} to {timeouts} requests in a row (plant.modbus.timeout = {} s)",
@@ -424,25 +424,25 @@ impl Failure {
     }
 }
 
-fn classify(cfg: &Modbus, e: LinkError, register: u16) -> Failure {
+fn classify(cfg: &Modbus, e: ConnectionError, register: u16) -> Failure {
     match e {
-        LinkError::Timeout(_) => Failure::Timeout(format!("{}: register {register}: {e}", cfg.address)),
-        LinkError::Lost(e) => Failure::Fatal(format!("lost the connection to {}: {e}", cfg.address)),
-        LinkError::Refused(e) => Failure::Fatal(format!("{}: register {register}: {e}", cfg.address)),
+        ConnectionError::Timeout(_) => Failure::Timeout(format!("{}: register {register}: {e}", cfg.address)),
+        ConnectionError::Lost(e) => Failure::Fatal(format!("lost the connection to {}: {e}", cfg.address)),
+        ConnectionError::Refused(e) => Failure::Fatal(format!("{}: register {register}: {e}", cfg.address)),
     }
 }
 
 impl Driver for ModbusDriver {
     fn activate(&mut self) -> Result<(), DriverError> {
         let (words, _) = self.setpoint(self.safe_volts);
-        let link = self
-            .link
+        let connection = self
+            .connection
             .as_mut()
             .ok_or_else(|| DriverError::Device(format!("{}: not connected", self.cfg.address)))?;
-        link.write(self.cfg.amplifier.register, &words)
+        connection.write(self.cfg.amplifier.register, &words)
             .map_err(|e| DriverError::Device(format!("{}: writing the safe voltage: {e}", self.cfg.address)))?;
-        self.last = read_sample(link, &self.cfg, &mut self.clock).map_err(|f| DriverError::Device(f.message()))?;
-        let Some(link) = self.link.take() else {
+        self.last = read_sample(connection, &self.cfg, &mut self.clock).map_err(|f| DriverError::Device(f.message()))?;
+        let Some(connection) = self.connection.take() else {
             return Err(DriverError::Device(format!("{}: not connected", self.cfg.address)));
         };
         let (cfg, shared) = (self.cfg.clone(), Arc::clone(&self.shared));
@@ -458,7 +458,7 @@ impl Driver for ModbusDriver {
                     if let Err(e) = balloon_core::scheduling::join_loop(priority) {
                         tracing::warn!("the Modbus I/O thread stays at the normal scheduler: {e}");
                     }
-                    serve(link, cfg, shared, idle, clock)
+                    serve(connection, cfg, shared, idle, clock)
                 })
                 .map_err(|e| DriverError::Device(format!("cannot start the Modbus I/O thread: {e}")))?,
         );
@@ -517,18 +517,18 @@ impl Driver for ModbusDriver {
     fn deactivate(&mut self) -> Result<f64, DriverError> {
         self.stop_io();
         let (words, _) = self.setpoint(self.safe_volts);
-        let device = |what: &str, e: LinkError| DriverError::Device(format!("{}: {what}: {e}", self.cfg.address));
-        // One attempt: on the link the thread handed back, or a new one.
-        let mut link = match self.link.take() {
+        let device = |what: &str, e: ConnectionError| DriverError::Device(format!("{}: {what}: {e}", self.cfg.address));
+        // One attempt: on the connection the thread handed back, or a new one.
+        let mut connection = match self.connection.take() {
             Some(l) if !l.broken() => l,
-            _ => Link::connect(&self.cfg, self.timeout)
+            _ => Connection::connect(&self.cfg, self.timeout)
                 .map_err(|e| device("reconnecting to write the safe voltage", e))?,
         };
-        link.write(self.cfg.amplifier.register, &words)
+        connection.write(self.cfg.amplifier.register, &words)
             .map_err(|e| device("writing the safe voltage", e))?;
         let amp = &self.cfg.amplifier;
         let left = if amp.read_back {
-            let back = link
+            let back = connection
                 .read(
                     balloon_core::scene::RegisterKind::Holding,
                     amp.register,
@@ -539,7 +539,7 @@ impl Driver for ModbusDriver {
         } else {
             amp.format.decode(&words).map_or(f64::NAN, |u| amp.volts(u))
         };
-        self.link = Some(link);
+        self.connection = Some(connection);
         Ok(left)
     }
 }

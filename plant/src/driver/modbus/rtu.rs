@@ -13,9 +13,9 @@
 //!
 //! The port is `serialport`'s (blocking, no runtime); the frames of
 //! functions 3, 4 and 16 are rmodbus's (which checks their CRC again), and
-//! function 23's are laid out by the link with [`crc16`].
+//! function 23's are laid out by the connection with [`crc16`].
 
-use super::LinkError;
+use super::ConnectionError;
 use balloon_core::scene::{Parity, Serial};
 use serialport::{ClearBuffer, DataBits, FlowControl, SerialPort, StopBits, TTYPort};
 use std::io::{self, Read, Write};
@@ -72,7 +72,7 @@ pub struct Port {
 impl Port {
     /// Open `line.device` at the line's baud, parity and stop bits (8 data
     /// bits, no flow control, as the Modbus serial spec has it).
-    pub fn open(line: &Serial, unit: u8) -> Result<Self, LinkError> {
+    pub fn open(line: &Serial, unit: u8) -> Result<Self, ConnectionError> {
         let port = serialport::new(&line.device, line.baud)
             .data_bits(DataBits::Eight)
             .parity(match line.parity {
@@ -87,7 +87,7 @@ impl Port {
             })
             .flow_control(FlowControl::None)
             .open_native()
-            .map_err(|e| LinkError::Lost(e.into()))?;
+            .map_err(|e| ConnectionError::Lost(e.into()))?;
         Ok(Self {
             port,
             line: line.clone(),
@@ -103,21 +103,21 @@ impl Port {
     }
 
     /// Send `frame` (sealed) and read the answer, CRC and unit checked.
-    pub fn exchange(&mut self, frame: &[u8], timeout: Duration) -> Result<Vec<u8>, LinkError> {
+    pub fn exchange(&mut self, frame: &[u8], timeout: Duration) -> Result<Vec<u8>, ConnectionError> {
         if self.stale {
             self.wait_out(timeout)?;
         }
         std::thread::sleep((self.quiet + self.line.silence()).saturating_duration_since(Instant::now()));
         self.port
             .clear(ClearBuffer::Input)
-            .map_err(|e| LinkError::Lost(e.into()))?;
-        self.port.write_all(frame).map_err(LinkError::Lost)?;
+            .map_err(|e| ConnectionError::Lost(e.into()))?;
+        self.port.write_all(frame).map_err(ConnectionError::Lost)?;
         let deadline = Instant::now() + self.line.wire(frame.len()) + timeout;
         let mut head = [0u8; 3];
         self.read_exact(&mut head, deadline, timeout)?;
         let Some(len) = answer_len(head) else {
             self.stale = true;
-            return Err(LinkError::Refused(format!("an answer with function {}", head[1])));
+            return Err(ConnectionError::Refused(format!("an answer with function {}", head[1])));
         };
         let mut answer = vec![0u8; len];
         answer[..3].copy_from_slice(&head);
@@ -125,10 +125,10 @@ impl Port {
         self.quiet = Instant::now();
         if !sealed(&answer) {
             self.stale = true;
-            return Err(LinkError::Refused("an answer with a bad CRC".into()));
+            return Err(ConnectionError::Refused("an answer with a bad CRC".into()));
         }
         if answer[0] != self.unit {
-            return Err(LinkError::Refused(format!(
+            return Err(ConnectionError::Refused(format!(
                 "an answer from unit {} to a request to unit {}",
                 answer[0], self.unit
             )));
@@ -137,23 +137,23 @@ impl Port {
     }
 
     /// Fill `buf` before `deadline`; a timeout leaves the line stale.
-    fn read_exact(&mut self, mut buf: &mut [u8], deadline: Instant, timeout: Duration) -> Result<(), LinkError> {
+    fn read_exact(&mut self, mut buf: &mut [u8], deadline: Instant, timeout: Duration) -> Result<(), ConnectionError> {
         while !buf.is_empty() {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 self.stale = true;
-                return Err(LinkError::Timeout(timeout));
+                return Err(ConnectionError::Timeout(timeout));
             }
-            self.port.set_timeout(left).map_err(|e| LinkError::Lost(e.into()))?;
+            self.port.set_timeout(left).map_err(|e| ConnectionError::Lost(e.into()))?;
             match self.port.read(buf) {
-                Ok(0) => return Err(LinkError::Lost(hung_up())),
+                Ok(0) => return Err(ConnectionError::Lost(hung_up())),
                 Ok(n) => buf = &mut buf[n..],
                 Err(e) if e.kind() == io::ErrorKind::TimedOut => {
                     self.stale = true;
-                    return Err(LinkError::Timeout(timeout));
+                    return Err(ConnectionError::Timeout(timeout));
                 }
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(LinkError::Lost(failed(e))),
+                Err(e) => return Err(ConnectionError::Lost(failed(e))),
             }
         }
         Ok(())
@@ -162,17 +162,17 @@ impl Port {
     /// Discard what comes until the line has been quiet for `quiet_for`: a
     /// late answer. A line that never falls quiet (ten times as long) is
     /// not one a request can be sent on.
-    fn wait_out(&mut self, quiet_for: Duration) -> Result<(), LinkError> {
+    fn wait_out(&mut self, quiet_for: Duration) -> Result<(), ConnectionError> {
         let give_up = Instant::now() + quiet_for * 10;
         let mut sink = [0u8; 256];
         self.port
             .set_timeout(quiet_for)
-            .map_err(|e| LinkError::Lost(e.into()))?;
+            .map_err(|e| ConnectionError::Lost(e.into()))?;
         loop {
             match self.port.read(&mut sink) {
-                Ok(0) => return Err(LinkError::Lost(hung_up())),
+                Ok(0) => return Err(ConnectionError::Lost(hung_up())),
                 Ok(_) if Instant::now() > give_up => {
-                    return Err(LinkError::Lost(io::Error::other(format!(
+                    return Err(ConnectionError::Lost(io::Error::other(format!(
                         "the line did not fall quiet for {quiet_for:?} in {:?}",
                         quiet_for * 10
                     ))))
@@ -180,7 +180,7 @@ impl Port {
                 Ok(_) => {}
                 Err(e) if e.kind() == io::ErrorKind::TimedOut => break,
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(LinkError::Lost(failed(e))),
+                Err(e) => return Err(ConnectionError::Lost(failed(e))),
             }
         }
         self.stale = false;

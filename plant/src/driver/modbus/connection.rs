@@ -31,7 +31,7 @@ fn exception(code: u8) -> &'static str {
 
 /// Why a request failed.
 #[derive(Debug, thiserror::Error)]
-pub enum LinkError {
+pub enum ConnectionError {
     /// No (whole) answer within the timeout.
     #[error("no answer within {0:?}")]
     Timeout(Duration),
@@ -50,18 +50,18 @@ enum Wire {
 }
 
 /// A connection to the box of `[plant.modbus]`, unit `unit`.
-pub struct Link {
+pub struct Connection {
     wire: Wire,
     unit: u8,
     timeout: Duration,
-    /// Where a TCP link connects again.
+    /// Where a TCP connection connects again.
     address: String,
 }
 
-impl Link {
+impl Connection {
     /// Connect to the box within `timeout`: resolve `cfg.address`
     /// (host:port) and connect, or open the serial line of RTU.
-    pub fn connect(cfg: &Modbus, timeout: Duration) -> Result<Self, LinkError> {
+    pub fn connect(cfg: &Modbus, timeout: Duration) -> Result<Self, ConnectionError> {
         let wire = match cfg.line() {
             Some(line) => Wire::Rtu(rtu::Port::open(&line, cfg.unit)?),
             None => Wire::Tcp(Tcp::connect(&cfg.address, timeout)?),
@@ -78,7 +78,7 @@ impl Link {
     /// answer may still come, and some servers, pymodbus, then stamp two
     /// answers with the newer transaction id: only a new connection is
     /// surely in step); RTU's next request waits the late answer out.
-    pub fn recover(&mut self) -> Result<(), LinkError> {
+    pub fn recover(&mut self) -> Result<(), ConnectionError> {
         if let Wire::Tcp(_) = self.wire {
             self.wire = Wire::Tcp(Tcp::connect(&self.address, self.timeout)?);
         }
@@ -128,20 +128,20 @@ impl Link {
     }
 
     /// Read `count` registers from `register` of table `kind`.
-    pub fn read(&mut self, kind: RegisterKind, register: u16, count: u16) -> Result<Vec<u16>, LinkError> {
+    pub fn read(&mut self, kind: RegisterKind, register: u16, count: u16) -> Result<Vec<u16>, ConnectionError> {
         let mut req = self.request();
         let mut frame = Vec::new();
         let built = match kind {
             RegisterKind::Holding => req.generate_get_holdings(register, count, &mut frame),
             RegisterKind::Input => req.generate_get_inputs(register, count, &mut frame),
         };
-        built.map_err(|e| LinkError::Refused(format!("{e:?}")))?;
+        built.map_err(|e| ConnectionError::Refused(format!("{e:?}")))?;
         let answer = self.exchange(&req, &frame)?;
         let mut words = Vec::new();
         req.parse_u16(&answer, &mut words)
-            .map_err(|e| LinkError::Refused(format!("{e:?}")))?;
+            .map_err(|e| ConnectionError::Refused(format!("{e:?}")))?;
         if words.len() != usize::from(count) {
-            return Err(LinkError::Refused(format!(
+            return Err(ConnectionError::Refused(format!(
                 "{} registers for {count} asked",
                 words.len()
             )));
@@ -151,13 +151,13 @@ impl Link {
 
     /// Write `words` to the holding registers from `register` (function 16,
     /// which LabJack applies atomically to a 32-bit value).
-    pub fn write(&mut self, register: u16, words: &[u16]) -> Result<(), LinkError> {
+    pub fn write(&mut self, register: u16, words: &[u16]) -> Result<(), ConnectionError> {
         let mut req = self.request();
         let mut frame = Vec::new();
         req.generate_set_holdings_bulk(register, words, &mut frame)
-            .map_err(|e| LinkError::Refused(format!("{e:?}")))?;
+            .map_err(|e| ConnectionError::Refused(format!("{e:?}")))?;
         let answer = self.exchange(&req, &frame)?;
-        req.parse_ok(&answer).map_err(|e| LinkError::Refused(format!("{e:?}")))
+        req.parse_ok(&answer).map_err(|e| ConnectionError::Refused(format!("{e:?}")))
     }
 
     /// Write `words` to the holding registers from `write_at` and read
@@ -170,7 +170,7 @@ impl Link {
         words: &[u16],
         read_at: u16,
         count: u16,
-    ) -> Result<Vec<u16>, LinkError> {
+    ) -> Result<Vec<u16>, ConnectionError> {
         let req = self.request();
         let mut pdu = Vec::with_capacity(10 + 2 * words.len());
         pdu.push(READ_WRITE_MULTIPLE);
@@ -204,7 +204,7 @@ impl Link {
             Wire::Rtu(_) => answer.get(1..answer.len().saturating_sub(2)),
         };
         match pdu {
-            Some([f, code, ..]) if *f == READ_WRITE_MULTIPLE | 0x80 => Err(LinkError::Refused(format!(
+            Some([f, code, ..]) if *f == READ_WRITE_MULTIPLE | 0x80 => Err(ConnectionError::Refused(format!(
                 "exception {code} ({}) to function 23",
                 exception(*code)
             ))),
@@ -213,18 +213,18 @@ impl Link {
                 if words.len() == usize::from(count) {
                     Ok(words)
                 } else {
-                    Err(LinkError::Refused(format!(
+                    Err(ConnectionError::Refused(format!(
                         "{} registers for {count} asked",
                         words.len()
                     )))
                 }
             }
-            _ => Err(LinkError::Refused("a malformed answer to function 23".into())),
+            _ => Err(ConnectionError::Refused("a malformed answer to function 23".into())),
         }
     }
 
     /// Send `frame` and read the answer to `req`, within the timeout.
-    fn exchange(&mut self, req: &ModbusRequest, frame: &[u8]) -> Result<Vec<u8>, LinkError> {
+    fn exchange(&mut self, req: &ModbusRequest, frame: &[u8]) -> Result<Vec<u8>, ConnectionError> {
         match &mut self.wire {
             Wire::Tcp(t) => t.exchange(req.tr_id, frame, self.timeout),
             Wire::Rtu(p) => p.exchange(frame, self.timeout),
@@ -237,19 +237,19 @@ struct Tcp {
     stream: TcpStream,
     next_id: u16,
     /// A timeout cut an answer in the middle: the stream is out of frame
-    /// and the link must be connected again.
+    /// and the connection must be made again.
     broken: bool,
 }
 
 impl Tcp {
     /// Resolve `address` (host:port) and connect within `timeout`.
-    fn connect(address: &str, timeout: Duration) -> Result<Self, LinkError> {
-        let addrs: Vec<SocketAddr> = address.to_socket_addrs().map_err(LinkError::Lost)?.collect();
+    fn connect(address: &str, timeout: Duration) -> Result<Self, ConnectionError> {
+        let addrs: Vec<SocketAddr> = address.to_socket_addrs().map_err(ConnectionError::Lost)?.collect();
         let mut last = io::Error::new(io::ErrorKind::NotFound, "the host has no address");
         for a in addrs {
             match TcpStream::connect_timeout(&a, timeout) {
                 Ok(stream) => {
-                    stream.set_nodelay(true).map_err(LinkError::Lost)?;
+                    stream.set_nodelay(true).map_err(ConnectionError::Lost)?;
                     return Ok(Self {
                         stream,
                         next_id: 1,
@@ -260,22 +260,22 @@ impl Tcp {
             }
         }
         Err(match last.kind() {
-            io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock => LinkError::Timeout(timeout),
-            _ => LinkError::Lost(last),
+            io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock => ConnectionError::Timeout(timeout),
+            _ => ConnectionError::Lost(last),
         })
     }
 
     /// Send `frame` and read frames until the one with transaction id
     /// `tr_id` (older answers are dropped), all within `timeout`.
-    fn exchange(&mut self, tr_id: u16, frame: &[u8], timeout: Duration) -> Result<Vec<u8>, LinkError> {
+    fn exchange(&mut self, tr_id: u16, frame: &[u8], timeout: Duration) -> Result<Vec<u8>, ConnectionError> {
         let deadline = Instant::now() + timeout;
-        self.stream.write_all(frame).map_err(LinkError::Lost)?;
+        self.stream.write_all(frame).map_err(ConnectionError::Lost)?;
         loop {
             let mut head = [0u8; 6];
             self.read_exact(&mut head, deadline, timeout, false)?;
             let len = guess_response_frame_len(&head, ModbusProto::TcpUdp).map_err(|e| {
                 self.broken = true;
-                LinkError::Refused(format!("{e:?}"))
+                ConnectionError::Refused(format!("{e:?}"))
             })?;
             let mut answer = vec![0u8; usize::from(len)];
             answer[..6].copy_from_slice(&head);
@@ -294,18 +294,18 @@ impl Tcp {
         deadline: Instant,
         timeout: Duration,
         in_frame: bool,
-    ) -> Result<(), LinkError> {
+    ) -> Result<(), ConnectionError> {
         let whole = buf.len();
         while !buf.is_empty() {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 self.broken |= in_frame || buf.len() < whole;
-                return Err(LinkError::Timeout(timeout));
+                return Err(ConnectionError::Timeout(timeout));
             }
-            self.stream.set_read_timeout(Some(left)).map_err(LinkError::Lost)?;
+            self.stream.set_read_timeout(Some(left)).map_err(ConnectionError::Lost)?;
             match self.stream.read(buf) {
                 Ok(0) => {
-                    return Err(LinkError::Lost(io::Error::new(
+                    return Err(ConnectionError::Lost(io::Error::new(
                         io::ErrorKind::ConnectionAborted,
                         "the device closed the connection",
                     )))
@@ -313,10 +313,10 @@ impl Tcp {
                 Ok(n) => buf = &mut buf[n..],
                 Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => {
                     self.broken |= in_frame || buf.len() < whole;
-                    return Err(LinkError::Timeout(timeout));
+                    return Err(ConnectionError::Timeout(timeout));
                 }
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(LinkError::Lost(e)),
+                Err(e) => return Err(ConnectionError::Lost(e)),
             }
         }
         Ok(())
