@@ -26,8 +26,11 @@ pub struct TickCommand {
     pub seq: Option<u64>,
 }
 
-/// The plant's side of the exchange with the controller (lockstep or realtime).
-pub trait Exchanger {
+/// The plant's side of each tick's exchange with the controller, paced and
+/// accounted as the loop mode says ([`Lockstep`](crate::lockstep::Lockstep)
+/// or [`Realtime`](crate::realtime::Realtime), over a
+/// [`Port`](crate::exchange::Port)).
+pub trait TickExchange {
     /// Wait for tick `n`'s instant (realtime); lockstep goes on at once.
     fn await_tick(&mut self, n: u64) -> Result<(), SourceStop>;
     /// Send tick `sample.seq`'s sample (as it goes on the wire, without the
@@ -133,7 +136,7 @@ pub struct Plan {
 /// `observer`, and to `log` if there is one. The driver is deactivated at
 /// the end whatever happened; if that fails or leaves another voltage than
 /// the safe voltage, a run that had not failed yet fails with it.
-pub fn run<D: Driver, X: Exchanger, O: Observer>(
+pub fn run<D: Driver, X: TickExchange, O: Observer>(
     driver: &mut D,
     link: &mut X,
     observer: &mut O,
@@ -176,7 +179,7 @@ pub struct Sides<'a> {
     pub thread: Option<&'a balloon_core::scheduling::LoopThread>,
 }
 
-fn ticks<D: Driver, X: Exchanger, O: Observer>(
+fn ticks<D: Driver, X: TickExchange, O: Observer>(
     driver: &mut D,
     link: &mut X,
     observer: &mut O,
@@ -433,7 +436,7 @@ mod tests {
         interrupted_at: Option<u64>,
     }
 
-    impl Exchanger for FakeLink {
+    impl TickExchange for FakeLink {
         fn await_tick(&mut self, n: u64) -> Result<(), SourceStop> {
             match self.interrupted_at {
                 Some(at) if at == n => Err(SourceStop::Interrupted),

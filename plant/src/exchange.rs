@@ -37,14 +37,14 @@ pub trait Port {
 }
 
 /// The real port: the plant's iceoryx2 link and the wall clock.
-pub struct Exchange<'n> {
+pub struct IpcPort<'n> {
     pub node: &'n Node<ipc::Service>,
     link: Link<SampleMsg, CommandMsg>,
     wait: WaitStrategy,
     pacer: Pacer,
 }
 
-impl<'n> Exchange<'n> {
+impl<'n> IpcPort<'n> {
     pub fn open(node: &'n Node<ipc::Service>, names: &ServiceNames, scene: &Scene) -> Result<Self, LinkError> {
         // Lockstep has no schedule to pace by: paced waits as hybrid there.
         let wait = match (scene.run.mode, scene.realtime.wait) {
@@ -66,7 +66,7 @@ impl<'n> Exchange<'n> {
     }
 }
 
-impl Port for Exchange<'_> {
+impl Port for IpcPort<'_> {
     fn now(&self) -> Instant {
         Instant::now()
     }

@@ -28,7 +28,7 @@ use balloon_core::scheduling::{Claim, Request, Role, SchedulingError};
 use balloon_core::wire::{NodeNames, ServiceNames};
 use cycle::Sides;
 use driver_log::DriverLog;
-use exchange::Exchange;
+use exchange::IpcPort;
 use std::path::PathBuf;
 use std::time::Duration;
 use telemetry::{Ending, Telemetry};
@@ -98,9 +98,9 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
     let nodes = NodeNames::new(&options.instance);
     let node = ipc::node(&nodes.plant)?;
     let names = ServiceNames::new(&options.instance);
-    let exchange = Exchange::open(&node, &names, scene)?;
+    let port = IpcPort::open(&node, &names, scene)?;
     let timeout = Duration::from_secs_f64(scene.ipc.timeout);
-    if exchange.wait_for_peer(timeout)? == PeerWait::Interrupted {
+    if port.wait_for_peer(timeout)? == PeerWait::Interrupted {
         return Err(PlantError::Interrupted);
     }
     tracing::info!(instance = %options.instance, mode = ?scene.run.mode, "controller connected");
@@ -124,12 +124,12 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
         };
         let (report, driver, stats) = match scene.run.mode {
             LoopMode::Lockstep => {
-                let mut link = lockstep::Lockstep::new(exchange, scene);
+                let mut link = lockstep::Lockstep::new(port, scene);
                 let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, sides);
                 (report, driver, link.finish())
             }
             LoopMode::Realtime => {
-                let mut link = realtime::Realtime::new(exchange, scene);
+                let mut link = realtime::Realtime::new(port, scene);
                 recorder.start_wall_clock(1e9 * scene.time_unit_seconds() * scene.realtime.time_scale);
                 let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, sides);
                 (report, driver, link.finish())

@@ -7,7 +7,7 @@
 //! on at a useful pace, and any answer (even to an older sample) brings the
 //! full wait back.
 
-use crate::cycle::{Exchanger, LinkFigures, TickCommand};
+use crate::cycle::{TickExchange, LinkFigures, TickCommand};
 use crate::exchange::{self, Answers, Port};
 use crate::watchdog::Watchdog;
 use balloon_core::output::{Fault, IpcStats, RealtimeStats};
@@ -57,7 +57,7 @@ impl<P: Port> Lockstep<P> {
     }
 }
 
-impl<P: Port> Exchanger for Lockstep<P> {
+impl<P: Port> TickExchange for Lockstep<P> {
     fn await_tick(&mut self, _n: u64) -> Result<(), SourceStop> {
         Ok(())
     }

@@ -12,7 +12,7 @@
 //! Everything here sees the clock and the link through a [`Port`]: the unit
 //! tests below drive it with a fake clock and a scripted controller.
 
-use crate::cycle::{Exchanger, LinkFigures, TickCommand};
+use crate::cycle::{TickExchange, LinkFigures, TickCommand};
 use crate::exchange::{self, Answers, Port};
 use crate::ledger::Ledger;
 use crate::watchdog::Watchdog;
@@ -137,7 +137,7 @@ impl<P: Port> Realtime<P> {
     }
 }
 
-impl<P: Port> Exchanger for Realtime<P> {
+impl<P: Port> TickExchange for Realtime<P> {
     /// The driver is read at the tick's instant, not before.
     fn await_tick(&mut self, n: u64) -> Result<(), SourceStop> {
         let scheduled = self.scheduled(n);

@@ -1,6 +1,6 @@
 //! `plant.driver` → the driver the scene asks for, run through the [`cycle`](crate::cycle).
 
-use crate::cycle::{self, Exchanger, Finished, Sides};
+use crate::cycle::{self, TickExchange, Finished, Sides};
 use crate::driver::mock_rig::{Imperfections, MockRig};
 use crate::driver::modbus::ModbusDriver;
 use crate::driver::model::ModelDriver;
@@ -60,7 +60,7 @@ pub fn prepare(scene: &Scene) -> Result<Prepared, PrepareError> {
 
 /// Run `scene` from `start` through its driver, exchanging with the
 /// controller over `link`.
-pub fn run<X: Exchanger>(
+pub fn run<X: TickExchange>(
     scene: &Scene,
     start: &Start,
     prepared: Prepared,
@@ -118,7 +118,7 @@ struct Context<'a, 's, X> {
     safe: f64,
 }
 
-impl<X: Exchanger> Context<'_, '_, X> {
+impl<X: TickExchange> Context<'_, '_, X> {
     fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> Finished<std::io::Error> {
         let plan = cycle::Plan {
             schedule: job::schedule(self.scene),
@@ -129,7 +129,7 @@ impl<X: Exchanger> Context<'_, '_, X> {
     }
 }
 
-impl<X: Exchanger> SceneVisitor for Context<'_, '_, X> {
+impl<X: TickExchange> SceneVisitor for Context<'_, '_, X> {
     type Output = (Finished<std::io::Error>, StepCounts, f64);
 
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, integrator: I) -> Self::Output {

@@ -50,7 +50,7 @@ pub use load::Load;
 pub use material::{Law, Material};
 pub use metrics::Metrics;
 pub use modbus::{
-    Clock as ModbusClock, Exchange as ModbusExchange, Input, Modbus, Output as ModbusOutput, RegisterFormat,
+    Clock as ModbusClock, ModbusExchange, Input, Modbus, Output as ModbusOutput, RegisterFormat,
     RegisterKind,
 };
 pub use output::Output;

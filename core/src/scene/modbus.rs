@@ -81,7 +81,7 @@ impl RegisterFormat {
 /// How a tick's setpoint and reading go over the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
-pub enum Exchange {
+pub enum ModbusExchange {
     /// Write the DAC (function 16), then read the sensor (3 or 4): two round
     /// trips. Every Modbus device does this (LabJack, ADAM-6000).
     Separate,
@@ -185,7 +185,7 @@ pub struct Modbus {
     /// Consecutive timeouts that end the run as a lost device.
     pub max_timeouts: u32,
     /// Two requests a tick, or one (function 23).
-    pub exchange: Exchange,
+    pub exchange: ModbusExchange,
     /// The stretch sensor: its value mapped to λ1.
     pub sensor: Input,
     /// Readings outside `[lo, hi]` (λ1) are a device fault, not a stretch.
@@ -210,7 +210,7 @@ impl Default for Modbus {
             unit: 1,
             timeout: 0.05,
             max_timeouts: 3,
-            exchange: Exchange::Separate,
+            exchange: ModbusExchange::Separate,
             sensor: Input::default(),
             stretch_range: [0.5, 20.0],
             rate: None,
@@ -333,7 +333,7 @@ impl Modbus {
         }
         positive("plant.modbus.amplifier.volts_per_unit", self.amplifier.volts_per_unit)?;
         positive("plant.modbus.amplifier.gain", self.amplifier.gain)?;
-        if self.exchange == Exchange::ReadWrite && self.sensor.kind == RegisterKind::Input {
+        if self.exchange == ModbusExchange::ReadWrite && self.sensor.kind == RegisterKind::Input {
             return Err(SceneError::range(
                 "plant.modbus.exchange",
                 "read-write",
@@ -439,7 +439,7 @@ mod tests {
     #[test]
     fn function_23_is_refused_for_input_registers() {
         let m = Modbus {
-            exchange: Exchange::ReadWrite,
+            exchange: ModbusExchange::ReadWrite,
             sensor: Input {
                 kind: RegisterKind::Input,
                 ..Input::default()
@@ -449,7 +449,7 @@ mod tests {
         let e = m.validate().unwrap_err().to_string();
         assert!(e.contains("plant.modbus.exchange"), "{e}");
         let m = Modbus {
-            exchange: Exchange::ReadWrite,
+            exchange: ModbusExchange::ReadWrite,
             ..Modbus::default()
         };
         assert!(m.validate().is_ok());
