@@ -123,16 +123,17 @@ pub struct Finished<E> {
 /// monitor output's reading error), V.
 pub const SAFE_TOLERANCE_VOLTS: f64 = 1.0;
 
-/// What a cycle runs: its ticks, and the crossing to the driver's SI units.
+/// How a cycle is set up: its ticks, the crossing to the driver's SI units
+/// and the safe voltage.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Plan {
+pub struct Setup {
     pub schedule: Schedule,
     pub scales: Scales,
     /// The safe voltage, V: where activation and deactivation leave the driver.
     pub safe_volts: f64,
 }
 
-/// Run `plan.schedule.ticks` ticks through `driver`; every sample goes to
+/// Run `setup.schedule.ticks` ticks through `driver`; every sample goes to
 /// `observer`, and to `log` if there is one. The driver is deactivated at
 /// the end whatever happened; if that fails or leaves another voltage than
 /// the safe voltage, a run that had not failed yet fails with it.
@@ -141,11 +142,11 @@ pub fn run<D: Driver, X: TickExchange, O: Observer>(
     link: &mut X,
     observer: &mut O,
     mut sides: Sides<'_>,
-    plan: &Plan,
+    setup: &Setup,
 ) -> Finished<O::Error> {
     let mut dropped = 0;
-    let mut outcome = ticks(driver, link, observer, &mut sides, &mut dropped, plan);
-    let safe_volts = plan.safe_volts;
+    let mut outcome = ticks(driver, link, observer, &mut sides, &mut dropped, setup);
+    let safe_volts = setup.safe_volts;
     let deactivated = driver.deactivate();
     let left_volts = deactivated.as_ref().ok().copied();
     let fault = match deactivated {
@@ -185,9 +186,9 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
     observer: &mut O,
     sides: &mut Sides<'_>,
     dropped: &mut u64,
-    plan: &Plan,
+    setup: &Setup,
 ) -> Outcome<O::Error> {
-    let (schedule, scales) = (&plan.schedule, &plan.scales);
+    let (schedule, scales) = (&setup.schedule, &setup.scales);
     let tick = schedule.tick;
     let mut last: Option<(u64, f64, State)> = None;
     // `ticks`: those integrated, as `sim::run` counts them, each with its
@@ -209,7 +210,7 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
     // applied for it: from there on the driver's deactivation applies the
     // safe voltage. Whether it could be recorded.
     let last_row = |observer: &mut O, n: u64, t: f64, state: State, state_t: f64| {
-        let safe = scales.from_volts(plan.safe_volts);
+        let safe = scales.from_volts(setup.safe_volts);
         let record = Record {
             n,
             t,
@@ -236,7 +237,7 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
     // Before tick 0 the driver holds what activation left: the safe voltage.
     let mut applied = Applied {
         seq: None,
-        voltage: scales.from_volts(plan.safe_volts),
+        voltage: scales.from_volts(setup.safe_volts),
     };
     if let Some(thread) = sides.thread {
         thread.ticks_begin();
@@ -477,7 +478,7 @@ mod tests {
         seconds: 1e-3,
         volts: 40e3,
     };
-    const PLAN: Plan = Plan {
+    const SETUP: Setup = Setup {
         schedule: Schedule {
             tick: 0.01,
             ticks: 1000,
@@ -489,7 +490,7 @@ mod tests {
 
     fn cycle<D: Driver>(driver: &mut D, link: &mut FakeLink) -> (Finished<Infallible>, u64) {
         let mut count = Count::default();
-        let finished = run(driver, link, &mut count, Sides::default(), &PLAN);
+        let finished = run(driver, link, &mut count, Sides::default(), &SETUP);
         (finished, count.0)
     }
 
@@ -628,7 +629,7 @@ mod tests {
             slew_volts_per_second: Some(1e3),
             seed: 1,
         };
-        let tick_seconds = SCALES.to_seconds(PLAN.schedule.tick);
+        let tick_seconds = SCALES.to_seconds(SETUP.schedule.tick);
         let mut mock = MockRig::new(FakeDevice::new(Some(500)), rig, tick_seconds, SAFE_VOLTS);
         let (finished, _) = cycle(
             &mut mock,

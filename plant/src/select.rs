@@ -120,12 +120,12 @@ struct Context<'a, 's, X> {
 
 impl<X: TickExchange> Context<'_, '_, X> {
     fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> Finished<std::io::Error> {
-        let plan = cycle::Plan {
+        let setup = cycle::Setup {
             schedule: job::schedule(self.scene),
             scales: self.scales,
             safe_volts: self.safe,
         };
-        cycle::run(driver, self.link, self.recorder, self.sides, &plan)
+        cycle::run(driver, self.link, self.recorder, self.sides, &setup)
     }
 }
 

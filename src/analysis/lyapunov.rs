@@ -55,7 +55,7 @@ fn directional<const N: usize>(
 
 /// How often a flow is sampled and how long it is followed.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Plan {
+pub struct Sampling {
     /// Strobe (Poincaré) period.
     pub period: f64,
     /// Samples per period: the tangent is renormalised at each.
@@ -88,13 +88,13 @@ pub enum FlowStop {
     Integration(IntegrationError),
 }
 
-/// Follow `flow` from `x0` at `T = 0` under `plan`, integrating each sample
+/// Follow `flow` from `x0` at `T = 0` under `sampling`, integrating each sample
 /// interval in one call of `integrator`; returns the largest exponent.
 pub fn flow_exponent<const N: usize, F, I, W>(
     flow: &F,
     integrator: &mut I,
     x0: SVector<f64, N>,
-    plan: &Plan,
+    sampling: &Sampling,
     watch: &mut W,
 ) -> Result<f64, FlowStop>
 where
@@ -102,8 +102,8 @@ where
     I: Integrator,
     W: Watch<N>,
 {
-    let m = u64::from(plan.samples_per_period.max(1));
-    let dt = plan.period / m as f64;
+    let m = u64::from(sampling.samples_per_period.max(1));
+    let dt = sampling.period / m as f64;
     let rhs = |t: f64, y: &SMatrix<f64, N, 2>| {
         let x: SVector<f64, N> = y.column(0).into();
         let v: SVector<f64, N> = y.column(1).into();
@@ -114,8 +114,8 @@ where
     // Any start direction will do: the transient turns it to the most unstable one.
     let mut y = SMatrix::<f64, N, 2>::from_columns(&[x0, SVector::repeat(1.0 / (N as f64).sqrt())]);
     let mut log_growth = 0.0;
-    let total = (plan.transient_periods + plan.periods) * m;
-    let start = plan.transient_periods * m;
+    let total = (sampling.transient_periods + sampling.periods) * m;
+    let start = sampling.transient_periods * m;
     for i in 0..total {
         let t = i as f64 * dt;
         let t_next = (i + 1) as f64 * dt;
@@ -145,7 +145,7 @@ where
             watch.strobe((i + 1) / m, t_next, &x, log_growth / measured);
         }
     }
-    Ok(log_growth / (plan.periods as f64 * plan.period))
+    Ok(log_growth / (sampling.periods as f64 * sampling.period))
 }
 
 /// The largest exponent of `map` (per iteration) over `n` iterations after

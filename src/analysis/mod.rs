@@ -19,7 +19,7 @@ use crate::model::{Excitation, VoltageLaw};
 use crate::scene::{dispatch, AnalysisSpan, IntegratorKind, RawScene, Scene, SceneVisitor};
 use crate::tick::{self, DivergenceKind};
 use classify::{Classification, Kind};
-use lyapunov::{Flow, FlowStop, Plan, Watch};
+use lyapunov::{Flow, FlowStop, Sampling, Watch};
 use std::time::Instant;
 
 /// The balloon under the open-loop excitation, as a flow in `(λ1, λ1')`.
@@ -76,7 +76,7 @@ pub fn analyze(scene: &Scene) -> Result<Analysis, JobError> {
 pub fn measure(scene: &Scene, span: AnalysisSpan) -> Result<Analysis, JobError> {
     let periods = scene.analysis_periods(span)?;
     let start = job::start(scene)?;
-    let plan = Plan {
+    let sampling = Sampling {
         period: scene.load.period(),
         samples_per_period: scene.analysis.samples_per_period,
         transient_periods: periods.transient,
@@ -86,7 +86,7 @@ pub fn measure(scene: &Scene, span: AnalysisSpan) -> Result<Analysis, JobError> 
         &integration_scene(scene),
         Job {
             scene,
-            plan,
+            sampling,
             x0: start.x0,
         },
     ))
@@ -125,7 +125,7 @@ pub fn rk4_step(scene: &Scene) -> f64 {
 
 struct Job<'a> {
     scene: &'a Scene,
-    plan: Plan,
+    sampling: Sampling,
     x0: State,
 }
 
@@ -171,21 +171,21 @@ impl SceneVisitor for Job<'_> {
             },
         };
         let mut m = Measure {
-            section: Vec::with_capacity(self.plan.periods as usize),
-            running: Vec::with_capacity(self.plan.periods as usize),
+            section: Vec::with_capacity(self.sampling.periods as usize),
+            running: Vec::with_capacity(self.sampling.periods as usize),
             samples: 0,
             compressed: 0,
             range: (f64::INFINITY, f64::NEG_INFINITY),
-            amplitudes: Vec::with_capacity(self.plan.periods as usize),
+            amplitudes: Vec::with_capacity(self.sampling.periods as usize),
             period_range: (f64::INFINITY, f64::NEG_INFINITY),
         };
-        let result = lyapunov::flow_exponent(&flow, &mut integrator, self.x0, &self.plan, &mut m);
+        let result = lyapunov::flow_exponent(&flow, &mut integrator, self.x0, &self.sampling, &mut m);
         let (largest_lyapunov, zero_one_k, classification, error) = match result {
             Ok(exponent) => {
                 let lambda1: Vec<f64> = m.section.iter().map(|s| s.2[0]).collect();
                 let k = zero_one::k_statistic(&lambda1, self.scene.analysis.seed);
                 let states: Vec<State> = m.section.iter().map(|s| s.2).collect();
-                let class = classify::classify(&states, exponent * self.plan.period, k.unwrap_or(0.0), &m.amplitudes);
+                let class = classify::classify(&states, exponent * self.sampling.period, k.unwrap_or(0.0), &m.amplitudes);
                 (Some(exponent), k, class, None)
             }
             Err(stop) => (None, None, Classification::diverged(), Some(describe(&stop, &flow))),
@@ -206,9 +206,9 @@ impl SceneVisitor for Job<'_> {
             },
             lambda1_min,
             lambda1_max,
-            transient_periods: self.plan.transient_periods,
-            periods: self.plan.periods,
-            period: self.plan.period,
+            transient_periods: self.sampling.transient_periods,
+            periods: self.sampling.periods,
+            period: self.sampling.period,
             error,
             counts: integrator.counts(),
             wall_seconds: started.elapsed().as_secs_f64(),

@@ -4,7 +4,7 @@
 
 use crate::common::bins::{self, Csv};
 use balloon::analysis::classify::Kind;
-use balloon::analysis::lyapunov::{flow_exponent, map_exponent, Flow, Map, Plan, Watch};
+use balloon::analysis::lyapunov::{flow_exponent, map_exponent, Flow, Map, Sampling, Watch};
 use balloon::analysis::{analyze, zero_one};
 use balloon::integrate::{Dopri5, Rk4};
 use balloon::scene::Scene;
@@ -57,8 +57,8 @@ impl<const N: usize> Watch<N> for Strobes {
     }
 }
 
-fn plan(period: f64, samples_per_period: u32, transient_periods: u64, periods: u64) -> Plan {
-    Plan {
+fn sampling(period: f64, samples_per_period: u32, transient_periods: u64, periods: u64) -> Sampling {
+    Sampling {
         period,
         samples_per_period,
         transient_periods,
@@ -75,7 +75,7 @@ fn lorenz_largest_exponent_is_0_906() {
         &Lorenz,
         &mut Dopri5::new(1e-9, 1e-12),
         x0,
-        &plan(1.0, 10, 20, 5000),
+        &sampling(1.0, 10, 20, 5000),
         &mut w,
     )
     .unwrap();
@@ -89,7 +89,7 @@ fn lorenz_largest_exponent_is_0_906() {
         &Lorenz,
         &mut Rk4::new(20),
         x0,
-        &plan(1.0, 10, 20, 5000),
+        &sampling(1.0, 10, 20, 5000),
         &mut Strobes::default(),
     )
     .unwrap();
@@ -104,7 +104,7 @@ fn limit_cycle_has_zero_exponent_and_k() {
         &VanDerPol,
         &mut Dopri5::new(1e-9, 1e-12),
         Vector2::new(2.0, 0.0),
-        &plan(1.0, 10, 100, 2000),
+        &sampling(1.0, 10, 100, 2000),
         &mut w,
     )
     .unwrap();

@@ -233,7 +233,7 @@ pub struct Fault {
 /// One run's schedule, a function of the campaign's seed and the run's
 /// number alone (a run replays without the ones before it).
 #[derive(Debug, Clone, Serialize)]
-pub struct Plan {
+pub struct FaultPlan {
     pub run: u32,
     /// `supervise.restart = on-failure` (else `never`).
     pub restart: bool,
@@ -276,10 +276,10 @@ const MAX_KILLS: usize = 2;
 
 /// The schedule of run `run` of the campaign `seed` over `mix` on `rig`.
 /// Run 0 has none: it is the fault-free reference.
-pub fn plan(seed: u64, run: u32, mix: &[Kind], rig: Rig) -> Plan {
+pub fn plan(seed: u64, run: u32, mix: &[Kind], rig: Rig) -> FaultPlan {
     let Frame { first, last, quiet } = rig.frame();
     let mut rng = SplitMix(seed ^ (u64::from(run) << 32) ^ 0x6261_6c6c_6f6f_6e21);
-    let mut plan = Plan {
+    let mut plan = FaultPlan {
         run,
         restart: rng.chance(0.75),
         faults: Vec::new(),
@@ -584,7 +584,7 @@ fn instance_of(run: u32) -> String {
     format!("balloon-campaign-{}-{run:06}", std::process::id())
 }
 
-fn one_run(campaign: &Campaign, plan: &Plan, bound: Option<f64>) -> Result<RunReport, CampaignError> {
+fn one_run(campaign: &Campaign, plan: &FaultPlan, bound: Option<f64>) -> Result<RunReport, CampaignError> {
     let started = Instant::now();
     let dir = campaign.out.join(format!("run-{:06}", plan.run));
     let _ = std::fs::remove_dir_all(&dir);
@@ -834,7 +834,7 @@ fn copy_dir(from: &Path, to: &Path) -> std::io::Result<()> {
 
 /// The exit code docs say `faults` must end in: `None` for a launch killed
 /// by a signal.
-fn expected_exit(plan: &Plan, faults: &[Injected]) -> Option<i32> {
+fn expected_exit(plan: &FaultPlan, faults: &[Injected]) -> Option<i32> {
     let done = |kind: Kind| {
         faults
             .iter()
@@ -867,7 +867,7 @@ struct Site<'a> {
 
 fn judge(
     campaign: &Campaign,
-    plan: &Plan,
+    plan: &FaultPlan,
     site: &Site,
     exit_code: Option<i32>,
     faults: &[Injected],
