@@ -50,7 +50,7 @@ pub struct Launch {
 
 /// How the daemons ended.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Ended {
+pub struct DaemonExits {
     pub plant: Option<i32>,
     pub controller: Option<i32>,
     /// The signal the supervisor received and forwarded, if any.
@@ -95,7 +95,7 @@ impl Forwarders {
     }
 }
 
-impl Ended {
+impl DaemonExits {
     /// The supervisor's exit code: 0 after a forwarded signal or a clean run
     /// (a controller that was restarted and then finished cleanly counts as
     /// clean), else the plant's code, else [`exit::LOOP`] for a failed controller.
@@ -141,7 +141,7 @@ impl LaunchError {
 }
 
 /// Run both daemons to the end of the scene (or a signal).
-pub fn launch(launch: &Launch) -> Result<Ended, LaunchError> {
+pub fn launch(launch: &Launch) -> Result<DaemonExits, LaunchError> {
     std::fs::create_dir_all(&launch.out).map_err(|e| output_error(&launch.out, e))?;
     let scene_path = launch.out.join("scene.toml");
     let text = toml::to_string(&launch.scene).map_err(|e| output_error(&scene_path, std::io::Error::other(e)))?;
@@ -150,7 +150,7 @@ pub fn launch(launch: &Launch) -> Result<Ended, LaunchError> {
         .enable_all()
         .build()
         .map_err(LaunchError::Runtime)?;
-    let ended = runtime.block_on(supervise(launch, &scene_path));
+    let exits = runtime.block_on(supervise(launch, &scene_path));
     // A daemon that died by a signal (killed from outside, or by the
     // supervisor after its grace) left its iceoryx2 node and services: a
     // launch that has ended leaves nothing of its instance.
@@ -161,7 +161,7 @@ pub fn launch(launch: &Launch) -> Result<Ended, LaunchError> {
             launch.instance
         );
     }
-    ended
+    exits
 }
 
 fn output_error(path: &Path, source: std::io::Error) -> LaunchError {
@@ -261,7 +261,7 @@ fn describe(status: std::io::Result<std::process::ExitStatus>) -> (Option<i32>, 
     }
 }
 
-async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchError> {
+async fn supervise(launch: &Launch, scene_path: &Path) -> Result<DaemonExits, LaunchError> {
     let started = std::time::Instant::now();
     let forwarders = Forwarders::default();
     let scene_arg = scene_path.to_string_lossy().into_owned();
@@ -323,7 +323,7 @@ async fn supervise(launch: &Launch, scene_path: &Path) -> Result<Ended, LaunchEr
                     };
                 }
                 forwarders.finish().await;
-                return Ok(Ended { plant: plant_code, controller: controller_code, signal: signal_seen, restarts });
+                return Ok(DaemonExits { plant: plant_code, controller: controller_code, signal: signal_seen, restarts });
             }
             status = wait_for(&mut controller) => {
                 controller = None;

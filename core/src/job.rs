@@ -112,7 +112,7 @@ pub fn schedule(scene: &Scene) -> Schedule {
 
 /// What one run of a scene found, whatever observed it.
 #[derive(Debug)]
-pub struct Report<E> {
+pub struct Findings<E> {
     pub equilibria: Vec<Equilibrium>,
     pub outcome: tick::Outcome<E>,
     pub counts: StepCounts,
@@ -120,7 +120,7 @@ pub struct Report<E> {
     pub wall_seconds: f64,
 }
 
-impl<E> Report<E> {
+impl<E> Findings<E> {
     /// The smallest stable equilibrium, λ_eq.
     pub fn lambda_eq(&self) -> Option<f64> {
         self.equilibria.iter().find(|e| e.stable).map(|e| e.lambda1)
@@ -135,7 +135,7 @@ pub fn run_source<D: VoltageSource, O: Observer>(
     start: &Start,
     source: &mut D,
     observer: &mut O,
-) -> Report<O::Error> {
+) -> Findings<O::Error> {
     dispatch(
         scene,
         Job {
@@ -148,7 +148,7 @@ pub fn run_source<D: VoltageSource, O: Observer>(
 }
 
 /// Run `scene` in this process, open or closed loop as it says.
-pub fn observe<O: Observer>(scene: &Scene, observer: &mut O) -> Result<Report<O::Error>, JobError> {
+pub fn observe<O: Observer>(scene: &Scene, observer: &mut O) -> Result<Findings<O::Error>, JobError> {
     in_process(scene)?;
     observe_from(scene, &start(scene)?, observer)
 }
@@ -167,7 +167,7 @@ pub fn in_process(scene: &Scene) -> Result<(), JobError> {
 }
 
 /// [`observe`] from a start already found.
-pub fn observe_from<O: Observer>(scene: &Scene, start: &Start, observer: &mut O) -> Result<Report<O::Error>, JobError> {
+pub fn observe_from<O: Observer>(scene: &Scene, start: &Start, observer: &mut O) -> Result<Findings<O::Error>, JobError> {
     if scene.control.kind == ControlKind::None {
         let excitation = Excitation {
             dc: scene.load.v_dc,
@@ -198,7 +198,7 @@ struct Job<'a, D, O> {
 }
 
 impl<D: VoltageSource, O: Observer> SceneVisitor for Job<'_, D, O> {
-    type Output = Report<O::Error>;
+    type Output = Findings<O::Error>;
 
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, mut integrator: I) -> Self::Output {
         let started = Instant::now();
@@ -211,7 +211,7 @@ impl<D: VoltageSource, O: Observer> SceneVisitor for Job<'_, D, O> {
             &schedule,
             self.start.x0,
         );
-        Report {
+        Findings {
             equilibria: self.start.equilibria.clone(),
             outcome,
             counts: integrator.counts(),
@@ -252,7 +252,7 @@ pub enum Expectations {
 /// `start` before calling, so that bad input writes nothing.
 pub fn record<F>(scene: &Scene, start: &Start, dir: &Path, expect: Expectations, run: F) -> Result<Summary, JobError>
 where
-    F: FnOnce(&mut Recorder) -> Result<(Report<std::io::Error>, Option<LoopStats>), JobError>,
+    F: FnOnce(&mut Recorder) -> Result<(Findings<std::io::Error>, Option<LoopStats>), JobError>,
 {
     std::fs::create_dir_all(dir).map_err(|e| JobError::output(dir, e))?;
     let closed_loop = scene.control.kind != ControlKind::None;

@@ -110,7 +110,7 @@ pub trait Watcher {
 }
 
 /// How a run through a driver ended.
-pub struct Finished<E> {
+pub struct CycleOutcome<E> {
     pub outcome: Outcome<E>,
     /// The voltage the driver left applied when deactivated, V (`None`: its
     /// deactivation failed, which is logged).
@@ -143,7 +143,7 @@ pub fn run<D: Driver, X: TickExchange, O: Observer>(
     observer: &mut O,
     mut sides: Sides<'_>,
     setup: &Setup,
-) -> Finished<O::Error> {
+) -> CycleOutcome<O::Error> {
     let mut dropped = 0;
     let mut outcome = ticks(driver, link, observer, &mut sides, &mut dropped, setup);
     let safe_volts = setup.safe_volts;
@@ -163,7 +163,7 @@ pub fn run<D: Driver, X: TickExchange, O: Observer>(
             });
         }
     }
-    Finished {
+    CycleOutcome {
         outcome,
         left_volts,
         dropped,
@@ -488,7 +488,7 @@ mod tests {
         safe_volts: SAFE_VOLTS,
     };
 
-    fn cycle<D: Driver>(driver: &mut D, link: &mut FakeLink) -> (Finished<Infallible>, u64) {
+    fn cycle<D: Driver>(driver: &mut D, link: &mut FakeLink) -> (CycleOutcome<Infallible>, u64) {
         let mut count = Count::default();
         let finished = run(driver, link, &mut count, Sides::default(), &SETUP);
         (finished, count.0)

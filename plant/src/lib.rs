@@ -31,7 +31,7 @@ use driver_log::DriverLog;
 use exchange::IpcPort;
 use std::path::PathBuf;
 use std::time::Duration;
-use telemetry::{Ending, Telemetry};
+use telemetry::{EndOfRun, Telemetry};
 
 /// What the plant is asked to do.
 #[derive(Debug, Clone)]
@@ -158,22 +158,22 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
         Ok((report, Some(loop_stats)))
     });
     if let Some(telemetry) = telemetry {
-        telemetry.end(ending(&recorded));
+        telemetry.end(end_of_run(&recorded));
     }
     Ok(recorded?)
 }
 
 /// How the run ended, as the telemetry's last message says it.
-fn ending(recorded: &Result<Summary, JobError>) -> Ending {
+fn end_of_run(recorded: &Result<Summary, JobError>) -> EndOfRun {
     match recorded {
-        Ok(summary) => Ending {
+        Ok(summary) => EndOfRun {
             text: match &summary.error {
                 None => format!("the run is complete (exit {})", summary.exit_code),
                 Some(e) => format!("the run stopped: {e} (exit {})", summary.exit_code),
             },
             summary: Some(summary.clone()),
         },
-        Err(e) => Ending {
+        Err(e) => EndOfRun {
             text: format!("the run failed: {}", balloon_core::daemon::Chain(e)),
             summary: None,
         },

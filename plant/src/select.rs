@@ -1,12 +1,12 @@
 //! `plant.driver` → the driver the scene asks for, run through the [`cycle`](crate::cycle).
 
-use crate::cycle::{self, TickExchange, Finished, Sides};
+use crate::cycle::{self, TickExchange, CycleOutcome, Sides};
 use crate::driver::mock_rig::{Imperfections, MockRig};
 use crate::driver::modbus::ModbusDriver;
 use crate::driver::model::ModelDriver;
 use crate::driver::replay::Replay;
 use balloon_core::integrate::{Integrator, StepCounts};
-use balloon_core::job::{self, Report, Start};
+use balloon_core::job::{self, Findings, Start};
 use balloon_core::model::Dynamics;
 use balloon_core::output::{DriverStats, Recorder};
 use balloon_core::scene::{dispatch, DriverKind, PlantDriver, Scene, SceneVisitor};
@@ -67,7 +67,7 @@ pub fn run<X: TickExchange>(
     link: &mut X,
     recorder: &mut Recorder,
     sides: Sides<'_>,
-) -> (Report<std::io::Error>, DriverStats) {
+) -> (Findings<std::io::Error>, DriverStats) {
     let started = Instant::now();
     let (scales, safe) = boundary(scene);
     let context = Context {
@@ -97,7 +97,7 @@ pub fn run<X: TickExchange>(
         request_ns,
         box_clock_drift_ppm,
     };
-    let report = Report {
+    let report = Findings {
         equilibria: start.equilibria.clone(),
         outcome: finished.outcome,
         counts,
@@ -119,7 +119,7 @@ struct Context<'a, 's, X> {
 }
 
 impl<X: TickExchange> Context<'_, '_, X> {
-    fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> Finished<std::io::Error> {
+    fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> CycleOutcome<std::io::Error> {
         let setup = cycle::Setup {
             schedule: job::schedule(self.scene),
             scales: self.scales,
@@ -130,7 +130,7 @@ impl<X: TickExchange> Context<'_, '_, X> {
 }
 
 impl<X: TickExchange> SceneVisitor for Context<'_, '_, X> {
-    type Output = (Finished<std::io::Error>, StepCounts, f64);
+    type Output = (CycleOutcome<std::io::Error>, StepCounts, f64);
 
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, integrator: I) -> Self::Output {
         let (scene, scales, safe) = (self.scene, self.scales, self.safe);

@@ -53,12 +53,12 @@ pub struct TickEntry {
 enum Entry {
     Tick(TickEntry),
     /// The run is over: how it ended, and the final figures.
-    End(Box<Ending>, Handed),
+    End(Box<EndOfRun>, Handed),
 }
 
 /// How the run ended, for the last message.
 #[derive(Debug, Clone)]
-pub struct Ending {
+pub struct EndOfRun {
     pub text: String,
     pub summary: Option<Summary>,
 }
@@ -104,11 +104,11 @@ impl Telemetry {
 
     /// End the telemetry: the last message says how the run ended, with the
     /// figures of its summary.
-    pub fn end(mut self, ending: Ending) {
+    pub fn end(mut self, ending: EndOfRun) {
         self.finish(ending);
     }
 
-    fn finish(&mut self, ending: Ending) {
+    fn finish(&mut self, ending: EndOfRun) {
         let Some(thread) = self.thread.take() else {
             return;
         };
@@ -130,7 +130,7 @@ impl Telemetry {
 
 impl Drop for Telemetry {
     fn drop(&mut self) {
-        self.finish(Ending {
+        self.finish(EndOfRun {
             text: "the plant stopped".into(),
             summary: None,
         });
@@ -240,7 +240,7 @@ fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&
             last_flush = now;
         }
         if rx.is_abandoned() && rx.is_empty() {
-            let ending = Ending {
+            let ending = EndOfRun {
                 text: "the plant stopped".into(),
                 summary: None,
             };
@@ -434,7 +434,7 @@ impl Books {
 
     /// The last message: the run's end, with the summary's figures where
     /// there is one (so the last status says what summary.json says).
-    pub fn end(&mut self, ending: &Ending, handed: Handed, send: &mut impl FnMut(&TelemetryMsg)) {
+    pub fn end(&mut self, ending: &EndOfRun, handed: Handed, send: &mut impl FnMut(&TelemetryMsg)) {
         let end = EventMsg::new(EVENT_RUN_END, self.last_t, None, &ending.text);
         self.events.push_back(end);
         // Events that do not fit go out in messages before the last.
@@ -714,7 +714,7 @@ mod tests {
         let mut books = Books::new(&scene, &job::start(&scene).unwrap());
         let mut sent = Vec::new();
         books.tick(&entry(0, Served::Fresh, LinkFigures::default()));
-        let ending = Ending {
+        let ending = EndOfRun {
             text: "the run is complete (exit 0)".into(),
             summary: None,
         };

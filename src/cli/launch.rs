@@ -1,9 +1,9 @@
 //! `balloon launch`: both daemons under the supervisor, then a short table.
 
-use super::{fail, Chain, Finished, LaunchArgs};
+use super::{fail, Chain, CommandOutcome, LaunchArgs};
 use crate::exit;
 use crate::job;
-use crate::launch::{launch, Ended, Launch, DEFAULT_SCENE};
+use crate::launch::{launch, DaemonExits, Launch, DEFAULT_SCENE};
 use crate::live::Live;
 use crate::output::{expectations, write_json_atomic, ControllerStats, Daemons, Fault, Percentiles, Summary};
 use crate::scene::{ControlKind, Scene};
@@ -57,7 +57,7 @@ fn preflight(bin_dir: &std::path::Path, args: &LaunchArgs) -> Result<(), (String
     Err((message, code))
 }
 
-pub fn run(args: &LaunchArgs) -> Finished {
+pub fn run(args: &LaunchArgs) -> CommandOutcome {
     let defaults: &[&str] = if args.scene.scene.is_some() {
         &[]
     } else {
@@ -65,7 +65,7 @@ pub fn run(args: &LaunchArgs) -> Finished {
     };
     let scene = match args.scene.load_with(defaults, args.mode) {
         Ok(s) => s,
-        Err(e) => return Finished::failed(None, e, exit::BAD_INPUT),
+        Err(e) => return CommandOutcome::failed(None, e, exit::BAD_INPUT),
     };
     let expect = || Some(scene.expect.clone());
     // Refuse what cannot start before anything is written or spawned.
@@ -74,14 +74,14 @@ pub fn run(args: &LaunchArgs) -> Finished {
         _ => start.require_lambda_eq(&scene).map(|_| ()),
     });
     if let Err(e) = checked {
-        return Finished::failed(expect(), Chain(&e), e.exit_code());
+        return CommandOutcome::failed(expect(), Chain(&e), e.exit_code());
     }
     let bin_dir = match std::env::current_exe() {
         Ok(exe) => exe.parent().map(|p| p.to_path_buf()).unwrap_or_default(),
-        Err(e) => return Finished::failed(expect(), format!("cannot locate the daemons: {e}"), exit::INTERNAL),
+        Err(e) => return CommandOutcome::failed(expect(), format!("cannot locate the daemons: {e}"), exit::INTERNAL),
     };
     if let Err((message, code)) = preflight(&bin_dir, args) {
-        return Finished::reported(expect(), message, code);
+        return CommandOutcome::reported(expect(), message, code);
     }
     // Listen before anything starts: an address that cannot be bound stops here.
     let mut live = match args
@@ -94,7 +94,7 @@ pub fn run(args: &LaunchArgs) -> Finished {
             eprintln!("Foxglove live view on {} (docs/foxglove.md)", live.url);
             Some(live)
         }
-        Some(Err(e)) => return Finished::failed(expect(), Chain(&e), e.exit_code()),
+        Some(Err(e)) => return CommandOutcome::failed(expect(), Chain(&e), e.exit_code()),
     };
     let expect = expect();
     let job = Launch {
@@ -103,9 +103,9 @@ pub fn run(args: &LaunchArgs) -> Finished {
         out: args.out.clone(),
         bin_dir,
     };
-    let ended = match launch(&job) {
-        Ok(ended) => ended,
-        Err(e) => return Finished::failed(expect, Chain(&e), e.exit_code()),
+    let exits = match launch(&job) {
+        Ok(exits) => exits,
+        Err(e) => return CommandOutcome::failed(expect, Chain(&e), e.exit_code()),
     };
     if let Some(live) = &mut live {
         live.end_of_run();
@@ -113,14 +113,14 @@ pub fn run(args: &LaunchArgs) -> Finished {
     let path = job.out.join("summary.json");
     let Some(mut summary) = read_json::<Summary>(&path) else {
         let message = format!("the plant left no summary in {}", job.out.display());
-        return Finished::failed(expect, message, ended.exit_code());
+        return CommandOutcome::failed(expect, message, exits.exit_code());
     };
-    add_restarts(&mut summary, &ended);
+    add_restarts(&mut summary, &exits);
     summary.daemons = Some(Daemons {
-        plant_exit_code: ended.plant,
-        controller_exit_code: ended.controller,
-        signal: ended.signal.map(|s| s.as_str().to_string()),
-        restarts: ended.restarts.iter().filter(|r| r.restarted).count() as u64,
+        plant_exit_code: exits.plant,
+        controller_exit_code: exits.controller,
+        signal: exits.signal.map(|s| s.as_str().to_string()),
+        restarts: exits.restarts.iter().filter(|r| r.restarted).count() as u64,
         controller: read_json::<ControllerStats>(&job.out.join(crate::launch::CONTROLLER_STATS)),
     });
     // The expectations are evaluated if the plant ran to the end (its own
@@ -130,22 +130,22 @@ pub fn run(args: &LaunchArgs) -> Finished {
     // that failed otherwise keeps its code (a dead controller is exit 5 if
     // every bound held); the JUnit report's run case is an error either way.
     expectations::apply(&job.scene, &mut summary);
-    let code = match (summary.exit_code, ended.exit_code()) {
+    let code = match (summary.exit_code, exits.exit_code()) {
         (6, _) => exit::EXPECTATION,
         (_, launched) => launched,
     };
-    let lost = (ended.plant == Some(0) && ended.exit_code() != exit::OK).then(|| {
-        let message = lost_controller(&ended);
+    let lost = (exits.plant == Some(0) && exits.exit_code() != exit::OK).then(|| {
+        let message = lost_controller(&exits);
         fail(&message, exit::LOOP);
         message
     });
     if let Err(e) = write_json_atomic(&path, &summary) {
-        return Finished::failed(expect, format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
+        return CommandOutcome::failed(expect, format!("cannot write {}: {e}", path.display()), exit::OUTPUT);
     }
     if let (Some(live), Ok(json)) = (&mut live, std::fs::read(&path)) {
         live.publish_summary(&json);
     }
-    print_table(&job.scene, &summary, &ended);
+    print_table(&job.scene, &summary, &exits);
     super::print_expectations(&summary);
     // The plant links no plotting: its run's plots are drawn here, from its files.
     super::plotted(&job.out, code, summary, lost)
@@ -153,13 +153,13 @@ pub fn run(args: &LaunchArgs) -> Finished {
 
 /// Why a launch whose plant finished still failed: its controller did not
 /// end cleanly, and the plant ran on without it.
-fn lost_controller(ended: &Ended) -> String {
-    match ended.restarts.iter().rfind(|r| !r.restarted) {
+fn lost_controller(exits: &DaemonExits) -> String {
+    match exits.restarts.iter().rfind(|r| !r.restarted) {
         Some(r) => format!(
             "{} {}, {:.3} s into the launch, {}: the plant finished on the safe voltage",
             r.daemon, r.ended, r.at_seconds, r.action
         ),
-        None => match ended.controller {
+        None => match exits.controller {
             Some(c) => format!("balloon-controller ended with exit code {c} after the plant"),
             None => "balloon-controller did not end with the plant and was killed".to_string(),
         },
@@ -186,7 +186,7 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Option<T
 /// every silence of two ticks or more, and a busy machine's short ones come
 /// before, between and after the deaths. In lockstep, where ticks keep no
 /// wall clock, the i-th restart takes the i-th outage.
-fn add_restarts(summary: &mut Summary, ended: &Ended) {
+fn add_restarts(summary: &mut Summary, exits: &DaemonExits) {
     let tick = summary.scene.run.tick;
     let Some(stats) = summary.loop_stats.as_mut() else {
         return;
@@ -202,7 +202,7 @@ fn add_restarts(summary: &mut Summary, ended: &Ended) {
         .as_ref()
         .and_then(|rt| Some((rt.started_unix?, rt.period_seconds)))
         .filter(|(_, period)| *period > 0.0);
-    let entries = ended.restarts.iter().enumerate().map(|(i, r)| {
+    let entries = exits.restarts.iter().enumerate().map(|(i, r)| {
         let at_t = clock.map(|(t0, period)| (r.at_unix - t0) / period * tick);
         let (start_t, end_t) = match at_t {
             Some(at) => nearest_outage(&outages, at),
@@ -238,7 +238,7 @@ fn nearest_outage(outages: &[(Option<f64>, Option<f64>)], at: f64) -> Option<(Op
         .copied()
 }
 
-fn print_table(scene: &Scene, s: &Summary, ended: &Ended) {
+fn print_table(scene: &Scene, s: &Summary, exits: &DaemonExits) {
     let pct = |e: f64| 100.0 * e / scene.control.amplitude;
     let kind = match scene.control.kind {
         ControlKind::None => "open loop (held excitation)",
@@ -328,7 +328,7 @@ fn print_table(scene: &Scene, s: &Summary, ended: &Ended) {
             );
         }
     }
-    if let Some(sig) = ended.signal {
+    if let Some(sig) = exits.signal {
         println!("  {} forwarded to both daemons", sig.as_str());
     }
 }

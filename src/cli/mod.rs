@@ -349,7 +349,7 @@ fn print_expectations(summary: &crate::output::Summary) {
 }
 
 /// How `simulate` or `launch` ended, for its `--junit` report.
-pub struct Finished {
+pub struct CommandOutcome {
     code: u8,
     /// The scene's `[expect]`; none if the scene was refused.
     expect: Option<crate::scene::Expect>,
@@ -359,7 +359,7 @@ pub struct Finished {
     error: Option<String>,
 }
 
-impl Finished {
+impl CommandOutcome {
     /// A run with a summary (whose `error` says why it failed, unless
     /// `error` overrides it: a failure after the summary was written).
     fn with_summary(code: u8, summary: crate::output::Summary, error: Option<String>) -> Self {
@@ -393,13 +393,13 @@ impl Finished {
 /// after the summary), once its plots are drawn into `dir` from its files:
 /// plots that cannot be drawn are exit 4 unless the run failed already, and
 /// its verdict stays as its summary has it.
-fn plotted(dir: &std::path::Path, code: u8, summary: crate::output::Summary, error: Option<String>) -> Finished {
+fn plotted(dir: &std::path::Path, code: u8, summary: crate::output::Summary, error: Option<String>) -> CommandOutcome {
     match crate::plot::draw_run(dir) {
-        Ok(()) => Finished::with_summary(code, summary, error),
+        Ok(()) => CommandOutcome::with_summary(code, summary, error),
         Err(e) => {
             let message = format!("cannot draw the plots: {e}");
             let code = unless_failed(code, fail(&message, exit::OUTPUT));
-            Finished::with_summary(code, summary, Some(message))
+            CommandOutcome::with_summary(code, summary, Some(message))
         }
     }
 }
@@ -407,7 +407,7 @@ fn plotted(dir: &std::path::Path, code: u8, summary: crate::output::Summary, err
 /// Write `--junit FILE` if asked, for every way the run ended (a report
 /// never goes missing, so CI never reads a failed run as one without
 /// tests): the exit code, or 4 if the report cannot be written.
-fn write_junit(junit: Option<&std::path::Path>, scene: Option<&std::path::Path>, finished: Finished) -> u8 {
+fn write_junit(junit: Option<&std::path::Path>, scene: Option<&std::path::Path>, finished: CommandOutcome) -> u8 {
     let code = finished.code;
     let Some(path) = junit else {
         return code;

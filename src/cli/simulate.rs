@@ -1,17 +1,17 @@
 //! `balloon simulate`.
 
-use super::{fail, print_expectations, Chain, Finished, SimulateArgs};
+use super::{fail, print_expectations, Chain, CommandOutcome, SimulateArgs};
 use crate::exit;
 
-pub fn run(args: &SimulateArgs) -> Finished {
+pub fn run(args: &SimulateArgs) -> CommandOutcome {
     let scene = match args.scene.load() {
         Ok(s) => s,
-        Err(e) => return Finished::failed(None, e, exit::BAD_INPUT),
+        Err(e) => return CommandOutcome::failed(None, e, exit::BAD_INPUT),
     };
     let expect = Some(scene.expect.clone());
     let summary = match crate::simulate::simulate(&scene, &args.out) {
         Ok(summary) => summary,
-        Err(e) => return Finished::failed(expect, Chain(&e), e.exit_code()),
+        Err(e) => return CommandOutcome::failed(expect, Chain(&e), e.exit_code()),
     };
     let lambda_eq = summary.lambda_eq.map_or("none".into(), |l| format!("{l:.6}"));
     let range = match (summary.lambda1_min, summary.lambda1_max) {
