@@ -60,7 +60,7 @@ pub struct LinkFigures {
     /// This tick's sample → answer, ns, if it was answered in time.
     pub round_trip_ns: Option<u64>,
     /// Commands from another controller process than before, so far.
-    pub restarts: u64,
+    pub peer_restarts: u64,
     /// The outage going on: since when, and whether the safe voltage is on.
     pub outage: Option<(f64, bool)>,
     /// Outages recorded so far.
@@ -74,8 +74,8 @@ pub struct LinkFigures {
 /// figures a tick earlier, as events at `t`: for the telemetry and the
 /// recording (`run.mcap`), in the same words.
 pub fn events(before: &LinkFigures, now: &LinkFigures, t: f64, mut emit: impl FnMut(EventMsg)) {
-    if now.restarts > before.restarts {
-        let text = format!("controller restarted ({} so far)", now.restarts);
+    if now.peer_restarts > before.peer_restarts {
+        let text = format!("controller restarted ({} so far)", now.peer_restarts);
         emit(EventMsg::new(EVENT_CONTROLLER_RESTART, t, None, &text));
     }
     let safe_voltage = |since: f64| {

@@ -96,7 +96,7 @@ impl Port for IpcPort<'_> {
     }
 
     fn peer_restarts(&self) -> u64 {
-        self.link.peer_changes()
+        self.link.peer_restarts()
     }
 }
 
@@ -203,7 +203,7 @@ impl Answers {
 pub fn figures<P: Port>(port: &P, answers: &Answers, watchdog: &Watchdog, applied: Option<&CommandMsg>) -> LinkFigures {
     LinkFigures {
         round_trip_ns: answers.last_round_trip,
-        restarts: port.peer_restarts(),
+        peer_restarts: port.peer_restarts(),
         outage: watchdog.outage(),
         faults: watchdog.faults(),
         frozen: applied.is_some_and(|c| c.flags & COMMAND_FROZEN != 0),

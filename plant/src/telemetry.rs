@@ -365,7 +365,7 @@ impl Books {
         s.on_time_commands = e.link.on_time;
         s.late_commands = e.link.late;
         s.missing_commands = e.link.missing;
-        s.restarts = e.link.restarts;
+        s.restarts = e.link.peer_restarts;
         s.faults = e.link.faults + u64::from(e.link.outage.is_some());
         if let Some(t) = &self.tracking {
             set_served(s, &t.served);
@@ -651,7 +651,7 @@ mod tests {
                 _ => None,
             },
             faults: u64::from(n >= 20),
-            restarts: u64::from(n >= 18),
+            peer_restarts: u64::from(n >= 18),
             on_time: n,
             ..LinkFigures::default()
         };

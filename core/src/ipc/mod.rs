@@ -221,7 +221,7 @@ pub struct Link<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend + '
     /// The publisher of the last message received, and how often it changed:
     /// another peer process (a restarted controller).
     peer: std::cell::Cell<Option<UniquePublisherId>>,
-    peer_changes: std::cell::Cell<u64>,
+    peer_restarts: std::cell::Cell<u64>,
 }
 
 fn pubsub<T: Debug + ZeroCopySend>(
@@ -314,7 +314,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             notify,
             polls: std::cell::Cell::new(0),
             peer: std::cell::Cell::new(None),
-            peer_changes: std::cell::Cell::new(0),
+            peer_restarts: std::cell::Cell::new(0),
         })
     }
 
@@ -358,7 +358,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         };
         let origin = sample.origin();
         if self.peer.get().is_some_and(|p| p != origin) {
-            self.peer_changes.set(self.peer_changes.get() + 1);
+            self.peer_restarts.set(self.peer_restarts.get() + 1);
         }
         self.peer.set(Some(origin));
         Ok(Some(*sample))
@@ -366,8 +366,8 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
 
     /// How often the messages received came from another publisher than the
     /// ones before: the peer was restarted (a new process).
-    pub fn peer_changes(&self) -> u64 {
-        self.peer_changes.get()
+    pub fn peer_restarts(&self) -> u64 {
+        self.peer_restarts.get()
     }
 
     /// Wait up to `timeout` for a message, the way `strategy` says.
