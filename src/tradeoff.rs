@@ -43,7 +43,7 @@ impl Observer for Last {
         self.0 = s.state;
         Ok(())
     }
-    fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
+    fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
         Ok(())
     }
 }
@@ -125,7 +125,7 @@ impl<M: Dynamics> Observer for EnergyObserver<'_, M> {
         self.max = self.max.max((self.model.energy(&s.state, self.phi) - self.e0).abs());
         Ok(())
     }
-    fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
+    fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
         Ok(())
     }
 }

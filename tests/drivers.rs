@@ -337,8 +337,8 @@ fn the_sim_driver_takes_poincare_points_between_ticks_as_simulate_does() {
         "run.duration=300",
         "metrics.steady_periods=[1, 5]",
     ];
-    let (dir, _) = launch_scene("strobe", "config/fig3-pd-g5.toml", &sets);
-    let single = scratch("drivers-strobe-simulate");
+    let (dir, _) = launch_scene("poincare", "config/fig3-pd-g5.toml", &sets);
+    let single = scratch("drivers-poincare-simulate");
     let mut args = vec!["simulate", "--scene", "config/fig3-pd-g5.toml"];
     for set in &sets {
         args.extend(["--set", set]);
@@ -349,9 +349,9 @@ fn the_sim_driver_takes_poincare_points_between_ticks_as_simulate_does() {
     let read = |d: &PathBuf, f: &str| std::fs::read(d.join(f)).unwrap();
     assert!(read(&dir, "trace.csv") == read(&single, "trace.csv"));
     assert!(read(&dir, "poincare.csv") == read(&single, "poincare.csv"));
-    let strobes = Csv::read(&dir.join("poincare.csv"));
+    let poincare = Csv::read(&dir.join("poincare.csv"));
     assert!(
-        strobes.column("t")[1] > 50.89 && strobes.column("t")[1] < 50.9,
+        poincare.column("t")[1] > 50.89 && poincare.column("t")[1] < 50.9,
         "between ticks"
     );
 }

@@ -258,14 +258,14 @@ fn a_client_gets_the_channels_and_the_runs_values_during_a_realtime_launch() {
     let rows: Vec<[f64; 3]> = (0..csv.rows.len())
         .map(|i| ["t", "lambda1", "lambda1_dot"].map(|c| csv.column(c)[i]))
         .collect();
-    let strobes = messages(&got, "/balloon/poincare");
+    let poincare = messages(&got, "/balloon/poincare");
     assert!(
-        strobes.len() + 2 >= rows.len(),
+        poincare.len() + 2 >= rows.len(),
         "{} of {} samples",
-        strobes.len(),
+        poincare.len(),
         rows.len()
     );
-    for p in strobes {
+    for p in poincare {
         let k = p["k"].as_u64().unwrap() as usize;
         let live = ["t", "lambda1", "lambda1_dot"].map(|c| p[c].as_f64().unwrap());
         assert_eq!(live, rows[k], "Poincaré k = {k}");

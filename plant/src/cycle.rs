@@ -232,7 +232,7 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
     if let Err(e) = driver.activate() {
         return stop(None, device(0.0, e));
     }
-    let mut next_strobe = 0u64;
+    let mut next_poincare = 0u64;
     let mut last_figures = LinkFigures::default();
     // Before tick 0 the driver holds what activation left: the safe voltage.
     let mut applied = Applied {
@@ -303,9 +303,9 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
         let between = |dt| driver.truth_ahead(dt).map_or(Between::NextTick, Between::At);
         let figures = link.figures();
         let recorded = observer.record(&record).and_then(|()| {
-            tick::strobe_tick(
+            tick::poincare_tick(
                 observer,
-                &mut next_strobe,
+                &mut next_poincare,
                 schedule,
                 t,
                 &state,
@@ -469,7 +469,7 @@ mod tests {
             self.0 += 1;
             Ok(())
         }
-        fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
+        fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
             Ok(())
         }
     }

@@ -56,7 +56,7 @@ fn directional<const N: usize>(
 /// How often a flow is sampled and how long it is followed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sampling {
-    /// Strobe (Poincaré) period.
+    /// Poincaré period: one sample of the section each.
     pub period: f64,
     /// Samples per period: the tangent is renormalised at each.
     pub samples_per_period: u32,
@@ -68,11 +68,11 @@ pub struct Sampling {
 
 /// What a run hands its watcher.
 pub trait Watch<const N: usize> {
-    /// Every sample after the transient (the strobes included).
+    /// Every sample after the transient (the Poincaré samples included).
     fn sample(&mut self, t: f64, x: &SVector<f64, N>);
-    /// The strobe at `t = k·period` after the transient, with the running
+    /// The Poincaré sample at `t = k·period` after the transient, with the running
     /// estimate of the exponent (measured since the transient ended).
-    fn strobe(&mut self, k: u64, t: f64, x: &SVector<f64, N>, exponent: f64);
+    fn poincare(&mut self, k: u64, t: f64, x: &SVector<f64, N>, exponent: f64);
 }
 
 /// Why a flow could not be followed to the end.
@@ -142,7 +142,7 @@ where
         let measured = t_next - start as f64 * dt;
         watch.sample(t_next, &x);
         if (i + 1) % m == 0 {
-            watch.strobe((i + 1) / m, t_next, &x, log_growth / measured);
+            watch.poincare((i + 1) / m, t_next, &x, log_growth / measured);
         }
     }
     Ok(log_growth / (sampling.periods as f64 * sampling.period))

@@ -62,7 +62,7 @@ pub struct Analysis {
     pub wall_seconds: f64,
     /// The Poincaré section after the transient: `(k, T, state)`.
     pub section: Vec<(u64, f64, State)>,
-    /// The running estimate of the exponent at each strobe: `(T, λ)`.
+    /// The running estimate of the exponent at each Poincaré sample: `(T, λ)`.
     pub running: Vec<(f64, f64)>,
 }
 
@@ -148,9 +148,9 @@ impl Watch<2> for Measure {
         self.range = (self.range.0.min(x[0]), self.range.1.max(x[0]));
         self.period_range = (self.period_range.0.min(x[0]), self.period_range.1.max(x[0]));
     }
-    fn strobe(&mut self, k: u64, t: f64, x: &State, exponent: f64) {
+    fn poincare(&mut self, k: u64, t: f64, x: &State, exponent: f64) {
         self.amplitudes.push(self.period_range.1 - self.period_range.0);
-        // The strobe is the last sample of one period and the first of the next.
+        // The Poincaré sample is the last sample of one period and the first of the next.
         self.period_range = (x[0], x[0]);
         self.section.push((k, t, *x));
         self.running.push((t, exponent));

@@ -8,7 +8,7 @@
 //!   so several slots may open between two of them: those are filled with
 //!   ticks evenly spaced among the ones the message brought, the newest
 //!   last. The run's last tick is always sent.
-//! - Poincaré: from every tick received, before decimation ([`Strobe`]).
+//! - Poincaré: from every tick received, before decimation ([`PoincareSampler`]).
 //! - Faults: every event, as it comes.
 
 use crate::model::State;
@@ -80,7 +80,7 @@ impl Throttle {
 /// model to the instant instead, so the live values differ slightly); one
 /// between two ticks of which one was not received is left out.
 #[derive(Debug, Clone)]
-pub struct Strobe {
+pub struct PoincareSampler {
     period: f64,
     /// Instants this close to a tick are on it.
     eps: f64,
@@ -88,7 +88,7 @@ pub struct Strobe {
     last: Option<RecordMsg>,
 }
 
-impl Strobe {
+impl PoincareSampler {
     pub fn new(period: f64, tick: f64) -> Self {
         Self {
             period,
@@ -134,7 +134,7 @@ pub struct Feed {
     /// The run followed: the first one at or after `since_unix_ns`.
     run: Option<u64>,
     throttle: Throttle,
-    strobe: Strobe,
+    poincare: PoincareSampler,
     /// Ticks received and not sent yet, oldest first.
     pending: VecDeque<RecordMsg>,
     ended: bool,
@@ -147,7 +147,7 @@ impl Feed {
             since_unix_ns,
             run: None,
             throttle: Throttle::new(rate, now),
-            strobe: Strobe::new(period, tick),
+            poincare: PoincareSampler::new(period, tick),
             pending: VecDeque::new(),
             ended: false,
         }
@@ -161,7 +161,7 @@ impl Feed {
         }
         self.run = Some(msg.run);
         for r in msg.records() {
-            self.strobe.push(r, out);
+            self.poincare.push(r, out);
             if self.pending.len() == PENDING {
                 self.pending.pop_front();
             }
@@ -233,7 +233,7 @@ mod tests {
             .collect()
     }
 
-    fn strobes(out: &[Outgoing]) -> Vec<PoincareMessage> {
+    fn poincare_samples(out: &[Outgoing]) -> Vec<PoincareMessage> {
         out.iter()
             .filter_map(|o| match o {
                 Outgoing::Poincare(p) => Some(*p),
@@ -334,14 +334,14 @@ mod tests {
     }
 
     #[test]
-    fn strobes_come_from_every_tick_on_or_between_ticks_and_skip_gaps() {
+    fn poincare_samples_come_from_every_tick_on_or_between_ticks_and_skip_gaps() {
         let mut out = Vec::new();
         // Period 1.25 = 2.5 ticks: k = 0 on tick 0, k = 1 between ticks 2 and 3, k = 2 on tick 5.
-        let mut strobe = Strobe::new(1.25, TICK);
+        let mut sampler = PoincareSampler::new(1.25, TICK);
         for s in 0..6 {
-            strobe.push(&record(s), &mut out);
+            sampler.push(&record(s), &mut out);
         }
-        let p = strobes(&out);
+        let p = poincare_samples(&out);
         assert_eq!(
             p.iter().map(|p| (p.k, p.t)).collect::<Vec<_>>(),
             [(0, 0.0), (1, 1.25), (2, 2.5)]
@@ -351,10 +351,10 @@ mod tests {
         assert_eq!((p[2].lambda1, p[2].lambda1_dot), (3.5, 5.0));
         // k = 3 (t 3.75) falls between ticks 7 and 8; tick 7 was lost: left out.
         out.clear();
-        strobe.push(&record(6), &mut out);
-        strobe.push(&record(8), &mut out);
-        strobe.push(&record(10), &mut out);
-        assert_eq!(strobes(&out).iter().map(|p| p.k).collect::<Vec<_>>(), [4]);
+        sampler.push(&record(6), &mut out);
+        sampler.push(&record(8), &mut out);
+        sampler.push(&record(10), &mut out);
+        assert_eq!(poincare_samples(&out).iter().map(|p| p.k).collect::<Vec<_>>(), [4]);
     }
 
     #[test]
@@ -383,6 +383,6 @@ mod tests {
             ("fault-start", "sensor-dropout", 1.5)
         );
         assert_eq!(states(&out), [0, 1, 2, 3], "another run's ticks are not taken");
-        assert_eq!(strobes(&out).len(), 1);
+        assert_eq!(poincare_samples(&out).len(), 1);
     }
 }

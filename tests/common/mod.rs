@@ -28,7 +28,7 @@ pub fn scene(name: &str, overrides: &[&str]) -> Scene {
 #[derive(Default)]
 pub struct Keep {
     pub samples: Vec<Record>,
-    pub strobes: Vec<(u64, f64, State)>,
+    pub poincare: Vec<(u64, f64, State)>,
 }
 
 impl Observer for Keep {
@@ -37,8 +37,8 @@ impl Observer for Keep {
         self.samples.push(*s);
         Ok(())
     }
-    fn strobe(&mut self, k: u64, t: f64, x: &State) -> Result<(), Infallible> {
-        self.strobes.push((k, t, *x));
+    fn poincare(&mut self, k: u64, t: f64, x: &State) -> Result<(), Infallible> {
+        self.poincare.push((k, t, *x));
         Ok(())
     }
 }
@@ -53,7 +53,7 @@ impl Observer for Last {
         self.0 = Some(*s);
         Ok(())
     }
-    fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
+    fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
         Ok(())
     }
 }

@@ -42,16 +42,16 @@ impl Map<1> for Logistic {
     }
 }
 
-/// Keeps the first coordinate at each strobe, and the last running estimate.
+/// Keeps the first coordinate at each Poincaré sample, and the last running estimate.
 #[derive(Default)]
-struct Strobes {
+struct PoincareSamples {
     first: Vec<f64>,
     running: Vec<f64>,
 }
 
-impl<const N: usize> Watch<N> for Strobes {
+impl<const N: usize> Watch<N> for PoincareSamples {
     fn sample(&mut self, _t: f64, _x: &SVector<f64, N>) {}
-    fn strobe(&mut self, _k: u64, _t: f64, x: &SVector<f64, N>, exponent: f64) {
+    fn poincare(&mut self, _k: u64, _t: f64, x: &SVector<f64, N>, exponent: f64) {
         self.first.push(x[0]);
         self.running.push(exponent);
     }
@@ -69,7 +69,7 @@ fn sampling(period: f64, samples_per_period: u32, transient_periods: u64, period
 #[test]
 fn lorenz_largest_exponent_is_0_906() {
     // Published: 0.9056 (Sprott, *Chaos and Time-Series Analysis*, 2003).
-    let mut w = Strobes::default();
+    let mut w = PoincareSamples::default();
     let x0 = Vector3::new(1.0, 1.0, 1.0);
     let l = flow_exponent(
         &Lorenz,
@@ -90,7 +90,7 @@ fn lorenz_largest_exponent_is_0_906() {
         &mut Rk4::new(20),
         x0,
         &sampling(1.0, 10, 20, 5000),
-        &mut Strobes::default(),
+        &mut PoincareSamples::default(),
     )
     .unwrap();
     println!("Lorenz, RK4 h = 0.005: λ = {l_rk4:.4}");
@@ -99,7 +99,7 @@ fn lorenz_largest_exponent_is_0_906() {
 
 #[test]
 fn limit_cycle_has_zero_exponent_and_k() {
-    let mut w = Strobes::default();
+    let mut w = PoincareSamples::default();
     let l = flow_exponent(
         &VanDerPol,
         &mut Dopri5::new(1e-9, 1e-12),

@@ -387,7 +387,7 @@ impl Observer for TrueError {
         }
         Ok(())
     }
-    fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Self::Error> {
+    fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Self::Error> {
         Ok(())
     }
 }

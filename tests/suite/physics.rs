@@ -134,7 +134,7 @@ fn poincare(file: &str, periods: u32) -> (Vec<(f64, f64)>, Keep) {
     let mut keep = Keep::default();
     let report = balloon::job::observe(&s, &mut keep).unwrap();
     assert!(report.outcome.error.is_none());
-    let points = keep.strobes.iter().skip(1).map(|(_, _, x)| (x[0], x[1])).collect();
+    let points = keep.poincare.iter().skip(1).map(|(_, _, x)| (x[0], x[1])).collect();
     (points, keep)
 }
 

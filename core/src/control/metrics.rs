@@ -71,7 +71,7 @@ impl Observer for PeriodErrors {
         }
         Ok(())
     }
-    fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
+    fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
         Ok(())
     }
 }

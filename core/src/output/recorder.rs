@@ -231,7 +231,7 @@ impl Observer for Recorder {
         Ok(())
     }
 
-    fn strobe(&mut self, k: u64, t: f64, x: &State) -> io::Result<()> {
+    fn poincare(&mut self, k: u64, t: f64, x: &State) -> io::Result<()> {
         self.poincare.push(format_args!("{k},{t},{},{}", x[0], x[1]));
         self.poincare.end_row()?;
         if let Some(mcap) = &mut self.mcap {

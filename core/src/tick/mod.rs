@@ -130,8 +130,8 @@ pub trait Observer {
     type Error;
     /// A record at every tick, in order, the final instant included.
     fn record(&mut self, s: &Record) -> Result<(), Self::Error>;
-    /// A stroboscopic sample at `t = k·period`.
-    fn strobe(&mut self, k: u64, t: f64, x: &State) -> Result<(), Self::Error>;
+    /// A Poincaré sample (the stroboscopic section) at `t = k·period`.
+    fn poincare(&mut self, k: u64, t: f64, x: &State) -> Result<(), Self::Error>;
     /// Something the loop saw happen (a fault starting or ending, a
     /// controller restart), after the record of the tick it was seen at.
     fn event(&mut self, _event: &crate::wire::telemetry::EventMsg) -> Result<(), Self::Error> {
@@ -258,7 +258,7 @@ pub enum Between {
 /// fall in the tick starting at `t` with sample `x` (only `t` itself on the
 /// `last` tick). An instant on the tick is the sample; one between ticks is
 /// what `between(dt)` says, `dt` after `t`.
-pub fn strobe_tick<O: Observer>(
+pub fn poincare_tick<O: Observer>(
     observer: &mut O,
     next: &mut u64,
     schedule: &Schedule,
@@ -275,10 +275,10 @@ pub fn strobe_tick<O: Observer>(
             return Ok(());
         }
         if ts <= t + eps {
-            observer.strobe(*next, t, x)?;
+            observer.poincare(*next, t, x)?;
         } else {
             match between(ts - t) {
-                Between::At(xs) => observer.strobe(*next, ts, &xs)?,
+                Between::At(xs) => observer.poincare(*next, ts, &xs)?,
                 Between::Skip => {}
                 Between::NextTick => return Ok(()),
             }
@@ -305,7 +305,7 @@ where
 {
     let tick = schedule.tick;
     let mut x = x0;
-    let mut next_strobe = 0u64;
+    let mut next_poincare = 0u64;
     let mut n = 0u64;
     let mut last_recorded = (0.0, x0);
     let stop = |n, t, state, error| Outcome {
@@ -346,7 +346,7 @@ where
             Ok(xs) => Between::At(xs),
             Err(_) => Between::Skip,
         };
-        if let Err(error) = strobe_tick(observer, &mut next_strobe, schedule, t, &x, last, between) {
+        if let Err(error) = poincare_tick(observer, &mut next_poincare, schedule, t, &x, last, between) {
             return stop(n, t, x, Some(RunError::Observer { t, error }));
         }
         if last {
