@@ -54,7 +54,7 @@ impl Grid {
             values: self
                 .kinds
                 .iter()
-                .map(|&k| Value::new(toml::Value::String(kind_name(k).into())))
+                .map(|&k| Value::new(toml::Value::String(k.name().into())))
                 .collect(),
         };
         study::grid::Grid {
@@ -111,7 +111,7 @@ pub fn write_csv(path: &Path, rows: &[Row], amplitude: f64) -> io::Result<()> {
         writeln!(
             f,
             "{},{},{},{e},{pct},{},{}",
-            kind_name(r.kind),
+            r.kind.name(),
             r.kp,
             r.kd,
             r.stable,
@@ -119,15 +119,6 @@ pub fn write_csv(path: &Path, rows: &[Row], amplitude: f64) -> io::Result<()> {
         )?;
     }
     f.flush()
-}
-
-/// The kind as written in scenes and CSV.
-pub fn kind_name(kind: ControlKind) -> &'static str {
-    match kind {
-        ControlKind::None => "none",
-        ControlKind::Pd => "pd",
-        ControlKind::IlcPd => "ilc-pd",
-    }
 }
 
 /// The heat map of one kind: log10 of the steady error, stable region outlined.

@@ -316,8 +316,8 @@ pub fn realtime(base: &Scene, bin_dir: &std::path::Path, out: &std::path::Path) 
                     s.realtime.time_scale = 1.0 / (rate * s.run.tick * s.time_unit_seconds());
                 })
                 .map_err(|e| e.to_string())?;
-            let dir = out.join(format!("realtime-{rate}-{wait:?}").to_lowercase());
-            let instance = format!("tradeoff-{}-{rate}-{wait:?}", std::process::id());
+            let dir = out.join(format!("realtime-{rate}-{}", wait.name()));
+            let instance = format!("tradeoff-{}-{rate}-{}", std::process::id(), wait.name());
             let job = crate::launch::Launch {
                 scene: s,
                 instance,

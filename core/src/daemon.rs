@@ -33,8 +33,8 @@ impl SceneArgs {
     pub fn load_with(&self, defaults: &[&str], mode: Option<LoopMode>) -> Result<Scene, SceneError> {
         let mut overrides: Vec<String> = defaults.iter().map(|s| s.to_string()).collect();
         overrides.extend(self.overrides.iter().cloned());
-        if let Some(mode) = mode.and_then(|m| clap::ValueEnum::to_possible_value(&m)) {
-            overrides.push(format!("run.mode=\"{}\"", mode.get_name()));
+        if let Some(mode) = mode {
+            overrides.push(format!("run.mode=\"{}\"", mode.name()));
         }
         match &self.scene {
             Some(path) => Scene::load(path, &overrides),

@@ -16,7 +16,7 @@ use balloon_core::control::LearningSchedule;
 use balloon_core::ipc::{self, telemetry::TelemetryPublisher};
 use balloon_core::job::{self, Start};
 use balloon_core::output::{Latency, Percentiles, ServedCounts, Summary, Tracking};
-use balloon_core::scene::{ControlKind, LoopMode, Scene, WaitStrategy};
+use balloon_core::scene::{ControlKind, LoopMode, Scene};
 use balloon_core::tick::{Record, Served};
 use balloon_core::usage::cpu_time;
 use balloon_core::wire::telemetry::*;
@@ -507,12 +507,7 @@ pub fn scene_line(scene: &Scene) -> String {
         LoopMode::Lockstep => "lockstep".to_string(),
         LoopMode::Realtime => format!("realtime {:.0} Hz", 1.0 / scene.realtime_period_seconds()),
     };
-    let wait = match scene.realtime.wait {
-        WaitStrategy::Block => "block",
-        WaitStrategy::Spin => "spin",
-        WaitStrategy::Hybrid => "hybrid",
-        WaitStrategy::Paced => "paced",
-    };
+    let wait = scene.realtime.wait.name();
     let layer = if scene.passive.enabled {
         format!("G={}", scene.passive.g)
     } else {

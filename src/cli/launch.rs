@@ -30,8 +30,8 @@ fn preflight(bin_dir: &std::path::Path, args: &LaunchArgs) -> Result<(), (String
         command.args(["--set", set]);
     }
     // The plant checks the scene the daemons will run: with `--mode`.
-    if let Some(mode) = args.mode.and_then(|m| clap::ValueEnum::to_possible_value(&m)) {
-        command.args(["--mode", mode.get_name()]);
+    if let Some(mode) = args.mode {
+        command.args(["--mode", mode.name()]);
     }
     let out = command.output().map_err(|e| {
         let message = format!(

@@ -3,7 +3,7 @@
 use super::{fail, load_scene, progress_bar, set_jobs, Chain, SweepArgs};
 use crate::exit;
 use crate::scene::{ControlKind, Scene, SceneError};
-use crate::sweep::{self, kind_name, Grid, Row};
+use crate::sweep::{self, Grid, Row};
 use std::time::Instant;
 
 pub fn run(args: &SweepArgs) -> u8 {
@@ -35,7 +35,7 @@ pub fn run(args: &SweepArgs) -> u8 {
         return fail(format!("cannot write {}: {e}", csv.display()), exit::OUTPUT);
     }
     for &kind in &grid.kinds {
-        let png = args.out.join(format!("sweep-{}.png", kind_name(kind)));
+        let png = args.out.join(format!("sweep-{}.png", kind.name()));
         if let Err(e) = sweep::draw_heat_map(&png, &rows, kind, amplitude) {
             return fail(format!("cannot draw {e}"), exit::OUTPUT);
         }
@@ -48,10 +48,8 @@ pub fn run(args: &SweepArgs) -> u8 {
 fn parse(args: &SweepArgs, scene: &Scene) -> Result<Grid, SceneError> {
     let mut kinds = Vec::new();
     for name in args.kinds.split(',').map(str::trim) {
-        let kind = match name {
-            "pd" => ControlKind::Pd,
-            "ilc-pd" => ControlKind::IlcPd,
-            _ => return Err(SceneError::range("--kinds", name, "each kind must be pd or ilc-pd")),
+        let Some(kind) = [ControlKind::Pd, ControlKind::IlcPd].into_iter().find(|k| k.name() == name) else {
+            return Err(SceneError::range("--kinds", name, "each kind must be pd or ilc-pd"));
         };
         // Each kind must make a valid scene (ILC-PD needs whole ticks per period).
         scene.edit(|s| s.control.kind = kind)?;
@@ -82,7 +80,7 @@ fn report(rows: &[Row], kinds: &[ControlKind], wall: f64, amplitude: f64) {
             });
         println!(
             "{:>8} {:>6} {:>7} {:>9} {:>28}",
-            kind_name(kind),
+            kind.name(),
             of_kind.len(),
             stable,
             diverged,

@@ -117,10 +117,7 @@ pub fn run(args: &TradeoffArgs) -> u8 {
             // One row, shown rounded in the table and in full in the CSV.
             let cols = [
                 (r.rate_hz.to_string(), format!("{} Hz", r.rate_hz)),
-                (
-                    format!("{:?}", r.wait).to_lowercase(),
-                    format!("{:?}", r.wait).to_lowercase(),
-                ),
+                (r.wait.name().to_string(), r.wait.name().to_string()),
                 (r.ticks.to_string(), r.ticks.to_string()),
                 (r.late.to_string(), r.late.to_string()),
                 (r.missing.to_string(), r.missing.to_string()),

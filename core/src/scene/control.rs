@@ -15,6 +15,17 @@ pub enum ControlKind {
     IlcPd,
 }
 
+impl ControlKind {
+    /// The name a scene gives it (serde's spelling, in CSV and file names too).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Pd => "pd",
+            Self::IlcPd => "ilc-pd",
+        }
+    }
+}
+
 /// Where the controller's λ1' comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -111,7 +122,7 @@ impl Control {
             if let Some((key, _)) = learning.iter().find(|(_, set)| *set) {
                 return Err(SceneError::range(
                     "control.kind",
-                    format!("{:?}", self.kind).to_lowercase(),
+                    self.kind.name(),
                     format!("{key} shapes the learning of ilc-pd only: set control.kind = \"ilc-pd\" or leave it out"),
                 ));
             }

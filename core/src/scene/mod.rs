@@ -299,4 +299,23 @@ mod tests {
         let read = Scene::from_toml(&text, "written", &[]);
         assert_eq!(read, Ok(scene), "read back, the same scene");
     }
+
+    #[test]
+    fn an_enum_s_name_is_its_spelling_in_a_scene() {
+        fn spelling(value: impl Serialize) -> String {
+            serde_json::to_value(value).unwrap().as_str().unwrap().to_string()
+        }
+        for k in [ControlKind::None, ControlKind::Pd, ControlKind::IlcPd] {
+            assert_eq!(k.name(), spelling(k));
+        }
+        for w in [WaitStrategy::Block, WaitStrategy::Spin, WaitStrategy::Hybrid, WaitStrategy::Paced] {
+            assert_eq!(w.name(), spelling(w));
+        }
+        for m in [LoopMode::Lockstep, LoopMode::Realtime] {
+            assert_eq!(m.name(), spelling(m));
+        }
+        for d in [DriverKind::Model, DriverKind::MockRig, DriverKind::Replay, DriverKind::Modbus] {
+            assert_eq!(d.name(), spelling(d));
+        }
+    }
 }

@@ -20,6 +20,18 @@ pub enum WaitStrategy {
     Paced,
 }
 
+impl WaitStrategy {
+    /// The name a scene gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Block => "block",
+            Self::Spin => "spin",
+            Self::Hybrid => "hybrid",
+            Self::Paced => "paced",
+        }
+    }
+}
+
 /// How a daemon keeps its loop's CPUs from falling into deep idle between
 /// ticks (a halted CPU takes tens of µs to ms to wake).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

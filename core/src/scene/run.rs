@@ -19,6 +19,16 @@ pub enum LoopMode {
     Realtime,
 }
 
+impl LoopMode {
+    /// The name a scene gives it (and `--mode`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Lockstep => "lockstep",
+            Self::Realtime => "realtime",
+        }
+    }
+}
+
 /// The integrator stepping each tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
