@@ -10,7 +10,7 @@ use balloon_core::job;
 use balloon_core::model::State;
 use balloon_core::scene::{ControlKind, RawScene};
 use balloon_core::tick::{Record, Served};
-use balloon_plant::cycle::{LinkFigures, Watcher};
+use balloon_plant::cycle::{LinkStatus, Watcher};
 use balloon_plant::telemetry::{Telemetry, RING};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use std::time::{Duration, Instant};
@@ -26,9 +26,9 @@ fn push(c: &mut Criterion) {
     let start = job::start(&scene).unwrap();
     let instance = format!("bench-telemetry-tick-{}", std::process::id());
     let mut telemetry = Telemetry::start(&scene, &start, &format!("{instance}/telemetry"), &instance);
-    let link = LinkFigures {
+    let link = LinkStatus {
         round_trip_ns: Some(2000),
-        ..LinkFigures::default()
+        ..LinkStatus::default()
     };
     let mut n = 0u64;
     c.bench_function("telemetry tick (push one record)", |b| {

@@ -36,9 +36,9 @@ pub trait TickExchange {
     /// Send tick `sample.seq`'s sample (as it goes on the wire, without the
     /// link's own flags); what to apply over the tick.
     fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop>;
-    /// The link's figures after the last exchange, for the telemetry.
-    fn figures(&self) -> LinkFigures {
-        LinkFigures::default()
+    /// The link's status after the last exchange, for the telemetry.
+    fn link_status(&self) -> LinkStatus {
+        LinkStatus::default()
     }
     /// When the tick awaited last was due on the wall clock (realtime; a
     /// lockstep tick has no instant).
@@ -47,10 +47,10 @@ pub trait TickExchange {
     }
 }
 
-/// What the link knows after a tick's exchange: what the telemetry shows
-/// live (summary.json has the whole run's figures at the end).
+/// The link's status after a tick's exchange, as counts so far: what the
+/// telemetry shows live (summary.json has the whole run's figures at the end).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct LinkFigures {
+pub struct LinkStatus {
     /// Answers so far: on time, late, missing (realtime: closed samples).
     pub on_time: u64,
     pub late: u64,
@@ -71,9 +71,9 @@ pub struct LinkFigures {
 }
 
 /// The faults and restarts that `now` shows against `before`, the link's
-/// figures a tick earlier, as events at `t`: for the telemetry and the
+/// status a tick earlier, as events at `t`: for the telemetry and the
 /// recording (`run.mcap`), in the same words.
-pub fn events(before: &LinkFigures, now: &LinkFigures, t: f64, mut emit: impl FnMut(EventMsg)) {
+pub fn events(before: &LinkStatus, now: &LinkStatus, t: f64, mut emit: impl FnMut(EventMsg)) {
     if now.peer_restarts > before.peer_restarts {
         let text = format!("controller restarted ({} so far)", now.peer_restarts);
         emit(EventMsg::new(EVENT_CONTROLLER_RESTART, t, None, &text));
@@ -104,9 +104,9 @@ pub fn events(before: &LinkFigures, now: &LinkFigures, t: f64, mut emit: impl Fn
 }
 
 /// Who watches the cycle live: each tick's record, how its reading was, and
-/// the link's figures (the plant's [`Telemetry`](crate::telemetry::Telemetry)).
+/// the link's status (the plant's [`Telemetry`](crate::telemetry::Telemetry)).
 pub trait Watcher {
-    fn tick(&mut self, record: &Record, stale: bool, dropped_readings: u64, link: &LinkFigures);
+    fn tick(&mut self, record: &Record, stale: bool, dropped_readings: u64, link: &LinkStatus);
 }
 
 /// How a run through a driver ended.
@@ -141,11 +141,11 @@ pub fn run<D: Driver, X: TickExchange, O: Observer>(
     driver: &mut D,
     link: &mut X,
     observer: &mut O,
-    mut sides: Sides<'_>,
+    mut attached: Attachments<'_>,
     setup: &Setup,
 ) -> CycleOutcome<O::Error> {
     let mut dropped = 0;
-    let mut outcome = ticks(driver, link, observer, &mut sides, &mut dropped, setup);
+    let mut outcome = ticks(driver, link, observer, &mut attached, &mut dropped, setup);
     let safe_volts = setup.safe_volts;
     let deactivated = driver.deactivate();
     let left_volts = deactivated.as_ref().ok().copied();
@@ -170,10 +170,10 @@ pub fn run<D: Driver, X: TickExchange, O: Observer>(
     }
 }
 
-/// What else a cycle feeds besides its observer: the driver's log, the
-/// telemetry.
+/// What is attached to a cycle besides its observer: the driver's log and
+/// the telemetry it feeds, the loop thread whose usage it counts.
 #[derive(Default)]
-pub struct Sides<'a> {
+pub struct Attachments<'a> {
     pub log: Option<&'a mut DriverLog>,
     pub watcher: Option<&'a mut dyn Watcher>,
     /// The loop thread's usage, counted from the first tick on.
@@ -184,7 +184,7 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
     driver: &mut D,
     link: &mut X,
     observer: &mut O,
-    sides: &mut Sides<'_>,
+    attached: &mut Attachments<'_>,
     dropped: &mut u64,
     setup: &Setup,
 ) -> Outcome<O::Error> {
@@ -233,13 +233,13 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
         return stop(None, device(0.0, e));
     }
     let mut next_poincare = 0u64;
-    let mut last_figures = LinkFigures::default();
+    let mut last_status = LinkStatus::default();
     // Before tick 0 the driver holds what activation left: the safe voltage.
     let mut applied = Applied {
         seq: None,
         voltage: scales.from_volts(setup.safe_volts),
     };
-    if let Some(thread) = sides.thread {
+    if let Some(thread) = attached.thread {
         thread.ticks_begin();
     }
     for n in 0..=schedule.ticks {
@@ -301,7 +301,7 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
         // Stroboscopic instants between ticks: where the driver can tell (a
         // simulated one), else at the next tick.
         let between = |dt| driver.truth_ahead(dt).map_or(Between::NextTick, Between::At);
-        let figures = link.figures();
+        let status = link.link_status();
         let recorded = observer.record(&record).and_then(|()| {
             tick::poincare_tick(
                 observer,
@@ -313,24 +313,24 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
                 between,
             )?;
             let mut told = Ok(());
-            events(&last_figures, &figures, t, |e| {
+            events(&last_status, &status, t, |e| {
                 if told.is_ok() {
                     told = observer.event(&e);
                 }
             });
             told
         });
-        last_figures = figures;
+        last_status = status;
         if let Err(error) = recorded {
             // The row did not reach the trace (a full disk): the last whole
             // one is the previous tick's.
             return stop(last, RunError::Observer { t, error });
         }
-        if let Some(log) = sides.log.as_deref_mut() {
+        if let Some(log) = attached.log.as_deref_mut() {
             log.row(&reading, commanded, volts);
         }
-        if let Some(watcher) = sides.watcher.as_deref_mut() {
-            watcher.tick(&record, stale, *dropped, &figures);
+        if let Some(watcher) = attached.watcher.as_deref_mut() {
+            watcher.tick(&record, stale, *dropped, &status);
         }
         last = Some((n, t, state));
     }
@@ -490,7 +490,7 @@ mod tests {
 
     fn cycle<D: Driver>(driver: &mut D, link: &mut FakeLink) -> (CycleOutcome<Infallible>, u64) {
         let mut count = Count::default();
-        let finished = run(driver, link, &mut count, Sides::default(), &SETUP);
+        let finished = run(driver, link, &mut count, Attachments::default(), &SETUP);
         (finished, count.0)
     }
 

@@ -5,7 +5,7 @@
 //! [`Port`], so that they run in unit tests against a fake clock and a
 //! scripted controller, with no process and no sleep.
 
-use crate::cycle::LinkFigures;
+use crate::cycle::LinkStatus;
 use crate::watchdog::Watchdog;
 use balloon_core::control::ControlTerms;
 use balloon_core::ipc::{Link, LinkError, Pacer, PeerWait, Received, Wake};
@@ -200,14 +200,14 @@ impl Answers {
 /// The link's figures both pacings share: the last round trip, restarts,
 /// the watchdog's outage and faults, whether the applied command's law
 /// learned (the realtime pacing adds its schedule's figures).
-pub fn figures<P: Port>(port: &P, answers: &Answers, watchdog: &Watchdog, applied: Option<&CommandMsg>) -> LinkFigures {
-    LinkFigures {
+pub fn link_status<P: Port>(port: &P, answers: &Answers, watchdog: &Watchdog, applied: Option<&CommandMsg>) -> LinkStatus {
+    LinkStatus {
         round_trip_ns: answers.last_round_trip,
         peer_restarts: port.peer_restarts(),
         outage: watchdog.outage(),
         faults: watchdog.faults(),
         frozen: applied.is_some_and(|c| c.flags & COMMAND_FROZEN != 0),
-        ..LinkFigures::default()
+        ..LinkStatus::default()
     }
 }
 

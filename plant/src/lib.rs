@@ -26,7 +26,7 @@ use balloon_core::output::{IpcStats, LoopStats, Summary};
 use balloon_core::scene::{DriverKind, LoopMode, Scene};
 use balloon_core::scheduling::{Claim, Request, Role, SchedulingError};
 use balloon_core::wire::{NodeNames, ServiceNames};
-use cycle::Sides;
+use cycle::Attachments;
 use driver_log::DriverLog;
 use exchange::IpcPort;
 use std::path::PathBuf;
@@ -117,7 +117,7 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             ),
         };
         let thread = claim.enter_loop();
-        let sides = Sides {
+        let attached = Attachments {
             log: log.as_mut(),
             watcher: telemetry.as_mut().map(|t| t as &mut dyn cycle::Watcher),
             thread: Some(&thread),
@@ -125,13 +125,13 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
         let (report, driver, stats) = match scene.run.mode {
             LoopMode::Lockstep => {
                 let mut link = lockstep::Lockstep::new(port, scene);
-                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, sides);
+                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, attached);
                 (report, driver, link.finish())
             }
             LoopMode::Realtime => {
                 let mut link = realtime::Realtime::new(port, scene);
                 recorder.start_wall_clock(1e9 * scene.time_unit_seconds() * scene.realtime.time_scale);
-                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, sides);
+                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, attached);
                 (report, driver, link.finish())
             }
         };

@@ -7,7 +7,7 @@
 //! on at a useful pace, and any answer (even to an older sample) brings the
 //! full wait back.
 
-use crate::cycle::{TickExchange, LinkFigures, TickCommand};
+use crate::cycle::{TickExchange, LinkStatus, TickCommand};
 use crate::exchange::{self, Answers, Port};
 use crate::watchdog::Watchdog;
 use balloon_core::output::{Fault, IpcStats, RealtimeStats};
@@ -64,8 +64,8 @@ impl<P: Port> TickExchange for Lockstep<P> {
 
     /// Lockstep keeps no schedule and counts no late answers: a tick waits
     /// for its own.
-    fn figures(&self) -> LinkFigures {
-        exchange::figures(&self.port, &self.answers, &self.watchdog, self.applied.as_ref())
+    fn link_status(&self) -> LinkStatus {
+        exchange::link_status(&self.port, &self.answers, &self.watchdog, self.applied.as_ref())
     }
 
     fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop> {

@@ -12,7 +12,7 @@
 //! Everything here sees the clock and the link through a [`Port`]: the unit
 //! tests below drive it with a fake clock and a scripted controller.
 
-use crate::cycle::{TickExchange, LinkFigures, TickCommand};
+use crate::cycle::{TickExchange, LinkStatus, TickCommand};
 use crate::exchange::{self, Answers, Port};
 use crate::ledger::Ledger;
 use crate::watchdog::Watchdog;
@@ -153,13 +153,13 @@ impl<P: Port> TickExchange for Realtime<P> {
         self.last_due
     }
 
-    fn figures(&self) -> LinkFigures {
-        LinkFigures {
+    fn link_status(&self) -> LinkStatus {
+        LinkStatus {
             on_time: self.ledger.on_time,
             late: self.ledger.late,
             missing: self.ledger.missing,
             lateness_ns: Some(self.last_lateness),
-            ..exchange::figures(&self.port, &self.answers, &self.watchdog, self.applied.as_ref())
+            ..exchange::link_status(&self.port, &self.answers, &self.watchdog, self.applied.as_ref())
         }
     }
 

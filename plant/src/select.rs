@@ -1,6 +1,6 @@
 //! `plant.driver` → the driver the scene asks for, run through the [`cycle`](crate::cycle).
 
-use crate::cycle::{self, TickExchange, CycleOutcome, Sides};
+use crate::cycle::{self, TickExchange, CycleOutcome, Attachments};
 use crate::driver::mock_rig::{Imperfections, MockRig};
 use crate::driver::modbus::ModbusDriver;
 use crate::driver::model::ModelDriver;
@@ -66,7 +66,7 @@ pub fn run<X: TickExchange>(
     prepared: Prepared,
     link: &mut X,
     recorder: &mut Recorder,
-    sides: Sides<'_>,
+    attached: Attachments<'_>,
 ) -> (Findings<std::io::Error>, DriverStats) {
     let started = Instant::now();
     let (scales, safe) = boundary(scene);
@@ -75,7 +75,7 @@ pub fn run<X: TickExchange>(
         start,
         link,
         recorder,
-        sides,
+        attached,
         scales,
         safe,
     };
@@ -112,7 +112,7 @@ struct Context<'a, 's, X> {
     start: &'a Start,
     link: &'a mut X,
     recorder: &'a mut Recorder,
-    sides: Sides<'s>,
+    attached: Attachments<'s>,
     scales: Scales,
     /// The safe voltage, V.
     safe: f64,
@@ -125,7 +125,7 @@ impl<X: TickExchange> Context<'_, '_, X> {
             scales: self.scales,
             safe_volts: self.safe,
         };
-        cycle::run(driver, self.link, self.recorder, self.sides, &setup)
+        cycle::run(driver, self.link, self.recorder, self.attached, &setup)
     }
 }
 

@@ -6,12 +6,12 @@
 //! and of the link's figures, no system call, no lock): the loop never
 //! waits for telemetry, and with the ring full the record is dropped and
 //! counted. A thread of its own drains the ring every few milliseconds,
-//! keeps the books a watcher wants — the recorder's own [`Tracking`] (so a
+//! keeps the figures a watcher wants — the recorder's own [`Tracking`] (so a
 //! record's λ1d and error are `trace.csv`'s), the latency histograms — and
 //! publishes a message when it holds [`TELEMETRY_RECORDS`] ticks or
 //! [`FLUSH_EVERY`] has passed. Readers never reach the tick thread at all.
 
-use crate::cycle::{self, LinkFigures, Watcher};
+use crate::cycle::{self, LinkStatus, Watcher};
 use balloon_core::control::LearningSchedule;
 use balloon_core::ipc::{self, telemetry::TelemetryPublisher};
 use balloon_core::job::{self, Start};
@@ -42,7 +42,7 @@ pub struct TickEntry {
     pub record: Record,
     pub stale: bool,
     pub dropped_readings: u64,
-    pub link: LinkFigures,
+    pub link: LinkStatus,
     /// Ticks the ring had no room for before this one.
     pub lost: u64,
 }
@@ -53,7 +53,7 @@ pub struct TickEntry {
 enum Entry {
     Tick(TickEntry),
     /// The run is over: how it ended, and the final figures.
-    End(Box<EndOfRun>, Handed),
+    End(Box<EndOfRun>, HandoffCounts),
 }
 
 /// How the run ended, for the last message.
@@ -66,7 +66,7 @@ pub struct EndOfRun {
 /// What the tick thread handed over in all: the ticks recorded, and those
 /// the ring had no room for (the last ones among them, too).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Handed {
+pub struct HandoffCounts {
     pub ticks: u64,
     pub lost: u64,
 }
@@ -74,7 +74,7 @@ pub struct Handed {
 /// The tick thread's end: hands each tick to the telemetry thread.
 pub struct Telemetry {
     tx: rtrb::Producer<Entry>,
-    handed: Handed,
+    handed: HandoffCounts,
     thread: Option<JoinHandle<()>>,
 }
 
@@ -83,11 +83,11 @@ impl Telemetry {
     /// that cannot be opened is logged and leaves the loop without telemetry.
     pub fn start(scene: &Scene, start: &Start, name: &str, node_name: &str) -> Self {
         let (tx, rx) = rtrb::RingBuffer::new(RING);
-        let books = Books::new(scene, start);
+        let composer = TelemetryComposer::new(scene, start);
         let (name, node_name) = (name.to_string(), node_name.to_string());
         let thread = std::thread::Builder::new()
             .name("telemetry".into())
-            .spawn(move || publish(rx, books, &name, &node_name));
+            .spawn(move || publish(rx, composer, &name, &node_name));
         let thread = match thread {
             Ok(t) => Some(t),
             Err(e) => {
@@ -97,7 +97,7 @@ impl Telemetry {
         };
         Self {
             tx,
-            handed: Handed::default(),
+            handed: HandoffCounts::default(),
             thread,
         }
     }
@@ -138,7 +138,7 @@ impl Drop for Telemetry {
 }
 
 impl Watcher for Telemetry {
-    fn tick(&mut self, record: &Record, stale: bool, dropped_readings: u64, link: &LinkFigures) {
+    fn tick(&mut self, record: &Record, stale: bool, dropped_readings: u64, link: &LinkStatus) {
         let entry = Entry::Tick(TickEntry {
             record: *record,
             stale,
@@ -154,14 +154,14 @@ impl Watcher for Telemetry {
 }
 
 /// The telemetry thread: open the service, serve the run, say what it cost.
-fn publish(rx: rtrb::Consumer<Entry>, books: Books, name: &str, node_name: &str) {
+fn publish(rx: rtrb::Consumer<Entry>, composer: TelemetryComposer, name: &str, node_name: &str) {
     yield_to_the_loop();
     let (_node, publisher) = match open(name, node_name) {
         Ok(opened) => opened,
         Err(e) => return tracing::warn!("no telemetry for this run: {}", balloon_core::daemon::Chain(&e)),
     };
     let opened = thread_cpu();
-    let ticks = serve(rx, books, |msg| {
+    let ticks = serve(rx, composer, |msg| {
         if let Err(e) = publisher.send(msg) {
             tracing::debug!("telemetry message lost: {e}");
         }
@@ -213,9 +213,9 @@ fn thread_cpu() -> Duration {
     clock_gettime(ClockId::CLOCK_THREAD_CPUTIME_ID).map_or(Duration::ZERO, Duration::from)
 }
 
-/// Drain `rx` into `books` and publish through `send` until the run ends
+/// Drain `rx` into `composer` and publish through `send` until the run ends
 /// (or the plant is gone without saying so); the ticks taken.
-fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&TelemetryMsg)) -> u64 {
+fn serve(mut rx: rtrb::Consumer<Entry>, mut composer: TelemetryComposer, mut send: impl FnMut(&TelemetryMsg)) -> u64 {
     let mut last_flush = Instant::now();
     loop {
         let mut got = false;
@@ -223,20 +223,20 @@ fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&
             got = true;
             match entry {
                 Entry::Tick(tick) => {
-                    if books.tick(&tick) {
-                        books.flush(Instant::now(), &mut send);
+                    if composer.tick(&tick) {
+                        composer.flush(Instant::now(), &mut send);
                         last_flush = Instant::now();
                     }
                 }
                 Entry::End(ending, handed) => {
-                    books.end(&ending, handed, &mut send);
-                    return books.msg.status.ticks;
+                    composer.end(&ending, handed, &mut send);
+                    return composer.msg.status.ticks;
                 }
             }
         }
         let now = Instant::now();
-        if now.duration_since(last_flush) >= FLUSH_EVERY && books.pending() {
-            books.flush(now, &mut send);
+        if now.duration_since(last_flush) >= FLUSH_EVERY && composer.pending() {
+            composer.flush(now, &mut send);
             last_flush = now;
         }
         if rx.is_abandoned() && rx.is_empty() {
@@ -244,13 +244,13 @@ fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&
                 text: "the plant stopped".into(),
                 summary: None,
             };
-            let status = &books.msg.status;
-            let handed = Handed {
+            let status = &composer.msg.status;
+            let handed = HandoffCounts {
                 ticks: status.ticks,
                 lost: status.records_dropped,
             };
-            books.end(&ending, handed, &mut send);
-            return books.msg.status.ticks;
+            composer.end(&ending, handed, &mut send);
+            return composer.msg.status.ticks;
         }
         if !got {
             std::thread::sleep(IDLE);
@@ -258,9 +258,10 @@ fn serve(mut rx: rtrb::Consumer<Entry>, mut books: Books, mut send: impl FnMut(&
     }
 }
 
-/// The books the telemetry keeps, and the message being filled: pure, fed
-/// ticks and told when to flush (the unit tests below drive it directly).
-pub struct Books {
+/// What composes the telemetry's messages: the figures it keeps and the
+/// message being filled; pure, fed ticks and told when to flush (the unit
+/// tests below drive it directly).
+pub struct TelemetryComposer {
     msg: Box<TelemetryMsg>,
     tracking: Option<Tracking>,
     learning: Option<LearningSchedule>,
@@ -269,14 +270,14 @@ pub struct Books {
     /// Events not yet in a message (more than a message holds).
     events: VecDeque<EventMsg>,
     /// The link's figures at the last tick, to see what changed.
-    last: LinkFigures,
+    last: LinkStatus,
     last_t: f64,
     realtime: bool,
     started: Option<(Instant, std::time::Duration)>,
     percentiles_at: Option<Instant>,
 }
 
-impl Books {
+impl TelemetryComposer {
     pub fn new(scene: &Scene, start: &Start) -> Self {
         let closed = scene.control.kind != ControlKind::None;
         let tracking = job::tracking(scene, start);
@@ -305,7 +306,7 @@ impl Books {
             lateness: Latency::new(),
             round_trip: Latency::new(),
             events: VecDeque::new(),
-            last: LinkFigures::default(),
+            last: LinkStatus::default(),
             last_t: 0.0,
             realtime,
             started: None,
@@ -434,7 +435,7 @@ impl Books {
 
     /// The last message: the run's end, with the summary's figures where
     /// there is one (so the last status says what summary.json says).
-    pub fn end(&mut self, ending: &EndOfRun, handed: Handed, send: &mut impl FnMut(&TelemetryMsg)) {
+    pub fn end(&mut self, ending: &EndOfRun, handed: HandoffCounts, send: &mut impl FnMut(&TelemetryMsg)) {
         let end = EventMsg::new(EVENT_RUN_END, self.last_t, None, &ending.text);
         self.events.push_back(end);
         // Events that do not fit go out in messages before the last.
@@ -521,7 +522,7 @@ pub fn scene_line(scene: &Scene) -> String {
 
 #[cfg(test)]
 mod tests {
-    //! The books by plain calls: what each message carries for known ticks.
+    //! The composer by plain calls: what each message carries for known ticks.
 
     use super::*;
     use balloon_core::control::ControlTerms;
@@ -560,7 +561,7 @@ mod tests {
         }
     }
 
-    fn entry(n: u64, served: Served, link: LinkFigures) -> TickEntry {
+    fn entry(n: u64, served: Served, link: LinkStatus) -> TickEntry {
         TickEntry {
             record: record(n, served),
             stale: n == 7,
@@ -570,16 +571,16 @@ mod tests {
         }
     }
 
-    fn feed(books: &mut Books, entries: impl IntoIterator<Item = TickEntry>) -> Vec<TelemetryMsg> {
+    fn feed(composer: &mut TelemetryComposer, entries: impl IntoIterator<Item = TickEntry>) -> Vec<TelemetryMsg> {
         let mut sent = Vec::new();
         let mut send = |m: &TelemetryMsg| sent.push(*m);
         for e in entries {
-            if books.tick(&e) {
-                books.flush(Instant::now(), &mut send);
+            if composer.tick(&e) {
+                composer.flush(Instant::now(), &mut send);
             }
         }
-        if books.pending() {
-            books.flush(Instant::now(), &mut send);
+        if composer.pending() {
+            composer.flush(Instant::now(), &mut send);
         }
         sent
     }
@@ -589,7 +590,7 @@ mod tests {
         let scene = scene();
         let start = job::start(&scene).unwrap();
         let lambda_eq = start.lambda_eq().unwrap();
-        let mut books = Books::new(&scene, &start);
+        let mut composer = TelemetryComposer::new(&scene, &start);
         let served = |n: u64| match n % 5 {
             0 => Served::Late,
             1 => Served::Planned,
@@ -597,8 +598,8 @@ mod tests {
             _ => Served::Fresh,
         };
         let sent = feed(
-            &mut books,
-            (0..150).map(|n| entry(n, served(n), LinkFigures::default())),
+            &mut composer,
+            (0..150).map(|n| entry(n, served(n), LinkStatus::default())),
         );
         // 150 ticks: two full messages and the rest, numbered in order.
         let lens: Vec<_> = sent.iter().map(|m| (m.batch, m.records_len)).collect();
@@ -638,8 +639,8 @@ mod tests {
     #[test]
     fn outages_and_restarts_become_events_with_their_times() {
         let scene = scene();
-        let mut books = Books::new(&scene, &job::start(&scene).unwrap());
-        let link = |n: u64| LinkFigures {
+        let mut composer = TelemetryComposer::new(&scene, &job::start(&scene).unwrap());
+        let link = |n: u64| LinkStatus {
             outage: match n {
                 10..=14 => Some((4.5, false)),
                 15..=19 => Some((4.5, true)),
@@ -648,9 +649,9 @@ mod tests {
             faults: u64::from(n >= 20),
             peer_restarts: u64::from(n >= 18),
             on_time: n,
-            ..LinkFigures::default()
+            ..LinkStatus::default()
         };
-        let sent = feed(&mut books, (0..30).map(|n| entry(n, Served::Fresh, link(n))));
+        let sent = feed(&mut composer, (0..30).map(|n| entry(n, Served::Fresh, link(n))));
         let events: Vec<(u32, f64, String)> = sent
             .iter()
             .flat_map(|m| m.events().iter().map(|e| (e.kind, e.t, e.text().to_string())))
@@ -683,38 +684,38 @@ mod tests {
     #[test]
     fn the_ilc_state_follows_the_ramp_and_freezes_when_nothing_is_learned() {
         let scene = scene();
-        let mut books = Books::new(&scene, &job::start(&scene).unwrap());
-        let state = |books: &mut Books, n: u64, link: LinkFigures| {
+        let mut composer = TelemetryComposer::new(&scene, &job::start(&scene).unwrap());
+        let state = |composer: &mut TelemetryComposer, n: u64, link: LinkStatus| {
             let mut e = entry(n, Served::Fresh, link);
             e.stale = false;
-            books.tick(&e);
-            (books.msg.status.ilc, books.msg.status.k_ilc)
+            composer.tick(&e);
+            (composer.msg.status.ilc, composer.msg.status.k_ilc)
         };
-        let quiet = LinkFigures::default();
+        let quiet = LinkStatus::default();
         // T = 125: K_ILC = tanh(0.5).
-        assert_eq!(state(&mut books, 250, quiet), (ILC_RAMPING, 0.5f64.tanh()));
-        assert_eq!(state(&mut books, 600, quiet).0, ILC_LEARNING);
-        let frozen = LinkFigures { frozen: true, ..quiet };
-        assert_eq!(state(&mut books, 601, frozen).0, ILC_FROZEN);
-        let safe = LinkFigures {
+        assert_eq!(state(&mut composer, 250, quiet), (ILC_RAMPING, 0.5f64.tanh()));
+        assert_eq!(state(&mut composer, 600, quiet).0, ILC_LEARNING);
+        let frozen = LinkStatus { frozen: true, ..quiet };
+        assert_eq!(state(&mut composer, 601, frozen).0, ILC_FROZEN);
+        let safe = LinkStatus {
             outage: Some((300.0, true)),
             ..quiet
         };
-        assert_eq!(state(&mut books, 602, safe).0, ILC_FROZEN);
+        assert_eq!(state(&mut composer, 602, safe).0, ILC_FROZEN);
     }
 
     #[test]
     fn the_last_message_says_the_run_ended_with_the_summarys_figures() {
         let scene = scene();
-        let mut books = Books::new(&scene, &job::start(&scene).unwrap());
+        let mut composer = TelemetryComposer::new(&scene, &job::start(&scene).unwrap());
         let mut sent = Vec::new();
-        books.tick(&entry(0, Served::Fresh, LinkFigures::default()));
+        composer.tick(&entry(0, Served::Fresh, LinkStatus::default()));
         let ending = EndOfRun {
             text: "the run is complete (exit 0)".into(),
             summary: None,
         };
-        let handed = Handed { ticks: 3, lost: 2 };
-        books.end(&ending, handed, &mut |m: &TelemetryMsg| sent.push(*m));
+        let handed = HandoffCounts { ticks: 3, lost: 2 };
+        composer.end(&ending, handed, &mut |m: &TelemetryMsg| sent.push(*m));
         let last = sent.last().unwrap();
         assert!(last.ended());
         // The last ticks may not have fitted in the ring: the end counts them.
