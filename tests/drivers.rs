@@ -328,9 +328,9 @@ fn the_laser_rig_scene_tracks_within_its_bound() {
 }
 
 #[test]
-fn the_sim_driver_takes_poincare_points_between_ticks_as_simulate_does() {
+fn the_model_driver_takes_poincare_points_between_ticks_as_simulate_does() {
     // PD with Ω = 0.12345: the period 50.897… is no whole number of ticks,
-    // so each stroboscopic instant lies between two; the sim driver
+    // so each stroboscopic instant lies between two; the model driver
     // integrates a copy to it, as `balloon simulate` does.
     let sets = [
         "load.omega=0.12345",

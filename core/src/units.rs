@@ -3,7 +3,7 @@
 //! Hardware speaks SI, the core does not. Every crossing goes through one
 //! [`Scales`], so a value that leaves and comes back takes the same two
 //! roundings wherever it crosses: that is what keeps `balloon simulate` and
-//! the plant daemon's `sim` driver equal bit for bit.
+//! the plant daemon's `model` driver equal bit for bit.
 
 use crate::scene::Scene;
 

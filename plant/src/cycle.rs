@@ -191,7 +191,7 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
     let (schedule, scales) = (&setup.schedule, &setup.scales);
     let tick = schedule.tick;
     let mut last: Option<(u64, f64, State)> = None;
-    // `ticks`: those integrated, as `sim::run` counts them, each with its
+    // `ticks`: those integrated, as `tick::run` counts them, each with its
     // row: the trace has `ticks + 1` rows (T = 0's, then one a tick) however
     // the run stopped. A stop before tick n's reading (a signal, the model
     // failing towards n, a device that gave none) leaves n − 1; a stop after

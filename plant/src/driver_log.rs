@@ -1,6 +1,6 @@
 //! `driver.csv`: what crossed the driver boundary each tick, in SI units —
 //! the reading as the sensor gave it and the voltage commanded and applied —
-//! written for every driver but `sim` (whose readings are the trace itself).
+//! written for every driver but `model` (whose readings are the trace itself).
 //! This is where a rig's imperfections show: compare `stretch` with the
 //! trace's `lambda1`, `volts_applied` with `volts_commanded`. Like the trace,
 //! it is written by a thread of its own ([`CsvFile`]): the tick only builds

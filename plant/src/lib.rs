@@ -1,12 +1,12 @@
-//! The plant daemon: the balloon model (today; an amplifier and a stretch
-//! sensor tomorrow) in a tick loop, publishing each stretch sample over
-//! iceoryx2 and applying the controller's voltage.
+//! The plant daemon: the balloon (the model, or a real amplifier and stretch
+//! sensor behind a DAQ box) in a tick loop, publishing each stretch sample
+//! over iceoryx2 and applying the controller's voltage.
 //!
-//! Each tick it reads its [`driver`] (`plant.driver`: the model, a mock rig or
-//! a replay; a real amplifier and sensor tomorrow), exchanges the reading for
-//! a command with the controller, and writes the command to the driver
-//! ([`cycle`]). With the `sim` driver a lockstep run reproduces the
-//! single-process `balloon simulate` bit for bit.
+//! Each tick it reads its [`driver`] (`plant.driver`: the model, a mock rig,
+//! a replay or a DAQ box on Modbus), exchanges the reading for a command with
+//! the controller, and writes the command to the driver ([`cycle`]). With the
+//! `model` driver a lockstep run reproduces the single-process
+//! `balloon simulate` bit for bit.
 
 pub mod cycle;
 pub mod daq_emulator;

@@ -59,7 +59,7 @@ impl VoltageSource for OpenLoop {
 /// over the tick (zero-order hold, as an amplifier holds its input).
 ///
 /// λ1' and the voltage cross the unit boundary as they do between the plant
-/// daemon's loop and its `sim` driver (to SI and back), so this loop and the
+/// daemon's loop and its `model` driver (to SI and back), so this loop and the
 /// daemons compute the same numbers bit for bit.
 pub struct ClosedLoop<C> {
     pub controller: C,
