@@ -93,7 +93,7 @@ class Sample(ctypes.Structure):
         ("applied_seq", ctypes.c_uint64),
         ("applied_voltage", ctypes.c_double),
         # When lambda1 was measured: t, for this plant reads the model at the tick.
-        ("measured_t", ctypes.c_double),
+        ("reading_t", ctypes.c_double),
     ]
 
     @staticmethod

@@ -496,7 +496,7 @@ fn a_restarted_controller_misses_max_restarts_0() {
         .unwrap();
     assert_eq!(e.met, Some(false), "{e:?}");
     assert_eq!(
-        e.measured,
+        e.observed,
         Some(balloon::output::expectations::Value::One(1.0)),
         "{e:?}"
     );

@@ -334,7 +334,7 @@ mod tests {
             law.command(&Sample {
                 n,
                 t,
-                measured_t: t,
+                reading_t: t,
                 lambda1: 1.8 + 0.01 * (t * 0.3).sin(),
                 lambda1_dot: Some(0.0),
                 learn: true,
@@ -597,7 +597,7 @@ mod tests {
             let v_max = scene.control.v_max;
             for n in 0..ticks as u64 {
                 let t = n as f64 * scene.run.tick;
-                let terms = law.command(&Sample { n, t, measured_t: t, lambda1: 1.8, lambda1_dot: Some(0.0), learn: true, stale: false });
+                let terms = law.command(&Sample { n, t, reading_t: t, lambda1: 1.8, lambda1_dot: Some(0.0), learn: true, stale: false });
                 prop_assert!(
                     terms.voltage.is_finite() && terms.voltage >= 0.0 && v_max.is_none_or(|m| terms.voltage <= m),
                     "tick {n}: {}", terms.voltage

@@ -255,13 +255,13 @@ pub fn answer(
     safe: &ControlTerms,
     plan: bool,
 ) -> CommandMsg {
-    if !(msg.lambda1.is_finite() && msg.lambda1 > 0.0 && msg.t.is_finite() && msg.measured_t.is_finite()) {
+    if !(msg.lambda1.is_finite() && msg.lambda1 > 0.0 && msg.t.is_finite() && msg.reading_t.is_finite()) {
         tracing::warn!(
             seq = msg.seq,
             "unusable sample (λ1 = {}, t = {}, measured at {}): safe voltage",
             msg.lambda1,
             msg.t,
-            msg.measured_t
+            msg.reading_t
         );
         return CommandMsg::from_terms(msg.seq, msg.t, safe);
     }
@@ -286,7 +286,7 @@ pub fn answer(
     let sample = Sample {
         n: msg.seq,
         t: msg.t,
-        measured_t: msg.measured_t,
+        reading_t: msg.reading_t,
         lambda1: msg.lambda1,
         lambda1_dot: if use_rate { msg.rate() } else { None },
         learn,
@@ -349,7 +349,7 @@ mod tests {
             version: WIRE_VERSION,
             applied_seq: seq.wrapping_sub(1),
             applied_voltage: 0.1,
-            measured_t: seq as f64 * 0.01,
+            reading_t: seq as f64 * 0.01,
         }
     }
 

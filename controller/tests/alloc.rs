@@ -72,7 +72,7 @@ fn answering_and_checkpointing_allocate_nothing() {
             version: WIRE_VERSION,
             applied_seq: seq.wrapping_sub(1),
             applied_voltage: 0.1,
-            measured_t: seq as f64 * 0.01,
+            reading_t: seq as f64 * 0.01,
         };
         match session.on_sample(&msg) {
             Step::Answer { command, period_closed } => {

@@ -14,11 +14,11 @@ proptest! {
     fn any_sample_gets_a_safe_answer(
         kind in prop_oneof![Just("none"), Just("pd"), Just("ilc-pd")],
         seq in prop_oneof![any::<u64>(), (u64::MAX - 300)..=u64::MAX], t in any::<f64>(), lambda1 in any::<f64>(), rate in any::<f64>(), flags in any::<u32>(),
-        use_rate in any::<bool>(), learn in any::<bool>(), applied_seq in any::<u64>(), applied_voltage in any::<f64>(), measured_t in any::<f64>(),
+        use_rate in any::<bool>(), learn in any::<bool>(), applied_seq in any::<u64>(), applied_voltage in any::<f64>(), reading_t in any::<f64>(),
     ) {
         let scene = Scene::builtin(&[format!("control.kind={kind}"), "control.kp=2".into(), "control.kd=8".into()]).unwrap();
         let mut law = from_scene(&scene, 1.817);
-        let msg = SampleMsg { seq, t, lambda1, lambda1_dot: rate, flags, version: 2, applied_seq, applied_voltage, measured_t };
+        let msg = SampleMsg { seq, t, lambda1, lambda1_dot: rate, flags, version: 2, applied_seq, applied_voltage, reading_t };
         // Twice: the second sample learns what the first one's tick was said to apply.
         for msg in [msg, SampleMsg { seq: seq.wrapping_add(1), applied_seq: applied_seq.wrapping_add(7), ..msg }] {
             let cmd = balloon_controller::answer(law.as_mut(), &msg, use_rate, learn, &ControlTerms::safe(0.0), true);

@@ -9,7 +9,7 @@ use crate::model::equilibrium::{equilibria, Equilibrium};
 use crate::model::{Dynamics, Excitation, State};
 use crate::output::channels::LogClock;
 use crate::output::{write_json_atomic, LoopStats, Recorder, Summary, Tracking};
-use crate::scene::{dispatch, ControlKind, DerivativeSource, DriverKind, Scene, SceneError, SceneVisitor};
+use crate::scene::{dispatch, ControlKind, DriverKind, Scene, SceneError, SceneVisitor};
 use crate::tick::{self, ClosedLoop, Observer, OpenLoop, Schedule, SourceStop, VoltageSource};
 use crate::units::Scales;
 use std::path::{Path, PathBuf};
@@ -177,13 +177,12 @@ pub fn observe_from<O: Observer>(scene: &Scene, start: &Start, observer: &mut O)
         return Ok(run_source(scene, start, &mut OpenLoop(excitation), observer));
     }
     let controller = control::from_scene(scene, start.require_lambda_eq(scene)?);
-    let measured_rate = scene.control.derivative == DerivativeSource::Measured;
     Ok(run_source(
         scene,
         start,
         &mut ClosedLoop {
             controller,
-            measured_rate,
+            derivative: scene.control.derivative,
             scales: Scales::of(scene),
         },
         observer,

@@ -257,19 +257,19 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
         let stale = reading.status == ReadStatus::Dropped;
         let rate = reading.stretch_rate.map(|r| scales.rate_from_si(r));
         let flags = if stale { SAMPLE_STALE } else { 0 };
-        // When the stretch was measured, in t0: the tick's own instant, bit
+        // When the stretch was read, in t0: the tick's own instant, bit
         // for bit, for a device read at the tick (the model: its time is
         // `to_seconds(t)` exactly, so the age is 0), earlier for an older
         // reading (a sensor's delay, a DAQ box's round trip).
         let age = scales.to_seconds(t) - reading.time;
-        let measured_t = t - age / scales.seconds;
-        let sample = SampleMsg::new(n, t, reading.stretch, rate, flags, applied).measured_at(measured_t);
+        let reading_t = t - age / scales.seconds;
+        let sample = SampleMsg::new(n, t, reading.stretch, rate, flags, applied).reading_at(reading_t);
         *dropped += u64::from(stale);
         // A real device knows only its readings, of when they were taken; a
         // driver without λ1' records 0.
         let (state, state_t) = match driver.truth() {
             Some(truth) => (truth, t),
-            None => (State::new(sample.lambda1, rate.unwrap_or(0.0)), measured_t),
+            None => (State::new(sample.lambda1, rate.unwrap_or(0.0)), reading_t),
         };
         let stopped_here = |observer: &mut O| {
             last_row(observer, n, t, state, state_t)

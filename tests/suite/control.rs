@@ -283,7 +283,7 @@ fn feed(law: &mut dyn Controller, from: u64, ticks: u64, learn: bool) -> Vec<f64
             law.command(&Sample {
                 n,
                 t: t + 150.0, // learning on (three whole periods: the phase is the same)
-                measured_t: t + 150.0,
+                reading_t: t + 150.0,
                 lambda1: 1.8 + 0.01 * (omega * t).sin() + 0.001 * (60.0 * omega * t).sin(),
                 lambda1_dot: Some(0.01 * omega * (omega * t).cos() + 0.06 * omega * (60.0 * omega * t).cos()),
                 learn,
@@ -408,7 +408,7 @@ fn held_now_and_then(every: u64, burst: u64, tell: bool) -> f64 {
     };
     let mut source = ClosedLoop {
         controller: law,
-        measured_rate: true,
+        derivative: balloon::scene::DerivativeSource::Measured,
         scales: Scales::of(&s),
     };
     let [first, last] = s.steady_periods();

@@ -75,7 +75,7 @@ impl RateEstimator {
     }
 
     /// Take the newest sample, measured `offset` from its tick's instant
-    /// (`measured_t − t`: 0 for a reading of its own tick, negative for an
+    /// (`reading_t − t`: 0 for a reading of its own tick, negative for an
     /// older one), and return the rate estimate at its instant.
     pub fn update(&mut self, lambda: f64, offset: f64) -> f64 {
         let [prev, prev2] = self.history;

@@ -270,7 +270,7 @@ mod tests_support {
         Sample {
             n,
             t: n as f64 * 0.25,
-            measured_t: n as f64 * 0.25,
+            reading_t: n as f64 * 0.25,
             lambda1,
             lambda1_dot: Some(0.0),
             learn: true,

@@ -27,9 +27,9 @@ pub struct Sample {
     pub n: u64,
     /// Dimensionless time of the sample, `n·tick`.
     pub t: f64,
-    /// When `lambda1` was measured: `t`, or earlier for a reading older
+    /// When `lambda1` was read: `t`, or earlier for a reading older
     /// than its tick. The reference is compared with the stretch here.
-    pub measured_t: f64,
+    pub reading_t: f64,
     pub lambda1: f64,
     /// dλ1/dT where the source measures it; `None` for a plain stretch sensor.
     pub lambda1_dot: Option<f64>,
@@ -151,7 +151,7 @@ pub struct HeldExcitation {
 
 impl Controller for HeldExcitation {
     fn command(&mut self, s: &Sample) -> ControlTerms {
-        let (lambda_d, _) = self.reference.at(s.measured_t);
+        let (lambda_d, _) = self.reference.at(s.reading_t);
         ControlTerms {
             voltage: self.clamp.apply(self.excitation.at(s.t)),
             lambda_d,

@@ -89,15 +89,15 @@ impl Pd {
 
     /// Error, excitation and feedback for this sample.
     pub fn terms(&mut self, s: &Sample) -> PdTerms {
-        // The reference where the stretch was measured: with a reading a
+        // The reference where the stretch was read: with a reading a
         // tick old, the error against the reference at the tick would be
         // A·Ω·tick that feedback and learning cannot remove (6.2 % of A on
         // the mock rig with a tick of delay; 0.14 % this way).
-        let (lambda_d, lambda_d_dot) = self.reference.at(s.measured_t);
+        let (lambda_d, lambda_d_dot) = self.reference.at(s.reading_t);
         let rate = match s.lambda1_dot {
             Some(rate) => rate,
             None if s.stale => self.rate.hold(),
-            None => self.rate.update(s.lambda1, s.measured_t - s.t),
+            None => self.rate.update(s.lambda1, s.reading_t - s.t),
         };
         let error = lambda_d - s.lambda1;
         let error_dot = lambda_d_dot - rate;
@@ -151,7 +151,7 @@ mod tests {
         Sample {
             n,
             t: n as f64 * 0.5,
-            measured_t: n as f64 * 0.5,
+            reading_t: n as f64 * 0.5,
             lambda1,
             lambda1_dot: None,
             learn: !stale,

@@ -1,4 +1,4 @@
-//! A scene's `[expect]` checked against what its run measured: one
+//! A scene's `[expect]` checked against what its run observed: one
 //! [`Expectation`] per key the scene states, in `summary.json`'s
 //! `expectations`, a line each in the printed table, and exit 6
 //! ([`crate::exit::EXPECTATION`]) for a run that finished but missed one. A
@@ -11,7 +11,7 @@ use super::Summary;
 use crate::scene::Expect;
 use serde::{Deserialize, Serialize};
 
-/// A bound, or what was measured against it: one number, or a range.
+/// A bound, or what a run showed against it: one number, or a range.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Value {
@@ -35,19 +35,22 @@ pub struct Expectation {
     pub key: String,
     /// The bound the scene states: an upper bound, or `[lo, hi]`.
     pub bound: Value,
-    /// What the run measured; null if it measures no such thing (an open
-    /// loop has no steady error, a lockstep run no late commands).
-    pub measured: Option<Value>,
+    /// What the run showed; null if it has no such thing (an open loop has
+    /// no steady error, a lockstep run no late commands). `measured` in
+    /// summary.json, as it always was: in the code that word is the
+    /// derivative source's alone.
+    #[serde(rename = "measured")]
+    pub observed: Option<Value>,
     /// Whether the bound was met; null if it was not evaluated (the run
     /// failed for another reason, or was stopped before its end).
     pub met: Option<bool>,
 }
 
 impl Expectation {
-    /// `key: measured against bound — met / MISSED / not evaluated`, for the
+    /// `key: observed value against bound — met / MISSED / not evaluated`, for the
     /// printed table.
     pub fn line(&self) -> String {
-        let measured = self.measured.map_or("not measured".to_string(), |m| m.to_string());
+        let observed = self.observed.map_or("not measured".to_string(), |m| m.to_string());
         let verdict = match self.met {
             Some(true) => "met",
             Some(false) => "MISSED",
@@ -59,7 +62,7 @@ impl Expectation {
             "≤"
         };
         format!(
-            "{}: {measured}, expected {relation} {}: {verdict}",
+            "{}: {observed}, expected {relation} {}: {verdict}",
             self.key, self.bound
         )
     }
@@ -72,11 +75,11 @@ pub fn evaluate(expect: &Expect, summary: &Summary) -> Vec<Expectation> {
     let finished = summary.exit_code == 0 && summary.error.is_none();
     against(expect, Some(summary))
         .into_iter()
-        .map(|(key, bound, measured, met)| Expectation {
+        .map(|(key, bound, observed, met)| Expectation {
             key,
             bound,
-            measured,
-            // Not measured is not met: a bound the run cannot show it kept.
+            observed,
+            // Not observed is not met: a bound the run cannot show it kept.
             met: finished.then_some(met.unwrap_or(false)),
         })
         .collect()
@@ -90,44 +93,44 @@ pub fn not_evaluated(expect: &Expect) -> Vec<Expectation> {
         .map(|(key, bound, _, _)| Expectation {
             key,
             bound,
-            measured: None,
+            observed: None,
             met: None,
         })
         .collect()
 }
 
-/// A key, its bound, what was measured, and whether that is within it.
+/// A key, its bound, what was observed, and whether that is within it.
 type Row = (String, Value, Option<Value>, Option<bool>);
 
 /// Each key `expect` states, in the order of config/README.md: its bound,
-/// what `summary` measured, and whether that is within the bound.
+/// what `summary` observed, and whether that is within the bound.
 fn against(expect: &Expect, summary: Option<&Summary>) -> Vec<Row> {
     let loop_stats = summary.and_then(|s| s.loop_stats.as_ref());
     let realtime = loop_stats.and_then(|l| l.realtime.as_ref());
     let faults = loop_stats.map_or(0, |l| l.faults.len() as u64 + l.faults_unlisted);
     // In process there is no supervisor, and so no restart: 0.
     let restarts = summary.map(|s| s.daemons.as_ref().map_or(0, |d| d.restarts));
-    let upper = |key: &str, bound: Option<f64>, measured: Option<f64>| {
+    let upper = |key: &str, bound: Option<f64>, observed: Option<f64>| {
         bound.map(|b| {
             (
                 key.to_string(),
                 Value::One(b),
-                measured.map(Value::One),
-                measured.map(|m| m <= b),
+                observed.map(Value::One),
+                observed.map(|m| m <= b),
             )
         })
     };
-    let count = |key: &str, bound: Option<u64>, measured: Option<u64>| {
-        upper(key, bound.map(|b| b as f64), measured.map(|m| m as f64))
+    let count = |key: &str, bound: Option<u64>, observed: Option<u64>| {
+        upper(key, bound.map(|b| b as f64), observed.map(|m| m as f64))
     };
     let late_fraction = realtime.map(|r| r.late_commands as f64 / r.ticks.max(1) as f64);
     let range = expect.lambda1_range.map(|[lo, hi]| {
-        let measured = summary.and_then(|s| s.lambda1_min.zip(s.lambda1_max));
+        let observed = summary.and_then(|s| s.lambda1_min.zip(s.lambda1_max));
         (
             "lambda1_range".to_string(),
             Value::Range([lo, hi]),
-            measured.map(|(a, b)| Value::Range([a, b])),
-            measured.map(|(a, b)| lo <= a && b <= hi),
+            observed.map(|(a, b)| Value::Range([a, b])),
+            observed.map(|(a, b)| lo <= a && b <= hi),
         )
     });
     let field = |f: fn(&Summary) -> Option<f64>| summary.and_then(f);

@@ -9,6 +9,7 @@
 use crate::control::{ControlTerms, Controller, Sample};
 use crate::integrate::{IntegrationError, Integrator};
 use crate::model::{Dynamics, Excitation, Held, State, VoltageLaw};
+use crate::scene::DerivativeSource;
 use crate::units::{Scales, Time};
 
 /// The voltage for one tick, and the controller's terms when there is one.
@@ -63,8 +64,9 @@ impl VoltageSource for OpenLoop {
 /// daemons compute the same numbers bit for bit.
 pub struct ClosedLoop<C> {
     pub controller: C,
-    /// Whether the controller is given the plant's λ1' (`measured`) or only λ1.
-    pub measured_rate: bool,
+    /// Whether the controller is given the plant's λ1' (`measured`) or only
+    /// λ1, to estimate λ1' from.
+    pub derivative: DerivativeSource,
     pub scales: Scales,
 }
 
@@ -74,9 +76,9 @@ impl<C: Controller> VoltageSource for ClosedLoop<C> {
         let sample = Sample {
             n,
             t,
-            measured_t: t,
+            reading_t: t,
             lambda1: x[0],
-            lambda1_dot: self.measured_rate.then(|| self.scales.rate_round_trip(x[1])),
+            lambda1_dot: (self.derivative == DerivativeSource::Measured).then(|| self.scales.rate_round_trip(x[1])),
             learn: true,
             stale: false,
         };

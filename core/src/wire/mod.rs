@@ -73,13 +73,13 @@ pub struct SampleMsg {
     pub applied_seq: u64,
     /// The voltage applied over the previous tick, as the driver reported it.
     pub applied_voltage: f64,
-    /// When `lambda1` was measured: `t` for a device read at the tick,
+    /// When `lambda1` was read: `t` for a device read at the tick,
     /// earlier for one whose reading is older (a sensor's delay, a DAQ
     /// box's round trip). A controller compares the stretch with its
     /// reference at this instant, not at `t`: with a reading a tick old,
     /// comparing it with the reference at `t` is an error of A·Ω·tick that
     /// no feedback or learning removes.
-    pub measured_t: f64,
+    pub reading_t: f64,
 }
 
 /// What the plant applied over a tick: the command's `seq` (`None`: the safe
@@ -141,13 +141,13 @@ impl SampleMsg {
             version: WIRE_VERSION,
             applied_seq: applied.seq.unwrap_or(APPLIED_NONE),
             applied_voltage: applied.voltage,
-            measured_t: t,
+            reading_t: t,
         }
     }
 
-    /// The same sample, its stretch measured at `measured_t`.
-    pub fn measured_at(self, measured_t: f64) -> Self {
-        Self { measured_t, ..self }
+    /// The same sample, its stretch read at `reading_t`.
+    pub fn reading_at(self, reading_t: f64) -> Self {
+        Self { reading_t, ..self }
     }
 
     /// The measured rate, if the source measured one.
@@ -296,7 +296,7 @@ mod tests {
                 offset_of!(SampleMsg, version),
                 offset_of!(SampleMsg, applied_seq),
                 offset_of!(SampleMsg, applied_voltage),
-                offset_of!(SampleMsg, measured_t)
+                offset_of!(SampleMsg, reading_t)
             ],
             [24, 32, 36, 40, 48, 56]
         );
