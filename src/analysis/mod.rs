@@ -80,7 +80,7 @@ pub fn measure(scene: &Scene, span: AnalysisSpan) -> Result<Analysis, JobError> 
         period: scene.load.period(),
         samples_per_period: scene.analysis.samples_per_period,
         transient_periods: periods.transient,
-        periods: periods.measured,
+        periods: periods.analysed,
     };
     Ok(dispatch(
         &integration_scene(scene),

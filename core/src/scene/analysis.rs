@@ -91,8 +91,8 @@ pub enum AnalysisSpan {
 pub struct AnalysisPeriods {
     /// Run first, unmeasured (`analysis.transient`).
     pub transient: u64,
-    /// Measured over, after the transient (the span).
-    pub measured: u64,
+    /// Analysed, after the transient (the span).
+    pub analysed: u64,
 }
 
 impl Scene {
@@ -104,7 +104,7 @@ impl Scene {
         // `as` saturates: a huge span gives u64::MAX periods, which is refused below.
         let whole = |t: f64| (t / self.load.period() * (1.0 + 1e-12)).floor() as u64;
         let transient = whole(self.analysis.transient);
-        let measured = match span {
+        let analysed = match span {
             AnalysisSpan::Duration => {
                 let periods = whole(self.analysis.duration);
                 if !(MIN_ANALYSIS_PERIODS..=MAX_ANALYSIS_PERIODS).contains(&periods) {
@@ -121,7 +121,7 @@ impl Scene {
             }
             AnalysisSpan::Section => self.analysis.section,
         };
-        let samples = (transient as f64 + measured as f64) * f64::from(self.analysis.samples_per_period);
+        let samples = (transient as f64 + analysed as f64) * f64::from(self.analysis.samples_per_period);
         if samples > MAX_TICKS {
             return Err(SceneError::range(
                 "analysis.samples_per_period",
@@ -129,7 +129,7 @@ impl Scene {
                 format!("makes {samples:e} samples with the transient; at most {MAX_TICKS:e} are allowed"),
             ));
         }
-        Ok(AnalysisPeriods { transient, measured })
+        Ok(AnalysisPeriods { transient, analysed })
     }
 }
 
@@ -185,7 +185,7 @@ mod tests {
             periods,
             Ok(AnalysisPeriods {
                 transient: 200,
-                measured: 2000
+                analysed: 2000
             })
         );
         let periods = scene(&["analysis.section=300"]).analysis_periods(AnalysisSpan::Section);
@@ -193,7 +193,7 @@ mod tests {
             periods,
             Ok(AnalysisPeriods {
                 transient: 200,
-                measured: 300
+                analysed: 300
             })
         );
         // Too short to analyse, yet a scene that simulates.
