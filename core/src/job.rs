@@ -167,7 +167,11 @@ pub fn in_process(scene: &Scene) -> Result<(), JobError> {
 }
 
 /// [`observe`] from a start already found.
-pub fn observe_from<O: Observer>(scene: &Scene, start: &Start, observer: &mut O) -> Result<Findings<O::Error>, JobError> {
+pub fn observe_from<O: Observer>(
+    scene: &Scene,
+    start: &Start,
+    observer: &mut O,
+) -> Result<Findings<O::Error>, JobError> {
     if scene.control.kind == ControlKind::None {
         let excitation = Excitation {
             dc: scene.load.v_dc,

@@ -7,7 +7,7 @@
 //! on at a useful pace, and any answer (even to an older sample) brings the
 //! full wait back.
 
-use crate::cycle::{TickExchange, LinkStatus, TickCommand};
+use crate::cycle::{LinkStatus, TickCommand, TickExchange};
 use crate::exchange::{self, Answers, Port};
 use crate::watchdog::Watchdog;
 use balloon_core::output::{Fault, IpcStats, RealtimeStats};

@@ -12,7 +12,7 @@
 //! Everything here sees the clock and the link through a [`Port`]: the unit
 //! tests below drive it with a fake clock and a scripted controller.
 
-use crate::cycle::{TickExchange, LinkStatus, TickCommand};
+use crate::cycle::{LinkStatus, TickCommand, TickExchange};
 use crate::exchange::{self, Answers, Port};
 use crate::ledger::Ledger;
 use crate::watchdog::Watchdog;

@@ -1,6 +1,6 @@
 //! `plant.driver` → the driver the scene asks for, run through the [`cycle`](crate::cycle).
 
-use crate::cycle::{self, TickExchange, CycleOutcome, Attachments};
+use crate::cycle::{self, Attachments, CycleOutcome, TickExchange};
 use crate::driver::mock_rig::{Imperfections, MockRig};
 use crate::driver::modbus::ModbusDriver;
 use crate::driver::model::ModelDriver;

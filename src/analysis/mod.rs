@@ -185,7 +185,12 @@ impl SceneVisitor for Job<'_> {
                 let lambda1: Vec<f64> = m.section.iter().map(|s| s.2[0]).collect();
                 let k = zero_one::k_statistic(&lambda1, self.scene.analysis.seed);
                 let states: Vec<State> = m.section.iter().map(|s| s.2).collect();
-                let class = classify::classify(&states, exponent * self.sampling.period, k.unwrap_or(0.0), &m.amplitudes);
+                let class = classify::classify(
+                    &states,
+                    exponent * self.sampling.period,
+                    k.unwrap_or(0.0),
+                    &m.amplitudes,
+                );
                 (Some(exponent), k, class, None)
             }
             Err(stop) => (None, None, Classification::diverged(), Some(describe(&stop, &flow))),

@@ -48,7 +48,10 @@ pub fn run(args: &SweepArgs) -> u8 {
 fn parse(args: &SweepArgs, scene: &Scene) -> Result<Grid, SceneError> {
     let mut kinds = Vec::new();
     for name in args.kinds.split(',').map(str::trim) {
-        let Some(kind) = [ControlKind::Pd, ControlKind::IlcPd].into_iter().find(|k| k.name() == name) else {
+        let Some(kind) = [ControlKind::Pd, ControlKind::IlcPd]
+            .into_iter()
+            .find(|k| k.name() == name)
+        else {
             return Err(SceneError::range("--kinds", name, "each kind must be pd or ilc-pd"));
         };
         // Each kind must make a valid scene (ILC-PD needs whole ticks per period).

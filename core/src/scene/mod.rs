@@ -50,8 +50,7 @@ pub use load::Load;
 pub use material::{Law, Material};
 pub use metrics::Metrics;
 pub use modbus::{
-    Clock as ModbusClock, ModbusExchange, Input, Modbus, Output as ModbusOutput, RegisterFormat,
-    RegisterKind,
+    Clock as ModbusClock, Input, Modbus, ModbusExchange, Output as ModbusOutput, RegisterFormat, RegisterKind,
 };
 pub use output::Output;
 pub use overrides::{parse_value, split_key};
@@ -308,13 +307,23 @@ mod tests {
         for k in [ControlKind::None, ControlKind::Pd, ControlKind::IlcPd] {
             assert_eq!(k.name(), spelling(k));
         }
-        for w in [WaitStrategy::Block, WaitStrategy::Spin, WaitStrategy::Hybrid, WaitStrategy::Paced] {
+        for w in [
+            WaitStrategy::Block,
+            WaitStrategy::Spin,
+            WaitStrategy::Hybrid,
+            WaitStrategy::Paced,
+        ] {
             assert_eq!(w.name(), spelling(w));
         }
         for m in [LoopMode::Lockstep, LoopMode::Realtime] {
             assert_eq!(m.name(), spelling(m));
         }
-        for d in [DriverKind::Model, DriverKind::MockRig, DriverKind::Replay, DriverKind::Modbus] {
+        for d in [
+            DriverKind::Model,
+            DriverKind::MockRig,
+            DriverKind::Replay,
+            DriverKind::Modbus,
+        ] {
             assert_eq!(d.name(), spelling(d));
         }
     }

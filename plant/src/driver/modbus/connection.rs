@@ -157,7 +157,8 @@ impl Connection {
         req.generate_set_holdings_bulk(register, words, &mut frame)
             .map_err(|e| ConnectionError::Refused(format!("{e:?}")))?;
         let answer = self.exchange(&req, &frame)?;
-        req.parse_ok(&answer).map_err(|e| ConnectionError::Refused(format!("{e:?}")))
+        req.parse_ok(&answer)
+            .map_err(|e| ConnectionError::Refused(format!("{e:?}")))
     }
 
     /// Write `words` to the holding registers from `write_at` and read
@@ -302,7 +303,9 @@ impl Tcp {
                 self.broken |= in_frame || buf.len() < whole;
                 return Err(ConnectionError::Timeout(timeout));
             }
-            self.stream.set_read_timeout(Some(left)).map_err(ConnectionError::Lost)?;
+            self.stream
+                .set_read_timeout(Some(left))
+                .map_err(ConnectionError::Lost)?;
             match self.stream.read(buf) {
                 Ok(0) => {
                     return Err(ConnectionError::Lost(io::Error::new(

@@ -151,17 +151,18 @@ impl ModbusDriver {
         })?;
         let held = if cfg.amplifier.read_back {
             Some(
-                connection.read(
-                    balloon_core::scene::RegisterKind::Holding,
-                    cfg.amplifier.register,
-                    cfg.amplifier.format.words(),
-                )
-                .map_err(|e| {
-                    (
-                        "plant.modbus.amplifier.register",
-                        format!("{}: holding register {}: {e}", cfg.address, cfg.amplifier.register),
+                connection
+                    .read(
+                        balloon_core::scene::RegisterKind::Holding,
+                        cfg.amplifier.register,
+                        cfg.amplifier.format.words(),
                     )
-                })?,
+                    .map_err(|e| {
+                        (
+                            "plant.modbus.amplifier.register",
+                            format!("{}: holding register {}: {e}", cfg.address, cfg.amplifier.register),
+                        )
+                    })?,
             )
         } else {
             None
@@ -439,9 +440,11 @@ impl Driver for ModbusDriver {
             .connection
             .as_mut()
             .ok_or_else(|| DriverError::Device(format!("{}: not connected", self.cfg.address)))?;
-        connection.write(self.cfg.amplifier.register, &words)
+        connection
+            .write(self.cfg.amplifier.register, &words)
             .map_err(|e| DriverError::Device(format!("{}: writing the safe voltage: {e}", self.cfg.address)))?;
-        self.last = read_sample(connection, &self.cfg, &mut self.clock).map_err(|f| DriverError::Device(f.message()))?;
+        self.last =
+            read_sample(connection, &self.cfg, &mut self.clock).map_err(|f| DriverError::Device(f.message()))?;
         let Some(connection) = self.connection.take() else {
             return Err(DriverError::Device(format!("{}: not connected", self.cfg.address)));
         };
@@ -524,7 +527,8 @@ impl Driver for ModbusDriver {
             _ => Connection::connect(&self.cfg, self.timeout)
                 .map_err(|e| device("reconnecting to write the safe voltage", e))?,
         };
-        connection.write(self.cfg.amplifier.register, &words)
+        connection
+            .write(self.cfg.amplifier.register, &words)
             .map_err(|e| device("writing the safe voltage", e))?;
         let amp = &self.cfg.amplifier;
         let left = if amp.read_back {

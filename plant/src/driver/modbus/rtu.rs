@@ -144,7 +144,9 @@ impl Port {
                 self.stale = true;
                 return Err(ConnectionError::Timeout(timeout));
             }
-            self.port.set_timeout(left).map_err(|e| ConnectionError::Lost(e.into()))?;
+            self.port
+                .set_timeout(left)
+                .map_err(|e| ConnectionError::Lost(e.into()))?;
             match self.port.read(buf) {
                 Ok(0) => return Err(ConnectionError::Lost(hung_up())),
                 Ok(n) => buf = &mut buf[n..],
