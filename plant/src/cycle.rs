@@ -8,9 +8,10 @@ use crate::driver::{Driver, DriverError, ReadStatus, Reading};
 use crate::driver_log::DriverLog;
 use balloon_core::control::ControlTerms;
 use balloon_core::model::State;
-use balloon_core::tick::{self, Between, Observer, Outcome, Record, RunError, Schedule, Served, SourceStop};
+use balloon_core::tick::{
+    self, Between, Event, EventKind, Observer, Outcome, Record, RunError, Schedule, Served, SourceStop,
+};
 use balloon_core::units::Scales;
-use balloon_core::wire::telemetry::{EventMsg, EVENT_CONTROLLER_RESTART, EVENT_FAULT_END, EVENT_FAULT_START};
 #[cfg(doc)]
 use balloon_core::wire::COMMAND_FROZEN;
 use balloon_core::wire::{Applied, SampleMsg, SAMPLE_STALE};
@@ -73,19 +74,25 @@ pub struct LinkStatus {
 /// The faults and restarts that `now` shows against `before`, the link's
 /// status a tick earlier, as events at `t`: for the telemetry and the
 /// recording (`run.mcap`), in the same words.
-pub fn events(before: &LinkStatus, now: &LinkStatus, t: f64, mut emit: impl FnMut(EventMsg)) {
+pub fn events(before: &LinkStatus, now: &LinkStatus, t: f64, mut emit: impl FnMut(Event)) {
+    let event = |kind, t, since, text: &str| Event {
+        kind,
+        t,
+        since,
+        text: text.to_string(),
+    };
     if now.peer_restarts > before.peer_restarts {
         let text = format!("controller restarted ({} so far)", now.peer_restarts);
-        emit(EventMsg::new(EVENT_CONTROLLER_RESTART, t, None, &text));
+        emit(event(EventKind::ControllerRestart, t, None, &text));
     }
     let safe_voltage = |since: f64| {
         let text = "controller-silent: safe voltage applied (safety.command_timeout)";
-        EventMsg::new(EVENT_FAULT_START, t, Some(since), text)
+        event(EventKind::FaultStart, t, Some(since), text)
     };
     match (before.outage, now.outage) {
         (None, Some((since, safe))) => {
             let text = "controller-silent: applying the last command's plan";
-            emit(EventMsg::new(EVENT_FAULT_START, since, None, text));
+            emit(event(EventKind::FaultStart, since, None, text));
             if safe {
                 emit(safe_voltage(since));
             }
@@ -97,7 +104,7 @@ pub fn events(before: &LinkStatus, now: &LinkStatus, t: f64, mut emit: impl FnMu
             } else {
                 "controller-silent: answering again"
             };
-            emit(EventMsg::new(EVENT_FAULT_END, t, Some(since), text));
+            emit(event(EventKind::FaultEnd, t, Some(since), text));
         }
         _ => {}
     }

@@ -356,7 +356,9 @@ impl TelemetryComposer {
         if let Some(ns) = e.link.round_trip_ns {
             self.round_trip.record(ns);
         }
-        cycle::events(&self.last, &e.link, r.t, |event| self.events.push_back(event));
+        cycle::events(&self.last, &e.link, r.t, |event| {
+            self.events.push_back(EventMsg::of(&event))
+        });
         let s = &mut self.msg.status;
         // The loop's ticks, also those the ring had no room for.
         s.ticks = r.n + 1;

@@ -1,9 +1,6 @@
 //! Tracking-error metrics per excitation period.
 
-use crate::model::State;
-use crate::tick::{Observer, Record};
 use serde::Serialize;
-use std::convert::Infallible;
 
 /// Max |e| in each whole period k = 1..n of a run; period k spans
 /// `[(k−1)·P, k·P]` (a sample on a boundary counts in both periods it closes
@@ -59,20 +56,6 @@ impl PeriodErrors {
             return None;
         }
         Some(self.max_error[a - 1..b].iter().copied().fold(0.0, f64::max))
-    }
-}
-
-/// On its own, the metrics are an observer: what a sweep needs of a run.
-impl Observer for PeriodErrors {
-    type Error = Infallible;
-    fn record(&mut self, s: &Record) -> Result<(), Infallible> {
-        if let Some(c) = &s.control {
-            self.record(s.t, c.error);
-        }
-        Ok(())
-    }
-    fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
-        Ok(())
     }
 }
 

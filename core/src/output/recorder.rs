@@ -6,7 +6,7 @@ use super::{CsvFile, McapFile, Message, Summary};
 use crate::control::metrics::PeriodErrors;
 use crate::control::Reference;
 use crate::model::State;
-use crate::tick::{Observer, Record, Served};
+use crate::tick::{Event, Observer, Record, Served};
 use crate::wire::telemetry::EventMsg;
 use serde::Serialize;
 use std::io;
@@ -240,9 +240,10 @@ impl Observer for Recorder {
         Ok(())
     }
 
-    fn event(&mut self, e: &EventMsg) -> io::Result<()> {
+    fn event(&mut self, e: &Event) -> io::Result<()> {
         match &mut self.mcap {
-            Some(mcap) => mcap.push(Message::Fault(FaultMessage::of_event(e)), e.t),
+            // Through the telemetry's message: the same events in the same words.
+            Some(mcap) => mcap.push(Message::Fault(FaultMessage::of_event(&EventMsg::of(e))), e.t),
             None => Ok(()),
         }
     }

@@ -6,11 +6,13 @@
 //! evaluates the excitation inside the integrator's stages; closed loop holds
 //! the controller's command over the tick (zero-order hold).
 
+use crate::control::metrics::PeriodErrors;
 use crate::control::{ControlTerms, Controller, Sample};
 use crate::integrate::{IntegrationError, Integrator};
 use crate::model::{Dynamics, Excitation, Held, State, VoltageLaw};
 use crate::scene::DerivativeSource;
 use crate::units::{Scales, Time};
+use std::convert::Infallible;
 
 /// The voltage for one tick, and the controller's terms when there is one.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -134,9 +136,46 @@ pub trait Observer {
     fn record(&mut self, s: &Record) -> Result<(), Self::Error>;
     /// A Poincaré sample (the stroboscopic section) at `t = k·period`.
     fn poincare(&mut self, k: u64, t: f64, x: &State) -> Result<(), Self::Error>;
-    /// Something the loop saw happen (a fault starting or ending, a
-    /// controller restart), after the record of the tick it was seen at.
-    fn event(&mut self, _event: &crate::wire::telemetry::EventMsg) -> Result<(), Self::Error> {
+    /// Something the loop saw happen, after the record of the tick it was
+    /// seen at.
+    fn event(&mut self, _event: &Event) -> Result<(), Self::Error> {
+        Ok(())
+    }
+}
+
+/// Something a loop saw happen besides its ticks. The loop's own type: the
+/// telemetry's message and the recording's channel are made from it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Event {
+    pub kind: EventKind,
+    /// When it happened, t0.
+    pub t: f64,
+    /// A fault's start (for its end, or for the safe voltage coming on).
+    pub since: Option<f64>,
+    /// What happened, in words.
+    pub text: String,
+}
+
+/// What kind of thing happened.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EventKind {
+    FaultStart,
+    FaultEnd,
+    /// Commands now come from another controller process than before.
+    ControllerRestart,
+}
+
+/// On their own, the period errors are an observer: what a sweep needs of a
+/// run. (Here, not in `control`: the loop knows the metrics, not they the loop.)
+impl Observer for PeriodErrors {
+    type Error = Infallible;
+    fn record(&mut self, s: &Record) -> Result<(), Infallible> {
+        if let Some(c) = &s.control {
+            self.record(s.t, c.error);
+        }
+        Ok(())
+    }
+    fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
         Ok(())
     }
 }

@@ -10,6 +10,7 @@
 //! The plant never waits for a reader: a reader that falls behind loses
 //! whole messages (`batch` numbers then jump), never stalls the loop.
 
+use crate::tick::{Event, EventKind};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The version of the telemetry layout ([`TelemetryMsg::version`]).
@@ -202,6 +203,16 @@ impl RecordMsg {
 }
 
 impl EventMsg {
+    /// The message of a loop's event.
+    pub fn of(e: &Event) -> Self {
+        let kind = match e.kind {
+            EventKind::FaultStart => EVENT_FAULT_START,
+            EventKind::FaultEnd => EVENT_FAULT_END,
+            EventKind::ControllerRestart => EVENT_CONTROLLER_RESTART,
+        };
+        Self::new(kind, e.t, e.since, &e.text)
+    }
+
     /// An event of `kind` at `t` (a fault's end: `since` its start).
     pub fn new(kind: u32, t: f64, since: Option<f64>, text: &str) -> Self {
         let mut e = Self {
