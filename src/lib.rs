@@ -17,7 +17,7 @@
 //! The daemons (`balloon-plant`, `balloon-controller`) link the core only.
 
 pub use balloon_core::{
-    control, daemon, exit, integrate, ipc, job, model, output, scene, scheduling, tick, units, usage, wire,
+    control, daemon, exit, integrate, ipc, job, model, output, pacing, scene, scheduling, tick, units, usage, wire,
 };
 
 pub mod analysis;

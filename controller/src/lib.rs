@@ -20,9 +20,10 @@ pub use checkpoint::{Checkpoint, CheckpointError, CheckpointWriter};
 pub use session::{answer, Session, Step};
 
 use balloon_core::control;
-use balloon_core::ipc::{self, Link, LinkError, Pacer, Received, Wake, HYBRID_SPIN};
+use balloon_core::ipc::{self, Link, LinkError, Received, HYBRID_SPIN};
 use balloon_core::job::{self, JobError};
 use balloon_core::output::ControllerStats;
+use balloon_core::pacing::{Pacer, Wake};
 use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
 use balloon_core::scheduling::{Claim, Request, Role, SchedulingError};
 use balloon_core::usage::{cpu_time, max_rss_kib};

@@ -11,14 +11,18 @@
 //! - [`job`]: one run of a scene: its start, the loop, its recording.
 //! - [`scene`]: TOML scenes, overrides and range checks.
 //! - [`output`]: traces and summaries, written as the run goes.
-//! - [`wire`]: the messages between plant and controller; [`ipc`]: the iceoryx2 link.
+//! - [`wire`]: the messages between plant and controller; [`ipc`]: the iceoryx2 link;
+//!   [`pacing`]: how a daemon waits for its next instant.
 //! - [`units`]: the one crossing between the core's units and SI.
 //! - [`scheduling`]: the loop thread's claim on the machine (real-time
 //!   priority, pinned CPUs, locked memory).
 //! - [`daemon`], [`exit`], [`usage`]: what every process shares at its edge.
 //!
 //! Dependencies point one way: `model` ← `integrate` ← `control` ← `tick` ←
-//! `job`; `scene` describes them all and `units` only converts numbers.
+//! `job`; `output` records what the loop and the job give it, `wire` carries
+//! the loop's values (`tick` knows no message), `ipc` carries `wire`'s
+//! messages (and knows no output) and `pacing` waits beside it; `scene`
+//! describes them all and `units` only converts numbers.
 //! Everything is dimensionless (time in `t0 = R1·sqrt(ρ1/μ1)`, voltage in
 //! `Φ0 = H1·sqrt(μ1/ε)`); physical units appear only at the edges.
 
@@ -30,6 +34,7 @@ pub mod ipc;
 pub mod job;
 pub mod model;
 pub mod output;
+pub mod pacing;
 pub mod scene;
 pub mod scheduling;
 pub mod tick;

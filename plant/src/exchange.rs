@@ -8,8 +8,9 @@
 use crate::cycle::LinkStatus;
 use crate::watchdog::Watchdog;
 use balloon_core::control::ControlTerms;
-use balloon_core::ipc::{Link, LinkError, Pacer, PeerWait, Received, Wake};
+use balloon_core::ipc::{Link, LinkError, PeerWait, Received};
 use balloon_core::output::Latency;
+use balloon_core::pacing::{Pacer, Wake};
 use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
 use balloon_core::tick::SourceStop;
 use balloon_core::wire::{CommandMsg, SampleMsg, ServiceNames, COMMAND_FROZEN, SAMPLE_END, SAMPLE_OUTAGE};
@@ -200,7 +201,12 @@ impl Answers {
 /// The link's figures both pacings share: the last round trip, restarts,
 /// the watchdog's outage and faults, whether the applied command's law
 /// learned (the realtime pacing adds its schedule's figures).
-pub fn link_status<P: Port>(port: &P, answers: &Answers, watchdog: &Watchdog, applied: Option<&CommandMsg>) -> LinkStatus {
+pub fn link_status<P: Port>(
+    port: &P,
+    answers: &Answers,
+    watchdog: &Watchdog,
+    applied: Option<&CommandMsg>,
+) -> LinkStatus {
     LinkStatus {
         round_trip_ns: answers.last_round_trip,
         peer_restarts: port.peer_restarts(),
