@@ -1,74 +1,9 @@
-//! What every process of the service shares at its edge: the scene
-//! arguments, the daemons' command line, logging to stderr and the one-line
-//! failure report (so `balloon` and both daemons read and fail alike).
+//! What every process of the service shares at its edge: logging to stderr
+//! and the one-line failure report (so `balloon` and both daemons fail
+//! alike; what they read on their command lines is the `balloon-args`
+//! crate's).
 
-use crate::scene::{LoopMode, Scene, SceneError};
-use clap::Args;
-use std::path::PathBuf;
 use std::process::ExitCode;
-
-/// Which scene to use.
-#[derive(Debug, Clone, Args)]
-pub struct SceneArgs {
-    /// Scene file (TOML, see config/README.md); without it the built-in
-    /// default scene runs (paper parameters, G = 5, open loop, 20 periods).
-    #[arg(long, value_name = "FILE")]
-    pub scene: Option<PathBuf>,
-    /// Override a scene key, e.g. `--set passive.g=3` (repeatable, applied in order).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub overrides: Vec<String>,
-}
-
-impl SceneArgs {
-    /// Load the scene file or the built-in scene, with overrides.
-    pub fn load(&self) -> Result<Scene, SceneError> {
-        self.load_with(&[], None)
-    }
-
-    /// Load it with `defaults` before the overrides (the built-in scene's
-    /// of a command) and `--mode` after them: `run.mode` is then the last
-    /// override, so the scene is checked as it will run (a scene that is
-    /// valid only in realtime, such as one with a Modbus driver, is not
-    /// refused for the mode in its file).
-    pub fn load_with(&self, defaults: &[&str], mode: Option<LoopMode>) -> Result<Scene, SceneError> {
-        let mut overrides: Vec<String> = defaults.iter().map(|s| s.to_string()).collect();
-        overrides.extend(self.overrides.iter().cloned());
-        if let Some(mode) = mode {
-            overrides.push(format!("run.mode=\"{}\"", mode.name()));
-        }
-        match &self.scene {
-            Some(path) => Scene::load(path, &overrides),
-            None => Scene::builtin(&overrides),
-        }
-    }
-}
-
-/// `--instance`, as clap parses it: a name iceoryx2 takes for every
-/// service and node made of it ([`crate::ipc::check_instance`]), or a usage
-/// error (exit 2) that names the flag, the value and what is allowed.
-pub fn instance_name(value: &str) -> Result<String, String> {
-    crate::ipc::check_instance(value).map(|()| value.to_string())
-}
-
-/// What both daemons take on their command lines.
-#[derive(Debug, Clone, Args)]
-pub struct DaemonArgs {
-    #[command(flatten)]
-    pub scene: SceneArgs,
-    /// Prefix of every service name, so several loops run side by side.
-    #[arg(long, value_name = "NAME", default_value = "balloon", value_parser = instance_name)]
-    pub instance: String,
-    /// Override run.mode.
-    #[arg(long, value_enum)]
-    pub mode: Option<LoopMode>,
-}
-
-impl DaemonArgs {
-    /// The scene with `--mode` applied.
-    pub fn scene(&self) -> Result<Scene, SceneError> {
-        self.scene.load_with(&[], self.mode)
-    }
-}
 
 /// Logs (ours and iceoryx2's, through tracing) to stderr; `RUST_LOG` sets the
 /// level, `warn` by default. The last [`LOG_TAIL_LINES`] lines are kept for

@@ -16,7 +16,8 @@
 //! - [`units`]: the one crossing between the core's units and SI.
 //! - [`scheduling`]: the loop thread's claim on the machine (real-time
 //!   priority, pinned CPUs, locked memory).
-//! - [`daemon`], [`exit`], [`usage`]: what every process shares at its edge.
+//! - [`daemon`], [`exit`], [`usage`]: what every process shares at its edge
+//!   (the command lines are the `balloon-args` crate's: the core has no clap).
 //!
 //! Dependencies point one way: `model` ← `integrate` ← `control` ← `tick` ←
 //! `job`; `output` records what the loop and the job give it, `wire` carries

@@ -1,6 +1,6 @@
 //! `balloon-plant`: parse the command line, run the plant, exit with its code.
 
-use balloon_core::daemon::DaemonArgs;
+use balloon_args::DaemonArgs;
 use clap::Parser;
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -6,7 +6,7 @@ use crate::job;
 use crate::launch::{launch, DaemonExits, Launch, DEFAULT_SCENE};
 use crate::live::Live;
 use crate::output::{expectations, write_json_atomic, ControllerStats, Daemons, Fault, Percentiles, Summary};
-use crate::scene::{ControlKind, Scene};
+use crate::scene::{ControlKind, LoopMode, Scene};
 use crate::units::Time;
 
 /// Ask the plant whether it could start (`balloon-plant --check`): its
@@ -30,7 +30,7 @@ fn preflight(bin_dir: &std::path::Path, args: &LaunchArgs) -> Result<(), (String
         command.args(["--set", set]);
     }
     // The plant checks the scene the daemons will run: with `--mode`.
-    if let Some(mode) = args.mode {
+    if let Some(mode) = args.mode.map(LoopMode::from) {
         command.args(["--mode", mode.name()]);
     }
     let out = command.output().map_err(|e| {
@@ -63,7 +63,7 @@ pub fn run(args: &LaunchArgs) -> CommandOutcome {
     } else {
         &DEFAULT_SCENE
     };
-    let scene = match args.scene.load_with(defaults, args.mode) {
+    let scene = match args.scene.load_with(defaults, args.mode.map(LoopMode::from)) {
         Ok(s) => s,
         Err(e) => return CommandOutcome::failed(None, e, exit::BAD_INPUT),
     };

@@ -13,9 +13,10 @@ mod sweep;
 mod tradeoff;
 mod truth;
 
-use crate::daemon::{fail, init_logging, Chain, SceneArgs};
+use crate::daemon::{fail, init_logging, Chain};
 use crate::exit;
-use crate::scene::{LoopMode, Scene, SceneError};
+use crate::scene::{Scene, SceneError};
+use balloon_args::{Mode, SceneArgs};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -147,7 +148,7 @@ pub struct LatencyPeerArgs {
 pub struct MonitorArgs {
     /// The loop's instance (the prefix of its service names); the monitor
     /// waits for it to start.
-    #[arg(long, value_name = "NAME", default_value = "balloon", value_parser = crate::daemon::instance_name)]
+    #[arg(long, value_name = "NAME", default_value = "balloon", value_parser = balloon_args::instance_name)]
     pub instance: String,
     /// Print the latest status as JSON and exit, instead of the dashboard.
     #[arg(long)]
@@ -165,9 +166,9 @@ pub struct LaunchArgs {
     pub scene: SceneArgs,
     /// Override run.mode.
     #[arg(long, value_enum)]
-    pub mode: Option<LoopMode>,
+    pub mode: Option<Mode>,
     /// Prefix of every service name, so several loops run side by side.
-    #[arg(long, value_name = "NAME", default_value = "balloon", value_parser = crate::daemon::instance_name)]
+    #[arg(long, value_name = "NAME", default_value = "balloon", value_parser = balloon_args::instance_name)]
     pub instance: String,
     /// Output folder (created if missing).
     #[arg(long, value_name = "DIR", default_value = "out/launch")]

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 pub const MAX_TICKS: f64 = 1e10;
 
 /// How the two-process loop paces itself.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum LoopMode {
     /// Tick k is integrated only once the command answering sample k is in:
