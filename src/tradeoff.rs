@@ -43,7 +43,7 @@ impl Observer for Last {
         self.0 = s.state;
         Ok(())
     }
-    fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
+    fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
         Ok(())
     }
 }
@@ -125,7 +125,7 @@ impl<M: Dynamics> Observer for EnergyObserver<'_, M> {
         self.max = self.max.max((self.model.energy(&s.state, self.phi) - self.e0).abs());
         Ok(())
     }
-    fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
+    fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
         Ok(())
     }
 }
@@ -316,8 +316,8 @@ pub fn realtime(base: &Scene, bin_dir: &std::path::Path, out: &std::path::Path) 
                     s.realtime.time_scale = 1.0 / (rate * s.run.tick * s.time_unit_seconds());
                 })
                 .map_err(|e| e.to_string())?;
-            let dir = out.join(format!("realtime-{rate}-{wait:?}").to_lowercase());
-            let instance = format!("tradeoff-{}-{rate}-{wait:?}", std::process::id());
+            let dir = out.join(format!("realtime-{rate}-{}", wait.name()));
+            let instance = format!("tradeoff-{}-{rate}-{}", std::process::id(), wait.name());
             let job = crate::launch::Launch {
                 scene: s,
                 instance,

@@ -1,7 +1,7 @@
 //! `balloon-daq`: serve a scene's `[plant.modbus]` registers with the balloon
 //! behind them (the `balloon_daq` library), until stopped.
 
-use balloon_core::daemon::SceneArgs;
+use balloon_args::SceneArgs;
 use balloon_daq::Options;
 use clap::Parser;
 use std::path::PathBuf;

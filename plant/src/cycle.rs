@@ -8,9 +8,10 @@ use crate::driver::{Driver, DriverError, ReadStatus, Reading};
 use crate::driver_log::DriverLog;
 use balloon_core::control::ControlTerms;
 use balloon_core::model::State;
-use balloon_core::tick::{self, Between, Observer, Outcome, Record, RunError, Schedule, Served, SourceStop};
+use balloon_core::tick::{
+    self, Between, Event, EventKind, Observer, Outcome, Record, RunError, Schedule, Served, SourceStop,
+};
 use balloon_core::units::Scales;
-use balloon_core::wire::telemetry::{EventMsg, EVENT_CONTROLLER_RESTART, EVENT_FAULT_END, EVENT_FAULT_START};
 #[cfg(doc)]
 use balloon_core::wire::COMMAND_FROZEN;
 use balloon_core::wire::{Applied, SampleMsg, SAMPLE_STALE};
@@ -26,16 +27,19 @@ pub struct TickCommand {
     pub seq: Option<u64>,
 }
 
-/// The plant's side of the exchange with the controller (lockstep or realtime).
-pub trait Exchanger {
+/// The plant's side of each tick's exchange with the controller, paced and
+/// accounted as the loop mode says ([`Lockstep`](crate::lockstep::Lockstep)
+/// or [`Realtime`](crate::realtime::Realtime), over a
+/// [`Port`](crate::exchange::Port)).
+pub trait TickExchange {
     /// Wait for tick `n`'s instant (realtime); lockstep goes on at once.
     fn await_tick(&mut self, n: u64) -> Result<(), SourceStop>;
     /// Send tick `sample.seq`'s sample (as it goes on the wire, without the
     /// link's own flags); what to apply over the tick.
     fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop>;
-    /// The link's figures after the last exchange, for the telemetry.
-    fn figures(&self) -> LinkFigures {
-        LinkFigures::default()
+    /// The link's status after the last exchange, for the telemetry.
+    fn link_status(&self) -> LinkStatus {
+        LinkStatus::default()
     }
     /// When the tick awaited last was due on the wall clock (realtime; a
     /// lockstep tick has no instant).
@@ -44,10 +48,10 @@ pub trait Exchanger {
     }
 }
 
-/// What the link knows after a tick's exchange: what the telemetry shows
-/// live (summary.json has the whole run's figures at the end).
+/// The link's status after a tick's exchange, as counts so far: what the
+/// telemetry shows live (summary.json has the whole run's figures at the end).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct LinkFigures {
+pub struct LinkStatus {
     /// Answers so far: on time, late, missing (realtime: closed samples).
     pub on_time: u64,
     pub late: u64,
@@ -57,7 +61,7 @@ pub struct LinkFigures {
     /// This tick's sample → answer, ns, if it was answered in time.
     pub round_trip_ns: Option<u64>,
     /// Commands from another controller process than before, so far.
-    pub restarts: u64,
+    pub peer_restarts: u64,
     /// The outage going on: since when, and whether the safe voltage is on.
     pub outage: Option<(f64, bool)>,
     /// Outages recorded so far.
@@ -68,21 +72,27 @@ pub struct LinkFigures {
 }
 
 /// The faults and restarts that `now` shows against `before`, the link's
-/// figures a tick earlier, as events at `t`: for the telemetry and the
+/// status a tick earlier, as events at `t`: for the telemetry and the
 /// recording (`run.mcap`), in the same words.
-pub fn events(before: &LinkFigures, now: &LinkFigures, t: f64, mut emit: impl FnMut(EventMsg)) {
-    if now.restarts > before.restarts {
-        let text = format!("controller restarted ({} so far)", now.restarts);
-        emit(EventMsg::new(EVENT_CONTROLLER_RESTART, t, None, &text));
+pub fn events(before: &LinkStatus, now: &LinkStatus, t: f64, mut emit: impl FnMut(Event)) {
+    let event = |kind, t, since, text: &str| Event {
+        kind,
+        t,
+        since,
+        text: text.to_string(),
+    };
+    if now.peer_restarts > before.peer_restarts {
+        let text = format!("controller restarted ({} so far)", now.peer_restarts);
+        emit(event(EventKind::ControllerRestart, t, None, &text));
     }
     let safe_voltage = |since: f64| {
         let text = "controller-silent: safe voltage applied (safety.command_timeout)";
-        EventMsg::new(EVENT_FAULT_START, t, Some(since), text)
+        event(EventKind::FaultStart, t, Some(since), text)
     };
     match (before.outage, now.outage) {
         (None, Some((since, safe))) => {
             let text = "controller-silent: applying the last command's plan";
-            emit(EventMsg::new(EVENT_FAULT_START, since, None, text));
+            emit(event(EventKind::FaultStart, since, None, text));
             if safe {
                 emit(safe_voltage(since));
             }
@@ -94,20 +104,20 @@ pub fn events(before: &LinkFigures, now: &LinkFigures, t: f64, mut emit: impl Fn
             } else {
                 "controller-silent: answering again"
             };
-            emit(EventMsg::new(EVENT_FAULT_END, t, Some(since), text));
+            emit(event(EventKind::FaultEnd, t, Some(since), text));
         }
         _ => {}
     }
 }
 
 /// Who watches the cycle live: each tick's record, how its reading was, and
-/// the link's figures (the plant's [`Telemetry`](crate::telemetry::Telemetry)).
+/// the link's status (the plant's [`Telemetry`](crate::telemetry::Telemetry)).
 pub trait Watcher {
-    fn tick(&mut self, record: &Record, stale: bool, dropped_readings: u64, link: &LinkFigures);
+    fn tick(&mut self, record: &Record, stale: bool, dropped_readings: u64, link: &LinkStatus);
 }
 
 /// How a run through a driver ended.
-pub struct Finished<E> {
+pub struct CycleOutcome<E> {
     pub outcome: Outcome<E>,
     /// The voltage the driver left applied when deactivated, V (`None`: its
     /// deactivation failed, which is logged).
@@ -120,29 +130,30 @@ pub struct Finished<E> {
 /// monitor output's reading error), V.
 pub const SAFE_TOLERANCE_VOLTS: f64 = 1.0;
 
-/// What a cycle runs: its ticks, and the crossing to the driver's SI units.
+/// How a cycle is set up: its ticks, the crossing to the driver's SI units
+/// and the safe voltage.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Plan {
+pub struct Setup {
     pub schedule: Schedule,
     pub scales: Scales,
     /// The safe voltage, V: where activation and deactivation leave the driver.
     pub safe_volts: f64,
 }
 
-/// Run `plan.schedule.ticks` ticks through `driver`; every sample goes to
+/// Run `setup.schedule.ticks` ticks through `driver`; every sample goes to
 /// `observer`, and to `log` if there is one. The driver is deactivated at
 /// the end whatever happened; if that fails or leaves another voltage than
 /// the safe voltage, a run that had not failed yet fails with it.
-pub fn run<D: Driver, X: Exchanger, O: Observer>(
+pub fn run<D: Driver, X: TickExchange, O: Observer>(
     driver: &mut D,
     link: &mut X,
     observer: &mut O,
-    mut sides: Sides<'_>,
-    plan: &Plan,
-) -> Finished<O::Error> {
+    mut attached: Attachments<'_>,
+    setup: &Setup,
+) -> CycleOutcome<O::Error> {
     let mut dropped = 0;
-    let mut outcome = ticks(driver, link, observer, &mut sides, &mut dropped, plan);
-    let safe_volts = plan.safe_volts;
+    let mut outcome = ticks(driver, link, observer, &mut attached, &mut dropped, setup);
+    let safe_volts = setup.safe_volts;
     let deactivated = driver.deactivate();
     let left_volts = deactivated.as_ref().ok().copied();
     let fault = match deactivated {
@@ -159,35 +170,35 @@ pub fn run<D: Driver, X: Exchanger, O: Observer>(
             });
         }
     }
-    Finished {
+    CycleOutcome {
         outcome,
         left_volts,
         dropped,
     }
 }
 
-/// What else a cycle feeds besides its observer: the driver's log, the
-/// telemetry.
+/// What is attached to a cycle besides its observer: the driver's log and
+/// the telemetry it feeds, the loop thread whose usage it counts.
 #[derive(Default)]
-pub struct Sides<'a> {
+pub struct Attachments<'a> {
     pub log: Option<&'a mut DriverLog>,
     pub watcher: Option<&'a mut dyn Watcher>,
     /// The loop thread's usage, counted from the first tick on.
     pub thread: Option<&'a balloon_core::scheduling::LoopThread>,
 }
 
-fn ticks<D: Driver, X: Exchanger, O: Observer>(
+fn ticks<D: Driver, X: TickExchange, O: Observer>(
     driver: &mut D,
     link: &mut X,
     observer: &mut O,
-    sides: &mut Sides<'_>,
+    attached: &mut Attachments<'_>,
     dropped: &mut u64,
-    plan: &Plan,
+    setup: &Setup,
 ) -> Outcome<O::Error> {
-    let (schedule, scales) = (&plan.schedule, &plan.scales);
+    let (schedule, scales) = (&setup.schedule, &setup.scales);
     let tick = schedule.tick;
     let mut last: Option<(u64, f64, State)> = None;
-    // `ticks`: those integrated, as `sim::run` counts them, each with its
+    // `ticks`: those integrated, as `tick::run` counts them, each with its
     // row: the trace has `ticks + 1` rows (T = 0's, then one a tick) however
     // the run stopped. A stop before tick n's reading (a signal, the model
     // failing towards n, a device that gave none) leaves n − 1; a stop after
@@ -206,7 +217,7 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
     // applied for it: from there on the driver's deactivation applies the
     // safe voltage. Whether it could be recorded.
     let last_row = |observer: &mut O, n: u64, t: f64, state: State, state_t: f64| {
-        let safe = scales.from_volts(plan.safe_volts);
+        let safe = scales.from_volts(setup.safe_volts);
         let record = Record {
             n,
             t,
@@ -228,14 +239,14 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
     if let Err(e) = driver.activate() {
         return stop(None, device(0.0, e));
     }
-    let mut next_strobe = 0u64;
-    let mut last_figures = LinkFigures::default();
+    let mut next_poincare = 0u64;
+    let mut last_status = LinkStatus::default();
     // Before tick 0 the driver holds what activation left: the safe voltage.
     let mut applied = Applied {
         seq: None,
-        voltage: scales.from_volts(plan.safe_volts),
+        voltage: scales.from_volts(setup.safe_volts),
     };
-    if let Some(thread) = sides.thread {
+    if let Some(thread) = attached.thread {
         thread.ticks_begin();
     }
     for n in 0..=schedule.ticks {
@@ -253,19 +264,19 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         let stale = reading.status == ReadStatus::Dropped;
         let rate = reading.stretch_rate.map(|r| scales.rate_from_si(r));
         let flags = if stale { SAMPLE_STALE } else { 0 };
-        // When the stretch was measured, in t0: the tick's own instant, bit
+        // When the stretch was read, in t0: the tick's own instant, bit
         // for bit, for a device read at the tick (the model: its time is
         // `to_seconds(t)` exactly, so the age is 0), earlier for an older
         // reading (a sensor's delay, a DAQ box's round trip).
         let age = scales.to_seconds(t) - reading.time;
-        let measured_t = t - age / scales.seconds;
-        let sample = SampleMsg::new(n, t, reading.stretch, rate, flags, applied).measured_at(measured_t);
+        let reading_t = t - age / scales.seconds;
+        let sample = SampleMsg::new(n, t, reading.stretch, rate, flags, applied).reading_at(reading_t);
         *dropped += u64::from(stale);
         // A real device knows only its readings, of when they were taken; a
         // driver without λ1' records 0.
         let (state, state_t) = match driver.truth() {
             Some(truth) => (truth, t),
-            None => (State::new(sample.lambda1, rate.unwrap_or(0.0)), measured_t),
+            None => (State::new(sample.lambda1, rate.unwrap_or(0.0)), reading_t),
         };
         let stopped_here = |observer: &mut O| {
             last_row(observer, n, t, state, state_t)
@@ -297,11 +308,11 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
         // Stroboscopic instants between ticks: where the driver can tell (a
         // simulated one), else at the next tick.
         let between = |dt| driver.truth_ahead(dt).map_or(Between::NextTick, Between::At);
-        let figures = link.figures();
+        let status = link.link_status();
         let recorded = observer.record(&record).and_then(|()| {
-            tick::strobe_tick(
+            tick::poincare_tick(
                 observer,
-                &mut next_strobe,
+                &mut next_poincare,
                 schedule,
                 t,
                 &state,
@@ -309,24 +320,24 @@ fn ticks<D: Driver, X: Exchanger, O: Observer>(
                 between,
             )?;
             let mut told = Ok(());
-            events(&last_figures, &figures, t, |e| {
+            events(&last_status, &status, t, |e| {
                 if told.is_ok() {
                     told = observer.event(&e);
                 }
             });
             told
         });
-        last_figures = figures;
+        last_status = status;
         if let Err(error) = recorded {
             // The row did not reach the trace (a full disk): the last whole
             // one is the previous tick's.
             return stop(last, RunError::Observer { t, error });
         }
-        if let Some(log) = sides.log.as_deref_mut() {
+        if let Some(log) = attached.log.as_deref_mut() {
             log.row(&reading, commanded, volts);
         }
-        if let Some(watcher) = sides.watcher.as_deref_mut() {
-            watcher.tick(&record, stale, *dropped, &figures);
+        if let Some(watcher) = attached.watcher.as_deref_mut() {
+            watcher.tick(&record, stale, *dropped, &status);
         }
         last = Some((n, t, state));
     }
@@ -433,7 +444,7 @@ mod tests {
         interrupted_at: Option<u64>,
     }
 
-    impl Exchanger for FakeLink {
+    impl TickExchange for FakeLink {
         fn await_tick(&mut self, n: u64) -> Result<(), SourceStop> {
             match self.interrupted_at {
                 Some(at) if at == n => Err(SourceStop::Interrupted),
@@ -465,7 +476,7 @@ mod tests {
             self.0 += 1;
             Ok(())
         }
-        fn strobe(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
+        fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
             Ok(())
         }
     }
@@ -474,7 +485,7 @@ mod tests {
         seconds: 1e-3,
         volts: 40e3,
     };
-    const PLAN: Plan = Plan {
+    const SETUP: Setup = Setup {
         schedule: Schedule {
             tick: 0.01,
             ticks: 1000,
@@ -484,9 +495,9 @@ mod tests {
         safe_volts: SAFE_VOLTS,
     };
 
-    fn cycle<D: Driver>(driver: &mut D, link: &mut FakeLink) -> (Finished<Infallible>, u64) {
+    fn cycle<D: Driver>(driver: &mut D, link: &mut FakeLink) -> (CycleOutcome<Infallible>, u64) {
         let mut count = Count::default();
-        let finished = run(driver, link, &mut count, Sides::default(), &PLAN);
+        let finished = run(driver, link, &mut count, Attachments::default(), &SETUP);
         (finished, count.0)
     }
 
@@ -625,7 +636,7 @@ mod tests {
             slew_volts_per_second: Some(1e3),
             seed: 1,
         };
-        let tick_seconds = SCALES.to_seconds(PLAN.schedule.tick);
+        let tick_seconds = SCALES.to_seconds(SETUP.schedule.tick);
         let mut mock = MockRig::new(FakeDevice::new(Some(500)), rig, tick_seconds, SAFE_VOLTS);
         let (finished, _) = cycle(
             &mut mock,

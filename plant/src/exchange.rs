@@ -5,11 +5,12 @@
 //! [`Port`], so that they run in unit tests against a fake clock and a
 //! scripted controller, with no process and no sleep.
 
-use crate::cycle::LinkFigures;
+use crate::cycle::LinkStatus;
 use crate::watchdog::Watchdog;
 use balloon_core::control::ControlTerms;
-use balloon_core::ipc::{Link, LinkError, Pacer, PeerWait, Received, Wake};
+use balloon_core::ipc::{Link, LinkError, PeerWait, Received};
 use balloon_core::output::Latency;
+use balloon_core::pacing::{Pacer, Wake};
 use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
 use balloon_core::tick::SourceStop;
 use balloon_core::wire::{CommandMsg, SampleMsg, ServiceNames, COMMAND_FROZEN, SAMPLE_END, SAMPLE_OUTAGE};
@@ -37,14 +38,14 @@ pub trait Port {
 }
 
 /// The real port: the plant's iceoryx2 link and the wall clock.
-pub struct Exchange<'n> {
+pub struct IpcPort<'n> {
     pub node: &'n Node<ipc::Service>,
     link: Link<SampleMsg, CommandMsg>,
     wait: WaitStrategy,
     pacer: Pacer,
 }
 
-impl<'n> Exchange<'n> {
+impl<'n> IpcPort<'n> {
     pub fn open(node: &'n Node<ipc::Service>, names: &ServiceNames, scene: &Scene) -> Result<Self, LinkError> {
         // Lockstep has no schedule to pace by: paced waits as hybrid there.
         let wait = match (scene.run.mode, scene.realtime.wait) {
@@ -66,7 +67,7 @@ impl<'n> Exchange<'n> {
     }
 }
 
-impl Port for Exchange<'_> {
+impl Port for IpcPort<'_> {
     fn now(&self) -> Instant {
         Instant::now()
     }
@@ -96,7 +97,7 @@ impl Port for Exchange<'_> {
     }
 
     fn peer_restarts(&self) -> u64 {
-        self.link.peer_changes()
+        self.link.peer_restarts()
     }
 }
 
@@ -200,14 +201,19 @@ impl Answers {
 /// The link's figures both pacings share: the last round trip, restarts,
 /// the watchdog's outage and faults, whether the applied command's law
 /// learned (the realtime pacing adds its schedule's figures).
-pub fn figures<P: Port>(port: &P, answers: &Answers, watchdog: &Watchdog, applied: Option<&CommandMsg>) -> LinkFigures {
-    LinkFigures {
+pub fn link_status<P: Port>(
+    port: &P,
+    answers: &Answers,
+    watchdog: &Watchdog,
+    applied: Option<&CommandMsg>,
+) -> LinkStatus {
+    LinkStatus {
         round_trip_ns: answers.last_round_trip,
-        restarts: port.peer_restarts(),
+        peer_restarts: port.peer_restarts(),
         outage: watchdog.outage(),
         faults: watchdog.faults(),
         frozen: applied.is_some_and(|c| c.flags & COMMAND_FROZEN != 0),
-        ..LinkFigures::default()
+        ..LinkStatus::default()
     }
 }
 

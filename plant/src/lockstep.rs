@@ -7,7 +7,7 @@
 //! on at a useful pace, and any answer (even to an older sample) brings the
 //! full wait back.
 
-use crate::cycle::{Exchanger, LinkFigures, TickCommand};
+use crate::cycle::{LinkStatus, TickCommand, TickExchange};
 use crate::exchange::{self, Answers, Port};
 use crate::watchdog::Watchdog;
 use balloon_core::output::{Fault, IpcStats, RealtimeStats};
@@ -57,15 +57,15 @@ impl<P: Port> Lockstep<P> {
     }
 }
 
-impl<P: Port> Exchanger for Lockstep<P> {
+impl<P: Port> TickExchange for Lockstep<P> {
     fn await_tick(&mut self, _n: u64) -> Result<(), SourceStop> {
         Ok(())
     }
 
     /// Lockstep keeps no schedule and counts no late answers: a tick waits
     /// for its own.
-    fn figures(&self) -> LinkFigures {
-        exchange::figures(&self.port, &self.answers, &self.watchdog, self.applied.as_ref())
+    fn link_status(&self) -> LinkStatus {
+        exchange::link_status(&self.port, &self.answers, &self.watchdog, self.applied.as_ref())
     }
 
     fn exchange(&mut self, sample: &SampleMsg) -> Result<TickCommand, SourceStop> {

@@ -1,12 +1,12 @@
 //! `plant.driver` → the driver the scene asks for, run through the [`cycle`](crate::cycle).
 
-use crate::cycle::{self, Exchanger, Finished, Sides};
+use crate::cycle::{self, Attachments, CycleOutcome, TickExchange};
 use crate::driver::mock_rig::{Imperfections, MockRig};
 use crate::driver::modbus::ModbusDriver;
 use crate::driver::model::ModelDriver;
 use crate::driver::replay::Replay;
 use balloon_core::integrate::{Integrator, StepCounts};
-use balloon_core::job::{self, Report, Start};
+use balloon_core::job::{self, Findings, Start};
 use balloon_core::model::Dynamics;
 use balloon_core::output::{DriverStats, Recorder};
 use balloon_core::scene::{dispatch, DriverKind, PlantDriver, Scene, SceneVisitor};
@@ -60,14 +60,14 @@ pub fn prepare(scene: &Scene) -> Result<Prepared, PrepareError> {
 
 /// Run `scene` from `start` through its driver, exchanging with the
 /// controller over `link`.
-pub fn run<X: Exchanger>(
+pub fn run<X: TickExchange>(
     scene: &Scene,
     start: &Start,
     prepared: Prepared,
     link: &mut X,
     recorder: &mut Recorder,
-    sides: Sides<'_>,
-) -> (Report<std::io::Error>, DriverStats) {
+    attached: Attachments<'_>,
+) -> (Findings<std::io::Error>, DriverStats) {
     let started = Instant::now();
     let (scales, safe) = boundary(scene);
     let context = Context {
@@ -75,7 +75,7 @@ pub fn run<X: Exchanger>(
         start,
         link,
         recorder,
-        sides,
+        attached,
         scales,
         safe,
     };
@@ -97,7 +97,7 @@ pub fn run<X: Exchanger>(
         request_ns,
         box_clock_drift_ppm,
     };
-    let report = Report {
+    let report = Findings {
         equilibria: start.equilibria.clone(),
         outcome: finished.outcome,
         counts,
@@ -112,25 +112,25 @@ struct Context<'a, 's, X> {
     start: &'a Start,
     link: &'a mut X,
     recorder: &'a mut Recorder,
-    sides: Sides<'s>,
+    attached: Attachments<'s>,
     scales: Scales,
     /// The safe voltage, V.
     safe: f64,
 }
 
-impl<X: Exchanger> Context<'_, '_, X> {
-    fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> Finished<std::io::Error> {
-        let plan = cycle::Plan {
+impl<X: TickExchange> Context<'_, '_, X> {
+    fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> CycleOutcome<std::io::Error> {
+        let setup = cycle::Setup {
             schedule: job::schedule(self.scene),
             scales: self.scales,
             safe_volts: self.safe,
         };
-        cycle::run(driver, self.link, self.recorder, self.sides, &plan)
+        cycle::run(driver, self.link, self.recorder, self.attached, &setup)
     }
 }
 
-impl<X: Exchanger> SceneVisitor for Context<'_, '_, X> {
-    type Output = (Finished<std::io::Error>, StepCounts, f64);
+impl<X: TickExchange> SceneVisitor for Context<'_, '_, X> {
+    type Output = (CycleOutcome<std::io::Error>, StepCounts, f64);
 
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, integrator: I) -> Self::Output {
         let (scene, scales, safe) = (self.scene, self.scales, self.safe);

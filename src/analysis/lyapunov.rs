@@ -55,8 +55,8 @@ fn directional<const N: usize>(
 
 /// How often a flow is sampled and how long it is followed.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Plan {
-    /// Strobe (Poincaré) period.
+pub struct Sampling {
+    /// Poincaré period: one sample of the section each.
     pub period: f64,
     /// Samples per period: the tangent is renormalised at each.
     pub samples_per_period: u32,
@@ -68,11 +68,11 @@ pub struct Plan {
 
 /// What a run hands its watcher.
 pub trait Watch<const N: usize> {
-    /// Every sample after the transient (the strobes included).
+    /// Every sample after the transient (the Poincaré samples included).
     fn sample(&mut self, t: f64, x: &SVector<f64, N>);
-    /// The strobe at `t = k·period` after the transient, with the running
+    /// The Poincaré sample at `t = k·period` after the transient, with the running
     /// estimate of the exponent (measured since the transient ended).
-    fn strobe(&mut self, k: u64, t: f64, x: &SVector<f64, N>, exponent: f64);
+    fn poincare(&mut self, k: u64, t: f64, x: &SVector<f64, N>, exponent: f64);
 }
 
 /// Why a flow could not be followed to the end.
@@ -88,13 +88,13 @@ pub enum FlowStop {
     Integration(IntegrationError),
 }
 
-/// Follow `flow` from `x0` at `T = 0` under `plan`, integrating each sample
+/// Follow `flow` from `x0` at `T = 0` under `sampling`, integrating each sample
 /// interval in one call of `integrator`; returns the largest exponent.
 pub fn flow_exponent<const N: usize, F, I, W>(
     flow: &F,
     integrator: &mut I,
     x0: SVector<f64, N>,
-    plan: &Plan,
+    sampling: &Sampling,
     watch: &mut W,
 ) -> Result<f64, FlowStop>
 where
@@ -102,8 +102,8 @@ where
     I: Integrator,
     W: Watch<N>,
 {
-    let m = u64::from(plan.samples_per_period.max(1));
-    let dt = plan.period / m as f64;
+    let m = u64::from(sampling.samples_per_period.max(1));
+    let dt = sampling.period / m as f64;
     let rhs = |t: f64, y: &SMatrix<f64, N, 2>| {
         let x: SVector<f64, N> = y.column(0).into();
         let v: SVector<f64, N> = y.column(1).into();
@@ -114,8 +114,8 @@ where
     // Any start direction will do: the transient turns it to the most unstable one.
     let mut y = SMatrix::<f64, N, 2>::from_columns(&[x0, SVector::repeat(1.0 / (N as f64).sqrt())]);
     let mut log_growth = 0.0;
-    let total = (plan.transient_periods + plan.periods) * m;
-    let start = plan.transient_periods * m;
+    let total = (sampling.transient_periods + sampling.periods) * m;
+    let start = sampling.transient_periods * m;
     for i in 0..total {
         let t = i as f64 * dt;
         let t_next = (i + 1) as f64 * dt;
@@ -142,10 +142,10 @@ where
         let measured = t_next - start as f64 * dt;
         watch.sample(t_next, &x);
         if (i + 1) % m == 0 {
-            watch.strobe((i + 1) / m, t_next, &x, log_growth / measured);
+            watch.poincare((i + 1) / m, t_next, &x, log_growth / measured);
         }
     }
-    Ok(log_growth / (plan.periods as f64 * plan.period))
+    Ok(log_growth / (sampling.periods as f64 * sampling.period))
 }
 
 /// The largest exponent of `map` (per iteration) over `n` iterations after

@@ -19,7 +19,7 @@ use crate::model::{Excitation, VoltageLaw};
 use crate::scene::{dispatch, AnalysisSpan, IntegratorKind, RawScene, Scene, SceneVisitor};
 use crate::tick::{self, DivergenceKind};
 use classify::{Classification, Kind};
-use lyapunov::{Flow, FlowStop, Plan, Watch};
+use lyapunov::{Flow, FlowStop, Sampling, Watch};
 use std::time::Instant;
 
 /// The balloon under the open-loop excitation, as a flow in `(λ1, λ1')`.
@@ -62,7 +62,7 @@ pub struct Analysis {
     pub wall_seconds: f64,
     /// The Poincaré section after the transient: `(k, T, state)`.
     pub section: Vec<(u64, f64, State)>,
-    /// The running estimate of the exponent at each strobe: `(T, λ)`.
+    /// The running estimate of the exponent at each Poincaré sample: `(T, λ)`.
     pub running: Vec<(f64, f64)>,
 }
 
@@ -76,17 +76,17 @@ pub fn analyze(scene: &Scene) -> Result<Analysis, JobError> {
 pub fn measure(scene: &Scene, span: AnalysisSpan) -> Result<Analysis, JobError> {
     let periods = scene.analysis_periods(span)?;
     let start = job::start(scene)?;
-    let plan = Plan {
+    let sampling = Sampling {
         period: scene.load.period(),
         samples_per_period: scene.analysis.samples_per_period,
         transient_periods: periods.transient,
-        periods: periods.measured,
+        periods: periods.analysed,
     };
     Ok(dispatch(
         &integration_scene(scene),
         Job {
             scene,
-            plan,
+            sampling,
             x0: start.x0,
         },
     ))
@@ -125,7 +125,7 @@ pub fn rk4_step(scene: &Scene) -> f64 {
 
 struct Job<'a> {
     scene: &'a Scene,
-    plan: Plan,
+    sampling: Sampling,
     x0: State,
 }
 
@@ -148,9 +148,9 @@ impl Watch<2> for Measure {
         self.range = (self.range.0.min(x[0]), self.range.1.max(x[0]));
         self.period_range = (self.period_range.0.min(x[0]), self.period_range.1.max(x[0]));
     }
-    fn strobe(&mut self, k: u64, t: f64, x: &State, exponent: f64) {
+    fn poincare(&mut self, k: u64, t: f64, x: &State, exponent: f64) {
         self.amplitudes.push(self.period_range.1 - self.period_range.0);
-        // The strobe is the last sample of one period and the first of the next.
+        // The Poincaré sample is the last sample of one period and the first of the next.
         self.period_range = (x[0], x[0]);
         self.section.push((k, t, *x));
         self.running.push((t, exponent));
@@ -171,21 +171,26 @@ impl SceneVisitor for Job<'_> {
             },
         };
         let mut m = Measure {
-            section: Vec::with_capacity(self.plan.periods as usize),
-            running: Vec::with_capacity(self.plan.periods as usize),
+            section: Vec::with_capacity(self.sampling.periods as usize),
+            running: Vec::with_capacity(self.sampling.periods as usize),
             samples: 0,
             compressed: 0,
             range: (f64::INFINITY, f64::NEG_INFINITY),
-            amplitudes: Vec::with_capacity(self.plan.periods as usize),
+            amplitudes: Vec::with_capacity(self.sampling.periods as usize),
             period_range: (f64::INFINITY, f64::NEG_INFINITY),
         };
-        let result = lyapunov::flow_exponent(&flow, &mut integrator, self.x0, &self.plan, &mut m);
+        let result = lyapunov::flow_exponent(&flow, &mut integrator, self.x0, &self.sampling, &mut m);
         let (largest_lyapunov, zero_one_k, classification, error) = match result {
             Ok(exponent) => {
                 let lambda1: Vec<f64> = m.section.iter().map(|s| s.2[0]).collect();
                 let k = zero_one::k_statistic(&lambda1, self.scene.analysis.seed);
                 let states: Vec<State> = m.section.iter().map(|s| s.2).collect();
-                let class = classify::classify(&states, exponent * self.plan.period, k.unwrap_or(0.0), &m.amplitudes);
+                let class = classify::classify(
+                    &states,
+                    exponent * self.sampling.period,
+                    k.unwrap_or(0.0),
+                    &m.amplitudes,
+                );
                 (Some(exponent), k, class, None)
             }
             Err(stop) => (None, None, Classification::diverged(), Some(describe(&stop, &flow))),
@@ -206,9 +211,9 @@ impl SceneVisitor for Job<'_> {
             },
             lambda1_min,
             lambda1_max,
-            transient_periods: self.plan.transient_periods,
-            periods: self.plan.periods,
-            period: self.plan.period,
+            transient_periods: self.sampling.transient_periods,
+            periods: self.sampling.periods,
+            period: self.sampling.period,
             error,
             counts: integrator.counts(),
             wall_seconds: started.elapsed().as_secs_f64(),

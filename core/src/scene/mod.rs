@@ -50,8 +50,7 @@ pub use load::Load;
 pub use material::{Law, Material};
 pub use metrics::Metrics;
 pub use modbus::{
-    Clock as ModbusClock, Exchange as ModbusExchange, Input, Modbus, Output as ModbusOutput, RegisterFormat,
-    RegisterKind,
+    Clock as ModbusClock, Input, Modbus, ModbusExchange, Output as ModbusOutput, RegisterFormat, RegisterKind,
 };
 pub use output::Output;
 pub use overrides::{parse_value, split_key};
@@ -298,5 +297,34 @@ mod tests {
         assert!(text.contains("\ndelay_ticks = 0\n"), "an integer: {text}");
         let read = Scene::from_toml(&text, "written", &[]);
         assert_eq!(read, Ok(scene), "read back, the same scene");
+    }
+
+    #[test]
+    fn an_enum_s_name_is_its_spelling_in_a_scene() {
+        fn spelling(value: impl Serialize) -> String {
+            serde_json::to_value(value).unwrap().as_str().unwrap().to_string()
+        }
+        for k in [ControlKind::None, ControlKind::Pd, ControlKind::IlcPd] {
+            assert_eq!(k.name(), spelling(k));
+        }
+        for w in [
+            WaitStrategy::Block,
+            WaitStrategy::Spin,
+            WaitStrategy::Hybrid,
+            WaitStrategy::Paced,
+        ] {
+            assert_eq!(w.name(), spelling(w));
+        }
+        for m in [LoopMode::Lockstep, LoopMode::Realtime] {
+            assert_eq!(m.name(), spelling(m));
+        }
+        for d in [
+            DriverKind::Model,
+            DriverKind::MockRig,
+            DriverKind::Replay,
+            DriverKind::Modbus,
+        ] {
+            assert_eq!(d.name(), spelling(d));
+        }
     }
 }

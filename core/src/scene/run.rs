@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 pub const MAX_TICKS: f64 = 1e10;
 
 /// How the two-process loop paces itself.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum LoopMode {
     /// Tick k is integrated only once the command answering sample k is in:
@@ -17,6 +17,16 @@ pub enum LoopMode {
     Lockstep,
     /// Ticks follow the wall clock; late commands are held over.
     Realtime,
+}
+
+impl LoopMode {
+    /// The name a scene gives it (and `--mode`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Lockstep => "lockstep",
+            Self::Realtime => "realtime",
+        }
+    }
 }
 
 /// The integrator stepping each tick.

@@ -6,10 +6,13 @@
 //! evaluates the excitation inside the integrator's stages; closed loop holds
 //! the controller's command over the tick (zero-order hold).
 
+use crate::control::metrics::PeriodErrors;
 use crate::control::{ControlTerms, Controller, Sample};
 use crate::integrate::{IntegrationError, Integrator};
 use crate::model::{Dynamics, Excitation, Held, State, VoltageLaw};
+use crate::scene::DerivativeSource;
 use crate::units::{Scales, Time};
+use std::convert::Infallible;
 
 /// The voltage for one tick, and the controller's terms when there is one.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,12 +62,13 @@ impl VoltageSource for OpenLoop {
 /// over the tick (zero-order hold, as an amplifier holds its input).
 ///
 /// λ1' and the voltage cross the unit boundary as they do between the plant
-/// daemon's loop and its `sim` driver (to SI and back), so this loop and the
+/// daemon's loop and its `model` driver (to SI and back), so this loop and the
 /// daemons compute the same numbers bit for bit.
 pub struct ClosedLoop<C> {
     pub controller: C,
-    /// Whether the controller is given the plant's λ1' (`measured`) or only λ1.
-    pub measured_rate: bool,
+    /// Whether the controller is given the plant's λ1' (`measured`) or only
+    /// λ1, to estimate λ1' from.
+    pub derivative: DerivativeSource,
     pub scales: Scales,
 }
 
@@ -74,9 +78,9 @@ impl<C: Controller> VoltageSource for ClosedLoop<C> {
         let sample = Sample {
             n,
             t,
-            measured_t: t,
+            reading_t: t,
             lambda1: x[0],
-            lambda1_dot: self.measured_rate.then(|| self.scales.rate_round_trip(x[1])),
+            lambda1_dot: (self.derivative == DerivativeSource::Measured).then(|| self.scales.rate_round_trip(x[1])),
             learn: true,
             stale: false,
         };
@@ -130,11 +134,48 @@ pub trait Observer {
     type Error;
     /// A record at every tick, in order, the final instant included.
     fn record(&mut self, s: &Record) -> Result<(), Self::Error>;
-    /// A stroboscopic sample at `t = k·period`.
-    fn strobe(&mut self, k: u64, t: f64, x: &State) -> Result<(), Self::Error>;
-    /// Something the loop saw happen (a fault starting or ending, a
-    /// controller restart), after the record of the tick it was seen at.
-    fn event(&mut self, _event: &crate::wire::telemetry::EventMsg) -> Result<(), Self::Error> {
+    /// A Poincaré sample (the stroboscopic section) at `t = k·period`.
+    fn poincare(&mut self, k: u64, t: f64, x: &State) -> Result<(), Self::Error>;
+    /// Something the loop saw happen, after the record of the tick it was
+    /// seen at.
+    fn event(&mut self, _event: &Event) -> Result<(), Self::Error> {
+        Ok(())
+    }
+}
+
+/// Something a loop saw happen besides its ticks. The loop's own type: the
+/// telemetry's message and the recording's channel are made from it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Event {
+    pub kind: EventKind,
+    /// When it happened, t0.
+    pub t: f64,
+    /// A fault's start (for its end, or for the safe voltage coming on).
+    pub since: Option<f64>,
+    /// What happened, in words.
+    pub text: String,
+}
+
+/// What kind of thing happened.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EventKind {
+    FaultStart,
+    FaultEnd,
+    /// Commands now come from another controller process than before.
+    ControllerRestart,
+}
+
+/// On their own, the period errors are an observer: what a sweep needs of a
+/// run. (Here, not in `control`: the loop knows the metrics, not they the loop.)
+impl Observer for PeriodErrors {
+    type Error = Infallible;
+    fn record(&mut self, s: &Record) -> Result<(), Infallible> {
+        if let Some(c) = &s.control {
+            self.record(s.t, c.error);
+        }
+        Ok(())
+    }
+    fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
         Ok(())
     }
 }
@@ -258,7 +299,7 @@ pub enum Between {
 /// fall in the tick starting at `t` with sample `x` (only `t` itself on the
 /// `last` tick). An instant on the tick is the sample; one between ticks is
 /// what `between(dt)` says, `dt` after `t`.
-pub fn strobe_tick<O: Observer>(
+pub fn poincare_tick<O: Observer>(
     observer: &mut O,
     next: &mut u64,
     schedule: &Schedule,
@@ -275,10 +316,10 @@ pub fn strobe_tick<O: Observer>(
             return Ok(());
         }
         if ts <= t + eps {
-            observer.strobe(*next, t, x)?;
+            observer.poincare(*next, t, x)?;
         } else {
             match between(ts - t) {
-                Between::At(xs) => observer.strobe(*next, ts, &xs)?,
+                Between::At(xs) => observer.poincare(*next, ts, &xs)?,
                 Between::Skip => {}
                 Between::NextTick => return Ok(()),
             }
@@ -305,7 +346,7 @@ where
 {
     let tick = schedule.tick;
     let mut x = x0;
-    let mut next_strobe = 0u64;
+    let mut next_poincare = 0u64;
     let mut n = 0u64;
     let mut last_recorded = (0.0, x0);
     let stop = |n, t, state, error| Outcome {
@@ -346,7 +387,7 @@ where
             Ok(xs) => Between::At(xs),
             Err(_) => Between::Skip,
         };
-        if let Err(error) = strobe_tick(observer, &mut next_strobe, schedule, t, &x, last, between) {
+        if let Err(error) = poincare_tick(observer, &mut next_poincare, schedule, t, &x, last, between) {
             return stop(n, t, x, Some(RunError::Observer { t, error }));
         }
         if last {
