@@ -26,12 +26,12 @@ use balloon_core::output::{IpcStats, LoopStats, Summary};
 use balloon_core::scene::{DriverKind, LoopMode, Scene};
 use balloon_core::scheduling::{Claim, Request, Role, SchedulingError};
 use balloon_core::wire::{NodeNames, ServiceNames};
-use cycle::Sides;
+use cycle::Attachments;
 use driver_log::DriverLog;
-use exchange::Exchange;
+use exchange::IpcPort;
 use std::path::PathBuf;
 use std::time::Duration;
-use telemetry::{Ending, Telemetry};
+use telemetry::{EndOfRun, Telemetry};
 
 /// What the plant is asked to do.
 #[derive(Debug, Clone)]
@@ -98,9 +98,9 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
     let nodes = NodeNames::new(&options.instance);
     let node = ipc::node(&nodes.plant)?;
     let names = ServiceNames::new(&options.instance);
-    let exchange = Exchange::open(&node, &names, scene)?;
+    let port = IpcPort::open(&node, &names, scene)?;
     let timeout = Duration::from_secs_f64(scene.ipc.timeout);
-    if exchange.wait_for_peer(timeout)? == PeerWait::Interrupted {
+    if port.wait_for_peer(timeout)? == PeerWait::Interrupted {
         return Err(PlantError::Interrupted);
     }
     tracing::info!(instance = %options.instance, mode = ?scene.run.mode, "controller connected");
@@ -117,21 +117,21 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
             ),
         };
         let thread = claim.enter_loop();
-        let sides = Sides {
+        let attached = Attachments {
             log: log.as_mut(),
             watcher: telemetry.as_mut().map(|t| t as &mut dyn cycle::Watcher),
             thread: Some(&thread),
         };
         let (report, driver, stats) = match scene.run.mode {
             LoopMode::Lockstep => {
-                let mut link = lockstep::Lockstep::new(exchange, scene);
-                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, sides);
+                let mut link = lockstep::Lockstep::new(port, scene);
+                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, attached);
                 (report, driver, link.finish())
             }
             LoopMode::Realtime => {
-                let mut link = realtime::Realtime::new(exchange, scene);
+                let mut link = realtime::Realtime::new(port, scene);
                 recorder.start_wall_clock(1e9 * scene.time_unit_seconds() * scene.realtime.time_scale);
-                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, sides);
+                let (report, driver) = select::run(scene, &start, prepared, &mut link, recorder, attached);
                 (report, driver, link.finish())
             }
         };
@@ -158,22 +158,22 @@ pub fn run(options: &Options) -> Result<Summary, PlantError> {
         Ok((report, Some(loop_stats)))
     });
     if let Some(telemetry) = telemetry {
-        telemetry.end(ending(&recorded));
+        telemetry.end(end_of_run(&recorded));
     }
     Ok(recorded?)
 }
 
 /// How the run ended, as the telemetry's last message says it.
-fn ending(recorded: &Result<Summary, JobError>) -> Ending {
+fn end_of_run(recorded: &Result<Summary, JobError>) -> EndOfRun {
     match recorded {
-        Ok(summary) => Ending {
+        Ok(summary) => EndOfRun {
             text: match &summary.error {
                 None => format!("the run is complete (exit {})", summary.exit_code),
                 Some(e) => format!("the run stopped: {e} (exit {})", summary.exit_code),
             },
             summary: Some(summary.clone()),
         },
-        Err(e) => Ending {
+        Err(e) => EndOfRun {
             text: format!("the run failed: {}", balloon_core::daemon::Chain(e)),
             summary: None,
         },
