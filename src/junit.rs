@@ -6,10 +6,15 @@
 //! bound, and no error: not stopped by a signal, no controller lost on the
 //! way), so that a report never passes on a run that failed; the run's log
 //! tail in `system-err`.
+//!
+//! Written with `quick-junit` (nextest's writer): the XML, its escaping and
+//! the dropping of a terminal's colour codes and of the control characters
+//! XML 1.0 does not allow (a daemon's log) are its, not ours.
 
 use crate::output::expectations::Expectation;
-use std::fmt::Write as _;
+use quick_junit::{NonSuccessKind, Report, TestCase, TestCaseStatus, TestSuite};
 use std::path::Path;
+use std::time::Duration;
 
 /// How a run ended, as its report tells it.
 pub struct Ran<'a> {
@@ -25,57 +30,27 @@ pub struct Ran<'a> {
 }
 
 /// The report of `ran`, a run of scene `name`, with `log` (the last lines
-/// the run printed) as its `system-err`.
-pub fn report(name: &str, ran: &Ran, log: &[String]) -> String {
+/// the run printed) as its `system-err`; an error only if the XML writer
+/// fails.
+pub fn report(name: &str, ran: &Ran, log: &[String]) -> Result<String, quick_junit::SerializeError> {
     let ended = ended(ran.error, ran.code);
     let clean = ran.error.is_none() && matches!(ran.code, crate::exit::OK | crate::exit::EXPECTATION);
-    let time = ran.wall_seconds;
-    let mut cases = vec![Case::run(&ended, clean)];
-    cases.extend(ran.expectations.iter().map(|e| Case::of(e, &ended)));
-    let failures = cases
-        .iter()
-        .filter(|c| matches!(c.outcome, Outcome::Failure(_)))
-        .count();
-    let errors = cases.iter().filter(|c| matches!(c.outcome, Outcome::Error(_))).count();
-    let name = escape(name);
-    let mut xml = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
-    let _ = writeln!(
-        xml,
-        "<testsuites name=\"balloon\" tests=\"{}\" failures=\"{failures}\" errors=\"{errors}\" time=\"{time}\">",
-        cases.len()
-    );
-    let _ = writeln!(
-        xml,
-        "  <testsuite name=\"{name}\" tests=\"{}\" failures=\"{failures}\" errors=\"{errors}\" time=\"{time}\">",
-        cases.len()
-    );
-    for case in &cases {
-        let _ = write!(
-            xml,
-            "    <testcase classname=\"{name}\" name=\"{}\" time=\"0\"",
-            escape(&case.key)
-        );
-        match &case.outcome {
-            Outcome::Passed => xml.push_str("/>\n"),
-            Outcome::Failure(message) => {
-                let m = escape(message);
-                let _ = writeln!(
-                    xml,
-                    ">\n      <failure type=\"expectation\" message=\"{m}\">{m}</failure>\n    </testcase>"
-                );
-            }
-            Outcome::Error(message) => {
-                let m = escape(message);
-                let _ = writeln!(
-                    xml,
-                    ">\n      <error type=\"run\" message=\"{m}\">{m}</error>\n    </testcase>"
-                );
-            }
-        }
+    // A wall time that is not a duration (never for a run that has one) is
+    // reported as none rather than panicking in `Duration`.
+    let time = Duration::try_from_secs_f64(ran.wall_seconds).ok();
+    let mut suite = TestSuite::new(name);
+    suite.add_test_case(case(name, "run", run_status(&ended, clean)));
+    for e in ran.expectations {
+        suite.add_test_case(case(name, &e.key, expectation_status(e, &ended)));
     }
-    let _ = writeln!(xml, "    <system-err>{}</system-err>", escape(&log.join("\n")));
-    xml.push_str("  </testsuite>\n</testsuites>\n");
-    xml
+    suite.set_system_err(log.join("\n"));
+    let mut report = Report::new("balloon");
+    if let Some(time) = time {
+        suite.set_time(time);
+        report.set_time(time);
+    }
+    report.add_test_suite(suite);
+    report.to_string()
 }
 
 /// The scene's name in the report: its file's stem, or `builtin`.
@@ -85,42 +60,37 @@ pub fn scene_name(scene: Option<&Path>) -> String {
         .map_or("builtin".to_string(), |s| s.to_string_lossy().into_owned())
 }
 
-struct Case {
-    key: String,
-    outcome: Outcome,
+/// A case of the suite `suite` (its class name), at no time of its own:
+/// the run's time is the suite's.
+fn case(suite: &str, key: &str, status: TestCaseStatus) -> TestCase {
+    let mut case = TestCase::new(key, status);
+    case.set_classname(suite).set_time(Duration::ZERO);
+    case
 }
 
-enum Outcome {
-    Passed,
-    Failure(String),
-    Error(String),
+/// A failure or an error with `message` as both its attribute and its text.
+fn non_success(kind: NonSuccessKind, ty: &str, message: &str) -> TestCaseStatus {
+    let mut status = TestCaseStatus::non_success(kind);
+    status.set_type(ty).set_message(message).set_description(message);
+    status
 }
 
-impl Case {
-    /// The case of `e`, in a run that `ended` so.
-    fn of(e: &Expectation, ended: &str) -> Self {
-        let outcome = match e.met {
-            Some(true) => Outcome::Passed,
-            Some(false) => Outcome::Failure(e.line()),
-            None => Outcome::Error(format!("{} ({ended})", e.line())),
-        };
-        Self {
-            key: e.key.clone(),
-            outcome,
-        }
+/// The case of `e`, in a run that `ended` so: passed, a failure when the
+/// run missed it, an error when it was not evaluated.
+fn expectation_status(e: &Expectation, ended: &str) -> TestCaseStatus {
+    match e.met {
+        Some(true) => TestCaseStatus::success(),
+        Some(false) => non_success(NonSuccessKind::Failure, "expectation", &e.line()),
+        None => non_success(NonSuccessKind::Error, "run", &format!("{} ({ended})", e.line())),
     }
+}
 
-    /// The run's own case: passed if it ended `clean`ly.
-    fn run(ended: &str, clean: bool) -> Self {
-        let outcome = if clean {
-            Outcome::Passed
-        } else {
-            Outcome::Error(ended.to_string())
-        };
-        Self {
-            key: "run".into(),
-            outcome,
-        }
+/// The run's own case: passed if it ended `clean`ly.
+fn run_status(ended: &str, clean: bool) -> TestCaseStatus {
+    if clean {
+        TestCaseStatus::success()
+    } else {
+        non_success(NonSuccessKind::Error, "run", ended)
     }
 }
 
@@ -132,51 +102,22 @@ fn ended(error: Option<&str>, code: u8) -> String {
     }
 }
 
-/// `text` as XML character data or an attribute value: the five special
-/// characters escaped, a terminal's colour codes (a daemon's log) dropped,
-/// and the other control characters XML 1.0 does not allow with them.
-fn escape(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    let mut chars = text.chars().peekable();
-    while let Some(c) = chars.next() {
-        match c {
-            '\u{1b}' => {
-                // ESC [ parameters intermediates final, the final byte in
-                // @..~ (ECMA-48's control sequence): a colour or style.
-                if chars.peek() == Some(&'[') {
-                    chars.next();
-                    for d in chars.by_ref() {
-                        if ('@'..='~').contains(&d) {
-                            break;
-                        }
-                    }
-                }
-            }
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
-            '\t' | '\n' | '\r' => out.push(c),
-            c if (c as u32) < 0x20 || c == '\u{fffe}' || c == '\u{ffff}' => {}
-            c => out.push(c),
-        }
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn special_and_control_characters_are_escaped_or_dropped() {
-        assert_eq!(
-            escape("a<b & \"c\" 'd'>"),
-            "a&lt;b &amp; &quot;c&quot; &apos;d&apos;&gt;"
-        );
-        assert_eq!(escape("\u{1b}[2mlog\u{1b}[0m\n\u{7}"), "log\n");
-        // Sequences that end in a byte other than a letter end there too.
-        assert_eq!(escape("\u{1b}[2~a\u{1b}[1@b\u{1b}[?25lc\u{ffff}"), "abc");
+        let ran = Ran {
+            code: 1,
+            error: Some("a<b & \"c\" 'd'>"),
+            expectations: &[],
+            wall_seconds: 1.5,
+        };
+        let log = ["\u{1b}[2mlog\u{1b}[0m\u{7}".to_string(), "next".to_string()];
+        let xml = report("scene", &ran, &log).unwrap();
+        assert!(xml.contains("a&lt;b &amp; &quot;c&quot; &apos;d&apos;&gt;"), "{xml}");
+        assert!(xml.contains("<system-err>log\nnext</system-err>"), "{xml}");
+        assert!(!xml.contains('\u{1b}') && !xml.contains('\u{7}'), "{xml}");
     }
 }

@@ -432,7 +432,10 @@ fn write_junit(junit: Option<&std::path::Path>, scene: Option<&std::path::Path>,
         },
     };
     let log = crate::daemon::log_tail();
-    match std::fs::write(path, crate::junit::report(&crate::junit::scene_name(scene), &ran, &log)) {
+    let written = crate::junit::report(&crate::junit::scene_name(scene), &ran, &log)
+        .map_err(|e| e.to_string())
+        .and_then(|xml| std::fs::write(path, xml).map_err(|e| e.to_string()));
+    match written {
         Ok(()) => code,
         Err(e) => unless_failed(code, fail(format!("--junit {}: {e}", path.display()), exit::OUTPUT)),
     }
