@@ -29,6 +29,7 @@ pub mod live;
 pub mod monitor;
 pub mod plot;
 pub mod procfs;
+pub mod rows;
 pub mod simulate;
 pub mod stability;
 pub mod study;

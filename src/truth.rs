@@ -24,9 +24,9 @@
 use crate::control::metrics::PeriodErrors;
 use crate::control::Reference;
 use crate::output::daq_truth::HEADER as TRUTH_HEADER;
+use crate::rows::Table;
 use crate::scene::Scene;
-use serde::Serialize;
-use std::io::{BufRead, BufReader};
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// How long after its tick was due a setpoint may land and still be taken
@@ -128,8 +128,36 @@ struct Record {
     reads: Vec<(u64, f64)>,
 }
 
-/// One row of driver.csv: `(read_time_s, stretch, dropped, volts_applied)`.
-type DriverRow = (f64, f64, bool, f64);
+/// One row of driver.csv, the columns the judgement reads.
+#[derive(Debug, Deserialize)]
+struct DriverRow {
+    read_time_s: f64,
+    stretch: f64,
+    /// Not 0 when the reading was dropped (the driver had no fresh one).
+    dropped: u8,
+    volts_applied: f64,
+}
+
+/// One row of the box's record ([`TRUTH_HEADER`]); `reading` is a read's only.
+#[derive(Debug, Deserialize)]
+struct TruthRow {
+    event: Event,
+    clock_ns: u64,
+    t: f64,
+    lambda1: f64,
+    lambda1_dot: f64,
+    volts: f64,
+    reading: Option<f64>,
+}
+
+/// What a row of the box's record is of.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum Event {
+    State,
+    Write,
+    Read,
+}
 
 /// Judge the run in `run` against the box's record `truth`.
 pub fn judge(run: &Path, truth: &Path) -> Result<Judgement, TruthError> {
@@ -180,8 +208,8 @@ pub fn judge(run: &Path, truth: &Path) -> Result<Judgement, TruthError> {
     let fresh: Vec<(usize, f64, f64)> = driver
         .iter()
         .enumerate()
-        .filter(|(_, r)| !r.2)
-        .map(|(n, r)| (n, r.0, r.1))
+        .filter(|(_, r)| r.dropped == 0)
+        .map(|(n, r)| (n, r.read_time_s, r.stretch))
         .collect();
     let mut stamp_errors = Vec::with_capacity(fresh.len());
     let mut next = 0;
@@ -203,7 +231,7 @@ pub fn judge(run: &Path, truth: &Path) -> Result<Judgement, TruthError> {
         let found = record.writes[next..]
             .iter()
             .take_while(|w| (w.0 as f64) < due + window)
-            .position(|w| w.1 == row.3 && w.0 as f64 >= due);
+            .position(|w| w.1 == row.volts_applied && w.0 as f64 >= due);
         if let Some(k) = found {
             delays.push((record.writes[next + k].0 as f64 - due) / 1e3);
             next += k + 1;
@@ -273,27 +301,23 @@ impl Record {
 /// The box's record, or why it cannot be read.
 fn read_truth(path: &Path) -> Result<Record, TruthError> {
     let err = |why: String| file_error(path, why);
-    let (header, lines) = open_csv(path)?;
-    if header != TRUTH_HEADER {
+    let table = Table::open(path).map_err(TruthError::Run)?;
+    if table.header().iter().collect::<Vec<_>>().join(",") != TRUTH_HEADER {
         return Err(err(format!(
             "not a record of balloon-daq --truth (its header is `{TRUTH_HEADER}`)"
         )));
     }
     let mut record = Record::default();
-    for (i, line) in lines.enumerate() {
-        let line = line.map_err(|e| err(e.to_string()))?;
-        let bad = || err(format!("line {}: `{line}` is not a row of the record", i + 2));
-        let cols: Vec<&str> = line.split(',').collect();
-        let [event, clock, t, lambda, rate, volts, reading] = cols[..] else {
-            return Err(bad());
-        };
-        let clock: u64 = clock.parse().map_err(|_| bad())?;
-        let num = |c: &str| c.parse::<f64>().map_err(|_| bad());
-        match event {
-            "state" => record.states.push((clock, num(t)?, num(lambda)?, num(rate)?)),
-            "write" => record.writes.push((clock, num(volts)?)),
-            "read" => record.reads.push((clock, num(reading)?)),
-            _ => return Err(bad()),
+    for row in table.rows::<TruthRow>() {
+        let row = row.map_err(TruthError::Run)?;
+        let clock = row.clock_ns;
+        match row.event {
+            Event::State => record.states.push((clock, row.t, row.lambda1, row.lambda1_dot)),
+            Event::Write => record.writes.push((clock, row.volts)),
+            Event::Read => {
+                let reading = row.reading.ok_or_else(|| err(format!("a read at clock_ns = {clock} without its reading")))?;
+                record.reads.push((clock, reading));
+            }
         }
     }
     if record.states.len() < 2 {
@@ -306,33 +330,9 @@ fn read_truth(path: &Path) -> Result<Record, TruthError> {
 
 /// driver.csv's rows, tick by tick.
 fn read_driver(path: &Path) -> Result<Vec<DriverRow>, TruthError> {
-    let err = |why: String| file_error(path, why);
-    let (header, lines) = open_csv(path)?;
-    let mut rows = Vec::new();
-    let names: Vec<&str> = header.split(',').collect();
-    let col = |name: &str| {
-        names
-            .iter()
-            .position(|n| *n == name)
-            .ok_or_else(|| err(format!("no column {name}")))
-    };
-    let (time, stretch, dropped, applied) = (
-        col("read_time_s")?,
-        col("stretch")?,
-        col("dropped")?,
-        col("volts_applied")?,
-    );
-    for (i, line) in lines.enumerate() {
-        let line = line.map_err(|e| err(e.to_string()))?;
-        let cols: Vec<&str> = line.split(',').collect();
-        let num = |k: usize| {
-            cols.get(k)
-                .and_then(|c| c.parse::<f64>().ok())
-                .ok_or_else(|| err(format!("line {}: `{line}`: column {} is not a number", i + 2, names[k])))
-        };
-        rows.push((num(time)?, num(stretch)?, num(dropped)? != 0.0, num(applied)?));
-    }
-    Ok(rows)
+    Table::open(path)
+        .and_then(|table| table.rows().collect())
+        .map_err(TruthError::Run)
 }
 
 /// A file's fault, named by its path.
@@ -341,18 +341,6 @@ fn file_error(path: &Path, why: impl std::fmt::Display) -> TruthError {
         path: path.to_path_buf(),
         why: why.to_string(),
     }
-}
-
-/// A CSV file's header and the lines after it.
-fn open_csv(path: &Path) -> Result<(String, std::io::Lines<BufReader<std::fs::File>>), TruthError> {
-    let f = std::fs::File::open(path).map_err(|e| file_error(path, e))?;
-    let mut lines = BufReader::new(f).lines();
-    let header = lines
-        .next()
-        .transpose()
-        .map_err(|e| file_error(path, e))?
-        .unwrap_or_default();
-    Ok((header, lines))
 }
 
 #[cfg(test)]

@@ -3,8 +3,9 @@
 //! the plant daemon's, which draws nothing itself (it links no plotting).
 
 use super::{draw, Frame, Series, Style};
+use crate::rows::Table;
 use plotters::style::{BLUE, RED};
-use std::io::{BufRead, BufReader};
+use serde::Deserialize;
 use std::path::Path;
 
 /// At most this many trace rows (and as many stroboscopic instants) are
@@ -50,67 +51,70 @@ impl<T> Thinned<T> {
     }
 }
 
-/// The series the plots are drawn from.
-struct PlotData {
-    /// `(T, λ1, λ1', voltage, λ1d, e)`; the last two are NaN in open loop.
-    trace: Vec<[f64; 6]>,
-    /// `(T, λ1, λ1')` at the stroboscopic instants.
-    strobes: Vec<[f64; 3]>,
+/// A row of an open loop's `trace.csv`, as the plots need it.
+#[derive(Deserialize)]
+struct OpenRow {
+    t: f64,
+    lambda1: f64,
+    lambda1_dot: f64,
+}
+
+/// A row of a closed loop's `trace.csv`, as the plots need it.
+#[derive(Deserialize)]
+struct ClosedRow {
+    t: f64,
+    lambda1: f64,
+    lambda_d: f64,
+    error: f64,
+}
+
+/// A row of `poincare.csv`, as the plots need it.
+#[derive(Deserialize)]
+struct PoincareRow {
+    lambda1: f64,
+    lambda1_dot: f64,
 }
 
 /// Draw the run in `dir`: open loop, Fig. 2's three panels (response, phase
 /// path, Poincaré map); closed loop (a trace with a `lambda_d` column), the
-/// response against λ1d and the error, as in Figs. 3–4.
+/// response against λ1d and the error, as in Figs. 3–4. A field that is not
+/// a number is an error naming it, never a gap in a plot.
 pub fn draw_run(dir: &Path) -> Result<(), String> {
-    let (header, trace) = read_rows(&dir.join("trace.csv"), |cols: &[f64]| {
-        let at = |i: usize| cols.get(i).copied().unwrap_or(f64::NAN);
-        [at(0), at(1), at(2), at(3), at(4), at(5)]
-    })?;
-    let (_, strobes) = read_rows(&dir.join("poincare.csv"), |cols: &[f64]| {
-        let at = |i: usize| cols.get(i).copied().unwrap_or(f64::NAN);
-        [at(1), at(2), at(3)]
-    })?;
-    let data = PlotData { trace, strobes };
-    if header.split(',').any(|c| c == "lambda_d") {
-        draw_closed_loop(dir, &data)
+    let trace = Table::open(&dir.join("trace.csv"))?;
+    if trace.header().iter().any(|c| c == "lambda_d") {
+        let rows = thinned(trace.rows::<ClosedRow>())?;
+        draw_closed_loop(dir, &rows)
     } else {
-        draw_open_loop(dir, &data)
+        let rows = thinned(trace.rows::<OpenRow>())?;
+        let strobes = thinned(Table::open(&dir.join("poincare.csv"))?.rows::<PoincareRow>())?;
+        draw_open_loop(dir, &rows, &strobes)
     }
 }
 
-/// The header and the thinned rows of a CSV file of numbers.
-fn read_rows<T, F: Fn(&[f64]) -> T>(path: &Path, row: F) -> Result<(String, Vec<T>), String> {
-    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
-    let file = std::fs::File::open(path).map_err(|e| err(&e))?;
-    let mut lines = BufReader::new(file).lines();
-    let header = lines.next().transpose().map_err(|e| err(&e))?.unwrap_or_default();
+/// Every row, thinned to [`PLOT_POINTS`]; the first bad row is the error.
+fn thinned<T>(rows: impl Iterator<Item = Result<T, String>>) -> Result<Vec<T>, String> {
     let mut kept = Thinned::default();
-    let mut cols = Vec::with_capacity(16);
-    for line in lines {
-        let line = line.map_err(|e| err(&e))?;
-        cols.clear();
-        cols.extend(line.split(',').map(|c| c.parse::<f64>().unwrap_or(f64::NAN)));
-        kept.push(row(&cols));
+    for row in rows {
+        kept.push(row?);
     }
-    Ok((header, kept.rows))
+    Ok(kept.rows)
 }
 
 /// Figs. 3–4's two panels: response against the desired trajectory, and the error.
-fn draw_closed_loop(dir: &Path, data: &PlotData) -> Result<(), String> {
-    let t = || data.trace.iter().map(|p| p[0]);
+fn draw_closed_loop(dir: &Path, trace: &[ClosedRow]) -> Result<(), String> {
     let lambda = Series {
         label: "λ1",
-        points: t().zip(data.trace.iter().map(|p| p[1])).collect(),
+        points: trace.iter().map(|r| (r.t, r.lambda1)).collect(),
         color: BLUE,
     };
     let desired = Series {
         label: "λ1d",
-        points: t().zip(data.trace.iter().map(|p| p[4])).collect(),
+        points: trace.iter().map(|r| (r.t, r.lambda_d)).collect(),
         color: RED,
     };
     let error = Series {
         label: "e",
-        points: t().zip(data.trace.iter().map(|p| p[5])).collect(),
+        points: trace.iter().map(|r| (r.t, r.error)).collect(),
         color: BLUE,
     };
     let response = Frame {
@@ -134,8 +138,8 @@ fn draw_closed_loop(dir: &Path, data: &PlotData) -> Result<(), String> {
 }
 
 /// Fig. 2's three panels: response, phase path, Poincaré map.
-fn draw_open_loop(dir: &Path, data: &PlotData) -> Result<(), String> {
-    let trace = |f: fn(&[f64; 6]) -> (f64, f64)| data.trace.iter().map(f).collect::<Vec<_>>();
+fn draw_open_loop(dir: &Path, trace: &[OpenRow], strobes: &[PoincareRow]) -> Result<(), String> {
+    let trace = |f: fn(&OpenRow) -> (f64, f64)| trace.iter().map(f).collect::<Vec<_>>();
     let panels = [
         (
             "response.png",
@@ -145,7 +149,7 @@ fn draw_open_loop(dir: &Path, data: &PlotData) -> Result<(), String> {
                 y_label: "λ1",
             },
             Style::Line,
-            trace(|p| (p[0], p[1])),
+            trace(|r| (r.t, r.lambda1)),
         ),
         (
             "phase.png",
@@ -155,7 +159,7 @@ fn draw_open_loop(dir: &Path, data: &PlotData) -> Result<(), String> {
                 y_label: "dλ1/dT",
             },
             Style::Line,
-            trace(|p| (p[1], p[2])),
+            trace(|r| (r.lambda1, r.lambda1_dot)),
         ),
         (
             "poincare.png",
@@ -165,7 +169,7 @@ fn draw_open_loop(dir: &Path, data: &PlotData) -> Result<(), String> {
                 y_label: "dλ1/dT",
             },
             Style::Dots,
-            data.strobes.iter().map(|p| (p[1], p[2])).collect(),
+            strobes.iter().map(|r| (r.lambda1, r.lambda1_dot)).collect(),
         ),
     ];
     for (name, frame, style, points) in panels {
@@ -201,5 +205,20 @@ mod tests {
         // Evenly thinned: every 8th row from the first.
         assert_eq!(kept.stride, 8);
         assert!(kept.rows.iter().enumerate().all(|(i, k)| *k == 8 * i as u64));
+    }
+
+    /// Found by issue 31: a field that was not a number was drawn as NaN
+    /// (a gap in the plot) without a word.
+    #[test]
+    fn a_bad_field_is_an_error_naming_it_not_a_gap_drawn() {
+        let dir = std::env::temp_dir().join(format!("balloon-plot-bad-field-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let trace = "t,lambda1,lambda1_dot,voltage\n0,1.8,0,0.1\n0.05,1.8x,0,0.1\n";
+        std::fs::write(dir.join("trace.csv"), trace).unwrap();
+        std::fs::write(dir.join("poincare.csv"), "k,t,lambda1,lambda1_dot\n").unwrap();
+        let e = draw_run(&dir).unwrap_err();
+        assert!(e.ends_with("trace.csv:3: `lambda1` = `1.8x` is not a number"), "{e}");
+        assert!(!dir.join("response.png").exists());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -10,10 +10,10 @@
 //! of the others.
 
 use super::grid::Grid;
-use super::results::run_of;
 use super::StudyError;
 use crate::plot::{self, Frame, HeatCell, Panel, Series, Style};
-use std::io::BufRead;
+use crate::rows::Table;
+use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
 /// Rows of panels on one page of small multiples.
@@ -23,10 +23,12 @@ const MAX_PAGES: usize = 16;
 /// The most lines on one line plot.
 const MAX_LINES: usize = 12;
 
-/// One run as the plots need it.
-#[derive(Debug, Clone, Copy)]
+/// One run as the plots need it: a row of `results.csv`, the columns the
+/// plots read.
+#[derive(Debug, Clone, Copy, Deserialize)]
 struct Point {
     run: u64,
+    #[serde(rename = "steady_max_error_pct")]
     pct: Option<f64>,
     stable: bool,
 }
@@ -47,17 +49,9 @@ pub fn draw(dir: &Path, grid: &Grid, results: &Path) -> Result<Result<Vec<PathBu
 }
 
 fn read(grid: &Grid, results: &Path) -> Result<Vec<Point>, StudyError> {
-    let bad = |what: String| StudyError::Refused(format!("{}: {what}", results.display()));
-    let file = std::fs::File::open(results).map_err(|e| bad(e.to_string()))?;
-    let k = grid.dims.len();
     let mut points = Vec::with_capacity(grid.len().min(1 << 24) as usize);
-    for line in std::io::BufReader::new(file).lines().skip(1) {
-        let line = line.map_err(|e| bad(e.to_string()))?;
-        let fields: Vec<&str> = line.splitn(k + 5, ',').collect();
-        let run = run_of(&line).ok_or_else(|| bad(format!("not a row: {line}")))?;
-        let pct = fields.get(k + 2).and_then(|f| f.parse().ok());
-        let stable = fields.get(k + 3) == Some(&"true");
-        points.push(Point { run, pct, stable });
+    for point in Table::open(results).map_err(StudyError::Refused)?.rows() {
+        points.push(point.map_err(StudyError::Refused)?);
     }
     Ok(points)
 }

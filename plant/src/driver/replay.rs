@@ -35,11 +35,18 @@ impl Replay {
     pub fn open(path: &Path, tick: f64, ticks: u64, scales: Scales, safe_volts: f64) -> Result<Self, ReplayError> {
         let name = path.display();
         let text = std::fs::read_to_string(path).map_err(|e| ReplayError(format!("cannot read {name}: {e}")))?;
-        let mut lines = text.strip_prefix('\u{feff}').unwrap_or(&text).lines();
-        let header: Vec<&str> = lines.next().unwrap_or("").split(',').map(str::trim).collect();
+        // Read with the csv crate (quoted fields too), each field trimmed;
+        // rows may be short (a missing field is named below, not a
+        // count of fields). The crate does not skip a byte-order mark.
+        let mut reader = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .flexible(true)
+            .from_reader(text.strip_prefix('\u{feff}').unwrap_or(&text).as_bytes());
+        let unreadable = |e: csv::Error| ReplayError(format!("{name}: {e}"));
+        let header: Vec<String> = reader.headers().map_err(unreadable)?.iter().map(String::from).collect();
         let mut index = [0; 3];
         for (slot, column) in index.iter_mut().zip(COLUMNS) {
-            *slot = header.iter().position(|h| *h == column).ok_or_else(|| {
+            *slot = header.iter().position(|h| h == column).ok_or_else(|| {
                 ReplayError(format!(
                     "{name}:1: no column `{column}` (a replay needs {}; the header is `{}`)",
                     COLUMNS.join(", "),
@@ -52,18 +59,18 @@ impl Replay {
         // asks for: a scene of 1e10 ticks must be refused by the count
         // below, not abort the plant in an allocation of 240 GB.
         let mut rows = Vec::with_capacity(needed.min(text.len() / 6));
-        for (i, line) in lines.enumerate() {
-            let line_no = i + 2;
-            if rows.len() == needed {
-                break;
-            }
-            if line.trim().is_empty() {
+        let mut records = reader.records();
+        while rows.len() < needed {
+            let Some(record) = records.next() else { break };
+            let record = record.map_err(unreadable)?;
+            let line_no = record.position().map_or(0, csv::Position::line);
+            // A blank line (or one of blanks only): one empty field.
+            if record.len() == 1 && record[0].is_empty() {
                 continue;
             }
-            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
             let mut row = [0.0; 3];
             for ((value, &at), column) in row.iter_mut().zip(&index).zip(COLUMNS) {
-                let field = fields.get(at).copied().unwrap_or("");
+                let field = record.get(at).unwrap_or("");
                 *value = field.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
                     ReplayError(format!(
                         "{name}:{line_no}: `{column}` = `{field}` is not a finite number"

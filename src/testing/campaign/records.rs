@@ -3,6 +3,7 @@
 
 use super::Verdict;
 use crate::output::channels::STATE;
+use crate::rows::Table;
 use std::path::Path;
 
 /// `trace.csv` read whole, or why it is not.
@@ -25,22 +26,13 @@ pub fn read_trace(path: &Path, tick: f64) -> Result<Trace, String> {
         let last = text.lines().last().unwrap_or_default();
         return Err(format!("a torn last row: `{last}`"));
     }
-    let mut lines = text.lines();
-    let header: Vec<String> = lines
-        .next()
-        .unwrap_or_default()
-        .split(',')
-        .map(str::to_string)
-        .collect();
+    let table = Table::open(path)?;
+    let header: Vec<String> = table.header().iter().map(str::to_string).collect();
     let mut rows = Vec::new();
-    for (i, line) in lines.enumerate() {
-        let row: Vec<f64> = line.split(',').filter_map(|v| v.parse().ok()).collect();
-        if row.len() != header.len() || row.iter().any(|v| !v.is_finite()) {
-            return Err(format!(
-                "row {} is not {} finite numbers: `{line}`",
-                i + 1,
-                header.len()
-            ));
+    for (i, row) in table.rows::<Vec<f64>>().enumerate() {
+        let row = row?;
+        if row.iter().any(|v| !v.is_finite()) {
+            return Err(format!("row {} is not {} finite numbers: {row:?}", i + 1, header.len()));
         }
         let t = row[0];
         let expected = i as f64 * tick;
