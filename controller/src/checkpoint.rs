@@ -4,9 +4,15 @@
 //! Written at each completed period, atomically (a temporary file, then a
 //! rename: `write_json_atomic`), by a thread of its own ([`CheckpointWriter`]).
 //! A file is used only if it is well-formed, carries a matching checksum,
-//! and was written for the same instance and the same scene (an FNV-1a
-//! fingerprint of the resolved scene); anything else is refused with the
-//! reason, and the controller starts without it.
+//! and was written for the same instance and the same scene (the resolved
+//! scene's fingerprint, [`Scene::fingerprint`], the one a study's shards
+//! are matched by); anything else is refused with the reason, and the
+//! controller starts without it.
+//!
+//! Format 2 (this one) took that fingerprint in place of format 1's FNV-1a
+//! of the scene's TOML text: a format-1 file, left by a controller of
+//! before, is refused for its format, and the controller it would have
+//! served starts afresh (its learning is not carried across the upgrade).
 //!
 //! What is guaranteed: a controller that dies at any point (killed
 //! mid-write too) leaves the last complete file or the new one, never a
@@ -20,7 +26,7 @@
 //! still make the disk the plant's trace goes to commit at every period.
 
 use balloon_core::control::Controller;
-use balloon_core::scene::Scene;
+use balloon_core::scene::{Scene, SceneError};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -28,7 +34,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use triple_buffer::{triple_buffer, Input, Output};
 
-const FORMAT: &str = "balloon-ilc-checkpoint/1";
+const FORMAT: &str = "balloon-ilc-checkpoint/2";
 
 /// Where and for what a controller keeps its checkpoint.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -156,7 +162,8 @@ struct FileRef<'a> {
     checksum: String,
 }
 
-/// FNV-1a, 64 bits: a fingerprint, not a defence against forgery.
+/// FNV-1a, 64 bits: the memory's checksum, against a damaged file (not a
+/// defence against a forged one).
 fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> String {
     let hash = bytes.into_iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
         (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
@@ -169,13 +176,14 @@ fn checksum(memory: &[f64]) -> String {
 }
 
 impl Checkpoint {
-    pub fn new(path: PathBuf, scene: &Scene, instance: &str) -> Self {
-        let text = toml::to_string(scene).unwrap_or_default();
-        Self {
+    /// The checkpoint at `path` of `instance` serving `scene`; an error
+    /// only for a scene that cannot be written as TOML to fingerprint it.
+    pub fn new(path: PathBuf, scene: &Scene, instance: &str) -> Result<Self, SceneError> {
+        Ok(Self {
             path,
             instance: instance.to_string(),
-            fingerprint: fnv1a(text.into_bytes()),
-        }
+            fingerprint: scene.fingerprint()?,
+        })
     }
 
     /// Save what `law` has learned over `period` completed periods, in this
@@ -348,7 +356,7 @@ mod tests {
         let scene = scene();
         let scratch = dir("round");
         let path = scratch.join("ilc.json");
-        let cp = Checkpoint::new(path.clone(), &scene, "i1");
+        let cp = Checkpoint::new(path.clone(), &scene, "i1").unwrap();
         let mut law = ilc_law(&scene);
         learn(law.as_mut(), 12_000);
         cp.save(law.as_ref(), 2);
@@ -362,20 +370,24 @@ mod tests {
         let scene = scene();
         let d = dir("refuse");
         let path = d.join("ilc.json");
-        let cp = Checkpoint::new(path.clone(), &scene, "i1");
+        let cp = Checkpoint::new(path.clone(), &scene, "i1").unwrap();
         let mut law = ilc_law(&scene);
         learn(law.as_mut(), 6000);
         cp.save(law.as_ref(), 1);
         let good = std::fs::read_to_string(&path).unwrap();
         // Another instance, another scene: refused.
-        let other_instance = Checkpoint::new(path.clone(), &scene, "i2");
+        let other_instance = Checkpoint::new(path.clone(), &scene, "i2").unwrap();
         assert!(matches!(
             other_instance.load(),
             Err(CheckpointError::Mismatched("instance"))
         ));
         let other_scene = Scene::builtin(&["control.kind=ilc-pd".into(), "control.kp=3".into()]).unwrap();
-        let other = Checkpoint::new(path.clone(), &other_scene, "i1");
+        let other = Checkpoint::new(path.clone(), &other_scene, "i1").unwrap();
         assert!(matches!(other.load(), Err(CheckpointError::Mismatched("scene"))));
+        // A file of format 1 (its scene fingerprinted by FNV-1a), left by a
+        // controller of before: refused for its format.
+        std::fs::write(&path, good.replace(FORMAT, "balloon-ilc-checkpoint/1")).unwrap();
+        assert!(matches!(cp.load(), Err(CheckpointError::Corrupt(e)) if e.contains("checkpoint/1")));
         // A flipped digit in the memory: the checksum catches it.
         let idx = good.find("\"memory\"").unwrap() + 20;
         let mut bytes = good.clone().into_bytes();
@@ -398,7 +410,7 @@ mod tests {
         let scene = scene();
         let scratch = dir("writer");
         let path = scratch.join("ilc.json");
-        let cp = Checkpoint::new(path.clone(), &scene, "i1");
+        let cp = Checkpoint::new(path.clone(), &scene, "i1").unwrap();
         let mut law = ilc_law(&scene);
         let ticks = law.learned().unwrap().len();
         let mut writer = cp.writer(law.as_ref()).expect("ILC-PD learns");
@@ -468,7 +480,7 @@ mod tests {
         let scene = Scene::builtin(&["control.kind=pd".into()]).unwrap();
         let scratch = dir("pd");
         let path = scratch.join("pd.json");
-        let cp = Checkpoint::new(path.clone(), &scene, "i1");
+        let cp = Checkpoint::new(path.clone(), &scene, "i1").unwrap();
         let law = balloon_core::control::from_scene(&scene, 1.817);
         assert!(cp.writer(law.as_ref()).is_none());
         cp.save(law.as_ref(), 1);
@@ -576,7 +588,7 @@ mod tests {
             let scene = scene();
             let scratch = dir("fuzz");
             let path = scratch.join(format!("{:?}.json", std::thread::current().id()));
-            let cp = Checkpoint::new(path.clone(), &scene, "i1");
+            let cp = Checkpoint::new(path.clone(), &scene, "i1").unwrap();
             let mut law = ilc_law(&scene);
             let ticks = law.learned().unwrap().len();
             let memory = forged.memory(ticks);

@@ -85,7 +85,9 @@ pub fn run(options: &Options) -> Result<ControllerStats, ControllerError> {
     let checkpoint = options
         .checkpoint
         .as_ref()
-        .map(|path| Checkpoint::new(path.clone(), scene, &options.instance));
+        .map(|path| Checkpoint::new(path.clone(), scene, &options.instance))
+        .transpose()
+        .map_err(JobError::Scene)?;
     let restored_period = checkpoint.as_ref().and_then(|cp| cp.restore(law.as_mut()));
     let mut writer = checkpoint.as_ref().and_then(|cp| cp.writer(law.as_ref()));
     let mut session = Session::new(scene, law, restored_period);

@@ -58,7 +58,7 @@ fn answering_and_checkpointing_allocate_nothing() {
     let period = scene.control_law().learning_period().unwrap() as u64;
     let dir = std::env::temp_dir().join(format!("balloon-alloc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let checkpoint = Checkpoint::new(dir.join("ilc.json"), &scene, "alloc");
+    let checkpoint = Checkpoint::new(dir.join("ilc.json"), &scene, "alloc").unwrap();
     let law = balloon_core::control::from_scene(&scene, 1.8172);
     let mut writer = checkpoint.writer(law.as_ref()).unwrap();
     let mut session = Session::new(&scene, law, None);

@@ -20,10 +20,9 @@ pub mod slurm;
 use crate::control::metrics::PeriodErrors;
 use crate::exit;
 use crate::job::{self, observe};
-use crate::scene::{RawScene, Scene, SceneError};
+use crate::scene::{Fingerprint, RawScene, Scene, SceneError};
 use grid::Grid;
 use rayon::prelude::*;
-use sha2::{Digest, Sha256};
 use shard::Shard;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -93,8 +92,9 @@ pub struct Outcome {
 pub struct Study {
     pub scene: Scene,
     pub grid: Grid,
-    /// SHA-256 of the resolved scene and the grid (first 16 hex digits):
-    /// shards with the same fingerprint ran the same study.
+    /// The scene's [`Fingerprint`] with the grid added: shards with the
+    /// same fingerprint ran the same study (the same digits as before the
+    /// checkpoint took the same fingerprint, so an older study resumes).
     pub fingerprint: String,
     table: toml::Table,
 }
@@ -104,19 +104,12 @@ impl Study {
     /// the scene's; the runs themselves are checked by [`Study::check`].
     pub fn new(scene: Scene, grid: Grid) -> Result<Self, StudyError> {
         let table = scene.to_table()?;
-        let mut hash = Sha256::new();
-        hash.update(b"balloon study 1\n");
-        let text = toml::to_string(&table).map_err(|e| SceneError::Key {
-            origin: "scene".into(),
-            key: String::new(),
-            message: e.to_string(),
-        })?;
-        hash.update(text.as_bytes());
+        let mut fingerprint = Fingerprint::of("balloon study 1", &scene)?;
         for arg in grid.args() {
-            hash.update(b"\n--grid ");
-            hash.update(arg.as_bytes());
+            fingerprint.add("\n--grid ");
+            fingerprint.add(&arg);
         }
-        let fingerprint = hash.finalize()[..8].iter().map(|b| format!("{b:02x}")).collect();
+        let fingerprint = fingerprint.hex();
         let study = Self {
             scene,
             grid,
