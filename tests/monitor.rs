@@ -42,13 +42,13 @@ fn message(batch: u64) -> TelemetryMsg {
     s.late_commands = n;
     s.missing_commands = 2 * n;
     s.cpu_share = 0.25;
-    s.lateness_ns = PercentilesMsg {
+    s.lateness_ns = Percentiles {
         p50: 1_500,
         p99: 22_500,
         p999: 33_300,
         max: 444_400,
     };
-    s.round_trip_ns = PercentilesMsg {
+    s.round_trip_ns = Percentiles {
         p50: 7_000,
         p99: 8_000,
         p999: 9_000,

@@ -15,7 +15,7 @@ use crate::cycle::{self, LinkFigures, Watcher};
 use balloon_core::control::LearningSchedule;
 use balloon_core::ipc::{self, telemetry::TelemetryPublisher};
 use balloon_core::job::{self, Start};
-use balloon_core::output::{Latency, Percentiles, ServedCounts, Summary, Tracking};
+use balloon_core::output::{Latency, ServedCounts, Summary, Tracking};
 use balloon_core::scene::{ControlKind, LoopMode, Scene, WaitStrategy};
 use balloon_core::tick::{Record, Served};
 use balloon_core::usage::cpu_time;
@@ -426,8 +426,8 @@ impl Books {
             .percentiles_at
             .is_none_or(|at| now.duration_since(at) >= PERCENTILES_EVERY)
         {
-            s.lateness_ns = percentiles(&self.lateness.percentiles());
-            s.round_trip_ns = percentiles(&self.round_trip.percentiles());
+            s.lateness_ns = self.lateness.percentiles();
+            s.round_trip_ns = self.round_trip.percentiles();
             self.percentiles_at = Some(now);
         }
     }
@@ -449,14 +449,14 @@ impl Books {
         if let Some(summary) = &ending.summary {
             let s = &mut self.msg.status;
             if let Some(stats) = &summary.loop_stats {
-                s.round_trip_ns = percentiles(&stats.ipc.round_trip_ns);
+                s.round_trip_ns = stats.ipc.round_trip_ns;
                 s.faults = stats.faults.len() as u64 + stats.faults_unlisted;
                 s.dropped_readings = stats.driver.dropped_readings;
                 if let Some(rt) = &stats.realtime {
                     s.on_time_commands = rt.on_time_commands;
                     s.late_commands = rt.late_commands;
                     s.missing_commands = rt.missing_commands;
-                    s.lateness_ns = percentiles(&rt.lateness_ns);
+                    s.lateness_ns = rt.lateness_ns;
                     s.cpu_share = rt.cpu_share;
                 }
             }
@@ -484,15 +484,6 @@ fn set_periods(s: &mut StatusMsg, errors: &[f64]) {
     s.period_max_error[..shown.len()].copy_from_slice(shown);
     s.periods_len = shown.len() as u32;
     s.first_period = first as u64 + 1;
-}
-
-fn percentiles(p: &Percentiles) -> PercentilesMsg {
-    PercentilesMsg {
-        p50: p.p50,
-        p99: p.p99,
-        p999: p.p999,
-        max: p.max,
-    }
 }
 
 /// The scene in one line: law, G, gains, mode, tick rate, wait, driver.

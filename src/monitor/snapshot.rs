@@ -3,8 +3,9 @@
 //! loop's bound, a period with no error yet), never a NaN.
 
 use super::model::{ilc_name, LoopState, Model};
-use crate::wire::telemetry::PercentilesMsg;
-use serde::Serialize;
+use crate::wire::telemetry::Percentiles;
+use serde::ser::SerializeStruct;
+use serde::{Serialize, Serializer};
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Snapshot {
@@ -27,8 +28,11 @@ pub struct Snapshot {
     pub counters: Counters,
     /// Messages this reader lost since it joined (gaps in `batch`).
     pub messages_lost: u64,
-    pub lateness_us: PercentilesUs,
-    pub round_trip_us: PercentilesUs,
+    /// The telemetry's percentiles (ns), written in µs as `lateness_us`.
+    #[serde(rename = "lateness_us", serialize_with = "in_us")]
+    pub lateness: Percentiles,
+    #[serde(rename = "round_trip_us", serialize_with = "in_us")]
+    pub round_trip: Percentiles,
     pub cpu_share: Option<f64>,
     pub ilc: &'static str,
     pub k_ilc: Option<f64>,
@@ -58,14 +62,6 @@ pub struct Counters {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct PercentilesUs {
-    pub p50: f64,
-    pub p99: f64,
-    pub p999: f64,
-    pub max: f64,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PeriodError {
     pub period: u64,
     pub max_error: Option<f64>,
@@ -75,16 +71,16 @@ fn finite(v: f64) -> Option<f64> {
     v.is_finite().then_some(v)
 }
 
-impl From<&PercentilesMsg> for PercentilesUs {
-    fn from(p: &PercentilesMsg) -> Self {
-        let us = |ns: u64| ns as f64 / 1000.0;
-        Self {
-            p50: us(p.p50),
-            p99: us(p.p99),
-            p999: us(p.p999),
-            max: us(p.max),
-        }
-    }
+/// Percentiles as the snapshot writes them: their four names, in µs (the
+/// wire's ns / 1000) for a reader's eye.
+fn in_us<S: Serializer>(p: &Percentiles, serializer: S) -> Result<S::Ok, S::Error> {
+    let us = |ns: u64| ns as f64 / 1000.0;
+    let mut s = serializer.serialize_struct("Percentiles", 4)?;
+    s.serialize_field("p50", &us(p.p50))?;
+    s.serialize_field("p99", &us(p.p99))?;
+    s.serialize_field("p999", &us(p.p999))?;
+    s.serialize_field("max", &us(p.max))?;
+    s.end()
 }
 
 impl Snapshot {
@@ -127,8 +123,8 @@ impl Snapshot {
                 records_dropped: s.records_dropped,
             },
             messages_lost: model.messages_lost,
-            lateness_us: (&s.lateness_ns).into(),
-            round_trip_us: (&s.round_trip_ns).into(),
+            lateness: s.lateness_ns,
+            round_trip: s.round_trip_ns,
             cpu_share: finite(s.cpu_share),
             ilc: ilc_name(s.ilc),
             k_ilc: finite(s.k_ilc),
@@ -158,7 +154,7 @@ mod tests {
         assert_eq!(Snapshot::of(&m, "x"), None);
         m.set_plant(Some(true));
         let mut x = msg(9, 0, 0, 64);
-        x.status.round_trip_ns = PercentilesMsg {
+        x.status.round_trip_ns = Percentiles {
             p50: 1500,
             p99: 2500,
             p999: 3500,
@@ -172,12 +168,13 @@ mod tests {
         m.apply(&x);
         let s = Snapshot::of(&m, "x").unwrap();
         assert_eq!((s.state, s.ilc, s.ended, s.run), ("running", "frozen", false, Some(9)));
-        assert_eq!(s.round_trip_us.max, 40.0);
+        assert_eq!(s.round_trip.max, 40_000);
         assert_eq!(s.counters.late_commands, 17);
         assert_eq!(s.t, Some(63.0 * 0.1));
         let json = serde_json::to_string(&s).unwrap();
         assert!(!json.contains("NaN") && !json.to_lowercase().contains("nan"), "{json}");
         assert!(json.contains(r#""period_max_error":[{"period":4,"max_error":0.25},{"period":5,"max_error":null}]"#));
         assert!(json.contains(r#""bound":null"#), "open loop: {json}");
+        assert!(json.contains(r#""round_trip_us":{"p50":1.5,"p99":2.5,"p999":3.5,"max":40.0}"#), "{json}");
     }
 }

@@ -7,7 +7,7 @@
 
 use super::model::{ilc_name, LoopState, Model, Point};
 use super::threads::LoopThread;
-use crate::wire::telemetry::{PercentilesMsg, StatusMsg};
+use crate::wire::telemetry::{Percentiles, StatusMsg};
 use ratatui::layout::{Constraint, Layout};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::Marker;
@@ -278,7 +278,7 @@ fn us(ns: u64) -> String {
     }
 }
 
-fn percentiles_row(label: &str, p: &PercentilesMsg) -> String {
+fn percentiles_row(label: &str, p: &Percentiles) -> String {
     format!("{label:<10}{}{}{}{}", us(p.p50), us(p.p99), us(p.p999), us(p.max))
 }
 
@@ -419,13 +419,13 @@ pub(crate) mod tests {
             s.late_commands = 17;
             s.missing_commands = 3;
             s.on_time_commands = 4301;
-            s.lateness_ns = PercentilesMsg {
+            s.lateness_ns = Percentiles {
                 p50: 12_300,
                 p99: 45_600,
                 p999: 78_900,
                 max: 123_400,
             };
-            s.round_trip_ns = PercentilesMsg {
+            s.round_trip_ns = Percentiles {
                 p50: 2_100,
                 p99: 3_200,
                 p999: 5_488_600,

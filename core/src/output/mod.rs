@@ -16,6 +16,8 @@ pub use csv::CsvFile;
 pub use mcap::{McapFile, Message};
 pub use recorder::{Recorder, ServedCounts, Tracking};
 pub use summary::{
-    write_json_atomic, ControllerStats, Daemons, DriverStats, Fault, IpcStats, Latency, LoopStats, Percentiles,
-    RealtimeStats, Summary,
+    write_json_atomic, ControllerStats, Daemons, DriverStats, Fault, IpcStats, Latency, LoopStats, RealtimeStats,
+    Summary,
 };
+/// The latencies' percentiles `summary.json` holds: the telemetry's type.
+pub use crate::wire::telemetry::Percentiles;

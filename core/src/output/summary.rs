@@ -3,6 +3,7 @@
 use crate::integrate::StepCounts;
 use crate::model::equilibrium::Equilibrium;
 use crate::scene::Scene;
+use crate::wire::telemetry::Percentiles;
 use serde::{Deserialize, Serialize};
 use std::io::{self, Write};
 use std::path::Path;
@@ -107,15 +108,6 @@ pub struct ControllerStats {
     /// What the controller's loop thread was granted and what the run cost it.
     #[serde(default)]
     pub scheduling: Option<crate::scheduling::LoopScheduling>,
-}
-
-/// Percentiles of a latency, nanoseconds.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, serde::Deserialize)]
-pub struct Percentiles {
-    pub p50: u64,
-    pub p99: u64,
-    pub p999: u64,
-    pub max: u64,
 }
 
 /// A latency distribution in fixed memory, however long the run: an HDR

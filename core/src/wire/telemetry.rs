@@ -11,6 +11,7 @@
 //! whole messages (`batch` numbers then jump), never stalls the loop.
 
 use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
 
 /// The version of the telemetry layout ([`TelemetryMsg::version`]).
 pub const TELEMETRY_VERSION: u32 = 1;
@@ -98,10 +99,13 @@ pub struct EventMsg {
     pub text: [u8; 104],
 }
 
-/// A latency distribution's p50, p99, p99.9 and max, ns.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+/// A latency distribution's p50, p99, p99.9 and max, ns: the one type of
+/// them, in the status on the wire (its layout is docs/wire.md's), in
+/// `summary.json` (serde, the same four names) and in what `balloon monitor`
+/// shows ([`crate::output::Latency::percentiles`] takes them).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
-pub struct PercentilesMsg {
+pub struct Percentiles {
     pub p50: u64,
     pub p99: u64,
     pub p999: u64,
@@ -151,8 +155,8 @@ pub struct StatusMsg {
     /// Records the plant could not hand to its telemetry thread (it fell behind).
     pub records_dropped: u64,
     /// How late ticks started (realtime), and sample → answer.
-    pub lateness_ns: PercentilesMsg,
-    pub round_trip_ns: PercentilesMsg,
+    pub lateness_ns: Percentiles,
+    pub round_trip_ns: Percentiles,
     /// `ILC_*`.
     pub ilc: u32,
     /// How many of `period_max_error` are set, the first being period
@@ -247,8 +251,8 @@ impl StatusMsg {
             faults: 0,
             restarts: 0,
             records_dropped: 0,
-            lateness_ns: PercentilesMsg::default(),
-            round_trip_ns: PercentilesMsg::default(),
+            lateness_ns: Percentiles::default(),
+            round_trip_ns: Percentiles::default(),
             ilc: ILC_OFF,
             periods_len: 0,
             first_period: 1,
@@ -363,7 +367,7 @@ mod tests {
         );
         assert_eq!(size_of::<EventMsg>(), 128);
         assert_eq!(offset_of!(EventMsg, text), 24);
-        assert_eq!(size_of::<PercentilesMsg>(), 32);
+        assert_eq!(size_of::<Percentiles>(), 32);
         assert_eq!(
             [
                 offset_of!(StatusMsg, tick_hz),
