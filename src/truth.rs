@@ -315,7 +315,9 @@ fn read_truth(path: &Path) -> Result<Record, TruthError> {
             Event::State => record.states.push((clock, row.t, row.lambda1, row.lambda1_dot)),
             Event::Write => record.writes.push((clock, row.volts)),
             Event::Read => {
-                let reading = row.reading.ok_or_else(|| err(format!("a read at clock_ns = {clock} without its reading")))?;
+                let reading = row
+                    .reading
+                    .ok_or_else(|| err(format!("a read at clock_ns = {clock} without its reading")))?;
                 record.reads.push((clock, reading));
             }
         }

@@ -175,6 +175,9 @@ mod tests {
         assert!(!json.contains("NaN") && !json.to_lowercase().contains("nan"), "{json}");
         assert!(json.contains(r#""period_max_error":[{"period":4,"max_error":0.25},{"period":5,"max_error":null}]"#));
         assert!(json.contains(r#""bound":null"#), "open loop: {json}");
-        assert!(json.contains(r#""round_trip_us":{"p50":1.5,"p99":2.5,"p999":3.5,"max":40.0}"#), "{json}");
+        assert!(
+            json.contains(r#""round_trip_us":{"p50":1.5,"p99":2.5,"p999":3.5,"max":40.0}"#),
+            "{json}"
+        );
     }
 }

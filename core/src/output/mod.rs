@@ -12,6 +12,8 @@ mod mcap;
 mod recorder;
 mod summary;
 
+/// The latencies' percentiles `summary.json` holds: the telemetry's type.
+pub use crate::wire::telemetry::Percentiles;
 pub use csv::CsvFile;
 pub use mcap::{McapFile, Message};
 pub use recorder::{Recorder, ServedCounts, Tracking};
@@ -19,5 +21,3 @@ pub use summary::{
     write_json_atomic, ControllerStats, Daemons, DriverStats, Fault, IpcStats, Latency, LoopStats, RealtimeStats,
     Summary,
 };
-/// The latencies' percentiles `summary.json` holds: the telemetry's type.
-pub use crate::wire::telemetry::Percentiles;

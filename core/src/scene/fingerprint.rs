@@ -55,7 +55,11 @@ mod tests {
         let a = Scene::builtin(&[]).unwrap();
         let b = Scene::from_toml("# the built-in scene, as a file\n", "b", &[]).unwrap();
         let c = Scene::builtin(&["control.kp=3".into()]).unwrap();
-        let (fa, fb, fc) = (a.fingerprint().unwrap(), b.fingerprint().unwrap(), c.fingerprint().unwrap());
+        let (fa, fb, fc) = (
+            a.fingerprint().unwrap(),
+            b.fingerprint().unwrap(),
+            c.fingerprint().unwrap(),
+        );
         assert_eq!(fa, fb);
         assert_ne!(fa, fc);
         assert_eq!(fa.len(), 16);
