@@ -275,3 +275,20 @@ pub fn run_scene(scene: &Scene) -> Outcome {
         wall_seconds: started.elapsed().as_secs_f64(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The digits a study was matched by before the checkpoint took the
+    /// same fingerprint (`balloon study --slurm --dry-run` of the commit
+    /// before): shards and study.json files written then still resume and
+    /// merge. (An edit of the scene file changes them, as it should.)
+    #[test]
+    fn a_study_fingerprints_as_it_did_before_there_was_one_fingerprint() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/config/fig4-ilc-g5.toml");
+        let scene = Scene::load(std::path::Path::new(path), &[]).unwrap();
+        let grid = Grid::parse(&["control.kp=1,2".into(), "control.kd=3:5:1".into()]).unwrap();
+        assert_eq!(Study::new(scene, grid).unwrap().fingerprint, "6b365acb70091ff1");
+    }
+}
