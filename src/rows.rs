@@ -36,8 +36,8 @@ impl Table {
     }
 
     /// Each row as a `T`, its fields taken by the header's names, in file
-    /// order; a row that is not one is an error (and so is every later
-    /// one the csv crate cannot read).
+    /// order; a row that is not one (or one the csv crate cannot read: a
+    /// row of another length than the header's) is an error saying why.
     pub fn rows<T: DeserializeOwned>(self) -> impl Iterator<Item = Result<T, String>> {
         let Self { path, header, records } = self;
         records.map(move |record| {
@@ -64,7 +64,6 @@ fn refused(path: &Path, header: &StringRecord, record: &StringRecord, e: &csv::E
         DeserializeErrorKind::ParseFloat(_) => "a number".to_string(),
         DeserializeErrorKind::ParseInt(_) => "a whole number".to_string(),
         DeserializeErrorKind::ParseBool(_) => "true or false".to_string(),
-        DeserializeErrorKind::UnexpectedEndOfRow => return format!("{at}: no `{column}` field (a short row)"),
         // serde's own words: a missing column, an unknown event, ...
         _ if field.is_none() => return format!("{at}: {err}"),
         other => format!("valid here ({other})"),
