@@ -20,10 +20,9 @@ pub mod slurm;
 use crate::control::metrics::PeriodErrors;
 use crate::exit;
 use crate::job::{self, observe};
-use crate::scene::{RawScene, Scene, SceneError};
+use crate::scene::{Fingerprint, RawScene, Scene, SceneError};
 use grid::Grid;
 use rayon::prelude::*;
-use sha2::{Digest, Sha256};
 use shard::Shard;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -93,8 +92,9 @@ pub struct Outcome {
 pub struct Study {
     pub scene: Scene,
     pub grid: Grid,
-    /// SHA-256 of the resolved scene and the grid (first 16 hex digits):
-    /// shards with the same fingerprint ran the same study.
+    /// The scene's [`Fingerprint`] with the grid added: shards with the
+    /// same fingerprint ran the same study (the same digits as before the
+    /// checkpoint took the same fingerprint, so an older study resumes).
     pub fingerprint: String,
     table: toml::Table,
 }
@@ -104,19 +104,12 @@ impl Study {
     /// the scene's; the runs themselves are checked by [`Study::check`].
     pub fn new(scene: Scene, grid: Grid) -> Result<Self, StudyError> {
         let table = scene.to_table()?;
-        let mut hash = Sha256::new();
-        hash.update(b"balloon study 1\n");
-        let text = toml::to_string(&table).map_err(|e| SceneError::Key {
-            origin: "scene".into(),
-            key: String::new(),
-            message: e.to_string(),
-        })?;
-        hash.update(text.as_bytes());
+        let mut fingerprint = Fingerprint::of("balloon study 1", &scene)?;
         for arg in grid.args() {
-            hash.update(b"\n--grid ");
-            hash.update(arg.as_bytes());
+            fingerprint.add("\n--grid ");
+            fingerprint.add(&arg);
         }
-        let fingerprint = hash.finalize()[..8].iter().map(|b| format!("{b:02x}")).collect();
+        let fingerprint = fingerprint.hex();
         let study = Self {
             scene,
             grid,
@@ -280,5 +273,22 @@ pub fn run_scene(scene: &Scene) -> Outcome {
         error: report.outcome.error.as_ref().map(|e| e.to_string()),
         ticks: report.outcome.ticks,
         wall_seconds: started.elapsed().as_secs_f64(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The digits a study was matched by before the checkpoint took the
+    /// same fingerprint (`balloon study --slurm --dry-run` of the commit
+    /// before): shards and study.json files written then still resume and
+    /// merge. (An edit of the scene file changes them, as it should.)
+    #[test]
+    fn a_study_fingerprints_as_it_did_before_there_was_one_fingerprint() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/config/fig4-ilc-g5.toml");
+        let scene = Scene::load(std::path::Path::new(path), &[]).unwrap();
+        let grid = Grid::parse(&["control.kp=1,2".into(), "control.kd=3:5:1".into()]).unwrap();
+        assert_eq!(Study::new(scene, grid).unwrap().fingerprint, "6b365acb70091ff1");
     }
 }
