@@ -16,11 +16,12 @@
 //! The `mcap` crate is Foxglove's reference writer (the one its own SDK
 //! uses). Chunks are LZ4-compressed on the writer thread: one of the two
 //! compressions the MCAP format names, read by every MCAP reader. The other,
-//! zstd (the `mcap` CLI's default), packs a little tighter (1.6:1 against
-//! about 1.4:1 on this JSON of full-precision numbers) but its C library was
-//! the longest unit of the release build, 74 s of one core before any of
-//! ours could link (docs/build-profile.md); LZ4's builds in a few seconds,
-//! and compresses faster.
+//! zstd (the `mcap` CLI's default), packs this JSON of full-precision
+//! numbers tighter, 2.6:1 at level 1 against LZ4's 1.6:1 (fig4-ilc-g5's
+//! 100 001 ticks: 9.6 MB against 15.8 MB), but its C library was the
+//! longest unit of the release build, 74 s of a core (docs/build-profile.md);
+//! LZ4's builds in a few seconds, and costs the writer 2.5 µs a message
+//! against zstd's 3.0 (docs/foxglove.md).
 
 use super::blocks::{Blocks, Sink};
 use super::channels::{
