@@ -3,8 +3,8 @@
 //!
 //! The expected values are this implementation's, converged in the tick: the
 //! tolerances are about three times the change when the tick halves from 0.01
-//! to 0.005 (README, "Reproduction"). Where they differ from the paper, the
-//! README says why.
+//! to 0.005 (docs/reproduction.md). Where they differ from the paper, the
+//! page says why.
 
 use crate::common::{scene, Keep};
 use balloon::control::metrics::PeriodErrors;
@@ -86,7 +86,7 @@ fn no_negative_voltage_ever_reaches_the_plant() {
         let min = keep.samples.iter().map(|s| s.voltage).fold(f64::MAX, f64::min);
         assert!(min >= 0.0, "{file}: {min}");
         if file == "fig4-ilc-g3.toml" {
-            // Here the controller asks for less than zero (README): the clamp acts.
+            // Here the controller asks for less than zero (docs/reproduction.md): the clamp acts.
             let clamped = keep.samples.iter().filter(|s| s.voltage == 0.0).count();
             assert!(clamped > 1000, "{file}: the clamp acted on {clamped} ticks only");
         }
