@@ -577,10 +577,16 @@ fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
     let error = s["error"].as_str().unwrap_or("");
     assert_eq!(status.code(), Some(5), "{error}");
     assert!(error.contains(&daq.address), "{error}");
-    // Everything up to the fault is kept: a row per tick run, in both files.
+    assert_kept_to_the_fault(&dir, &s, 500);
+    eprintln!("killed: {error}; driver at the end: {}", s["driver"]);
+}
+
+/// Everything up to a device fault is kept: a row per tick run (and
+/// T = 0's), at least `rows` of them, in trace.csv and driver.csv alike.
+fn assert_kept_to_the_fault(dir: &Path, s: &serde_json::Value, rows: usize) {
     let trace = Csv::read(&dir.join("trace.csv"));
     let ticks = s["ticks"].as_u64().unwrap() as usize;
-    assert!(trace.rows.len() >= 500, "{} rows", trace.rows.len());
+    assert!(trace.rows.len() >= rows, "{} rows", trace.rows.len());
     assert!(
         (ticks..=ticks + 1).contains(&trace.rows.len()),
         "{} rows, {ticks} ticks",
@@ -588,7 +594,6 @@ fn a_server_killed_mid_run_ends_it_with_exit_5_and_the_trace_kept() {
     );
     let log = Csv::read(&dir.join("driver.csv"));
     assert_eq!(log.rows.len(), trace.rows.len());
-    eprintln!("killed: {error}; driver at the end: {}", s["driver"]);
 }
 
 #[test]

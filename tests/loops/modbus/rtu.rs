@@ -14,8 +14,9 @@
 use super::common::bins::{spawn_launch, summary, Csv};
 use super::common::scratch;
 use super::{
-    assert_disturbed, assert_error_is_the_readings, assert_judged, assert_tracks_as_on_the_model, instance,
-    kept_deadlines, late_periods, on_the_model, periods_pct, turn, Daq, BOX_PRIORITY, PATIENT,
+    assert_disturbed, assert_error_is_the_readings, assert_judged, assert_kept_to_the_fault,
+    assert_tracks_as_on_the_model, instance, kept_deadlines, late_periods, on_the_model, periods_pct, turn, Daq,
+    BOX_PRIORITY, PATIENT,
 };
 use crate::common;
 use std::path::{Path, PathBuf};
@@ -144,16 +145,7 @@ fn an_rtu_box_killed_mid_run_ends_it_with_exit_5_and_every_tick_kept() {
     assert_eq!(status.code(), Some(5), "{error}");
     // The fault names the device as the scene gave it.
     assert!(error.contains(link.to_str().unwrap()), "{error}");
-    let trace = Csv::read(&dir.join("trace.csv"));
-    let ticks = s["ticks"].as_u64().unwrap() as usize;
-    assert!(trace.rows.len() >= 200, "{} rows", trace.rows.len());
-    assert!(
-        (ticks..=ticks + 1).contains(&trace.rows.len()),
-        "{} rows, {ticks} ticks",
-        trace.rows.len()
-    );
-    let log = Csv::read(&dir.join("driver.csv"));
-    assert_eq!(log.rows.len(), trace.rows.len());
+    assert_kept_to_the_fault(&dir, &s, 200);
     eprintln!("RTU box killed: {error}; driver at the end: {}", s["driver"]);
 }
 
