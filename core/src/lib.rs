@@ -38,6 +38,7 @@ pub mod output;
 pub mod pacing;
 pub mod scene;
 pub mod scheduling;
+pub mod spectrum;
 pub mod tick;
 pub mod units;
 pub mod usage;

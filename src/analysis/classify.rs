@@ -3,7 +3,7 @@
 //! is present. The rule and where it can be wrong: docs/dynamics.md.
 
 use crate::model::State;
-use rustfft::{num_complex::Complex, FftPlanner};
+use balloon_core::spectrum::{self, Complex};
 use serde::Serialize;
 
 /// The longest period, in excitation periods, looked for.
@@ -166,7 +166,7 @@ pub fn envelope(amplitudes: &[f64]) -> Option<f64> {
             Complex::new((v - mean) * w, 0.0)
         })
         .collect();
-    FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+    spectrum::forward(&mut buf);
     let power: Vec<f64> = buf[..n / 2 + 1].iter().map(|c| c.norm_sqr()).collect();
     let peak = (1..power.len()).max_by(|&a, &b| power[a].total_cmp(&power[b]))?;
     // Parabolic interpolation of the log power around the peak bin.
