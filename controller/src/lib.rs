@@ -20,14 +20,14 @@ pub use checkpoint::{Checkpoint, CheckpointError, CheckpointWriter};
 pub use session::{answer, Session, Step};
 
 use balloon_core::control;
-use balloon_core::ipc::{self, Link, LinkError, Received, HYBRID_SPIN};
+use balloon_core::ipc::{self, ControllerLink, LinkError, Received, HYBRID_SPIN};
 use balloon_core::job::{self, JobError};
 use balloon_core::output::ControllerStats;
 use balloon_core::pacing::{Pacer, Wake};
 use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
 use balloon_core::scheduling::{Claim, Request, Role, SchedulingError};
 use balloon_core::usage::{cpu_time, max_rss_kib};
-use balloon_core::wire::{CommandMsg, NodeNames, SampleMsg, ServiceNames};
+use balloon_core::wire::{NodeNames, SampleMsg, ServiceNames};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -95,7 +95,7 @@ pub fn run(options: &Options) -> Result<ControllerStats, ControllerError> {
     let node = ipc::node(&NodeNames::new(&options.instance).controller)?;
     let names = ServiceNames::new(&options.instance);
     let wait = scene.realtime.wait;
-    let link: Link<CommandMsg, SampleMsg> = Link::open(&node, &names.command, &names.sample, wait.notifies())?;
+    let link = ControllerLink::open_controller(&node, &names, wait.notifies())?;
     // Paced: sleep until shortly before the next sample is due, then poll.
     // Only realtime samples come on a schedule; lockstep's come back to back.
     let mut pacing = (wait == WaitStrategy::Paced && scene.run.mode == LoopMode::Realtime).then(|| {
@@ -162,7 +162,7 @@ pub fn run(options: &Options) -> Result<ControllerStats, ControllerError> {
 /// A sample already waiting, or one whose time is not known yet, is taken as
 /// the hybrid wait would.
 fn paced_recv(
-    link: &Link<CommandMsg, SampleMsg>,
+    link: &ControllerLink,
     node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
     arrivals: &Arrivals,
     pacer: &mut Pacer,

@@ -8,7 +8,7 @@
 use crate::cycle::LinkStatus;
 use crate::watchdog::Watchdog;
 use balloon_core::control::ControlTerms;
-use balloon_core::ipc::{Link, LinkError, PeerWait, Received};
+use balloon_core::ipc::{LinkError, PeerWait, PlantLink, Received};
 use balloon_core::output::Latency;
 use balloon_core::pacing::{Pacer, Wake};
 use balloon_core::scene::{LoopMode, Scene, WaitStrategy};
@@ -40,7 +40,7 @@ pub trait Port {
 /// The real port: the plant's iceoryx2 link and the wall clock.
 pub struct IpcPort<'n> {
     pub node: &'n Node<ipc::Service>,
-    link: Link<SampleMsg, CommandMsg>,
+    link: PlantLink,
     wait: WaitStrategy,
     pacer: Pacer,
 }
@@ -52,7 +52,7 @@ impl<'n> IpcPort<'n> {
             (LoopMode::Lockstep, WaitStrategy::Paced) => WaitStrategy::Hybrid,
             (_, wait) => wait,
         };
-        let link = Link::open(node, &names.sample, &names.command, wait.notifies())?;
+        let link = PlantLink::open_plant(node, names, wait.notifies())?;
         let period = Duration::from_secs_f64(scene.realtime_period_seconds());
         Ok(Self {
             node,

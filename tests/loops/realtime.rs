@@ -13,7 +13,7 @@
 
 use crate::common;
 
-use balloon::ipc::{self, Link, Received};
+use balloon::ipc::{self, ControllerLink, Received};
 use balloon::scene::WaitStrategy;
 use balloon::wire::{CommandMsg, SampleMsg, ServiceNames, APPLIED_NONE, SAMPLE_END};
 use common::bins::{assert_nothing_left, bin, instance, launch, summary, Csv};
@@ -230,7 +230,7 @@ fn injected_late_and_missing_answers_are_counted_exactly_and_recorded_truly() {
         .unwrap();
     let node = ipc::node("test-standin-controller").unwrap();
     let names = ServiceNames::new(&instance);
-    let link: Link<CommandMsg, SampleMsg> = Link::open(&node, &names.command, &names.sample, true).unwrap();
+    let link = ControllerLink::open_controller(&node, &names, true).unwrap();
     let mut applied_seqs = Vec::new();
     loop {
         let msg = match link.recv(&node, WaitStrategy::Block, Duration::from_secs(10)).unwrap() {

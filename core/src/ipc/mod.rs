@@ -10,6 +10,7 @@ pub mod probe;
 pub mod telemetry;
 
 use crate::scene::WaitStrategy;
+use crate::wire::{CommandMsg, SampleMsg, ServiceNames};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -266,11 +267,34 @@ fn retry_open<T, E: std::error::Error + Send + Sync + 'static>(
     }
 }
 
+/// The plant's side of the loop: publishes samples, receives commands.
+pub type PlantLink = Link<SampleMsg, CommandMsg>;
+/// The controller's side of the loop: publishes commands, receives samples.
+pub type ControllerLink = Link<CommandMsg, SampleMsg>;
+
+// The two sides' openers are not generic, so iceoryx2's service and port
+// creation (its static configuration's TOML (de)serialisers among them) is
+// compiled here once, not again in each daemon that opens a side: a generic
+// function is compiled in every crate that calls it (docs/build-profile.md).
+impl PlantLink {
+    /// Open (or create) the plant's side of instance `names`' loop; see [`Link::open`].
+    pub fn open_plant(node: &Node<ipc::Service>, names: &ServiceNames, notify: bool) -> Result<Self, LinkError> {
+        Self::open(node, &names.sample, &names.command, notify)
+    }
+}
+
+impl ControllerLink {
+    /// Open (or create) the controller's side of instance `names`' loop; see [`Link::open`].
+    pub fn open_controller(node: &Node<ipc::Service>, names: &ServiceNames, notify: bool) -> Result<Self, LinkError> {
+        Self::open(node, &names.command, &names.sample, notify)
+    }
+}
+
 impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy + 'static> Link<Tx, Rx> {
     /// Open (or create) the services `tx` and `rx` and this side's ports.
     /// With `notify`, every message also wakes the peer (needed when the peer
     /// blocks; a spinning pair saves the system call).
-    pub fn open(node: &Node<ipc::Service>, tx: &str, rx: &str, notify: bool) -> Result<Self, LinkError> {
+    fn open(node: &Node<ipc::Service>, tx: &str, rx: &str, notify: bool) -> Result<Self, LinkError> {
         let tx_service = pubsub::<Tx>(node, tx)?;
         let rx_service = pubsub::<Rx>(node, rx)?;
         let tx_event = event(node, tx)?;
@@ -456,7 +480,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
 /// anything starts (not as a daemon's failure mid-launch). The message says
 /// what is allowed.
 pub fn check_instance(instance: &str) -> Result<(), String> {
-    use crate::wire::{NodeNames, ServiceNames};
+    use crate::wire::NodeNames;
     if instance.is_empty() {
         return Err("must not be empty".into());
     }
