@@ -5,33 +5,38 @@ use super::{RawScene, SceneError};
 /// Deserialise the file itself, reporting syntax and key errors with the
 /// line and column where they sit.
 pub fn parse_file(text: &str, origin: &str) -> Result<RawScene, SceneError> {
-    let de = toml::Deserializer::new(text);
+    let de = toml::Deserializer::parse(text).map_err(|err| located(text, origin, String::new(), err))?;
     serde_path_to_error::deserialize(de).map_err(|err| {
         let path = err.path().to_string();
-        let inner = err.into_inner();
-        let message = first_line(inner.message());
-        match inner.span() {
-            Some(span) => {
-                let (line, column) = line_column(text, span.start);
-                let message = if path.is_empty() || path == "." {
-                    message
-                } else {
-                    format!("`{path}`: {message}")
-                };
-                SceneError::Syntax {
-                    origin: origin.to_string(),
-                    line,
-                    column,
-                    message,
-                }
-            }
-            None => SceneError::Key {
-                origin: origin.to_string(),
-                key: path,
-                message,
-            },
-        }
+        located(text, origin, path, err.into_inner())
     })
+}
+
+/// The file's error at `path` (empty: the syntax), with its line and
+/// column where the parser knows them.
+fn located(text: &str, origin: &str, path: String, inner: toml::de::Error) -> SceneError {
+    let message = first_line(inner.message());
+    match inner.span() {
+        Some(span) => {
+            let (line, column) = line_column(text, span.start);
+            let message = if path.is_empty() || path == "." {
+                with_snippet(message, text.get(span))
+            } else {
+                format!("`{path}`: {message}")
+            };
+            SceneError::Syntax {
+                origin: origin.to_string(),
+                line,
+                column,
+                message,
+            }
+        }
+        None => SceneError::Key {
+            origin: origin.to_string(),
+            key: path,
+            message,
+        },
+    }
 }
 
 /// Apply overrides in order to the file's table and deserialise again. Each
@@ -126,6 +131,17 @@ fn insert(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), 
     }
     node.insert(last.to_string(), value);
     Ok(())
+}
+
+/// A syntax error names what it found where that is a word on one line
+/// (toml's "duplicate key" does not say which).
+fn with_snippet(message: String, found: Option<&str>) -> String {
+    match found.map(str::trim) {
+        Some(found) if !found.is_empty() && !found.contains('\n') && !message.contains(&format!("`{found}`")) => {
+            format!("{message}: `{found}`")
+        }
+        _ => message,
+    }
 }
 
 fn first_line(message: &str) -> String {
