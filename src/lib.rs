@@ -17,7 +17,8 @@
 //! The daemons (`balloon-plant`, `balloon-controller`) link the core only.
 
 pub use balloon_core::{
-    control, daemon, exit, integrate, ipc, job, model, output, pacing, scene, scheduling, tick, units, usage, wire,
+    control, daemon, exit, integrate, ipc, job, model, output, pacing, rig, scene, scheduling, spectrum, tick, units,
+    usage, wire,
 };
 
 pub mod analysis;

@@ -9,10 +9,11 @@ use crate::model::equilibrium::{equilibria, Equilibrium};
 use crate::model::{Dynamics, Excitation, State};
 use crate::output::channels::LogClock;
 use crate::output::{write_json_atomic, LoopStats, Recorder, Summary, Tracking};
-use crate::scene::{dispatch, ControlKind, DriverKind, Scene, SceneError, SceneVisitor};
+use crate::scene::{dispatch, ControlKind, DriverKind, ModelKey, Scene, SceneError, SceneVisitor};
 use crate::tick::{self, ClosedLoop, Observer, OpenLoop, Schedule, SourceStop, VoltageSource};
-use crate::units::Scales;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
 use std::time::Instant;
 
 /// Why a job could not run (as opposed to a run that diverged, which is a
@@ -85,7 +86,7 @@ impl SceneVisitor for StartVisitor<'_> {
     type Output = Result<Start, JobError>;
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, _: I) -> Self::Output {
         let scene = self.scene;
-        let equilibria = equilibria(&model, scene.load.v_dc);
+        let equilibria = cached_equilibria(scene, &model);
         let start = Start {
             x0: State::default(),
             equilibria,
@@ -99,6 +100,34 @@ impl SceneVisitor for StartVisitor<'_> {
             ..start
         })
     }
+}
+
+/// The static equilibria of `scene`'s model under its DC voltage, found
+/// once per process for each model and voltage. Finding them scans 20 800
+/// points of the static force: most of a short run's time, the runs a study
+/// or the tuner makes by the thousand over the gains of one balloon. The
+/// answer is the one computed, so a run is the same bit for bit either way.
+fn cached_equilibria<M: Dynamics>(scene: &Scene, model: &M) -> Vec<Equilibrium> {
+    type Cache = Mutex<HashMap<(ModelKey, u64), Vec<Equilibrium>>>;
+    /// Models kept; past it the cache starts again (a sweep over the
+    /// balloon itself gains nothing from it anyway).
+    const MODELS: usize = 4096;
+    static CACHE: OnceLock<Cache> = OnceLock::new();
+    let cache = CACHE.get_or_init(Cache::default);
+    let key = (ModelKey::of(scene), scene.load.v_dc.to_bits());
+    // A panic elsewhere while the lock was held leaves a whole map behind:
+    // entries are inserted whole.
+    let lock = || cache.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some(found) = lock().get(&key) {
+        return found.clone();
+    }
+    let found = equilibria(model, scene.load.v_dc);
+    let mut map = lock();
+    if map.len() >= MODELS {
+        map.clear();
+    }
+    map.insert(key, found.clone());
+    found
 }
 
 /// The stroboscopic schedule of a scene.
@@ -153,15 +182,16 @@ pub fn observe<O: Observer>(scene: &Scene, observer: &mut O) -> Result<Findings<
     observe_from(scene, &start(scene)?, observer)
 }
 
-/// This process runs the model only: a scene asking for another driver of
-/// the plant daemon is refused rather than run without it.
+/// This process runs the model, bare or through the mock rig's sensor and
+/// amplifier: a scene asking for another driver of the plant daemon (a
+/// recorded trace, a DAQ box) is refused rather than run without it.
 pub fn in_process(scene: &Scene) -> Result<(), JobError> {
     match scene.plant.driver {
-        DriverKind::Model => Ok(()),
+        DriverKind::Model | DriverKind::MockRig => Ok(()),
         other => Err(JobError::Scene(SceneError::range(
             "plant.driver",
             other.name(),
-            "is the plant daemon's: run it with `balloon launch` (this command runs the model only, plant.driver = \"model\")",
+            "is the plant daemon's: run it with `balloon launch` (this command runs the model, plant.driver = \"model\" or \"mock-rig\")",
         ))),
     }
 }
@@ -184,11 +214,7 @@ pub fn observe_from<O: Observer>(
     Ok(run_source(
         scene,
         start,
-        &mut ClosedLoop {
-            controller,
-            derivative: scene.control.derivative,
-            scales: Scales::of(scene),
-        },
+        &mut ClosedLoop::new(controller, scene),
         observer,
     ))
 }

@@ -36,6 +36,7 @@ pub mod job;
 pub mod model;
 pub mod output;
 pub mod pacing;
+pub mod rig;
 pub mod scene;
 pub mod scheduling;
 pub mod spectrum;

@@ -264,12 +264,7 @@ fn ticks<D: Driver, X: TickExchange, O: Observer>(
         let stale = reading.status == ReadStatus::Dropped;
         let rate = reading.stretch_rate.map(|r| scales.rate_from_si(r));
         let flags = if stale { SAMPLE_STALE } else { 0 };
-        // When the stretch was read, in t0: the tick's own instant, bit
-        // for bit, for a device read at the tick (the model: its time is
-        // `to_seconds(t)` exactly, so the age is 0), earlier for an older
-        // reading (a sensor's delay, a DAQ box's round trip).
-        let age = scales.to_seconds(t) - reading.time;
-        let reading_t = t - age / scales.seconds;
+        let reading_t = reading.taken_at(t, scales);
         let sample = SampleMsg::new(n, t, reading.stretch, rate, flags, applied).reading_at(reading_t);
         *dropped += u64::from(stale);
         // A real device knows only its readings, of when they were taken; a
@@ -371,7 +366,8 @@ mod tests {
     //! once and left at the safe voltage, and what was recorded is kept.
 
     use super::*;
-    use crate::driver::mock_rig::{Imperfections, MockRig};
+    use crate::driver::mock_rig::MockRig;
+    use balloon_core::rig::{Imperfections, Rig};
     use crate::driver::Reading;
     use std::convert::Infallible;
 
@@ -637,7 +633,8 @@ mod tests {
             seed: 1,
         };
         let tick_seconds = SCALES.to_seconds(SETUP.schedule.tick);
-        let mut mock = MockRig::new(FakeDevice::new(Some(500)), rig, tick_seconds, SAFE_VOLTS);
+        let rig = Rig::new(rig, tick_seconds, SAFE_VOLTS);
+        let mut mock = MockRig::new(FakeDevice::new(Some(500)), rig, SAFE_VOLTS);
         let (finished, _) = cycle(
             &mut mock,
             &mut FakeLink {

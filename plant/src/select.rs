@@ -1,7 +1,7 @@
 //! `plant.driver` → the driver the scene asks for, run through the [`cycle`](crate::cycle).
 
 use crate::cycle::{self, Attachments, CycleOutcome, TickExchange};
-use crate::driver::mock_rig::{Imperfections, MockRig};
+use crate::driver::mock_rig::MockRig;
 use crate::driver::modbus::ModbusDriver;
 use crate::driver::model::ModelDriver;
 use crate::driver::replay::Replay;
@@ -9,7 +9,8 @@ use balloon_core::integrate::{Integrator, StepCounts};
 use balloon_core::job::{self, Findings, Start};
 use balloon_core::model::Dynamics;
 use balloon_core::output::{DriverStats, Recorder};
-use balloon_core::scene::{dispatch, DriverKind, PlantDriver, Scene, SceneVisitor};
+use balloon_core::rig::Rig;
+use balloon_core::scene::{dispatch, PlantDriver, Scene, SceneVisitor};
 use balloon_core::units::Scales;
 use std::time::Instant;
 
@@ -136,14 +137,13 @@ impl<X: TickExchange> SceneVisitor for Context<'_, '_, X> {
         let (scene, scales, safe) = (self.scene, self.scales, self.safe);
         let sim = ModelDriver::new(model, integrator, self.start.x0, scene.run.tick, scales, safe);
         let limit = sim.stretch_limit();
-        match scene.plant.driver {
-            DriverKind::MockRig => {
-                let tick_seconds = scales.to_seconds(scene.run.tick);
-                let mut rig = MockRig::new(sim, Imperfections::of(scene), tick_seconds, safe);
+        match Rig::of(scene) {
+            Some(rig) => {
+                let mut rig = MockRig::new(sim, rig, safe);
                 let finished = self.cycle(&mut rig);
                 (finished, rig.inner().counts(), limit)
             }
-            _ => {
+            None => {
                 let mut sim = sim;
                 let finished = self.cycle(&mut sim);
                 (finished, sim.counts(), limit)

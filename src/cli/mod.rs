@@ -258,6 +258,11 @@ pub struct StudyRunArgs {
     /// the last --grid varying fastest).
     #[arg(long = "grid", value_name = "KEY=VALUES")]
     pub grid: Vec<String>,
+    /// Also the statistics over the values of this --grid key, for every
+    /// point of the others: median, 90th percentile and worst steady error,
+    /// and the runs that diverged (spread.csv, spread.png), e.g. `--over plant.seed`.
+    #[arg(long, value_name = "KEY")]
+    pub over: Option<String>,
     /// Run only shard K of N: runs K-1, K-1+N, K-1+2N, ...
     #[arg(long, value_name = "K/N", conflicts_with = "slurm")]
     pub shard: Option<String>,

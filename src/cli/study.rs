@@ -7,7 +7,7 @@ use crate::study::grid::Grid;
 use crate::study::results::{ResultsFile, StudyFile};
 use crate::study::shard::Shard;
 use crate::study::slurm::{self, Request};
-use crate::study::{merge, plots, Outcome, Study, StudyError};
+use crate::study::{merge, plots, spread, Outcome, Study, StudyError};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -44,7 +44,7 @@ fn run_study(args: &StudyRunArgs) -> Result<u8, StudyError> {
     if let Err(code) = set_jobs(args.jobs) {
         return Ok(code);
     }
-    let study = Study::new(scene, grid)?;
+    let study = Study::new(scene, grid)?.over(args.over.as_deref())?;
     if args.slurm {
         return submit(&study, args);
     }
@@ -109,15 +109,30 @@ fn run_study(args: &StudyRunArgs) -> Result<u8, StudyError> {
     Ok(exit::OK)
 }
 
-/// A complete study's plots, and where it is.
+/// A complete study's plots, its statistics over `--over`'s key, and where
+/// it is.
 fn finish(study: &Study, dir: &Path) -> Result<(), StudyError> {
-    match plots::draw(dir, &study.grid, &dir.join("results.csv"))? {
-        Ok(files) => {
-            for f in files {
-                println!("plot: {}", f.display());
+    let results = dir.join("results.csv");
+    let mut drawn = vec![plots::draw(dir, &study.grid, &results)?];
+    if let Some(over) = study.over {
+        let spreads = spread::write(dir, &study.grid, over, &results)?;
+        println!(
+            "spread over {} ({} points): {}",
+            study.grid.dims[over].key,
+            spreads.len(),
+            dir.join(spread::FILE).display()
+        );
+        drawn.push(plots::draw_spread(dir, &study.grid, over, &spreads));
+    }
+    for plotted in drawn {
+        match plotted {
+            Ok(files) => {
+                for f in files {
+                    println!("plot: {}", f.display());
+                }
             }
+            Err(why) => println!("no plot: {why}"),
         }
-        Err(why) => println!("no plot: {why}"),
     }
     println!("→ {}", dir.display());
     Ok(())

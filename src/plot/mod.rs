@@ -48,10 +48,27 @@ fn register_font() -> Result<(), String> {
         .ok_or_else(|| "the built-in font cannot be read".to_string())
 }
 
+/// A shaded band `(x, low, high)` behind the series of the same index.
+pub type Band = Vec<(f64, f64, f64)>;
+
 /// Draw `series` into a PNG at `path`.
 pub fn draw(path: &Path, frame: &Frame, style: Style, series: &[Series]) -> Result<(), String> {
+    draw_with_bands(path, frame, style, series, &[])
+}
+
+/// Draw `series` into a PNG at `path`, each over its band of `bands` (the
+/// same index; fewer bands than series leave the rest without), shaded in
+/// the series' colour: a spread, not one run.
+pub fn draw_with_bands(
+    path: &Path,
+    frame: &Frame,
+    style: Style,
+    series: &[Series],
+    bands: &[Band],
+) -> Result<(), String> {
     register_font()?;
-    let (x_range, y_range) = bounds(series);
+    let band_edges = bands.iter().flatten().flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]);
+    let (x_range, y_range) = bounds(series.iter().flat_map(|s| s.points.iter().copied()).chain(band_edges));
     let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
     png(path, SIZE, |root| {
         root.fill(&WHITE).map_err(|e| err(&e))?;
@@ -70,6 +87,16 @@ pub fn draw(path: &Path, frame: &Frame, style: Style, series: &[Series]) -> Resu
             .axis_desc_style(("sans-serif", 20))
             .draw()
             .map_err(|e| err(&e))?;
+        for (band, s) in bands.iter().zip(series) {
+            let outline: Vec<(f64, f64)> = band
+                .iter()
+                .map(|&(x, _, hi)| (x, hi))
+                .chain(band.iter().rev().map(|&(x, lo, _)| (x, lo)))
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(outline, s.color.mix(0.2).filled())))
+                .map_err(|e| err(&e))?;
+        }
         for s in series {
             let color = s.color;
             let drawn = match style {
@@ -104,10 +131,10 @@ fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
 }
 
 /// Data bounds with a 5 % margin; a degenerate range is widened.
-fn bounds(series: &[Series]) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+fn bounds(points: impl Iterator<Item = (f64, f64)>) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
     let mut x = (f64::INFINITY, f64::NEG_INFINITY);
     let mut y = (f64::INFINITY, f64::NEG_INFINITY);
-    for &(px, py) in series.iter().flat_map(|s| s.points.iter()) {
+    for (px, py) in points {
         x = (x.0.min(px), x.1.max(px));
         y = (y.0.min(py), y.1.max(py));
     }

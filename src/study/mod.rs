@@ -8,6 +8,7 @@
 //! - [`results`]: `results.csv` and `study.json`, written as runs finish.
 //! - [`merge`]: shards checked against each other and joined in run order.
 //! - [`plots`]: heat maps of the steady error, small multiples beyond two keys.
+//! - [`spread`]: statistics over one key (`--over plant.seed`).
 //! - [`slurm`]: the job array script, its submission and the wait.
 
 pub mod grid;
@@ -16,11 +17,13 @@ pub mod plots;
 pub mod results;
 pub mod shard;
 pub mod slurm;
+pub mod spread;
 
-use crate::control::metrics::PeriodErrors;
 use crate::exit;
-use crate::job::{self, observe};
+use crate::job::{self, observe_from};
+use crate::output::Tracking;
 use crate::scene::{Fingerprint, RawScene, Scene, SceneError};
+use crate::tick::{Observer, Record};
 use grid::Grid;
 use rayon::prelude::*;
 use shard::Shard;
@@ -96,6 +99,9 @@ pub struct Study {
     /// same fingerprint ran the same study (the same digits as before the
     /// checkpoint took the same fingerprint, so an older study resumes).
     pub fingerprint: String,
+    /// The dimension the statistics of `spread.csv` are taken over
+    /// (`--over`), if any.
+    pub over: Option<usize>,
     table: toml::Table,
 }
 
@@ -104,16 +110,12 @@ impl Study {
     /// the scene's; the runs themselves are checked by [`Study::check`].
     pub fn new(scene: Scene, grid: Grid) -> Result<Self, StudyError> {
         let table = scene.to_table()?;
-        let mut fingerprint = Fingerprint::of("balloon study 1", &scene)?;
-        for arg in grid.args() {
-            fingerprint.add("\n--grid ");
-            fingerprint.add(&arg);
-        }
-        let fingerprint = fingerprint.hex();
+        let fingerprint = fingerprint(&scene, &grid, None)?;
         let study = Self {
             scene,
             grid,
             fingerprint,
+            over: None,
             table,
         };
         // Each value on its own, so that a key the scene does not have or a
@@ -127,6 +129,23 @@ impl Study {
             }
         }
         Ok(study)
+    }
+
+    /// The study with the statistics of its steady error over the grid's
+    /// key `key` ([`spread`]; `None`: none). Part of its fingerprint, so
+    /// that shards with and without them do not merge.
+    pub fn over(mut self, key: Option<&str>) -> Result<Self, StudyError> {
+        let Some(key) = key else {
+            return Ok(self);
+        };
+        let Some(d) = self.grid.dims.iter().position(|d| d.key == key) else {
+            return Err(StudyError::Refused(format!(
+                "--over {key}: not a key of the grid (give it a --grid {key}=..., e.g. --grid {key}=1:20:1)"
+            )));
+        };
+        self.fingerprint = fingerprint(&self.scene, &self.grid, Some(key))?;
+        self.over = Some(d);
+        Ok(self)
     }
 
     /// Number of runs.
@@ -228,6 +247,21 @@ impl Study {
     }
 }
 
+/// The study's fingerprint: the scene's, then each `--grid`, then `--over`
+/// if given (without it, the digits of the studies before it existed).
+fn fingerprint(scene: &Scene, grid: &Grid, over: Option<&str>) -> Result<String, StudyError> {
+    let mut fingerprint = Fingerprint::of("balloon study 1", scene)?;
+    for arg in grid.args() {
+        fingerprint.add("\n--grid ");
+        fingerprint.add(&arg);
+    }
+    if let Some(key) = over {
+        fingerprint.add("\n--over ");
+        fingerprint.add(key);
+    }
+    Ok(fingerprint.hex())
+}
+
 /// A grid value that makes the scene invalid on its own.
 fn grid_error(key: &str, value: &str, e: SceneError) -> StudyError {
     let message = match e {
@@ -240,13 +274,17 @@ fn grid_error(key: &str, value: &str, e: SceneError) -> StudyError {
     }
 }
 
-/// One full run of `scene`, measured as the sweep always has: the max error
-/// over the steady window, stable when below the amplitude.
+/// One full run of `scene`, measured as its summary measures it: the max
+/// error of the balloon (not of what a rig's sensor reads) over the steady
+/// window, stable when below the amplitude.
 pub fn run_scene(scene: &Scene) -> Outcome {
     let started = std::time::Instant::now();
-    let mut errors = PeriodErrors::new(scene.load.period(), scene.whole_periods());
-    let report = match observe(scene, &mut errors) {
-        Ok(report) => report,
+    let begun = job::start(scene).and_then(|start| {
+        let mut error = TrueError(job::tracking(scene, &start));
+        observe_from(scene, &start, &mut error).map(|report| (report, error.0))
+    });
+    let (report, tracking) = match begun {
+        Ok(begun) => begun,
         // A point of the grid with no equilibrium to start from is a result
         // of the physics, not bad input: a row with its reason.
         Err(e) => {
@@ -262,7 +300,7 @@ pub fn run_scene(scene: &Scene) -> Outcome {
         }
     };
     let [first, last] = scene.steady_periods();
-    let steady = errors.steady_max(first, last);
+    let steady = tracking.and_then(|t| t.errors.steady_max(first, last));
     let diverged = report.outcome.error.is_some();
     let amplitude = scene.control.amplitude;
     Outcome {
@@ -273,6 +311,23 @@ pub fn run_scene(scene: &Scene) -> Outcome {
         error: report.outcome.error.as_ref().map(|e| e.to_string()),
         ticks: report.outcome.ticks,
         wall_seconds: started.elapsed().as_secs_f64(),
+    }
+}
+
+/// The balloon's error against the reference at every tick, the summary's
+/// [`Tracking`] (none in open loop); what a run needs of its records.
+struct TrueError(Option<Tracking>);
+
+impl Observer for TrueError {
+    type Error = std::convert::Infallible;
+    fn record(&mut self, s: &Record) -> Result<(), Self::Error> {
+        if let Some(t) = &mut self.0 {
+            t.track(s);
+        }
+        Ok(())
+    }
+    fn poincare(&mut self, _: u64, _: f64, _: &crate::model::State) -> Result<(), Self::Error> {
+        Ok(())
     }
 }
 

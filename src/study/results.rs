@@ -37,6 +37,9 @@ pub struct StudyFile {
     /// One `KEY=v1,v2,...` per dimension, in numbering order.
     pub grid: Vec<String>,
     pub columns: Vec<String>,
+    /// `--over`: the key `spread.csv`'s statistics are taken over.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub over: Option<String>,
     pub version: String,
     pub scene: Scene,
 }
@@ -51,6 +54,7 @@ impl StudyFile {
             shard_runs: shard.len(study.runs()),
             grid: study.grid.args(),
             columns: header(&study.grid).split(',').map(String::from).collect(),
+            over: study.over.map(|d| study.grid.dims[d].key.clone()),
             version: env!("CARGO_PKG_VERSION").to_string(),
             scene: study.scene.clone(),
         }
@@ -67,7 +71,7 @@ impl StudyFile {
     /// The study it describes (grid and fingerprint recomputed, so that an
     /// edited file does not pass for the study it names).
     pub fn study(&self) -> Result<Study, StudyError> {
-        Study::new(self.scene.clone(), Grid::parse(&self.grid)?)
+        Study::new(self.scene.clone(), Grid::parse(&self.grid)?)?.over(self.over.as_deref())
     }
 
     /// Write it as `DIR/study.json`.

@@ -101,6 +101,9 @@ pub fn script(study: &Study, dir: &Path, exe: &Path, request: &Request) -> Strin
     for arg in study.grid.args() {
         s += &format!(" \\\n  --grid {}", sh(&arg));
     }
+    if let Some(d) = study.over {
+        s += &format!(" \\\n  --over {}", sh(&study.grid.dims[d].key));
+    }
     s += &format!(
         " \\\n  --shard \"$SLURM_ARRAY_TASK_ID/{n}\" --jobs \"${{SLURM_CPUS_PER_TASK:-{}}}\" --resume \\\n  --out {}/\"$SLURM_ARRAY_TASK_ID\"\n",
         request.cpus,

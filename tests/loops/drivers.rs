@@ -436,3 +436,105 @@ fn a_stale_reading_holds_the_feedback_and_the_learning_keeps_its_accuracy() {
     println!("30 % dropped: {pct:.4} % of A");
     assert!(pct < 0.5, "{pct} % of A");
 }
+
+/// Every imperfection of the mock rig at once.
+const EVERY_IMPERFECTION: [&str; 6] = [
+    "plant.noise=1e-4",
+    "plant.quantisation=2e-5",
+    "plant.delay_ticks=2",
+    "plant.dropout=0.05",
+    "plant.saturation_kv=5.5",
+    "plant.slew_kv_per_s=2000",
+];
+
+/// `balloon simulate` of fig4-ilc-g5 with `sets`, into a fresh folder.
+fn simulate(test: &str, sets: &[&str]) -> PathBuf {
+    let dir = scratch(&format!("drivers-{test}"));
+    let out_dir = dir.to_str().unwrap().to_string();
+    let mut args = vec!["simulate", "--scene", "config/fig4-ilc-g5.toml", "--out", &out_dir];
+    for set in sets {
+        args.extend(["--set", set]);
+    }
+    let out = run("balloon", &args);
+    assert!(out.status.success(), "{test}: {}", String::from_utf8_lossy(&out.stderr));
+    dir
+}
+
+#[test]
+fn simulate_runs_the_mock_rig_as_the_plant_daemon_does() {
+    let _file = common::file_turn(module_path!());
+    // One `balloon_core::rig::Rig` sits between the model and the controller
+    // in process and inside the plant daemon's mock-rig driver: with every
+    // imperfection on, the traces are the same bit for bit. The run reads
+    // 5 % of its readings dropped and is clipped by the amplifier, so a
+    // sensor or amplifier that differed in one draw or one limit would show.
+    let mut sets = RIG.to_vec();
+    sets.extend(EVERY_IMPERFECTION);
+    let (launched, s) = launch("rig-launched", &sets);
+    let dropped = s["driver"]["dropped_readings"].as_u64().unwrap();
+    assert!((600..1400).contains(&dropped), "{dropped} of 20 001 readings dropped");
+    let simulated = simulate("rig-simulated", &sets);
+    for file in ["trace.csv", "poincare.csv"] {
+        let (a, b) = (
+            std::fs::read(launched.join(file)).unwrap(),
+            std::fs::read(simulated.join(file)).unwrap(),
+        );
+        assert!(a == b, "{file}: the lockstep run differs from simulate's");
+    }
+    let volts = Csv::read(&launched.join("driver.csv"));
+    let applied = volts.column("volts_applied");
+    let peak = applied.iter().copied().fold(0.0, f64::max);
+    assert_eq!(peak, 5500.0, "the amplifier's saturation was reached");
+    // Without the rig in process the trace would be the model's own.
+    let bare = simulate("rig-bare", &RIG[..4]);
+    assert!(std::fs::read(bare.join("trace.csv")).unwrap() != std::fs::read(simulated.join("trace.csv")).unwrap());
+}
+
+#[test]
+fn a_study_of_the_rigs_noise_and_seed_equals_its_launches_cell_for_cell() {
+    let _file = common::file_turn(module_path!());
+    let dir = scratch("drivers-rig-study");
+    let out_dir = dir.to_str().unwrap().to_string();
+    let mut args = vec!["study", "--scene", "config/fig4-ilc-g5.toml"];
+    for set in RIG {
+        args.extend(["--set", set]);
+    }
+    args.extend([
+        "--set",
+        "plant.delay_ticks=1",
+        "--grid",
+        "plant.noise=1e-5,1e-4",
+        "--grid",
+        "plant.seed=1,2",
+        "--out",
+        &out_dir,
+    ]);
+    let out = run("balloon", &args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let results = Csv::read(&dir.join("results.csv"));
+    let (noise, seed, error) = (
+        results.column("plant.noise"),
+        results.column("plant.seed"),
+        results.column("steady_max_error"),
+    );
+    assert_eq!(error.len(), 4);
+    let mut errors = Vec::new();
+    for i in 0..4 {
+        let (n, s) = (format!("plant.noise={:e}", noise[i]), format!("plant.seed={}", seed[i]));
+        let mut sets = RIG.to_vec();
+        sets.extend(["plant.delay_ticks=1", &n, &s]);
+        let (_, summary) = launch(&format!("rig-cell-{i}"), &sets);
+        let launched = summary["steady_max_error"].as_f64().unwrap();
+        assert_eq!(
+            error[i].to_bits(),
+            launched.to_bits(),
+            "{n} {s}: study {} vs launch {launched}",
+            error[i]
+        );
+        errors.push(launched);
+    }
+    // The cells differ: the noise and the seed reached the runs.
+    errors.sort_by(f64::total_cmp);
+    errors.dedup();
+    assert_eq!(errors.len(), 4, "{errors:?}");
+}

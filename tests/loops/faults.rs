@@ -7,10 +7,10 @@
 
 use crate::common;
 
-use balloon::ipc::{self, Link, LinkError, PeerWait, Received};
+use balloon::ipc::{self, LinkError, PeerWait, PlantLink, Received};
 use balloon::scene::WaitStrategy;
 use balloon::testing::{HarnessError, Run, Scenario};
-use balloon::wire::{Applied, CommandMsg, SampleMsg, ServiceNames, COMMAND_SAFE};
+use balloon::wire::{Applied, SampleMsg, ServiceNames, COMMAND_SAFE};
 use common::bins::{
     assert_nothing_left, await_dead, await_start, await_trace_rows, bin, instance, pids, signal_all, summary,
 };
@@ -261,7 +261,7 @@ fn killed_plant_gets_the_safe_voltage_and_a_new_plant_is_served() {
         let started = std::time::Instant::now();
         let (node, link) = loop {
             let node = ipc::node("test-plant").unwrap();
-            match Link::<SampleMsg, CommandMsg>::open(&node, &names.sample, &names.command, true) {
+            match PlantLink::open_plant(&node, &names, true) {
                 Ok(link) => break (node, link),
                 Err(e @ LinkError::PortTaken { .. }) if started.elapsed() < Duration::from_secs(10) => {
                     eprintln!("after {:?}: {e}", started.elapsed());

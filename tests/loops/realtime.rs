@@ -15,7 +15,7 @@ use crate::common;
 
 use balloon::ipc::{self, ControllerLink, Received};
 use balloon::scene::WaitStrategy;
-use balloon::wire::{CommandMsg, SampleMsg, ServiceNames, APPLIED_NONE, SAMPLE_END};
+use balloon::wire::{CommandMsg, ServiceNames, APPLIED_NONE, SAMPLE_END};
 use common::bins::{assert_nothing_left, bin, instance, launch, summary, Csv};
 use common::scratch;
 use serde_json::Value;

@@ -211,10 +211,11 @@ fn bad_input_is_refused_with_exit_code_2_and_writes_nothing() {
         ),
         (&["control.kind=pd", "control.q_filter=10"], "control.q_filter"),
         (
+            // The mock rig runs in process; a recorded trace does not.
             &[
                 "control.kind=ilc-pd",
-                "control.derivative=estimated",
-                "plant.driver=mock-rig",
+                "plant.driver=replay",
+                "plant.replay=\"out/some-run/trace.csv\"",
             ],
             "balloon launch",
         ),

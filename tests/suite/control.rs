@@ -410,6 +410,7 @@ fn held_now_and_then(every: u64, burst: u64, tell: bool) -> f64 {
         controller: law,
         derivative: balloon::scene::DerivativeSource::Measured,
         scales: Scales::of(&s),
+        rig: None,
     };
     let [first, last] = s.steady_periods();
     let mut error = TrueError {

@@ -389,3 +389,121 @@ fn slurm_without_sbatch_is_refused_in_one_line() {
     // The script is there to submit by hand once Slurm is.
     assert!(dir.join("study.sbatch").exists());
 }
+
+/// A short PD run of the mock rig with sensor noise, λ1' estimated.
+const NOISY: [&str; 12] = [
+    "--set",
+    "plant.driver=\"mock-rig\"",
+    "--set",
+    "plant.noise=1e-4",
+    "--set",
+    "control.derivative=\"estimated\"",
+    "--set",
+    "run.tick=0.05",
+    "--set",
+    "run.duration=500",
+    "--set",
+    "metrics.steady_periods=[5, 10]",
+];
+
+/// NumPy's linear quantile of ascending `v`, written out here as the
+/// check of the study's own.
+fn numpy_quantile(v: &[f64], q: f64) -> f64 {
+    let h = (v.len() - 1) as f64 * q;
+    let (i, frac) = (h.floor() as usize, h - h.floor());
+    if frac == 0.0 {
+        v[i]
+    } else {
+        v[i] * (1.0 - frac) + v[i + 1] * frac
+    }
+}
+
+#[test]
+fn the_spread_over_seeds_is_the_statistics_of_the_rows_and_merges_alike() {
+    use crate::common::bins::Csv;
+    let root = scratch("study-spread");
+    let grid = ["control.kp=1,2", "plant.seed=1:5:1"];
+    let mut args = NOISY.to_vec();
+    args.extend(["--over", "plant.seed"]);
+    let whole = root.join("whole");
+    let out = ok(&study(&grid, &args, &whole));
+    assert!(out.contains("spread over plant.seed (2 points)"), "{out}");
+    let results = Csv::read(&whole.join("results.csv"));
+    let (kp, pct) = (results.column("control.kp"), results.column("steady_max_error_pct"));
+    let spread = Csv::read(&whole.join("spread.csv"));
+    assert_eq!(
+        spread.header,
+        [
+            "control.kp",
+            "runs",
+            "diverged",
+            "best_pct",
+            "p10_pct",
+            "median_pct",
+            "p90_pct",
+            "worst_pct"
+        ]
+    );
+    assert_eq!(spread.rows.len(), 2);
+    for (row, gain) in spread.rows.iter().zip([1.0, 2.0]) {
+        let mut seeds: Vec<f64> = kp
+            .iter()
+            .zip(&pct)
+            .filter(|(k, _)| **k == gain)
+            .map(|(_, p)| *p)
+            .collect();
+        seeds.sort_by(f64::total_cmp);
+        assert_eq!(seeds.len(), 5);
+        // The seeds' errors differ: the noise reached each run.
+        assert!(seeds.windows(2).all(|w| w[0] < w[1]), "{seeds:?}");
+        let field = |i: usize| row[i].parse::<f64>().unwrap();
+        assert_eq!((field(0), &row[1][..], &row[2][..]), (gain, "5", "0"));
+        for (i, q) in [(3, 0.0), (4, 0.1), (5, 0.5), (6, 0.9), (7, 1.0)] {
+            let want = numpy_quantile(&seeds, q);
+            assert!(
+                (field(i) - want).abs() <= 1e-12 * want,
+                "kp {gain} q {q}: {} vs {want}",
+                field(i)
+            );
+        }
+    }
+    assert_eq!(&std::fs::read(whole.join("spread.png")).unwrap()[..4], b"\x89PNG");
+    // Two shards merged: the same statistics, byte for byte.
+    let shard = |k: u64| root.join(format!("shard-{k}"));
+    for k in 1..=2 {
+        let mut sharded = args.clone();
+        let part = format!("{k}/2");
+        sharded.extend(["--shard", &part]);
+        ok(&study(&grid, &sharded, &shard(k)));
+    }
+    let merged = root.join("merged");
+    ok(&balloon(&[
+        "study",
+        "merge",
+        shard(2).to_str().unwrap(),
+        shard(1).to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]));
+    assert_eq!(
+        std::fs::read(merged.join("spread.csv")).unwrap(),
+        std::fs::read(whole.join("spread.csv")).unwrap()
+    );
+    // A shard without --over is of another study.
+    ok(&study(&grid, &[&NOISY[..], &["--shard", "2/2"]].concat(), &shard(3)));
+    let e = refused(&balloon(&[
+        "study",
+        "merge",
+        shard(1).to_str().unwrap(),
+        shard(3).to_str().unwrap(),
+        "--out",
+        root.join("mixed").to_str().unwrap(),
+    ]));
+    assert!(e.contains("shards of two different studies"), "{e}");
+    let e = refused(&study(
+        &["control.kp=1,2"],
+        &["--over", "plant.seed"],
+        &root.join("bad"),
+    ));
+    assert!(e.contains("--over plant.seed: not a key of the grid"), "{e}");
+}

@@ -14,6 +14,29 @@ pub trait SceneVisitor {
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, integrator: I) -> Self::Output;
 }
 
+/// Every scene value [`dispatch`] builds the model from, as bits (the law,
+/// the passive layer, the geometry, the pressure; not the integrator): two
+/// scenes with one key have one model. What the equilibria are cached by
+/// ([`crate::job::start`]); a value `with_layer` comes to read belongs here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ModelKey([u64; 8]);
+
+impl ModelKey {
+    pub fn of(scene: &RawScene) -> Self {
+        let (m, p) = (&scene.material, &scene.passive);
+        Self([
+            m.law as u64,
+            m.jlim.to_bits(),
+            u64::from(p.enabled),
+            p.g.to_bits(),
+            p.m.to_bits(),
+            p.density_ratio.to_bits(),
+            scene.geometry.r1_over_h1.to_bits(),
+            scene.load.pressure.to_bits(),
+        ])
+    }
+}
+
 /// Build the scene's model and integrator and hand them to `visitor`.
 pub fn dispatch<V: SceneVisitor>(scene: &RawScene, visitor: V) -> V::Output {
     match scene.material.law {

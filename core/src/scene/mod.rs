@@ -40,7 +40,7 @@ mod supervise;
 mod units;
 
 pub use analysis::{Analysis, AnalysisPeriods, AnalysisSpan, MIN_ANALYSIS_PERIODS};
-pub use assemble::{dispatch, SceneVisitor};
+pub use assemble::{dispatch, ModelKey, SceneVisitor};
 pub use control::{Control, ControlKind, ControlLaw, DerivativeSource};
 pub use error::SceneError;
 pub use expect::Expect;

@@ -10,7 +10,8 @@ use crate::control::metrics::PeriodErrors;
 use crate::control::{ControlTerms, Controller, Sample};
 use crate::integrate::{IntegrationError, Integrator};
 use crate::model::{Dynamics, Excitation, Held, State, VoltageLaw};
-use crate::scene::DerivativeSource;
+use crate::rig::{ReadStatus, Reading, Rig};
+use crate::scene::{DerivativeSource, Scene};
 use crate::units::{Scales, Time};
 use std::convert::Infallible;
 
@@ -63,30 +64,81 @@ impl VoltageSource for OpenLoop {
 ///
 /// λ1' and the voltage cross the unit boundary as they do between the plant
 /// daemon's loop and its `model` driver (to SI and back), so this loop and the
-/// daemons compute the same numbers bit for bit.
+/// daemons compute the same numbers bit for bit. With the mock rig's
+/// imperfections (`plant.driver = "mock-rig"`), the sample passes through its
+/// sensor and the command through its amplifier, as the plant daemon's
+/// `mock-rig` driver passes them.
 pub struct ClosedLoop<C> {
     pub controller: C,
     /// Whether the controller is given the plant's λ1' (`measured`) or only
     /// λ1, to estimate λ1' from.
     pub derivative: DerivativeSource,
     pub scales: Scales,
+    /// The mock rig's sensor and amplifier, if the scene's plant is the mock rig.
+    pub rig: Option<Rig>,
+}
+
+impl<C: Controller> ClosedLoop<C> {
+    /// `controller` closing the loop of `scene`, through its rig if it has one.
+    pub fn new(controller: C, scene: &Scene) -> Self {
+        Self {
+            controller,
+            derivative: scene.control.derivative,
+            scales: Scales::of(scene),
+            rig: Rig::of(scene),
+        }
+    }
+
+    /// The sample of tick `n` at `t` the controller sees of the state `x`:
+    /// exact, or what the rig's sensor makes of the device's reading (no
+    /// rate, perhaps old, perhaps a dropped one again), which the controller
+    /// learns nothing from when dropped, as in the controller daemon.
+    fn sample(&mut self, n: u64, t: f64, x: &State) -> Sample {
+        let Some(rig) = &mut self.rig else {
+            return Sample {
+                n,
+                t,
+                reading_t: t,
+                lambda1: x[0],
+                lambda1_dot: (self.derivative == DerivativeSource::Measured).then(|| self.scales.rate_round_trip(x[1])),
+                learn: true,
+                stale: false,
+            };
+        };
+        let reading = rig.sense(Reading {
+            stretch: x[0],
+            stretch_rate: None,
+            time: self.scales.to_seconds(t),
+            status: ReadStatus::Fresh,
+        });
+        let stale = reading.status == ReadStatus::Dropped;
+        Sample {
+            n,
+            t,
+            reading_t: reading.taken_at(t, &self.scales),
+            lambda1: reading.stretch,
+            lambda1_dot: None,
+            learn: !stale,
+            stale,
+        }
+    }
 }
 
 impl<C: Controller> VoltageSource for ClosedLoop<C> {
     type Law = Held;
     fn command(&mut self, n: u64, t: f64, x: &State) -> Result<Command<Held>, SourceStop> {
-        let sample = Sample {
-            n,
-            t,
-            reading_t: t,
-            lambda1: x[0],
-            lambda1_dot: (self.derivative == DerivativeSource::Measured).then(|| self.scales.rate_round_trip(x[1])),
-            learn: true,
-            stale: false,
-        };
+        let sample = self.sample(n, t, x);
         let terms = self.controller.command(&sample);
+        let voltage = match &mut self.rig {
+            None => self.scales.voltage_round_trip(terms.voltage),
+            Some(rig) => {
+                let volts = rig.amplify(self.scales.to_volts(terms.voltage));
+                rig.settle(volts);
+                self.scales.from_volts(volts)
+            }
+        };
         Ok(Command {
-            law: Held(self.scales.voltage_round_trip(terms.voltage)),
+            law: Held(voltage),
             control: Some(terms),
         })
     }

@@ -19,30 +19,8 @@ pub mod replay;
 use balloon_core::model::State;
 use balloon_core::tick::ModelStop;
 
-/// Whether a reading is new.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ReadStatus {
-    /// A fresh measurement.
-    Fresh,
-    /// The sensor delivered nothing this tick: the values are the last good
-    /// reading again (a controller should not learn from it).
-    Dropped,
-}
-
-/// One measurement, in SI units.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Reading {
-    /// Stretch λ1 (no unit).
-    pub stretch: f64,
-    /// dλ1/dt in 1/s, when the device measures it.
-    pub stretch_rate: Option<f64>,
-    /// When the measured stretch was there, s of the balloon's time since
-    /// tick 0 (tick n is at `n·tick·t0`; a sensor's delay or a network's
-    /// round trip shows as a timestamp older than the tick). The controller
-    /// compares the stretch with its reference at this instant.
-    pub time: f64,
-    pub status: ReadStatus,
-}
+/// A driver's measurement, the same type as the in-process rig's.
+pub use balloon_core::rig::{ReadStatus, Reading};
 
 /// Why a driver could not go on.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
