@@ -5,6 +5,7 @@
 //! - [`plot`]: the paper-style PNG plots, drawn from a run's files.
 //! - [`study`]: grids over any scene keys, sharded, merged, on Slurm.
 //! - [`sweep`]: the Fig. 5 grid of gains, a study over kind × Kp × Kd.
+//! - [`tune`]: the gains with the least error over the rig's noise, checked on held-out seeds.
 //! - [`stability`]: the sampled PD loop's stability limit, linearised.
 //! - [`tradeoff`]: the speed-against-accuracy tables.
 //! - [`analysis`]: Lyapunov exponents, the 0-1 test, classification, bifurcation diagrams.
@@ -38,3 +39,4 @@ pub mod sweep;
 pub mod testing;
 pub mod tradeoff;
 pub mod truth;
+pub mod tune;

@@ -12,6 +12,7 @@ mod study;
 mod sweep;
 mod tradeoff;
 mod truth;
+mod tune;
 
 use crate::daemon::{fail, init_logging, Chain};
 use crate::exit;
@@ -54,6 +55,11 @@ pub enum Command {
     /// full closed-loop run, into results.csv: sharded, resumable, merged
     /// (`study merge`), or as a Slurm job array (`--slurm`).
     Study(StudyArgs),
+    /// Find the settings of scene keys (gains, filters) with the least 90th
+    /// percentile of the steady error over seeds of the rig's noise, a
+    /// diverged run counting as lost; check them on held-out seeds; write
+    /// tune.json, tuned.toml and tune.png.
+    Tune(TuneArgs),
     /// Print the scene as it will run (file, defaults and overrides
     /// resolved) as TOML, every key spelled out.
     Scene(SceneArgs),
@@ -297,6 +303,32 @@ pub struct StudyRunArgs {
 }
 
 #[derive(Debug, Clone, Args)]
+pub struct TuneArgs {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// A key to tune and its range, `KEY=LO:HI` (repeatable), e.g.
+    /// `--tune control.kp=0:20`; the search starts from the scene's own value.
+    #[arg(long = "tune", value_name = "KEY=LO:HI")]
+    pub tune: Vec<String>,
+    /// Seeds of the rig's noise the objective is taken over: plant.seed = 1..=N.
+    #[arg(long, value_name = "N", default_value_t = 8)]
+    pub seeds: u64,
+    /// Seeds the answer is checked on afterwards, none of them searched
+    /// over: plant.seed = N+1..=N+M.
+    #[arg(long, value_name = "M", default_value_t = 20)]
+    pub held_out: u64,
+    /// The most evaluations of the objective (each one run per seed).
+    #[arg(long, value_name = "N", default_value_t = 120)]
+    pub evaluations: usize,
+    /// Worker threads (default: one per core).
+    #[arg(long, value_name = "N")]
+    pub jobs: Option<usize>,
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "out/tune")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Clone, Args)]
 pub struct SimulateArgs {
     #[command(flatten)]
     pub scene: SceneArgs,
@@ -338,6 +370,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Equilibrium(args) => equilibrium::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Study(args) => study::run(&args),
+        Command::Tune(args) => tune::run(&args),
         Command::Launch(args) => write_junit(args.junit.as_deref(), args.scene.scene.as_deref(), launch::run(&args)),
         Command::Tradeoff(args) => tradeoff::run(&args),
         Command::Scene(args) => scene::run(&args),

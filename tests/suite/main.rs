@@ -1,7 +1,7 @@
 //! The integration tests that need no running loop, in one harness (one
 //! binary to build and link instead of eleven): the physics against published
 //! and independent values, the integrators' orders, the control laws against
-//! Table 1 and Fig. 5, the command line's refusals, `balloon latency`, fuzzing, the sweeps and
+//! Table 1 and Fig. 5, the command line's refusals, `balloon latency`, fuzzing, the sweeps, the tuner and
 //! trade-off tables, the SciPy peer and the dynamics analysis. The tests
 //! that run the loops are the other harness, tests/loops/.
 
@@ -22,3 +22,4 @@ mod stability;
 mod study;
 mod sweep;
 mod tradeoff;
+mod tune;
