@@ -34,7 +34,7 @@ for i in "${!names[@]}"; do
     --over plant.seed --out "$out/column-$i" >"$out/column-$i.log"
 done
 
-echo "| σ of λ1 | $(printf '%s | ' "${names[@]}")"
+echo "| σ of λ1 |$(printf ' %s |' "${names[@]}")"
 echo "|---|$(printf -- '---|%.0s' "${names[@]}")"
 IFS=, read -r -a sigmas <<<"$noise"
 for row in "${!sigmas[@]}"; do

@@ -367,8 +367,8 @@ mod tests {
 
     use super::*;
     use crate::driver::mock_rig::MockRig;
-    use balloon_core::rig::{Imperfections, Rig};
     use crate::driver::Reading;
+    use balloon_core::rig::{Imperfections, Rig};
     use std::convert::Infallible;
 
     const SAFE_VOLTS: f64 = 1500.0;
