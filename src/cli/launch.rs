@@ -246,10 +246,10 @@ fn print_table(scene: &Scene, s: &Summary, exits: &DaemonExits) {
         ControlKind::IlcPd => "ILC-PD",
     };
     println!(
-        "{kind}, G = {}, {:?}, wait {:?}: {} ticks to T = {} in {:.2} s",
+        "{kind}, G = {}, {}, wait {}: {} ticks to T = {} in {:.2} s",
         scene.passive.g,
-        scene.run.mode,
-        scene.realtime.wait,
+        scene.run.mode.name(),
+        scene.realtime.wait.name(),
         s.ticks,
         Time(s.t_end),
         s.wall_seconds

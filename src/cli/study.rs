@@ -7,7 +7,7 @@ use crate::study::grid::Grid;
 use crate::study::results::{ResultsFile, StudyFile};
 use crate::study::shard::Shard;
 use crate::study::slurm::{self, Request};
-use crate::study::{merge, plots, spread, Outcome, Study, StudyError};
+use crate::study::{merge, plots, spread, RunFigures, Study, StudyError};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -147,7 +147,7 @@ struct Tally {
 }
 
 impl Tally {
-    fn add(&mut self, i: u64, o: &Outcome) {
+    fn add(&mut self, i: u64, o: &RunFigures) {
         self.stable += u64::from(o.stable);
         self.diverged += u64::from(o.diverged);
         if let Some(e) = o.steady_max_error_pct {

@@ -74,20 +74,8 @@ pub fn run(args: &TuneArgs) -> u8 {
                 tuned.history.len(),
                 tuner.seeds.len()
             );
-            println!("start: {}", settings(&tuner.knobs, &start.settings));
-            println!(
-                "  p90 {} on its seeds, {} on {} held-out seeds",
-                figure(start.objective),
-                figure(tuned.start_held_out.objective),
-                tuner.held_out.len()
-            );
-            println!("best:  {}", settings(&tuner.knobs, &best.settings));
-            println!(
-                "  p90 {} on its seeds, {} on {} held-out seeds",
-                figure(best.objective),
-                figure(tuned.best_held_out.objective),
-                tuner.held_out.len()
-            );
+            judged(&tuner, "start:", start, &tuned.start_held_out);
+            judged(&tuner, "best: ", best, &tuned.best_held_out);
             println!("→ {}", args.out.display());
             exit::OK
         }
@@ -95,7 +83,18 @@ pub fn run(args: &TuneArgs) -> u8 {
     }
 }
 
-/// `kp = 2, kd = 8`, the keys' last parts.
+/// `label` settings, then their p90 on the searched and the held-out seeds.
+fn judged(tuner: &Tuner, label: &str, searched: &Evaluation, held_out: &Evaluation) {
+    println!("{label} {}", settings(&tuner.knobs, &searched.settings));
+    println!(
+        "  p90 {} on its seeds, {} on {} held-out seeds",
+        figure(searched.objective),
+        figure(held_out.objective),
+        tuner.held_out.len()
+    );
+}
+
+/// `control.kp = 2.000000, control.kd = 8.000000`.
 fn settings(knobs: &[Knob], values: &[f64]) -> String {
     knobs
         .iter()

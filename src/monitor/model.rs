@@ -33,14 +33,17 @@ pub struct Point {
 
 /// An entry of the event log.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Event {
+pub struct LogLine {
     pub t: f64,
-    pub kind: EventKind,
+    pub kind: LogKind,
     pub text: String,
 }
 
+/// What a log line tells, as the telemetry's event kinds read (the loop's
+/// own kinds, `tick::EventKind`, and the end of the run; a newer plant's
+/// unknown ones kept by number).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum EventKind {
+pub enum LogKind {
     FaultStart,
     FaultEnd,
     ControllerRestart,
@@ -49,7 +52,7 @@ pub enum EventKind {
     Other(u32),
 }
 
-impl EventKind {
+impl LogKind {
     fn of(kind: u32) -> Self {
         match kind {
             EVENT_FAULT_START => Self::FaultStart,
@@ -114,7 +117,7 @@ pub struct Model {
     /// The last record's t.
     pub t: Option<f64>,
     points: VecDeque<Point>,
-    events: VecDeque<Event>,
+    events: VecDeque<LogLine>,
     /// Whether the last message has come, and the run's end text.
     ended: Option<String>,
     /// `None` while no reader is attached; then whether a publisher is there.
@@ -159,14 +162,14 @@ impl Model {
         }
         self.trim();
         for e in msg.events() {
-            let kind = EventKind::of(e.kind);
-            if kind == EventKind::RunEnd {
+            let kind = LogKind::of(e.kind);
+            if kind == LogKind::RunEnd {
                 self.ended = Some(e.text().to_string());
             }
             if self.events.len() == EVENT_LOG {
                 self.events.pop_front();
             }
-            self.events.push_back(Event {
+            self.events.push_back(LogLine {
                 t: e.t,
                 kind,
                 text: e.text().to_string(),
@@ -212,7 +215,7 @@ impl Model {
     }
 
     /// The event log, oldest first.
-    pub fn events(&self) -> impl DoubleEndedIterator<Item = &Event> + ExactSizeIterator + '_ {
+    pub fn events(&self) -> impl DoubleEndedIterator<Item = &LogLine> + ExactSizeIterator + '_ {
         self.events.iter()
     }
 

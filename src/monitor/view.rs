@@ -348,8 +348,8 @@ fn event_log<'a>(model: &Model, rows: usize) -> Paragraph<'a> {
         .skip(n.saturating_sub(rows))
         .map(|e| {
             let color = match e.kind {
-                super::model::EventKind::FaultStart => Color::Red,
-                super::model::EventKind::FaultEnd => Color::Green,
+                super::model::LogKind::FaultStart => Color::Red,
+                super::model::LogKind::FaultEnd => Color::Green,
                 _ => Color::Cyan,
             };
             Line::from(vec![

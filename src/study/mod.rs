@@ -74,9 +74,10 @@ impl StudyError {
     }
 }
 
-/// What one run found.
+/// What one run found: a row of `results.csv` (tick::Outcome is how
+/// its loop ended).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Outcome {
+pub struct RunFigures {
     /// Max |e| over the steady window; `None` if the run diverged before the
     /// window closed (or could not start).
     pub steady_max_error: Option<f64>,
@@ -183,7 +184,7 @@ impl Study {
     }
 
     /// Run `i`: a full run of its scene in this process.
-    pub fn run(&self, i: u64) -> Result<Outcome, StudyError> {
+    pub fn run(&self, i: u64) -> Result<RunFigures, StudyError> {
         let scene = self.scene_of(i)?;
         Ok(run_scene(&scene))
     }
@@ -198,13 +199,13 @@ impl Study {
         &self,
         shard: Shard,
         from: u64,
-        mut sink: impl FnMut(u64, &Outcome) -> Result<(), StudyError>,
+        mut sink: impl FnMut(u64, &RunFigures) -> Result<(), StudyError>,
         progress: impl Fn() + Sync,
     ) -> Result<(), StudyError> {
         let total = shard.len(self.runs());
         let next = AtomicU64::new(from);
         let stop = AtomicBool::new(false);
-        let (tx, rx) = mpsc::sync_channel::<(u64, Result<Outcome, StudyError>)>(1024);
+        let (tx, rx) = mpsc::sync_channel::<(u64, Result<RunFigures, StudyError>)>(1024);
         std::thread::scope(|s| {
             s.spawn(|| {
                 rayon::scope(|pool| {
@@ -277,7 +278,7 @@ fn grid_error(key: &str, value: &str, e: SceneError) -> StudyError {
 /// One full run of `scene`, measured as its summary measures it: the max
 /// error of the balloon (not of what a rig's sensor reads) over the steady
 /// window, stable when below the amplitude.
-pub fn run_scene(scene: &Scene) -> Outcome {
+pub fn run_scene(scene: &Scene) -> RunFigures {
     let started = std::time::Instant::now();
     let begun = job::start(scene).and_then(|start| {
         let mut error = TrueError(job::tracking(scene, &start));
@@ -288,7 +289,7 @@ pub fn run_scene(scene: &Scene) -> Outcome {
         // A point of the grid with no equilibrium to start from is a result
         // of the physics, not bad input: a row with its reason.
         Err(e) => {
-            return Outcome {
+            return RunFigures {
                 steady_max_error: None,
                 steady_max_error_pct: None,
                 stable: false,
@@ -303,7 +304,7 @@ pub fn run_scene(scene: &Scene) -> Outcome {
     let steady = tracking.and_then(|t| t.errors.steady_max(first, last));
     let diverged = report.outcome.error.is_some();
     let amplitude = scene.control.amplitude;
-    Outcome {
+    RunFigures {
         steady_max_error: steady,
         steady_max_error_pct: steady.map(|e| 100.0 * e / amplitude),
         stable: !diverged && steady.is_some_and(|e| e < amplitude),

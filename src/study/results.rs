@@ -5,7 +5,7 @@
 
 use super::grid::Grid;
 use super::shard::Shard;
-use super::{Outcome, Study, StudyError};
+use super::{RunFigures, Study, StudyError};
 use crate::output::write_json_atomic;
 use crate::scene::Scene;
 use serde::{Deserialize, Serialize};
@@ -92,7 +92,7 @@ pub fn header(grid: &Grid) -> String {
 }
 
 /// Run `i`'s row, newline included.
-pub fn row(grid: &Grid, i: u64, o: &Outcome) -> String {
+pub fn row(grid: &Grid, i: u64, o: &RunFigures) -> String {
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
     let mut line = i.to_string();
     for v in grid.point(i) {
@@ -306,7 +306,7 @@ impl ResultsFile {
     /// Append run `i`'s row; the rows reach the disk at least once a second
     /// (and at [`ResultsFile::flush`]), so a killed shard loses about a
     /// second of runs (a row cut off mid-write is dropped by resume).
-    pub fn push(&mut self, grid: &Grid, i: u64, o: &Outcome) -> Result<(), StudyError> {
+    pub fn push(&mut self, grid: &Grid, i: u64, o: &RunFigures) -> Result<(), StudyError> {
         self.block.push_str(&row(grid, i, o));
         if self.block.len() >= 1 << 16 || self.written.elapsed() >= std::time::Duration::from_secs(1) {
             self.flush()?;

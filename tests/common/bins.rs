@@ -20,6 +20,17 @@ pub fn run(name: &str, args: &[&str]) -> Output {
         .unwrap()
 }
 
+/// `balloon` with `args` from the repository root, to the end.
+pub fn balloon(args: &[&str]) -> Output {
+    run("balloon", args)
+}
+
+/// The stdout of a run that succeeded (else its stderr is the failure).
+pub fn ok(out: &Output) -> String {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
 /// A service-name prefix no other test (or run) uses.
 pub fn instance(test: &str) -> String {
     format!("balloon-test-{test}-{}", std::process::id())

@@ -190,7 +190,7 @@ mod study_files {
     use balloon::study::merge::merge;
     use balloon::study::results::{check_row, ResultsFile, StudyFile};
     use balloon::study::shard::Shard;
-    use balloon::study::{Outcome, Study};
+    use balloon::study::{RunFigures, Study};
     use proptest::prelude::*;
     use std::path::{Path, PathBuf};
 
@@ -199,9 +199,9 @@ mod study_files {
         Study::new(Scene::builtin(&[]).unwrap(), grid).unwrap()
     }
 
-    fn outcome(i: u64) -> Outcome {
+    fn outcome(i: u64) -> RunFigures {
         let diverged = i.is_multiple_of(3);
-        Outcome {
+        RunFigures {
             steady_max_error: (!diverged).then_some(1e-3 * i as f64),
             steady_max_error_pct: (!diverged).then_some(0.1 * i as f64),
             stable: i.is_multiple_of(2),

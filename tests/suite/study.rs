@@ -2,24 +2,12 @@
 //! resume after a kill, merge's refusals, the Slurm script run by hand, bad
 //! input, and the sweep as a study.
 
+use crate::common::bins::{balloon, ok};
 use crate::common::scratch;
 use std::path::Path;
 use std::process::{Command, Output};
 
 const SCENE: &str = "config/fig5-g5.toml";
-
-fn balloon(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_balloon"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
 
 /// A one-line error and exit 2.
 fn refused(out: &Output) -> String {

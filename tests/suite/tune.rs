@@ -2,23 +2,9 @@
 //! mapped, its held-out figures are those of a study of the answer on the
 //! held-out seeds, and bad input is exit 2 naming it.
 
-use crate::common::bins::Csv;
+use crate::common::bins::{balloon, ok, Csv};
 use crate::common::scratch;
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn balloon(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_balloon"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
 
 /// ILC-PD at G = 5 on a noisy laser-like sensor (σ = 1e-4), 20 periods at
 /// tick 0.05, Q 5 and γ 0.5: the steady error against the rate filter's
