@@ -184,8 +184,8 @@ const LOST: f64 = 1e9;
 pub struct Tuned {
     /// Every evaluation, in order.
     pub history: Vec<Evaluation>,
-    /// The index in `history` of the start (the scene's own settings) and of the best.
-    pub start: usize,
+    /// The index in `history` of the best (the start, the scene's own
+    /// settings, is the first).
     pub best: usize,
     /// The start and the best on the held-out seeds.
     pub start_held_out: Evaluation,
@@ -238,8 +238,8 @@ impl Tuner {
         // Both ends of every range, on their own: a value the scene refuses
         // is bad input named now, not a lost run later.
         for k in &tuner.knobs {
-            for v in [k.lo, k.hi] {
-                RawScene::from_table_with(&tuner.table, &[(&k.key, &k.value(k.at(k.unit(v))))]).map_err(|e| {
+            for end in [0.0, 1.0] {
+                RawScene::from_table_with(&tuner.table, &[(&k.key, &k.value(k.at(end)))]).map_err(|e| {
                     TuneError::Knob {
                         arg: format!("{}={}:{}", k.key, k.lo, k.hi),
                         message: e.to_string(),
@@ -295,21 +295,15 @@ impl Tuner {
         let start = self.start();
         let _ = (&problem).cost(&self.knobs.iter().zip(&start).map(|(k, &v)| k.unit(v)).collect());
         for size in [0.25, 0.1, 0.04] {
-            let (best, left) = {
+            let (from, left) = {
                 let h = history.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-                (best_of(&h), self.budget.saturating_sub(h.len()))
+                let best = &h[best_of(&h)].settings;
+                let from: Vec<f64> = self.knobs.iter().zip(best).map(|(k, &v)| k.unit(v)).collect();
+                (from, self.budget.saturating_sub(h.len()))
             };
             if left <= self.knobs.len() {
                 break;
             }
-            let from: Vec<f64> = {
-                let h = history.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-                self.knobs
-                    .iter()
-                    .zip(&h[best].settings)
-                    .map(|(k, &v)| k.unit(v))
-                    .collect()
-            };
             let simplex = simplex(&from, size);
             let Ok(solver) = NelderMead::new(simplex).with_sd_tolerance(1e-6) else {
                 break;
@@ -322,11 +316,11 @@ impl Tuner {
         }
         let history = history.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner);
         let best = best_of(&history);
+        // The first evaluation is the start.
         let start_held_out = self.evaluate(&history[0].settings, &self.held_out);
         let best_held_out = self.evaluate(&history[best].settings, &self.held_out);
         Tuned {
             history,
-            start: 0,
             best,
             start_held_out,
             best_held_out,

@@ -68,7 +68,7 @@ pub fn run(args: &TuneArgs) -> u8 {
     let wall = started.elapsed().as_secs_f64();
     match write(&args.out, &tuner, &tuned, wall) {
         Ok(()) => {
-            let (start, best) = (&tuned.history[tuned.start], &tuned.history[tuned.best]);
+            let (start, best) = (&tuned.history[0], &tuned.history[tuned.best]);
             println!(
                 "{} evaluations of {} seeds in {wall:.1} s wall",
                 tuned.history.len(),
@@ -141,7 +141,7 @@ fn write(dir: &Path, tuner: &Tuner, tuned: &Tuned, wall: f64) -> Result<(), Stri
         evaluations: tuned.history.len(),
         wall_seconds: wall,
         start: Judged {
-            seeds: &tuned.history[tuned.start],
+            seeds: &tuned.history[0],
             held_out: &tuned.start_held_out,
         },
         best: Judged {
