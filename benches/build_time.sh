@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The build's cost on a clean target (docs/build-profile.md, "Build time"):
 # for each COMMIT, a clone of it built with an empty target directory, first
-# as the README's first command does (`cargo build --release --workspace`),
-# then as the test command does after it (`cargo test --release --workspace
-# --no-run`), each timed (wall, CPU user + system) and with `--timings`. It
+# as the README's first command does (`cargo build --release`, the default
+# members: all but the Python package), then as the test command does after
+# it (`cargo test --release --no-run`), each timed (wall, CPU user + system) and with `--timings`. It
 # prints one line per build and the crates the test build compiled that the
 # release build had compiled already (none, if the two resolve features
 # alike). Run the commits one after the other on a machine doing nothing
@@ -22,8 +22,11 @@ for commit in "$@"; do
   git -C "$src" checkout -q "$rev"
   export CARGO_TARGET_DIR="$out/target-$rev"
   for step in release test; do
-    if [ $step = release ]; then cmd=(cargo build --release --workspace --timings)
-    else cmd=(cargo test --release --workspace --no-run --timings); fi
+    # The README's commands: `--workspace` before the Python package made
+    # the workspace's default members everything but it.
+    members=(); grep -q '^default-members' "$src/Cargo.toml" || members=(--workspace)
+    if [ $step = release ]; then cmd=(cargo build --release "${members[@]}" --timings)
+    else cmd=(cargo test --release "${members[@]}" --no-run --timings); fi
     (cd "$src" && /usr/bin/time -f "%e %U %S" -o "$out/$rev.$step.time" "${cmd[@]}" > "$out/$rev.$step.log" 2>&1)
     cp "$CARGO_TARGET_DIR"/cargo-timings/cargo-timing.html "$out/$rev.$step.timing.html"
     read -r wall user sys < "$out/$rev.$step.time"

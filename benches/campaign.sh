@@ -13,6 +13,6 @@ seed=${1:-28}
 runs=${2:-360}
 out=${3:-out/campaign-$seed}
 shift $(( $# < 3 ? $# : 3 ))
-cargo build --release --workspace -q
+cargo build --release -q
 cargo build --release --example campaign -q
 exec target/release/examples/campaign --seed "$seed" --runs "$runs" --out "$out" "$@"

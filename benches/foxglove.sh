@@ -24,7 +24,7 @@ out=${1:-out/bench-foxglove}
 reps=${2:-5}
 long_reps=${3:-3}
 py=${BALLOON_PYTHON:-target/python/bin/python}
-cargo build --release --workspace -q
+cargo build --release -q
 mkdir -p "$out"
 python3 - "$out" "$reps" "$long_reps" "$py" <<'PY'
 import glob, json, os, socket, subprocess, sys, time

@@ -7,7 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/bench-loop}
 bin=target/release/balloon
-cargo build --release --workspace -q
+cargo build --release -q
 mkdir -p "$out"
 row() { # dir label
   python3 - "$1" "$2" <<'PY'

@@ -16,7 +16,7 @@ cd "$(dirname "$0")/.."
 out=${1:-out/bench-mcap}
 reps=${2:-5}
 bin=target/release/balloon
-cargo build --release --workspace -q
+cargo build --release -q
 mkdir -p "$out"
 
 for ((r = 1; r <= reps; r++)); do

@@ -27,7 +27,7 @@ reps=${2:-3}
 bin=${CARGO_TARGET_DIR:-target}/release/balloon
 daq_bin=${CARGO_TARGET_DIR:-target}/release/balloon-daq
 scene=config/rig-modbus-labjack.toml
-cargo build --release --workspace -q
+cargo build --release -q
 rm -rf "$out"
 mkdir -p "$out"
 

@@ -16,7 +16,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/bench-scheduling}
 bin=target/release/balloon
-cargo build --release --workspace -q
+cargo build --release -q
 mkdir -p "$out"
 normal=(--set realtime.priority=0 --set "realtime.plant_cpus=[]" --set "realtime.controller_cpus=[]" --set realtime.lock_memory=false
   --set 'realtime.wait="hybrid"')

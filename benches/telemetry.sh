@@ -14,7 +14,7 @@ out=${1:-out/bench-telemetry}
 reps=${2:-7}
 bin=target/release/balloon
 reader=target/release/examples/telemetry_reader
-cargo build --release --workspace -q
+cargo build --release -q
 cargo build --release --example telemetry_reader -q
 mkdir -p "$out"
 

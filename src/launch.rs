@@ -115,7 +115,7 @@ impl DaemonExits {
 /// Why the daemons could not be started.
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
-    #[error("cannot start {} (build the workspace: cargo build --release --workspace)", path.display())]
+    #[error("cannot start {} (build the workspace: cargo build --release)", path.display())]
     Spawn {
         path: PathBuf,
         #[source]

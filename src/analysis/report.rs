@@ -65,12 +65,16 @@ pub fn exit_code(a: &Analysis) -> u8 {
     }
 }
 
-/// Write every file of `balloon analyze` into `dir`.
-pub fn write(dir: &Path, scene: &Scene, a: &Analysis) -> Result<(), JobError> {
-    std::fs::create_dir_all(dir).map_err(|e| JobError::output(dir, e))?;
+/// analysis.json's text: the figures, how they were computed, and the scene.
+pub fn json(scene: &Scene, a: &Analysis) -> String {
+    // Plain numbers, options and strings: nothing here fails to serialise.
+    serde_json::to_string_pretty(&report(scene, a)).expect("analysis.json serialises")
+}
+
+fn report<'a>(scene: &'a Scene, a: &Analysis) -> Json<'a> {
     let period = scene.load.period();
     let adaptive = scene.analysis.integrator == IntegratorKind::Dopri5;
-    let json = Json {
+    Json {
         largest_lyapunov: a.largest_lyapunov,
         lyapunov_per_period: a.largest_lyapunov.map(|l| l * period),
         zero_one_k: a.zero_one_k,
@@ -95,9 +99,14 @@ pub fn write(dir: &Path, scene: &Scene, a: &Analysis) -> Result<(), JobError> {
         wall_seconds: a.wall_seconds,
         time_unit_seconds: scene.time_unit_seconds(),
         scene,
-    };
+    }
+}
+
+/// Write every file of `balloon analyze` into `dir`.
+pub fn write(dir: &Path, scene: &Scene, a: &Analysis) -> Result<(), JobError> {
+    std::fs::create_dir_all(dir).map_err(|e| JobError::output(dir, e))?;
     let path = dir.join("analysis.json");
-    write_json_atomic(&path, &json).map_err(|e| JobError::output(&path, e))?;
+    write_json_atomic(&path, &report(scene, a)).map_err(|e| JobError::output(&path, e))?;
     write_csv(
         &dir.join("lyapunov.csv"),
         "k,t,largest_lyapunov",

@@ -35,7 +35,7 @@ fn preflight(bin_dir: &std::path::Path, args: &LaunchArgs) -> Result<(), (String
     }
     let out = command.output().map_err(|e| {
         let message = format!(
-            "cannot start {}: {e} (build the workspace: cargo build --release --workspace)",
+            "cannot start {}: {e} (build the workspace: cargo build --release)",
             path.display()
         );
         (message.clone(), fail(message, exit::INTERNAL))

@@ -190,13 +190,28 @@ impl Study {
     }
 
     /// Run the shard's runs `from..` (counted within the shard) in parallel,
-    /// one worker per thread of rayon's pool, handing each `(run, outcome)`
-    /// to `sink` in run order as soon as every run before it is done. The
-    /// workers take runs from one counter in order, so the few that finish
-    /// early wait in a small reorder buffer: memory does not grow with the
-    /// grid, and no run waits for a batch to fill.
+    /// one worker per thread of rayon's global pool, handing each `(run,
+    /// outcome)` to `sink` in run order as soon as every run before it is
+    /// done. The workers take runs from one counter in order, so the few that
+    /// finish early wait in a small reorder buffer: memory does not grow with
+    /// the grid, and no run waits for a batch to fill. A `sink` that fails
+    /// stops the study: no worker takes another run.
     pub fn run_shard(
         &self,
+        shard: Shard,
+        from: u64,
+        sink: impl FnMut(u64, &RunFigures) -> Result<(), StudyError>,
+        progress: impl Fn() + Sync,
+    ) -> Result<(), StudyError> {
+        self.run_shard_on(None, shard, from, sink, progress)
+    }
+
+    /// [`Study::run_shard`] on the workers of `pool` (`None`: rayon's global
+    /// pool): a caller such as the Python package, which cannot set the
+    /// global pool's size more than once a process, brings its own.
+    pub fn run_shard_on(
+        &self,
+        pool: Option<&rayon::ThreadPool>,
         shard: Shard,
         from: u64,
         mut sink: impl FnMut(u64, &RunFigures) -> Result<(), StudyError>,
@@ -205,25 +220,33 @@ impl Study {
         let total = shard.len(self.runs());
         let next = AtomicU64::new(from);
         let stop = AtomicBool::new(false);
+        let workers = pool.map_or_else(rayon::current_num_threads, rayon::ThreadPool::current_num_threads);
         let (tx, rx) = mpsc::sync_channel::<(u64, Result<RunFigures, StudyError>)>(1024);
         std::thread::scope(|s| {
             s.spawn(|| {
-                rayon::scope(|pool| {
-                    for _ in 0..rayon::current_num_threads() {
-                        let tx = tx.clone();
-                        let (next, stop, progress) = (&next, &stop, &progress);
-                        pool.spawn(move |_| loop {
-                            let j = next.fetch_add(1, Ordering::Relaxed);
-                            if j >= total || stop.load(Ordering::Relaxed) {
-                                return;
-                            }
-                            let outcome = self.run(shard.run(j));
-                            progress();
-                            // The receiver is gone only once it has failed.
-                            let _ = tx.send((j, outcome));
-                        });
-                    }
-                });
+                let work = || {
+                    rayon::scope(|scope| {
+                        for _ in 0..workers {
+                            let tx = tx.clone();
+                            let (next, stop, progress) = (&next, &stop, &progress);
+                            scope.spawn(move |_| loop {
+                                let j = next.fetch_add(1, Ordering::Relaxed);
+                                if j >= total || stop.load(Ordering::Relaxed) {
+                                    return;
+                                }
+                                let outcome = self.run(shard.run(j));
+                                progress();
+                                // The receiver is gone only once it has failed.
+                                let _ = tx.send((j, outcome));
+                            });
+                        }
+                    })
+                };
+                // On a pool thread, rayon::scope spawns into that pool.
+                match pool {
+                    Some(pool) => pool.install(work),
+                    None => work(),
+                }
                 drop(tx);
             });
             let mut waiting = BTreeMap::new();

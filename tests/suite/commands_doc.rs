@@ -41,7 +41,7 @@ fn docs_commands_md_is_the_binaries_help() {
     panic!(
         "docs/commands.md differs from the binaries' --help ({}), first at line {line}:\n  \
          binaries: {from_binaries}\n  docs/commands.md: {in_file}\n\
-         Run scripts/commands-doc (after cargo build --release --workspace) and commit docs/commands.md.",
+         Run scripts/commands-doc (after cargo build --release) and commit docs/commands.md.",
         bin_dir.display()
     );
 }
