@@ -84,7 +84,8 @@ def main():
         runs = 1
         for values in GRID.values():
             runs *= len(values)
-        cli_study_s, _ = best(repeat, lambda: cli("study", "--scene", PD, *args, "--out", Path(tmp) / "study"))
+        outs = iter(range(repeat))
+        cli_study_s, _ = best(repeat, lambda: cli("study", "--scene", PD, *args, "--out", Path(tmp) / f"study{next(outs)}"))
         py_study_s, results = best(repeat, lambda: balloon.study(scene, GRID))
 
     us = lambda s: 1e6 * s / n  # noqa: E731
