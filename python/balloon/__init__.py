@@ -208,6 +208,8 @@ def _values(key: str, values: Any) -> str:
 
 def _literal(value: Any) -> str:
     """A value as the CLI's ``--grid`` would be given it."""
+    if isinstance(value, (list, tuple, dict)):
+        raise TypeError(f"{value!r}: a grid value is a number, a boolean or a string (--grid splits its values at commas)")
     if hasattr(value, "item") and not isinstance(value, (str, bytes)):
         value = value.item()  # a NumPy scalar: its Python value
     if isinstance(value, bool):

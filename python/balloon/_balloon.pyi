@@ -16,7 +16,7 @@ class Scene:
 
     @staticmethod
     def load(path: Union[str, "os.PathLike[str]"]) -> Scene:
-        """The scene file at ``path`` (``ValueError`` with the CLI's message if it is refused)."""
+        """The scene file at ``path`` (``ValueError`` with the CLI's message if it is refused, ``OSError`` if it cannot be read)."""
     @staticmethod
     def default() -> Scene:
         """The built-in default scene."""

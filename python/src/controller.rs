@@ -19,17 +19,32 @@ use std::sync::Mutex;
 #[pyclass(name = "Sample", module = "balloon._balloon", frozen)]
 #[derive(Clone)]
 pub struct PySample {
+    /// The tick.
+    #[pyo3(get)]
+    seq: u64,
+    /// Its time, `seq·tick`.
+    #[pyo3(get)]
+    t: f64,
+    /// The stretch λ1.
+    #[pyo3(get)]
+    lambda1: f64,
+    /// The measured rate dλ1/dT, 1/t0 (None: none measured).
+    #[pyo3(get)]
+    lambda1_dot: Option<f64>,
+    /// When the stretch was read (`t` unless older).
+    #[pyo3(get)]
+    reading_t: f64,
     msg: SampleMsg,
 }
 
 #[pymethods]
 impl PySample {
-    /// `lambda1_dot`: a measured rate (None: the controller estimates it,
-    /// if the scene's derivative source is not `measured`). `reading_t`: when
-    /// the stretch was read, if before `t`. `applied_voltage`: what the plant
-    /// applied over the tick before when it was not the last answer (a held
-    /// command, the safe voltage), with `applied_seq` the command it held.
-    /// `stale`: the sensor dropped this reading (the stretch is the last
+    /// `lambda1_dot`: a measured rate in 1/t0 (None: the controller estimates
+    /// it, if the scene's derivative source is not `measured`). `reading_t`:
+    /// when the stretch was read, if before `t`. `applied_voltage`: what the
+    /// plant applied over the tick before when it was not the last answer (a
+    /// held command, the safe voltage), with `applied_seq` the command it
+    /// held. `stale`: the sensor dropped this reading (the stretch is the last
     /// good one). `outage`: the first sample after a plant-side outage.
     /// `end`: the plant ends the run.
     #[new]
@@ -56,37 +71,22 @@ impl PySample {
             seq: applied_seq,
             voltage: applied_voltage.unwrap_or(f64::NAN),
         };
-        let msg = SampleMsg::new(seq, t, lambda1, lambda1_dot, flags, applied);
+        let reading_t = reading_t.unwrap_or(t);
         Self {
-            msg: msg.reading_at(reading_t.unwrap_or(t)),
+            seq,
+            t,
+            lambda1,
+            // NaN is "not measured" on the wire too.
+            lambda1_dot: lambda1_dot.filter(|v| v.is_finite()),
+            reading_t,
+            msg: SampleMsg::new(seq, t, lambda1, lambda1_dot, flags, applied).reading_at(reading_t),
         }
-    }
-
-    #[getter]
-    fn seq(&self) -> u64 {
-        self.msg.seq
-    }
-    #[getter]
-    fn t(&self) -> f64 {
-        self.msg.t
-    }
-    #[getter]
-    fn lambda1(&self) -> f64 {
-        self.msg.lambda1
-    }
-    #[getter]
-    fn lambda1_dot(&self) -> Option<f64> {
-        self.msg.rate()
-    }
-    #[getter]
-    fn reading_t(&self) -> f64 {
-        self.msg.reading_t
     }
 
     fn __repr__(&self) -> String {
         format!(
             "Sample(seq={}, t={}, lambda1={}, flags={})",
-            self.msg.seq, self.msg.t, self.msg.lambda1, self.msg.flags
+            self.seq, self.t, self.lambda1, self.msg.flags
         )
     }
 }
@@ -94,69 +94,62 @@ impl PySample {
 /// The controller's answer to a sample.
 #[pyclass(name = "Command", module = "balloon._balloon", frozen)]
 pub struct PyCommand {
-    msg: CommandMsg,
+    /// The sample it answers.
+    #[pyo3(get)]
+    seq: u64,
+    /// That sample's time.
+    #[pyo3(get)]
+    t: f64,
+    /// The input voltage to apply until the next command, clamped to `[0, v_max]`.
+    #[pyo3(get)]
+    voltage: f64,
+    /// The desired stretch λ1d.
+    #[pyo3(get)]
+    lambda_d: f64,
+    /// `λ1d − λ1`.
+    #[pyo3(get)]
+    error: f64,
+    /// The feedback term.
+    #[pyo3(get)]
+    phi_pd: f64,
+    /// The learned feed-forward term.
+    #[pyo3(get)]
+    phi_ilc: f64,
+    /// The safe voltage, not the law's (a sample the law cannot use, a timeout).
+    #[pyo3(get)]
+    safe: bool,
+    /// Learning is frozen at this sample (after an outage or a restart).
+    #[pyo3(get)]
+    frozen: bool,
+    /// The voltages for the ticks after this one should no newer command come
+    /// (realtime scenes only; empty in lockstep).
+    #[pyo3(get)]
+    plan: Vec<f64>,
+}
+
+impl From<CommandMsg> for PyCommand {
+    fn from(msg: CommandMsg) -> Self {
+        Self {
+            seq: msg.seq,
+            t: msg.t,
+            voltage: msg.voltage,
+            lambda_d: msg.lambda_d,
+            error: msg.error,
+            phi_pd: msg.phi_pd,
+            phi_ilc: msg.phi_ilc,
+            safe: msg.flags & COMMAND_SAFE != 0,
+            frozen: msg.flags & COMMAND_FROZEN != 0,
+            plan: msg.plan[..(msg.plan_len as usize).min(PLAN_TICKS)].to_vec(),
+        }
+    }
 }
 
 #[pymethods]
 impl PyCommand {
-    /// The sample it answers.
-    #[getter]
-    fn seq(&self) -> u64 {
-        self.msg.seq
-    }
-    #[getter]
-    fn t(&self) -> f64 {
-        self.msg.t
-    }
-    /// The input voltage to apply until the next command, clamped to `[0, v_max]`.
-    #[getter]
-    fn voltage(&self) -> f64 {
-        self.msg.voltage
-    }
-    /// The desired stretch λ1d (NaN for the safe voltage).
-    #[getter]
-    fn lambda_d(&self) -> f64 {
-        self.msg.lambda_d
-    }
-    /// `λ1d − λ1`.
-    #[getter]
-    fn error(&self) -> f64 {
-        self.msg.error
-    }
-    /// The feedback term.
-    #[getter]
-    fn phi_pd(&self) -> f64 {
-        self.msg.phi_pd
-    }
-    /// The learned feed-forward term.
-    #[getter]
-    fn phi_ilc(&self) -> f64 {
-        self.msg.phi_ilc
-    }
-    /// The safe voltage, not the law's (a sample the law cannot use, a timeout).
-    #[getter]
-    fn safe(&self) -> bool {
-        self.msg.flags & COMMAND_SAFE != 0
-    }
-    /// Learning is frozen at this sample (after an outage or a restart).
-    #[getter]
-    fn frozen(&self) -> bool {
-        self.msg.flags & COMMAND_FROZEN != 0
-    }
-    /// The voltages for the ticks after this one should no newer command come
-    /// (realtime scenes only; empty in lockstep).
-    #[getter]
-    fn plan(&self) -> Vec<f64> {
-        self.msg.plan[..(self.msg.plan_len as usize).min(PLAN_TICKS)].to_vec()
-    }
-
     fn __repr__(&self) -> String {
         format!(
             "Command(seq={}, voltage={}, safe={}, frozen={})",
-            self.msg.seq,
-            self.msg.voltage,
-            self.safe(),
-            self.frozen()
+            self.seq, self.voltage, self.safe, self.frozen
         )
     }
 }
@@ -196,7 +189,7 @@ impl PyController {
     /// The answer to `sample`, or None if the sample ends the run.
     fn step(&self, sample: &PySample) -> Option<PyCommand> {
         match self.session().on_sample(&sample.msg) {
-            Step::Answer { command, .. } => Some(PyCommand { msg: command }),
+            Step::Answer { command, .. } => Some(command.into()),
             Step::End => None,
         }
     }
@@ -204,9 +197,7 @@ impl PyController {
     /// No sample came within the scene's `safety.sample_timeout`: the safe
     /// voltage (learning stays frozen for a period once samples come back).
     fn timeout(&self) -> PyCommand {
-        PyCommand {
-            msg: self.session().on_timeout(),
-        }
+        self.session().on_timeout().into()
     }
 
     /// The equilibrium stretch the reference oscillates about.

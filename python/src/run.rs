@@ -13,13 +13,16 @@ use std::path::PathBuf;
 /// `trace.csv`, `poincare.csv`, `summary.json` (returned as its text) and
 /// `run.mcap` in `dir`. A run that diverges is a result, not an error.
 #[pyfunction]
-pub fn simulate(py: Python<'_>, scene: &PyScene, dir: PathBuf) -> PyResult<String> {
-    let scene = scene.scene.clone();
-    py.detach(move || {
-        balloon::simulate::simulate(&scene, &dir)?;
-        std::fs::read_to_string(dir.join("summary.json")).map_err(|e| balloon::job::JobError::output(&dir, e))
-    })
-    .map_err(crate::job_error)
+pub fn simulate(py: Python<'_>, scene: &Bound<'_, PyScene>, dir: PathBuf) -> PyResult<String> {
+    // A copy: the scene is not borrowed while the GIL is released.
+    let scene = scene.borrow().scene.clone();
+    py.detach(move || balloon::simulate::simulate(&scene, &dir).map(|_| dir))
+        .map_err(crate::job_error)
+        .and_then(|dir| {
+            let path = dir.join("summary.json");
+            std::fs::read_to_string(&path)
+                .map_err(|e| PyOSError::new_err(format!("cannot read {}: {e}", path.display())))
+        })
 }
 
 /// `balloon analyze` of `scene` without its files: analysis.json's text,
@@ -27,15 +30,19 @@ pub fn simulate(py: Python<'_>, scene: &PyScene, dir: PathBuf) -> PyResult<Strin
 /// the running exponent's `(k, t, largest_lyapunov)`, as lyapunov.csv and
 /// poincare.csv hold them.
 #[pyfunction]
-pub fn analyze<'py>(py: Python<'py>, scene: &PyScene) -> PyResult<(String, Bound<'py, PyList>, Bound<'py, PyList>)> {
-    let scene = scene.scene.clone();
+pub fn analyze<'py>(
+    py: Python<'py>,
+    scene: &Bound<'py, PyScene>,
+) -> PyResult<(String, Bound<'py, PyList>, Bound<'py, PyList>)> {
+    let scene = scene.borrow().scene.clone();
     let (json, a) = py
         .detach(move || {
             let a = analysis::analyze(&scene)?;
             Ok::<_, balloon::job::JobError>((report::json(&scene, &a), a))
         })
         .map_err(crate::job_error)?;
-    let k: Vec<u64> = a.section.iter().map(|s| s.0).collect();
+    // Counts are int64 in every table (NumPy's default integer).
+    let k: Vec<i64> = a.section.iter().map(|s| s.0 as i64).collect();
     let t: Vec<f64> = a.section.iter().map(|s| s.1).collect();
     let lambda1: Vec<f64> = a.section.iter().map(|s| s.2[0]).collect();
     let lambda1_dot: Vec<f64> = a.section.iter().map(|s| s.2[1]).collect();

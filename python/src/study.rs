@@ -4,8 +4,9 @@
 //! The calling thread waits outside the GIL and takes it back every
 //! [`POLL`] to hand Python the progress and to run its signal handlers: a
 //! Ctrl-C (SIGINT) there raises `KeyboardInterrupt`, which stops the study
-//! (no worker takes another run; those running finish theirs) and is then
-//! raised to the caller, the interpreter as usable as before.
+//! (no worker takes another run; those running finish theirs, at most one
+//! run's time) and is then raised to the caller, the interpreter as usable
+//! as before.
 
 use crate::run::columns;
 use crate::scene::PyScene;
@@ -37,20 +38,27 @@ fn study_error(e: StudyError) -> PyErr {
 #[pyo3(signature = (scene, grid, jobs = None, progress = None))]
 pub fn study<'py>(
     py: Python<'py>,
-    scene: &PyScene,
+    scene: &Bound<'py, PyScene>,
     grid: Vec<String>,
-    jobs: Option<usize>,
+    jobs: Option<i64>,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<(Vec<String>, Bound<'py, PyList>)> {
-    if jobs == Some(0) {
-        return Err(PyValueError::new_err(
-            "jobs = 0: the number of threads is at least 1 (None: one per core)",
-        ));
-    }
+    let jobs = match jobs.map(usize::try_from) {
+        None => 0,
+        Some(Ok(n)) if n > 0 => n,
+        Some(_) => {
+            return Err(PyValueError::new_err(format!(
+                "jobs = {}: the number of threads is at least 1 (None: one per core)",
+                jobs.unwrap_or_default()
+            )))
+        }
+    };
     let grid = Grid::parse(&grid).map_err(study_error)?;
-    let study = Study::new(scene.scene.clone(), grid).map_err(study_error)?;
+    // A copy: the scene is not borrowed while the GIL is released, so
+    // another thread may change it meanwhile.
+    let study = Study::new(scene.borrow().scene.clone(), grid).map_err(study_error)?;
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.unwrap_or(0))
+        .num_threads(jobs)
         .build()
         .map_err(|e| PyOSError::new_err(format!("cannot start the study's threads: {e}")))?;
     let total = study.runs();
@@ -64,12 +72,10 @@ pub fn study<'py>(
                 pool.install(|| study.check(Shard::WHOLE))?;
                 study.run_shard_on(
                     Some(&pool),
+                    Some(&cancelled),
                     Shard::WHOLE,
                     0,
                     |i, figures| {
-                        if cancelled.load(Ordering::Relaxed) {
-                            return Err(StudyError::Refused("interrupted".into()));
-                        }
                         text.push_str(&row(&study.grid, i, figures));
                         Ok(())
                     },
@@ -82,18 +88,20 @@ pub fn study<'py>(
             loop {
                 let finished = worker.is_finished();
                 Python::attach(|py| {
-                    if raised.is_some() {
-                        return;
-                    }
                     let now = done.load(Ordering::Relaxed);
                     let told = match &progress {
-                        Some(callback) if now != shown => callback.call1(py, (now, total)).map(drop),
+                        Some(callback) if now != shown && raised.is_none() => {
+                            callback.call1(py, (now, total)).map(drop)
+                        }
                         _ => Ok(()),
                     };
                     shown = now;
+                    // A second Ctrl-C while the runs in flight finish is
+                    // taken here too, not left pending for the caller's
+                    // `except KeyboardInterrupt:` block.
                     if let Err(e) = told.and_then(|()| py.check_signals()) {
                         cancelled.store(true, Ordering::Relaxed);
-                        raised = Some(e);
+                        raised.get_or_insert(e);
                     }
                 });
                 if finished {

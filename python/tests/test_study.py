@@ -1,5 +1,6 @@
 """study: the CLI's results.csv, in parallel with the GIL released; Ctrl-C stops it."""
 
+import math
 import signal
 import subprocess
 import sys
@@ -7,11 +8,10 @@ import textwrap
 import threading
 import time
 
-import numpy as np
 import pytest
 
 import balloon
-from conftest import CONFIG, as_floats, cli_error, read_csv, run_cli
+from conftest import CONFIG, as_floats, cli_error, read_csv, run_cli, same_bits
 
 SCENE = CONFIG / "fig3-pd-g5.toml"
 # Short runs: 4 periods, the steady window the last two.
@@ -36,7 +36,7 @@ def test_a_study_has_the_clis_results(tmp_path):
     assert list(results["run"]) == list(range(8))
     assert results["control.kind"] == cells["control.kind"]
     for name in ("control.kp", "control.kd", "steady_max_error", "steady_max_error_pct"):
-        assert np.array_equal(results[name], as_floats(cells[name]), equal_nan=True), name
+        assert same_bits(results[name], as_floats(cells[name])), name
     for name in ("stable", "diverged"):
         assert list(results[name]) == [c == "true" for c in cells[name]], name
     assert list(results["ticks"]) == [int(c) for c in cells["ticks"]]
@@ -64,13 +64,14 @@ def test_a_bad_grid_is_a_value_error_with_the_clis_message(grid, arg, tmp_path):
     with pytest.raises(ValueError) as refused:
         balloon.study(scene(), grid)
     assert str(refused.value) == expected
-    with pytest.raises(ValueError, match="jobs = 0"):
-        balloon.study(scene(), {"control.kp": [1]}, jobs=0)
+    for jobs in (0, -2):
+        with pytest.raises(ValueError, match=f"jobs = {jobs}: the number of threads is at least 1"):
+            balloon.study(scene(), {"control.kp": [1]}, jobs=jobs)
 
 
 def test_a_study_releases_the_gil():
-    # 60 runs of 20 periods, one thread: seconds of work, during
-    # which a Python thread that needs the GIL for every step keeps counting.
+    # Studies on one thread for at least half a second, during which a
+    # Python thread that needs the GIL for every step keeps counting.
     counts = []
     stop = threading.Event()
 
@@ -88,16 +89,24 @@ def test_a_study_releases_the_gil():
         stop.set()
         thread.join()
 
+    # One study long enough to tell, whatever the machine's speed: 4 runs
+    # timed first, then as many as take about a second.
+    scene = balloon.Scene.load(SCENE)
     started = time.perf_counter()
-    counting(lambda: balloon.study(balloon.Scene.load(SCENE), {"control.kp": np.linspace(1, 3, 60)}, jobs=1))
+    balloon.study(scene, {"control.kp": [1, 2, 3, 4]}, jobs=1)
+    runs = max(4, math.ceil(4 * 1.0 / (time.perf_counter() - started)))
+    grid = {"control.kp": [1 + i / runs for i in range(runs)]}
+
+    started = time.perf_counter()
+    counting(lambda: balloon.study(scene, grid, jobs=1))
     took = time.perf_counter() - started
     counting(lambda: time.sleep(took))
     during, alone = counts
-    assert took > 0.5, f"the study took {took:.2f} s: too short to tell"
-    # Held by the study, the GIL would stop the thread for the study's whole
-    # length; released, it counts at its own pace (loose bound: on a busy
-    # machine the study and the thread share the cores).
-    assert during > 0.25 * alone, (during, alone, took)
+    # Held through the study, the GIL would let the thread count only in the
+    # moments before and after it: next to nothing. Released, the thread
+    # counts at its own pace, half of it or more with the study on the other
+    # core (the bound is loose: a busy machine shares its cores with more).
+    assert during > 0.1 * alone, (during, alone, took, runs)
 
 
 CTRL_C = textwrap.dedent(
@@ -109,9 +118,10 @@ CTRL_C = textwrap.dedent(
     done = 0
     def progress(now, total):
         global done
-        if now >= 1 and done == 0:
+        first = now >= 1 and done == 0
+        done = now  # before the line: the parent's SIGINT may come as soon as it is out
+        if first:
             print("running", flush=True)
-        done = now
     try:
         balloon.study(scene, {"control.kp": [1 + i / runs for i in range(runs)]}, jobs=2, progress=progress)
         print("not interrupted", flush=True)

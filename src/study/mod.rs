@@ -203,15 +203,18 @@ impl Study {
         sink: impl FnMut(u64, &RunFigures) -> Result<(), StudyError>,
         progress: impl Fn() + Sync,
     ) -> Result<(), StudyError> {
-        self.run_shard_on(None, shard, from, sink, progress)
+        self.run_shard_on(None, None, shard, from, sink, progress)
     }
 
     /// [`Study::run_shard`] on the workers of `pool` (`None`: rayon's global
-    /// pool): a caller such as the Python package, which cannot set the
-    /// global pool's size more than once a process, brings its own.
+    /// pool), stopped early once `cancel` is set: no worker takes another
+    /// run, the runs in flight finish, and what the sink took stays. A caller
+    /// such as the Python package, which cannot size the global pool more
+    /// than once a process and hears Ctrl-C on another thread, brings both.
     pub fn run_shard_on(
         &self,
         pool: Option<&rayon::ThreadPool>,
+        cancel: Option<&AtomicBool>,
         shard: Shard,
         from: u64,
         mut sink: impl FnMut(u64, &RunFigures) -> Result<(), StudyError>,
@@ -231,7 +234,8 @@ impl Study {
                             let (next, stop, progress) = (&next, &stop, &progress);
                             scope.spawn(move |_| loop {
                                 let j = next.fetch_add(1, Ordering::Relaxed);
-                                if j >= total || stop.load(Ordering::Relaxed) {
+                                let cancelled = cancel.is_some_and(|c| c.load(Ordering::Relaxed));
+                                if j >= total || stop.load(Ordering::Relaxed) || cancelled {
                                     return;
                                 }
                                 let outcome = self.run(shard.run(j));
