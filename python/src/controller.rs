@@ -147,9 +147,13 @@ impl From<CommandMsg> for PyCommand {
 #[pymethods]
 impl PyCommand {
     fn __repr__(&self) -> String {
+        let python = |b: bool| if b { "True" } else { "False" };
         format!(
             "Command(seq={}, voltage={}, safe={}, frozen={})",
-            self.seq, self.voltage, self.safe, self.frozen
+            self.seq,
+            self.voltage,
+            python(self.safe),
+            python(self.frozen)
         )
     }
 }
