@@ -125,7 +125,8 @@ class Analysis:
 def simulate(scene: Optional[Scene] = None, out: Optional[PathLike] = None) -> Run:
     """Run ``scene`` (default: the built-in scene) in this process, as
     ``balloon simulate`` does, and return its :class:`Run`. With ``out`` the
-    run's files stay there (trace.csv, poincare.csv, summary.json, run.mcap);
+    run's files stay there (trace.csv, poincare.csv, summary.json, and
+    run.mcap if ``output.mcap`` is set);
     without, they are written to a temporary folder, read and deleted. The
     GIL is released while it runs."""
     scene = Scene.default() if scene is None else scene
@@ -187,11 +188,7 @@ def analyze(scene: Scene) -> Analysis:
     """Run ``balloon analyze`` on ``scene`` (open loop; its ``[analysis]``
     section says for how long): the exponent, the 0-1 test and the section."""
     text, section, running = _balloon.analyze(scene)
-    return Analysis(
-        figures=json.loads(text),
-        section=Table(["k", "t", "lambda1", "lambda1_dot"], section),
-        running=Table(["k", "t", "largest_lyapunov"], running),
-    )
+    return Analysis(figures=json.loads(text), section=Table(*section), running=Table(*running))
 
 
 def _values(key: str, values: Any) -> str:

@@ -103,11 +103,11 @@ class Controller:
     @property
     def learned(self) -> Optional[list[float]]: ...
 
-def simulate(scene: Scene, dir: str) -> str:
-    """Run ``scene`` into ``dir``; summary.json's text."""
+def simulate(scene: Scene, dir: str) -> None:
+    """Run ``scene`` into ``dir`` (trace.csv, poincare.csv, summary.json)."""
 
-def analyze(scene: Scene) -> tuple[str, list[Column], list[Column]]:
-    """analysis.json's text, the section's columns and the running exponent's."""
+def analyze(scene: Scene) -> tuple[str, tuple[list[str], list[Column]], tuple[list[str], list[Column]]]:
+    """analysis.json's text, then the section's and the running exponent's (header, columns)."""
 
 def read_table(path: str) -> tuple[list[str], list[Column]]:
     """A CSV file's header and columns."""

@@ -10,30 +10,25 @@ use pyo3::types::PyList;
 use std::path::PathBuf;
 
 /// Run `scene` as `balloon simulate --out DIR` does, without the plots:
-/// `trace.csv`, `poincare.csv`, `summary.json` (returned as its text) and
-/// `run.mcap` in `dir`. A run that diverges is a result, not an error.
+/// `trace.csv`, `poincare.csv`, `summary.json` (and `run.mcap` if the scene
+/// asks for it) in `dir`, which the package then reads. A run that diverges
+/// is a result, not an error.
 #[pyfunction]
-pub fn simulate(py: Python<'_>, scene: &Bound<'_, PyScene>, dir: PathBuf) -> PyResult<String> {
+pub fn simulate(py: Python<'_>, scene: &Bound<'_, PyScene>, dir: PathBuf) -> PyResult<()> {
     // A copy: the scene is not borrowed while the GIL is released.
     let scene = scene.borrow().scene.clone();
-    py.detach(move || balloon::simulate::simulate(&scene, &dir).map(|_| dir))
+    py.detach(move || balloon::simulate::simulate(&scene, &dir).map(drop))
         .map_err(crate::job_error)
-        .and_then(|dir| {
-            let path = dir.join("summary.json");
-            std::fs::read_to_string(&path)
-                .map_err(|e| PyOSError::new_err(format!("cannot read {}: {e}", path.display())))
-        })
 }
 
+/// A table of `header` (a CSV header line) and its columns, as [`read_table`] gives one.
+type Columns<'py> = (Vec<String>, Bound<'py, PyList>);
+
 /// `balloon analyze` of `scene` without its files: analysis.json's text,
-/// then the Poincaré section's columns `(k, t, lambda1, lambda1_dot)` and
-/// the running exponent's `(k, t, largest_lyapunov)`, as lyapunov.csv and
-/// poincare.csv hold them.
+/// then the Poincaré section and the running exponent as the tables
+/// poincare.csv and lyapunov.csv hold.
 #[pyfunction]
-pub fn analyze<'py>(
-    py: Python<'py>,
-    scene: &Bound<'py, PyScene>,
-) -> PyResult<(String, Bound<'py, PyList>, Bound<'py, PyList>)> {
+pub fn analyze<'py>(py: Python<'py>, scene: &Bound<'py, PyScene>) -> PyResult<(String, Columns<'py>, Columns<'py>)> {
     let scene = scene.borrow().scene.clone();
     let (json, a) = py
         .detach(move || {
@@ -41,6 +36,7 @@ pub fn analyze<'py>(
             Ok::<_, balloon::job::JobError>((report::json(&scene, &a), a))
         })
         .map_err(crate::job_error)?;
+    let names = |header: &str| header.split(',').map(String::from).collect::<Vec<_>>();
     // Counts are int64 in every table (NumPy's default integer).
     let k: Vec<i64> = a.section.iter().map(|s| s.0 as i64).collect();
     let t: Vec<f64> = a.section.iter().map(|s| s.1).collect();
@@ -55,8 +51,8 @@ pub fn analyze<'py>(
             lambda1_dot.into_pyarray(py).into_any(),
         ],
     )?;
-    let rk: Vec<u64> = (0..a.running.len() as u64)
-        .map(|i| a.transient_periods + 1 + i)
+    let rk: Vec<i64> = (0..a.running.len() as u64)
+        .map(|i| (a.transient_periods + 1 + i) as i64)
         .collect();
     let rt: Vec<f64> = a.running.iter().map(|r| r.0).collect();
     let rl: Vec<f64> = a.running.iter().map(|r| r.1).collect();
@@ -68,7 +64,11 @@ pub fn analyze<'py>(
             rl.into_pyarray(py).into_any(),
         ],
     )?;
-    Ok((json, section, running))
+    Ok((
+        json,
+        (names(report::SECTION_COLUMNS), section),
+        (names(report::RUNNING_COLUMNS), running),
+    ))
 }
 
 /// Columns whose cells are counts: read as int64 where every cell is one.

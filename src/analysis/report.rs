@@ -65,6 +65,11 @@ pub fn exit_code(a: &Analysis) -> u8 {
     }
 }
 
+/// lyapunov.csv's header: the running exponent at each Poincaré sample.
+pub const RUNNING_COLUMNS: &str = "k,t,largest_lyapunov";
+/// poincare.csv's header: the section after the transient.
+pub const SECTION_COLUMNS: &str = "k,t,lambda1,lambda1_dot";
+
 /// analysis.json's text: the figures, how they were computed, and the scene.
 pub fn json(scene: &Scene, a: &Analysis) -> String {
     // Plain numbers, options and strings: nothing here fails to serialise.
@@ -109,13 +114,13 @@ pub fn write(dir: &Path, scene: &Scene, a: &Analysis) -> Result<(), JobError> {
     write_json_atomic(&path, &report(scene, a)).map_err(|e| JobError::output(&path, e))?;
     write_csv(
         &dir.join("lyapunov.csv"),
-        "k,t,largest_lyapunov",
+        RUNNING_COLUMNS,
         a.running.iter().enumerate(),
         |f, (i, &(t, l))| f.push(format_args!("{},{t},{l}", a.transient_periods + 1 + i as u64)),
     )?;
     write_csv(
         &dir.join("poincare.csv"),
-        "k,t,lambda1,lambda1_dot",
+        SECTION_COLUMNS,
         a.section.iter(),
         |f, &(k, t, x)| f.push(format_args!("{k},{t},{},{}", x[0], x[1])),
     )?;
