@@ -1,7 +1,6 @@
 //! The `balloon` application on the core ([`balloon_core`], re-exported
 //! here so that `balloon::model` and the rest read as one library):
 //!
-//! - [`simulate`]: one scene run in this process, written to a folder with plots.
 //! - [`plot`]: the paper-style PNG plots, drawn from a run's files.
 //! - [`study`]: grids over any scene keys, sharded, merged, on Slurm.
 //! - [`sweep`]: the Fig. 5 grid of gains, a study over kind × Kp × Kd.
@@ -32,7 +31,6 @@ pub mod monitor;
 pub mod plot;
 pub mod procfs;
 pub mod rows;
-pub mod simulate;
 pub mod stability;
 pub mod study;
 pub mod sweep;

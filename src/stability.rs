@@ -153,7 +153,7 @@ impl Linear {
 pub fn simulated_stable(scene: &Scene, h: f64) -> Result<bool, JobError> {
     let s = scene.edit(|s| s.run.tick = h)?;
     let mut errors = crate::control::metrics::PeriodErrors::new(s.load.period(), s.whole_periods());
-    let report = crate::job::observe(&s, &mut errors)?;
+    let report = crate::job::observe_infallible(&s, &mut errors)?;
     let [first, last] = s.steady_periods();
     Ok(report.outcome.error.is_none() && errors.steady_max(first, last).is_some_and(|e| e < s.control.amplitude))
 }

@@ -174,7 +174,7 @@ impl Scenario {
     pub fn simulate(&self) -> Result<Run, HarnessError> {
         let scene = self.load(&[])?;
         let dir = self.dir();
-        let summary = crate::simulate::simulate(&scene, &dir)?;
+        let summary = crate::job::simulate(&scene, &dir)?;
         // The plots `balloon simulate` draws, so the folder is the same.
         crate::plot::draw_run(&dir).map_err(|e| crate::job::JobError::output(&dir, std::io::Error::other(e)))?;
         Ok(Run {

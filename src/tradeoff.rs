@@ -4,7 +4,7 @@
 
 use crate::control::metrics::PeriodErrors;
 use crate::integrate::Integrator;
-use crate::job::{observe, schedule, start, JobError};
+use crate::job::{observe, observe_infallible, schedule, start, JobError};
 use crate::model::Excitation;
 use crate::model::{Dynamics, State};
 use crate::scene::{
@@ -214,7 +214,7 @@ pub fn closed_loop(base: &Scene) -> Result<Vec<ClosedLoopRow>, JobError> {
         .map(|&(g, kp, kd, kind, rate, tick)| {
             let s = closed_scene(base, g, kp, kd, kind, rate, tick).validate()?;
             let mut errors = PeriodErrors::new(s.load.period(), s.whole_periods());
-            let report = observe(&s, &mut errors)?;
+            let report = observe_infallible(&s, &mut errors)?;
             let [a, b] = s.steady_periods();
             let steady = errors.steady_max(a, b).filter(|_| report.outcome.error.is_none());
             Ok(ClosedLoopRow {

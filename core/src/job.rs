@@ -12,6 +12,7 @@ use crate::output::{write_json_atomic, LoopStats, Recorder, Summary, Tracking};
 use crate::scene::{dispatch, ControlKind, DriverKind, ModelKey, Scene, SceneError, SceneVisitor};
 use crate::tick::{self, ClosedLoop, Observer, OpenLoop, Schedule, SourceStop, VoltageSource};
 use std::collections::HashMap;
+use std::convert::Infallible;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 use std::time::Instant;
@@ -159,7 +160,7 @@ impl<E> Findings<E> {
 /// Run `scene` from `start` under `source` (any source of voltage: the
 /// excitation, a controller in this process, or one across the wire),
 /// handing every sample to `observer`.
-pub fn run_source<D: VoltageSource, O: Observer>(
+pub fn run_source<D: VoltageSource, O: Observer + ?Sized>(
     scene: &Scene,
     start: &Start,
     source: &mut D,
@@ -177,9 +178,20 @@ pub fn run_source<D: VoltageSource, O: Observer>(
 }
 
 /// Run `scene` in this process, open or closed loop as it says.
-pub fn observe<O: Observer>(scene: &Scene, observer: &mut O) -> Result<Findings<O::Error>, JobError> {
+pub fn observe<O: Observer + ?Sized>(scene: &Scene, observer: &mut O) -> Result<Findings<O::Error>, JobError> {
     in_process(scene)?;
     observe_from(scene, &start(scene)?, observer)
+}
+
+/// [`observe`] for an observer that cannot fail, taken as a trait object: the
+/// loop is compiled here once, at the core's optimisation, for the
+/// application's tables and searches (a virtual call a tick), not again in
+/// each crate at its own (docs/build-profile.md).
+pub fn observe_infallible(
+    scene: &Scene,
+    observer: &mut dyn Observer<Error = Infallible>,
+) -> Result<Findings<Infallible>, JobError> {
+    observe(scene, observer)
 }
 
 /// This process runs the model, bare or through the mock rig's sensor and
@@ -197,7 +209,7 @@ pub fn in_process(scene: &Scene) -> Result<(), JobError> {
 }
 
 /// [`observe`] from a start already found.
-pub fn observe_from<O: Observer>(
+pub fn observe_from<O: Observer + ?Sized>(
     scene: &Scene,
     start: &Start,
     observer: &mut O,
@@ -219,14 +231,14 @@ pub fn observe_from<O: Observer>(
     ))
 }
 
-struct Job<'a, D, O> {
+struct Job<'a, D, O: ?Sized> {
     scene: &'a Scene,
     start: &'a Start,
     source: &'a mut D,
     observer: &'a mut O,
 }
 
-impl<D: VoltageSource, O: Observer> SceneVisitor for Job<'_, D, O> {
+impl<D: VoltageSource, O: Observer + ?Sized> SceneVisitor for Job<'_, D, O> {
     type Output = Findings<O::Error>;
 
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, mut integrator: I) -> Self::Output {
@@ -262,6 +274,51 @@ pub fn tracking(scene: &Scene, start: &Start) -> Option<Tracking> {
             scene.steady_periods(),
         )),
         _ => None,
+    }
+}
+
+/// `balloon simulate`: run `scene` in this process and write `trace.csv`,
+/// `poincare.csv`, `summary.json` and `run.mcap` into `dir`. The scene's
+/// `[expect]` is checked before the summary is written (exit 6 in it for a
+/// missed bound), so `summary.json` and `run.mcap`'s summary message agree.
+/// (The command draws the plots from the folder afterwards: a plot that
+/// cannot be drawn does not take the run's verdict with it.) Here, not in
+/// the application, for the reason [`run_tracked`] is.
+pub fn simulate(scene: &Scene, dir: &Path) -> Result<Summary, JobError> {
+    in_process(scene)?;
+    let start = start(scene)?;
+    if scene.control.kind != ControlKind::None {
+        start.require_lambda_eq(scene)?;
+    }
+    record(scene, &start, dir, Expectations::Evaluate, |recorder| {
+        Ok((observe_from(scene, &start, recorder)?, None))
+    })
+}
+
+/// Run `scene` from `start`, recording nothing but the balloon's error
+/// against the reference at every tick, as the summary measures it
+/// ([`tracking`]; none in open loop): what a study's run needs of it. Not
+/// generic, so this loop is compiled here at the core's optimisation and
+/// not again in each crate that runs studies (docs/build-profile.md).
+pub fn run_tracked(scene: &Scene, start: &Start) -> Result<(Findings<Infallible>, Option<Tracking>), JobError> {
+    let mut error = TrueError(tracking(scene, start));
+    observe_from(scene, start, &mut error).map(|report| (report, error.0))
+}
+
+/// The balloon's error against the reference at every tick, the summary's
+/// [`Tracking`] (none in open loop).
+struct TrueError(Option<Tracking>);
+
+impl Observer for TrueError {
+    type Error = Infallible;
+    fn record(&mut self, s: &tick::Record) -> Result<(), Infallible> {
+        if let Some(t) = &mut self.0 {
+            t.track(s);
+        }
+        Ok(())
+    }
+    fn poincare(&mut self, _: u64, _: f64, _: &State) -> Result<(), Infallible> {
+        Ok(())
     }
 }
 

@@ -17,7 +17,7 @@ use std::path::PathBuf;
 pub fn simulate(py: Python<'_>, scene: &Bound<'_, PyScene>, dir: PathBuf) -> PyResult<()> {
     // A copy: the scene is not borrowed while the GIL is released.
     let scene = scene.borrow().scene.clone();
-    py.detach(move || balloon::simulate::simulate(&scene, &dir).map(drop))
+    py.detach(move || balloon::job::simulate(&scene, &dir).map(drop))
         .map_err(crate::job_error)
 }
 

@@ -20,7 +20,7 @@ struct Json<'a> {
     /// The same per excitation period, `λ·2π/Ω`.
     lyapunov_per_period: Option<f64>,
     zero_one_k: Option<f64>,
-    classification: super::Classification,
+    classification: super::classify::Classification,
     compression_fraction: f64,
     lambda1_min: f64,
     lambda1_max: f64,

@@ -9,7 +9,7 @@ pub fn run(args: &SimulateArgs) -> CommandOutcome {
         Err(e) => return CommandOutcome::failed(None, e, exit::BAD_INPUT),
     };
     let expect = Some(scene.expect.clone());
-    let summary = match crate::simulate::simulate(&scene, &args.out) {
+    let summary = match crate::job::simulate(&scene, &args.out) {
         Ok(summary) => summary,
         Err(e) => return CommandOutcome::failed(expect, Chain(&e), e.exit_code()),
     };

@@ -133,9 +133,9 @@ impl Channels {
     fn publish(&self, message: &Outgoing, json: &mut Vec<u8>) {
         json.clear();
         let (channel, printed) = match message {
-            Outgoing::State(m) => (STATE, serde_json::to_writer(&mut *json, m)),
-            Outgoing::Poincare(m) => (POINCARE, serde_json::to_writer(&mut *json, m)),
-            Outgoing::Fault(m) => (FAULTS, serde_json::to_writer(&mut *json, m)),
+            Outgoing::State(m) => (STATE, m.print(json)),
+            Outgoing::Poincare(m) => (POINCARE, m.print(json)),
+            Outgoing::Fault(m) => (FAULTS, m.print(json)),
         };
         // Structs of numbers and strings: printing cannot fail.
         if printed.is_ok() {

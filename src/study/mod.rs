@@ -20,10 +20,8 @@ pub mod slurm;
 pub mod spread;
 
 use crate::exit;
-use crate::job::{self, observe_from};
-use crate::output::Tracking;
+use crate::job;
 use crate::scene::{Fingerprint, RawScene, Scene, SceneError};
-use crate::tick::{Observer, Record};
 use grid::Grid;
 use rayon::prelude::*;
 use shard::Shard;
@@ -307,10 +305,7 @@ fn grid_error(key: &str, value: &str, e: SceneError) -> StudyError {
 /// window, stable when below the amplitude.
 pub fn run_scene(scene: &Scene) -> RunFigures {
     let started = std::time::Instant::now();
-    let begun = job::start(scene).and_then(|start| {
-        let mut error = TrueError(job::tracking(scene, &start));
-        observe_from(scene, &start, &mut error).map(|report| (report, error.0))
-    });
+    let begun = job::start(scene).and_then(|start| job::run_tracked(scene, &start));
     let (report, tracking) = match begun {
         Ok(begun) => begun,
         // A point of the grid with no equilibrium to start from is a result
@@ -339,23 +334,6 @@ pub fn run_scene(scene: &Scene) -> RunFigures {
         error: report.outcome.error.as_ref().map(|e| e.to_string()),
         ticks: report.outcome.ticks,
         wall_seconds: started.elapsed().as_secs_f64(),
-    }
-}
-
-/// The balloon's error against the reference at every tick, the summary's
-/// [`Tracking`] (none in open loop); what a run needs of its records.
-struct TrueError(Option<Tracking>);
-
-impl Observer for TrueError {
-    type Error = std::convert::Infallible;
-    fn record(&mut self, s: &Record) -> Result<(), Self::Error> {
-        if let Some(t) = &mut self.0 {
-            t.track(s);
-        }
-        Ok(())
-    }
-    fn poincare(&mut self, _: u64, _: f64, _: &crate::model::State) -> Result<(), Self::Error> {
-        Ok(())
     }
 }
 

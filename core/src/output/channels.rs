@@ -16,6 +16,7 @@ use crate::wire::telemetry::{
     EventMsg, RecordMsg, EVENT_CONTROLLER_RESTART, EVENT_FAULT_END, EVENT_FAULT_START, RECORD_SAFE,
 };
 use serde::Serialize;
+use std::io;
 
 /// MCAP's name for messages that are UTF-8 JSON text.
 pub const MESSAGE_ENCODING: &str = "json";
@@ -226,6 +227,32 @@ impl FaultMessage {
             text: e.text().to_string(),
         }
     }
+}
+
+/// Each channel's message printed as JSON (every channel's encoding) onto
+/// `json`. Concrete, not generic: run.mcap's writer and the live view print
+/// with one copy of the code, compiled at the core's optimisation
+/// (docs/build-profile.md).
+impl StateMessage {
+    pub fn print(&self, json: &mut Vec<u8>) -> io::Result<()> {
+        print(json, self)
+    }
+}
+
+impl PoincareMessage {
+    pub fn print(&self, json: &mut Vec<u8>) -> io::Result<()> {
+        print(json, self)
+    }
+}
+
+impl FaultMessage {
+    pub fn print(&self, json: &mut Vec<u8>) -> io::Result<()> {
+        print(json, self)
+    }
+}
+
+fn print(json: &mut Vec<u8>, message: &impl Serialize) -> io::Result<()> {
+    serde_json::to_writer(&mut *json, message).map_err(io::Error::other)
 }
 
 /// What a message's MCAP log time is, in nanoseconds.

@@ -167,9 +167,9 @@ impl Sink<(Message, u64)> for Channels {
         for (m, log_time) in block {
             self.json.clear();
             match m {
-                Message::State(s) => print(&mut self.json, s)?,
-                Message::Poincare(p) => print(&mut self.json, p)?,
-                Message::Fault(f) => print(&mut self.json, f)?,
+                Message::State(s) => s.print(&mut self.json)?,
+                Message::Poincare(p) => p.print(&mut self.json)?,
+                Message::Fault(f) => f.print(&mut self.json)?,
                 Message::Summary(text) => self.json.extend_from_slice(text),
             }
             self.message(m.channel(), *log_time)?;
@@ -181,10 +181,6 @@ impl Sink<(Message, u64)> for Channels {
     fn end(&mut self) -> io::Result<()> {
         self.writer.finish().map_err(mcap_error).map(drop)
     }
-}
-
-fn print(json: &mut Vec<u8>, message: &impl serde::Serialize) -> io::Result<()> {
-    serde_json::to_writer(&mut *json, message).map_err(io::Error::other)
 }
 
 fn mcap_error(e: mcap::McapError) -> io::Error {

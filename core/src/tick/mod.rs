@@ -351,7 +351,7 @@ pub enum Between {
 /// fall in the tick starting at `t` with sample `x` (only `t` itself on the
 /// `last` tick). An instant on the tick is the sample; one between ticks is
 /// what `between(dt)` says, `dt` after `t`.
-pub fn poincare_tick<O: Observer>(
+pub fn poincare_tick<O: Observer + ?Sized>(
     observer: &mut O,
     next: &mut u64,
     schedule: &Schedule,
@@ -394,7 +394,7 @@ where
     M: Dynamics,
     I: Integrator + Clone,
     D: VoltageSource,
-    O: Observer,
+    O: Observer + ?Sized,
 {
     let tick = schedule.tick;
     let mut x = x0;

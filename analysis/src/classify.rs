@@ -2,7 +2,7 @@
 //! quasi-periodic, chaotic, diverged; and whether a slow envelope (beating)
 //! is present. The rule and where it can be wrong: docs/dynamics.md.
 
-use crate::model::State;
+use balloon_core::model::State;
 use balloon_core::spectrum::{self, Complex};
 use serde::Serialize;
 

@@ -14,8 +14,8 @@
 //! control the error of both, which two nearby trajectories stepped apart
 //! could not.
 
-use crate::integrate::{IntegrationError, Integrator};
-use crate::tick::DivergenceKind;
+use balloon_core::integrate::{IntegrationError, Integrator};
+use balloon_core::tick::DivergenceKind;
 use nalgebra::{SMatrix, SVector};
 
 /// A continuous-time system `x' = f(T, x)` in `N` dimensions.
@@ -78,7 +78,7 @@ pub trait Watch<const N: usize> {
 /// Why a flow could not be followed to the end.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FlowStop {
-    #[error("left the domain ({kind:?}) between T = {} and T = {}", crate::units::Time(*.t_from), crate::units::Time(*.t_to))]
+    #[error("left the domain ({kind:?}) between T = {} and T = {}", balloon_core::units::Time(*.t_from), balloon_core::units::Time(*.t_to))]
     Diverged {
         kind: DivergenceKind,
         t_from: f64,

@@ -25,7 +25,7 @@ const FREQUENCIES: usize = 100;
 
 /// The fewest points the test is run on: with fewer, `N/10` lags are too
 /// few for a correlation to mean anything.
-pub const MIN_POINTS: usize = crate::scene::MIN_ANALYSIS_PERIODS as usize;
+pub const MIN_POINTS: usize = balloon_core::scene::MIN_ANALYSIS_PERIODS as usize;
 
 /// `K` of the series `phi`, with the frequencies drawn from `seed`; `None`
 /// for fewer than [`MIN_POINTS`] points or non-finite ones.
