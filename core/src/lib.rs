@@ -8,7 +8,9 @@
 //! - [`control`]: PD and ILC-PD control laws and their error metrics.
 //! - [`tick`]: the tick loop shared by every mode, and the closed loop where
 //!   a law meets the model.
-//! - [`job`]: one run of a scene: its start, the loop, its recording.
+//! - [`job`]: one run of a scene: its start, the loop, its recording;
+//!   `balloon simulate`'s run and a study's, not generic, so that the
+//!   application (at opt-level 1) does not compile the loop again.
 //! - [`scene`]: TOML scenes, overrides and range checks.
 //! - [`output`]: traces and summaries, written as the run goes.
 //! - [`wire`]: the messages between plant and controller; [`ipc`]: the iceoryx2 link;

@@ -234,18 +234,21 @@ impl FaultMessage {
 /// with one copy of the code, compiled at the core's optimisation
 /// (docs/build-profile.md).
 impl StateMessage {
+    /// Printed as JSON onto `json`.
     pub fn print(&self, json: &mut Vec<u8>) -> io::Result<()> {
         print(json, self)
     }
 }
 
 impl PoincareMessage {
+    /// Printed as JSON onto `json` (see [`StateMessage::print`]).
     pub fn print(&self, json: &mut Vec<u8>) -> io::Result<()> {
         print(json, self)
     }
 }
 
 impl FaultMessage {
+    /// Printed as JSON onto `json` (see [`StateMessage::print`]).
     pub fn print(&self, json: &mut Vec<u8>) -> io::Result<()> {
         print(json, self)
     }

@@ -7,7 +7,7 @@ use super::{IntegratorKind, Scene, SceneError};
 use serde::{Deserialize, Serialize};
 
 /// The fewest periods the analysis measures over: the 0-1 test needs them
-/// (`balloon::analysis::zero_one::MIN_POINTS` is this number).
+/// (`balloon_analysis::zero_one::MIN_POINTS` is this number).
 pub const MIN_ANALYSIS_PERIODS: u64 = 100;
 /// The most periods it measures over: each keeps its Poincaré point in memory.
 const MAX_ANALYSIS_PERIODS: u64 = 1_000_000;

@@ -1,11 +1,12 @@
 //! One RK4 step of the coupled model against the bare balloon, through the
 //! project's `Integrator` trait and written out by hand.
 //!
-//! `cargo bench --bench rk4_step`
+//! `cargo bench --bench rk4_step`. In the core, so that it is built at the
+//! core's opt-level 3, as the daemons are, not at the application's 1.
 
-use balloon::integrate::{Integrator, Rk4};
-use balloon::model::{Balloon, Dynamics, Gent, InertialLayer, NeoHookean, NoLayer, State};
-use balloon::model::{Excitation, VoltageLaw};
+use balloon_core::integrate::{Integrator, Rk4};
+use balloon_core::model::{Balloon, Dynamics, Gent, InertialLayer, NeoHookean, NoLayer, State};
+use balloon_core::model::{Excitation, VoltageLaw};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 
 const TICK: f64 = 0.01;
@@ -119,7 +120,7 @@ fn benches(c: &mut Criterion) {
         b.iter(|| {
             let m = black_box(&model);
             let mut f = |s: f64, y: &State| m.deriv(y, EXCITATION.at(s));
-            x = balloon::integrate::rk4_step(&mut f, t, &x, TICK);
+            x = balloon_core::integrate::rk4_step(&mut f, t, &x, TICK);
             t += TICK;
             if t > 1000.0 {
                 (t, x) = (0.0, x0);
