@@ -359,10 +359,7 @@ impl Running {
         }
         let _ = self.child.kill();
         let _ = self.child.wait();
-        let given_up = Instant::now() + STOP_MARGIN;
-        while !daemons.iter().all(|&d| dead(d)) && Instant::now() < given_up {
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        await_death(&daemons);
         self.output();
     }
 }
@@ -391,19 +388,41 @@ impl Running {
         use nix::sys::signal::{kill, Signal};
         use nix::unistd::Pid;
         let pid = self.child.id();
+        let daemons = children_of(pid);
         let _ = kill(Pid::from_raw(pid as i32), Signal::SIGTERM);
         let given_up = Instant::now() + self.grace;
         while Instant::now() < given_up {
             if let Ok(Some(_)) = self.child.try_wait() {
+                // A daemon it gave up on (SIGKILL, on drop) may still be dying.
+                await_death(&daemons);
                 return;
             }
             std::thread::sleep(Duration::from_millis(20));
         }
-        for daemon in children_of(pid) {
+        let daemons = children_of(pid);
+        for &daemon in &daemons {
             let _ = kill(Pid::from_raw(daemon), Signal::SIGKILL);
         }
         let _ = self.child.kill();
         let _ = self.child.wait();
+        // SIGKILL is delivered, not done: a daemon unmaps its locked memory
+        // before it dies, and is an orphan by then. Return once it has.
+        await_death(&daemons);
+    }
+}
+
+/// Wait until each of `pids` has died ([`dead`]), for [`STOP_MARGIN`] at
+/// most; whether they all did.
+pub fn await_death(pids: &[i32]) -> bool {
+    let given_up = Instant::now() + STOP_MARGIN;
+    loop {
+        if pids.iter().all(|&p| dead(p)) {
+            return true;
+        }
+        if Instant::now() >= given_up {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 

@@ -122,13 +122,9 @@ pub fn await_start(program: &str, instance: &str) {
 }
 
 /// Wait until every process of `dying` (PIDs taken before they were
-/// signalled) has died, at most 10 s ([`balloon::testing::dead`]).
+/// signalled) has died, at most 10 s ([`balloon::testing::await_death`]).
 pub fn await_dead(dying: &[i32]) {
-    let started = Instant::now();
-    while !dying.iter().all(|&pid| balloon::testing::dead(pid)) {
-        assert!(started.elapsed() < Duration::from_secs(10), "{dying:?} did not exit");
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    assert!(balloon::testing::await_death(dying), "{dying:?} did not exit");
 }
 
 /// Wait until the trace has `rows` rows on disk (it is flushed every 4096 ticks).
