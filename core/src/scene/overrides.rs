@@ -1,22 +1,41 @@
 //! Parsing scene text and applying `--set key=value` overrides.
+//!
+//! A file, its overrides and a study's values are all deserialised from a
+//! `toml::Value`: the scene's serde code is compiled for that one
+//! deserialiser, not also for toml's document deserialiser (which would
+//! double it, some 200 000 of the core's LLVM lines). A file's error is
+//! placed afterwards, on the key or value its path names.
+
+use serde_path_to_error::Segment;
+use toml::de::{DeTable, DeValue};
 
 use super::{RawScene, SceneError};
 
 /// Deserialise the file itself, reporting syntax and key errors with the
 /// line and column where they sit.
 pub fn parse_file(text: &str, origin: &str) -> Result<RawScene, SceneError> {
-    let de = toml::Deserializer::parse(text).map_err(|err| located(text, origin, String::new(), err))?;
-    serde_path_to_error::deserialize(de).map_err(|err| {
-        let path = err.path().to_string();
-        located(text, origin, path, err.into_inner())
+    let table: toml::Table = text.parse().map_err(|err: toml::de::Error| {
+        let span = err.span();
+        located(text, origin, String::new(), first_line(err.message()), span)
+    })?;
+    serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|err| {
+        let message = first_line(err.inner().message());
+        // serde names an unknown key as it reads the key: the error is the key's.
+        let span = span_of(text, err.path(), message.starts_with("unknown field"));
+        located(text, origin, err.path().to_string(), message, span)
     })
 }
 
 /// The file's error at `path` (empty: the syntax), with its line and
-/// column where the parser knows them.
-fn located(text: &str, origin: &str, path: String, inner: toml::de::Error) -> SceneError {
-    let message = first_line(inner.message());
-    match inner.span() {
+/// column where they are known.
+fn located(
+    text: &str,
+    origin: &str,
+    path: String,
+    message: String,
+    span: Option<std::ops::Range<usize>>,
+) -> SceneError {
+    match span {
         Some(span) => {
             let (line, column) = line_column(text, span.start);
             let message = if path.is_empty() || path == "." {
@@ -37,6 +56,43 @@ fn located(text: &str, origin: &str, path: String, inner: toml::de::Error) -> Sc
             message,
         },
     }
+}
+
+/// Where in `text` (which parses) the value at `path` is written, or its
+/// key if `key`; as deep as the path can be followed (an enum's buffered
+/// content has no path within it).
+fn span_of(text: &str, path: &serde_path_to_error::Path, key: bool) -> Option<std::ops::Range<usize>> {
+    let root = DeTable::parse(text).ok()?;
+    let mut span = root.span();
+    let mut table = Some(root.get_ref());
+    let mut array = None;
+    let segments: Vec<&Segment> = path.iter().collect();
+    for (i, segment) in segments.iter().enumerate() {
+        let found = match (segment, table, array) {
+            (Segment::Map { key: name } | Segment::Enum { variant: name }, Some(t), _) => {
+                t.iter().find(|(k, _)| k.get_ref() == name).map(|(k, v)| {
+                    if key && i + 1 == segments.len() {
+                        (k.span(), v.get_ref())
+                    } else {
+                        (v.span(), v.get_ref())
+                    }
+                })
+            }
+            (Segment::Seq { index }, _, Some(a)) => {
+                let a: &toml::de::DeArray = a;
+                a.get(*index).map(|v| (v.span(), v.get_ref()))
+            }
+            _ => None,
+        };
+        let Some((at, value)) = found else { break };
+        span = at;
+        (table, array) = match value {
+            DeValue::Table(t) => (Some(t), None),
+            DeValue::Array(a) => (None, Some(a)),
+            _ => (None, None),
+        };
+    }
+    Some(span)
 }
 
 /// Apply overrides in order to the file's table and deserialise again. Each
@@ -144,8 +200,15 @@ fn with_snippet(message: String, found: Option<&str>) -> String {
     }
 }
 
+/// The message's first line, in words a user can act on: `toml::Value`
+/// refuses a number or an array for a named choice (an enum) as a "unit
+/// variant", which it is not.
 fn first_line(message: &str) -> String {
-    message.lines().next().unwrap_or(message).trim().to_string()
+    let line = message.lines().next().unwrap_or(message).trim();
+    if line == "invalid type: unit variant, expected string only" {
+        return "invalid type: expected one of its names, as a string".to_string();
+    }
+    line.to_string()
 }
 
 fn line_column(text: &str, offset: usize) -> (usize, usize) {
@@ -153,4 +216,75 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
     let line = before.matches('\n').count() + 1;
     let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
     (line, column)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The error `text` gives, as the command line prints it.
+    fn error(text: &str) -> String {
+        parse_file(text, "s.toml").unwrap_err().to_string()
+    }
+
+    #[test]
+    fn a_files_error_is_placed_on_the_key_or_value_its_path_names() {
+        // line:column of what toml's document deserialiser placed them on
+        // (before the scene was read through `toml::Value`).
+        let cases = [
+            // an unknown key: the key, in a header, a nested section, at the root
+            (
+                "[passive]\ng = 3.0\n[passive.x]\ny=1\n",
+                "s.toml:3:10: `passive.x`: unknown field `x`",
+            ),
+            (
+                "[plant.modbus.serial]\nwhat = 1\n",
+                "s.toml:2:1: `plant.modbus.serial.what`: unknown field",
+            ),
+            ("a.b.c = 1\n", "s.toml:1:1: `a`: unknown field `a`"),
+            // a bad value: the value, inline, dotted, in an array, indented
+            (
+                "[plant]\nmodbus = { serial = { baud = \"x\" } }\n",
+                "s.toml:2:30: `plant.modbus.serial.baud`",
+            ),
+            (
+                "passive.g = \"x\"\n",
+                "s.toml:1:13: `passive.g`: invalid type: string \"x\", expected f64",
+            ),
+            (
+                "[metrics]\nsteady_periods = [1, \"x\"]\n",
+                "s.toml:2:22: `metrics.steady_periods[1]`",
+            ),
+            (
+                "\n\n[load]\n\n    v_dc = [ ]\n",
+                "s.toml:5:12: `load.v_dc`: invalid type: sequence",
+            ),
+            (
+                "[control]\nkind = \"foo\"\n",
+                "s.toml:2:8: `control.kind`: unknown variant `foo`",
+            ),
+            // a section that is a value
+            ("passive = 3\n", "s.toml:1:11: `passive`: invalid type: integer `3`"),
+            // the syntax, as the parser placed it
+            ("[passive]\ng = = 3\n", "s.toml:2:5: extra `=`"),
+            ("[control]\nkp = 1\nkp = 2\n", "s.toml:3:1: duplicate key: `kp`"),
+        ];
+        for (text, expected) in cases {
+            let got = error(text);
+            assert!(got.starts_with(expected), "{text:?}: {got}");
+        }
+    }
+
+    #[test]
+    fn a_number_for_a_named_choice_asks_for_a_name() {
+        assert_eq!(
+            error("[control]\nkind = 3\n"),
+            "s.toml:2:8: `control.kind`: invalid type: expected one of its names, as a string"
+        );
+        let over = apply(parse_file("", "s.toml").unwrap(), "", &["run.integrator=3".into()]).unwrap_err();
+        assert_eq!(
+            over.to_string(),
+            "--set run.integrator=3: `run.integrator`: invalid type: expected one of its names, as a string"
+        );
+    }
 }
