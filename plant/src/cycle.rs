@@ -144,7 +144,7 @@ pub struct Setup {
 /// `observer`, and to `log` if there is one. The driver is deactivated at
 /// the end whatever happened; if that fails or leaves another voltage than
 /// the safe voltage, a run that had not failed yet fails with it.
-pub fn run<D: Driver, X: TickExchange, O: Observer>(
+pub fn run<D: Driver + ?Sized, X: TickExchange + ?Sized, O: Observer>(
     driver: &mut D,
     link: &mut X,
     observer: &mut O,
@@ -187,7 +187,7 @@ pub struct Attachments<'a> {
     pub thread: Option<&'a balloon_core::scheduling::LoopThread>,
 }
 
-fn ticks<D: Driver, X: TickExchange, O: Observer>(
+fn ticks<D: Driver + ?Sized, X: TickExchange + ?Sized, O: Observer>(
     driver: &mut D,
     link: &mut X,
     observer: &mut O,

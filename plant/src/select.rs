@@ -61,11 +61,18 @@ pub fn prepare(scene: &Scene) -> Result<Prepared, PrepareError> {
 
 /// Run `scene` from `start` through its driver, exchanging with the
 /// controller over `link`.
-pub fn run<X: TickExchange>(
+///
+/// The cycle gets the driver and the link as trait objects: one copy of the
+/// loop for every driver (each model and integrator, with or without the
+/// mock rig) and both exchanges, instead of 52 compiled into the plant. A
+/// tick calls them about ten times; what a call does (an integration, a
+/// wait on the controller) is compiled in the driver's or the link's own
+/// code as before (docs/build-profile.md, the daemons' loop).
+pub fn run(
     scene: &Scene,
     start: &Start,
     prepared: Prepared,
-    link: &mut X,
+    link: &mut dyn TickExchange,
     recorder: &mut Recorder,
     attached: Attachments<'_>,
 ) -> (Findings<std::io::Error>, DriverStats) {
@@ -108,10 +115,10 @@ pub fn run<X: TickExchange>(
     (report, stats)
 }
 
-struct Context<'a, 's, X> {
+struct Context<'a, 's> {
     scene: &'a Scene,
     start: &'a Start,
-    link: &'a mut X,
+    link: &'a mut dyn TickExchange,
     recorder: &'a mut Recorder,
     attached: Attachments<'s>,
     scales: Scales,
@@ -119,8 +126,8 @@ struct Context<'a, 's, X> {
     safe: f64,
 }
 
-impl<X: TickExchange> Context<'_, '_, X> {
-    fn cycle<D: crate::driver::Driver>(self, driver: &mut D) -> CycleOutcome<std::io::Error> {
+impl Context<'_, '_> {
+    fn cycle(self, driver: &mut dyn crate::driver::Driver) -> CycleOutcome<std::io::Error> {
         let setup = cycle::Setup {
             schedule: job::schedule(self.scene),
             scales: self.scales,
@@ -130,7 +137,7 @@ impl<X: TickExchange> Context<'_, '_, X> {
     }
 }
 
-impl<X: TickExchange> SceneVisitor for Context<'_, '_, X> {
+impl SceneVisitor for Context<'_, '_> {
     type Output = (CycleOutcome<std::io::Error>, StepCounts, f64);
 
     fn visit<M: Dynamics, I: Integrator + Clone>(self, model: M, integrator: I) -> Self::Output {
