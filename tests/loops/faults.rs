@@ -71,10 +71,17 @@ fn killed_controller_is_restarted_and_learning_resumes_from_the_checkpoint() {
     let _file = common::file_turn(module_path!());
     let _serial = serial();
     let dir = scratch("fault-restart");
+    // safety.lockstep_wait below supervise.backoff (0.2 s), so that the
+    // outage has begun before the restarted controller can answer
+    // (tests/loops/mcap.rs's restart test says why).
     let running = scenario(
         &dir,
         &LOCKSTEP,
-        &["run.duration=2000", "metrics.steady_periods=[35, 40]"],
+        &[
+            "run.duration=2000",
+            "metrics.steady_periods=[35, 40]",
+            "safety.lockstep_wait=0.05",
+        ],
     )
     .spawn()
     .unwrap();

@@ -224,6 +224,14 @@ fn a_lockstep_launch_with_a_killed_controller_records_the_outage_as_it_starts_an
         "output.mcap=true",
         "--set",
         "run.duration=2000",
+        // The plant gives up on an answer after safety.lockstep_wait, the
+        // supervisor restarts after supervise.backoff: both 0.2 s by
+        // default, so a controller back within a few ms of its backoff could
+        // answer before the outage began (it did, once in CI: a round trip
+        // of 201 ms and no silence recorded). At 0.05 s the outage starts
+        // 150 ms before any restart can answer.
+        "--set",
+        "safety.lockstep_wait=0.05",
     ];
     let mut launch = spawn_launch(&instance, &dir, &args);
     await_start("balloon-controller", &instance);
