@@ -67,7 +67,7 @@ pub fn prepare(scene: &Scene) -> Result<Prepared, PrepareError> {
 /// mock rig) and both exchanges, instead of 52 compiled into the plant. A
 /// tick calls them about ten times; what a call does (an integration, a
 /// wait on the controller) is compiled in the driver's or the link's own
-/// code as before (docs/build-profile.md, the daemons' loop).
+/// code as before (docs/build-profile.md, "Three more cuts").
 pub fn run(
     scene: &Scene,
     start: &Start,

@@ -122,7 +122,8 @@ pub fn await_start(program: &str, instance: &str) {
 }
 
 /// Wait until every process of `dying` (PIDs taken before they were
-/// signalled) has died, at most 10 s ([`balloon::testing::await_death`]).
+/// signalled) has died, within [`balloon::testing::STOP_MARGIN`]
+/// ([`balloon::testing::await_death`]).
 pub fn await_dead(dying: &[i32]) {
     assert!(balloon::testing::await_death(dying), "{dying:?} did not exit");
 }

@@ -253,11 +253,15 @@ fn a_lockstep_launch_with_a_killed_controller_records_the_outage_as_it_starts_an
     let t0 = s["time_unit_seconds"].as_f64().unwrap();
     assert_states_are_trace_rows(&read.state, &trace, physical(t0));
 
+    // The longest outage: a stall of the loop before the kill (longer than
+    // lockstep_wait) records a short one of its own.
+    let span = |f: &&Value| f["end_t"].as_f64().unwrap_or(1e9) - f["start_t"].as_f64().unwrap_or(0.0);
     let outage = s["faults"]
         .as_array()
         .unwrap()
         .iter()
-        .find(|f| f["kind"] == "controller-silent")
+        .filter(|f| f["kind"] == "controller-silent")
+        .max_by(|a, b| span(a).total_cmp(&span(b)))
         .unwrap_or_else(|| panic!("{}", s["faults"]))
         .clone();
     let (start, end) = (outage["start_t"].as_f64().unwrap(), outage["end_t"].as_f64().unwrap());

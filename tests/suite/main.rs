@@ -1,9 +1,10 @@
 //! The integration tests that need no running loop, in one harness (one
 //! binary to build and link instead of eleven): the physics against published
 //! and independent values, the integrators' orders, the control laws against
-//! Table 1 and Fig. 5, the command line's refusals, `balloon latency`, fuzzing, the sweeps, the tuner and
-//! trade-off tables, the SciPy peer and the dynamics analysis. The tests
-//! that run the loops are the other harness, tests/loops/.
+//! Table 1 and Fig. 5, the command line's refusals, `balloon latency`,
+//! fuzzing, the sweeps, the tuner and trade-off tables, the SciPy peer, the
+//! dynamics analysis and the lock file's patch. The tests that run the loops
+//! are the other harness, tests/loops/.
 
 #[path = "../common/mod.rs"]
 mod common;
@@ -16,6 +17,7 @@ mod extremes;
 mod fuzz;
 mod integrators;
 mod latency;
+mod manifest;
 mod peer;
 mod physics;
 mod stability;

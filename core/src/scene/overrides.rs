@@ -7,7 +7,7 @@
 //! placed afterwards, on the key or value its path names.
 
 use serde_path_to_error::Segment;
-use toml::de::{DeTable, DeValue};
+use toml::de::{DeArray, DeTable, DeValue};
 
 use super::{RawScene, SceneError};
 
@@ -60,39 +60,34 @@ fn located(
 
 /// Where in `text` (which parses) the value at `path` is written, or its
 /// key if `key`; as deep as the path can be followed (an enum's buffered
-/// content has no path within it).
+/// content has no path within it). None if not even its first key is there.
 fn span_of(text: &str, path: &serde_path_to_error::Path, key: bool) -> Option<std::ops::Range<usize>> {
     let root = DeTable::parse(text).ok()?;
     let mut span = root.span();
     let mut table = Some(root.get_ref());
-    let mut array = None;
-    let segments: Vec<&Segment> = path.iter().collect();
-    for (i, segment) in segments.iter().enumerate() {
+    let mut array: Option<&DeArray> = None;
+    let mut segments = path.iter().peekable();
+    let mut followed = 0;
+    while let Some(segment) = segments.next() {
+        let last = segments.peek().is_none();
         let found = match (segment, table, array) {
-            (Segment::Map { key: name } | Segment::Enum { variant: name }, Some(t), _) => {
-                t.iter().find(|(k, _)| k.get_ref() == name).map(|(k, v)| {
-                    if key && i + 1 == segments.len() {
-                        (k.span(), v.get_ref())
-                    } else {
-                        (v.span(), v.get_ref())
-                    }
-                })
-            }
-            (Segment::Seq { index }, _, Some(a)) => {
-                let a: &toml::de::DeArray = a;
-                a.get(*index).map(|v| (v.span(), v.get_ref()))
-            }
+            (Segment::Map { key: name } | Segment::Enum { variant: name }, Some(t), _) => t
+                .iter()
+                .find(|(k, _)| k.get_ref() == name)
+                .map(|(k, v)| (if key && last { k.span() } else { v.span() }, v.get_ref())),
+            (Segment::Seq { index }, _, Some(a)) => a.get(*index).map(|v| (v.span(), v.get_ref())),
             _ => None,
         };
         let Some((at, value)) = found else { break };
         span = at;
+        followed += 1;
         (table, array) = match value {
             DeValue::Table(t) => (Some(t), None),
             DeValue::Array(a) => (None, Some(a)),
             _ => (None, None),
         };
     }
-    Some(span)
+    (followed > 0 || path.iter().next().is_none()).then_some(span)
 }
 
 /// Apply overrides in order to the file's table and deserialise again. Each
@@ -265,6 +260,19 @@ mod tests {
             ),
             // a section that is a value
             ("passive = 3\n", "s.toml:1:11: `passive`: invalid type: integer `3`"),
+            // a missing key: the section's header; an array of tables
+            (
+                "[plant]\ndriver = \"modbus\"\n[plant.modbus]\n[plant.modbus.clock]\n",
+                "s.toml:4:1: `plant.modbus.clock`: missing field `register`",
+            ),
+            (
+                "[[metrics]]\nsteady_periods = [1, 2]\n",
+                "s.toml:1:1: `metrics[0]`: invalid type: map",
+            ),
+            (
+                "[[plant.modbus.sensor]]\nx = 1\n",
+                "s.toml:1:1: `plant.modbus.sensor[0]`: invalid type: map, expected u16",
+            ),
             // the syntax, as the parser placed it
             ("[passive]\ng = = 3\n", "s.toml:2:5: extra `=`"),
             ("[control]\nkp = 1\nkp = 2\n", "s.toml:3:1: duplicate key: `kp`"),
