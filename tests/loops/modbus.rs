@@ -216,12 +216,12 @@ fn judge(dir: &Path, truth: &Path) -> serde_json::Value {
     j
 }
 
-/// The median of periods 10–20's worst true error, % of A, computed here
+/// Each of the first 20 periods' worst true error, % of A, computed here
 /// from the box's `read` rows alone (the balloon's λ1 when each reading was
 /// taken, against the reference at that instant placed on the run's clock),
 /// not from the steps `balloon truth` interpolates at the ticks: an
-/// independent computation of the same figure at other instants.
-fn true_median_at_the_readings(s: &serde_json::Value, truth: &Path) -> f64 {
+/// independent computation of the same figures at other instants.
+fn true_periods_at_the_readings(s: &serde_json::Value, truth: &Path) -> [f64; 20] {
     let (a, lambda_eq) = (s["amplitude"].as_f64().unwrap(), s["lambda_eq"].as_f64().unwrap());
     let omega = s["scene"]["load"]["omega"].as_f64().unwrap();
     let tick = s["scene"]["run"]["tick"].as_f64().unwrap();
@@ -239,27 +239,92 @@ fn true_median_at_the_readings(s: &serde_json::Value, truth: &Path) -> f64 {
             worst[k as usize] = worst[k as usize].max(100.0 * e.abs() / a);
         }
     }
-    let mut late = worst[9..20].to_vec();
-    late.sort_by(f64::total_cmp);
-    late[5]
+    worst
+}
+
+/// How many of each of the first 20 periods' ticks went without a new
+/// reading, from driver.csv's flags.
+fn dropped_by_period(dir: &Path, s: &serde_json::Value) -> [u32; 20] {
+    let omega = s["scene"]["load"]["omega"].as_f64().unwrap();
+    let tick = s["scene"]["run"]["tick"].as_f64().unwrap();
+    let period = std::f64::consts::TAU / omega;
+    let mut dropped = [0; 20];
+    let flags = Csv::read(&dir.join("driver.csv")).column("dropped");
+    for (n, flag) in flags.iter().enumerate() {
+        let k = (n as f64 * tick / period).floor() as usize;
+        if k < 20 && *flag != 0.0 {
+            dropped[k] += 1;
+        }
+    }
+    dropped
+}
+
+/// Periods counted from 1, as the docs count them.
+fn numbered(periods: &[usize]) -> Vec<usize> {
+    periods.iter().map(|k| k + 1).collect()
+}
+
+/// The median of `periods`' figures among `pct` (% of A).
+fn median_of(pct: &[f64], periods: &[usize]) -> f64 {
+    let mut w: Vec<f64> = periods.iter().map(|&k| pct[k]).collect();
+    w.sort_by(f64::total_cmp);
+    w[w.len() / 2]
+}
+
+/// `balloon truth`'s figures of a completed run, as [`assert_judged`]
+/// checked them.
+struct Judged {
+    /// The median of periods 10–20's worst true error, % of A.
+    true_median: f64,
+    /// Each period's worst true error, % of A.
+    true_pct: Vec<f64>,
+    /// The stamping error's worst, µs.
+    worst_stamp_us: f64,
+    /// Periods 10–20 whose readings cover their ticks (from 0): at most 5 %
+    /// of their ticks went without a new reading.
+    covered: Vec<usize>,
 }
 
 /// What `balloon truth` says of a completed run, checked against what the
-/// run and the box recorded; the true and the sensed median of periods
-/// 10–20 (% of A) and the stamping error's worst (µs).
-fn assert_judged(test: &str, dir: &Path, s: &serde_json::Value, truth: &Path) -> (f64, f64, f64) {
+/// run and the box recorded.
+fn assert_judged(test: &str, dir: &Path, s: &serde_json::Value, truth: &Path) -> Judged {
     let j = judge(dir, truth);
     let (median, sensed) = (
         j["true_error"]["median_10_20_pct"].as_f64().unwrap(),
         j["sensed_error"]["median_10_20_pct"].as_f64().unwrap(),
     );
-    // The judge's figure, from the box's steps at the ticks, and this
-    // test's, from its readings: measured 0.001 % of A apart. Placing the
-    // box's record a tick off on the run's clock moves it by A·Ω·tick, 6 %.
-    let independent = true_median_at_the_readings(s, truth);
+    // The judge's figures, from the box's steps at the ticks, and this
+    // test's, from its readings, over the periods 10–20 whose readings
+    // cover their ticks (at most 5 % of them dropped): their medians
+    // measured 0.001–0.005 % of A apart, quiet or beside stress-ng. Placing
+    // the box's record a tick off on the run's clock moves them by A·Ω·tick,
+    // 6 %. A period a stall fell in is left out: its worst error may be
+    // where there was no reading (300 ms of the VM beside stress-ng: two
+    // periods without one, 36 and 71 % of A at the ticks).
+    let at_the_readings = true_periods_at_the_readings(s, truth);
+    let at_the_ticks: Vec<f64> = j["true_error"]["period_max_error_pct"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let dropped_in = dropped_by_period(dir, s);
+    let ticks_per_period = (std::f64::consts::TAU
+        / s["scene"]["load"]["omega"].as_f64().unwrap()
+        / s["scene"]["run"]["tick"].as_f64().unwrap()) as u32;
+    let covered: Vec<usize> = (9..20).filter(|&k| dropped_in[k] * 20 <= ticks_per_period).collect();
     assert!(
-        (median - independent).abs() < 0.05,
-        "{test}: true median {median} % of A at the ticks, {independent} % at the readings"
+        !covered.is_empty(),
+        "{test}: every one of periods 10–20 lost more than 5 % of its readings: {dropped_in:?}"
+    );
+    let (judged, independent) = (
+        median_of(&at_the_ticks, &covered),
+        median_of(&at_the_readings, &covered),
+    );
+    assert!(
+        (judged - independent).abs() < 0.05,
+        "{test}: over periods {:?}, true median {judged} % of A at the ticks, {independent} % at the readings",
+        numbered(&covered)
     );
     // The sensed figure is the run's own.
     assert_eq!(sensed, late_periods(s).0, "{test}");
@@ -275,24 +340,41 @@ fn assert_judged(test: &str, dir: &Path, s: &serde_json::Value, truth: &Path) ->
     // A reading's stamp is where the box took it to a few µs (measured
     // p50 5–9 µs of a 1215 µs tick); one a tick off would be 1215.
     assert!(stamp["p50_abs_us"].as_f64().unwrap() < 0.1 * tick_us, "{test}: {stamp}");
-    // The setpoints land after their tick was due, within it (measured
-    // p50 95–100 µs), nearly all of them.
-    let (landed, ticks) = (
+    // Every setpoint that did not land is one the I/O thread was behind
+    // for: a stall of k ticks (of the VM, the box or the thread) leaves k
+    // ticks without a new reading and k − 1 setpoints superseded. Tick 0's
+    // reading is always dropped (the thread has none yet) and the last
+    // setpoint may never land (the run ends): the two offset each other.
+    // Measured not landed against dropped: 1/1, 12/12, 1/2 quiet; 148/150,
+    // 83/87, 68/68, 55/56 beside stress-ng --cpu 2 --vm 1, where from 1 % to
+    // 7.4 % of the setpoints did not land (1919 of 2000 landed on a busy CI
+    // machine, a run that still completed). A driver that wrote every other
+    // setpoint, or a judge that matched them to the wrong tick, fails both.
+    let (landed, ticks, dropped) = (
         j["input"]["landed"].as_u64().unwrap(),
         j["input"]["ticks"].as_u64().unwrap(),
+        s["driver"]["dropped_readings"].as_u64().unwrap(),
     );
     assert!(
-        landed * 100 >= ticks * 99,
-        "{test}: {landed} of {ticks} setpoints landed"
+        ticks - landed <= dropped,
+        "{test}: {landed} of {ticks} setpoints landed, yet only {dropped} ticks went without a new reading"
     );
+    assert!(landed * 4 > ticks * 3, "{test}: {landed} of {ticks} setpoints landed");
+    // They land after their tick was due, within it (measured p50 95–120 µs).
     let delay = j["input"]["delay"]["p50_abs_us"].as_f64().unwrap();
     assert!((0.0..0.5 * tick_us).contains(&delay), "{test}: {}", j["input"]);
     eprintln!(
-        "{test}: true {median:.3} % of A, sensed {sensed:.3} %, at the readings {independent:.3} %; \
-         stamping {stamp}; input {}",
+        "{test}: true {median:.3} % of A, sensed {sensed:.3} %; over periods {:?}, {judged:.3} % at the ticks, \
+         {independent:.3} % at the readings; stamping {stamp}; input {}",
+        numbered(&covered),
         j["input"]["delay"]
     );
-    (median, sensed, stamp["max_abs_us"].as_f64().unwrap())
+    Judged {
+        true_median: median,
+        true_pct: at_the_ticks,
+        worst_stamp_us: stamp["max_abs_us"].as_f64().unwrap(),
+        covered,
+    }
 }
 
 /// The sensed figure is the true one but for the stamps' errors, and by no
@@ -306,21 +388,26 @@ fn assert_judged(test: &str, dir: &Path, s: &serde_json::Value, truth: &Path) ->
 /// (measured: sensed 0.37 %, true 0.13 %, worst stamp 205 µs, on a busy CI
 /// machine), where a quiet run's stamps keep it within 0.03–0.08 %. A sensed
 /// error against the wrong reference (a tick off: 6 % of A) fails it.
-fn assert_sensed_is_the_truth_but_for_the_stamps(
-    test: &str,
-    s: &serde_json::Value,
-    true_median: f64,
-    sensed: f64,
-    worst_stamp_us: f64,
-) {
+/// Over the periods whose readings cover their ticks: where a stall left
+/// ticks without a reading, the sensed error holds the last one's while the
+/// balloon goes its own way (beside stress-ng: sensed 6.8 % of A, true
+/// 7.9 % over all of periods 10–20, with the stamps within 18 µs).
+fn assert_sensed_is_the_truth_but_for_the_stamps(test: &str, s: &serde_json::Value, judged: &Judged) {
     let omega = s["scene"]["load"]["omega"].as_f64().unwrap();
     let tick = s["scene"]["run"]["tick"].as_f64().unwrap();
     let us_per_unit = s["realtime"]["period_seconds"].as_f64().unwrap() / tick * 1e6;
+    let worst_stamp_us = judged.worst_stamp_us;
     let bound = 0.1 + 100.0 * omega * worst_stamp_us / us_per_unit;
+    let periods = &judged.covered;
+    let (sensed, truth) = (
+        median_of(&periods_pct(s), periods),
+        median_of(&judged.true_pct, periods),
+    );
     assert!(
-        (sensed - true_median).abs() < bound,
-        "{test}: sensed {sensed} % of A, true {true_median} %, more apart than the worst stamp \
-         ({worst_stamp_us} µs) allows: {bound} %"
+        (sensed - truth).abs() < bound,
+        "{test}: over periods {:?}, sensed {sensed} % of A, true {truth} %, more apart than the worst stamp \
+         ({worst_stamp_us} µs) allows: {bound} %",
+        numbered(periods)
     );
 }
 
@@ -480,7 +567,7 @@ fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
             let periods = periods_pct(&s);
             let pd = periods[1];
             let (median, worst) = late_periods(&s);
-            let (true_median, _, worst_stamp) = assert_judged(exchange, &dir, &s, &truth);
+            let judged = assert_judged(exchange, &dir, &s, &truth);
             let dropped = s["driver"]["dropped_readings"].as_u64().unwrap();
             eprintln!(
                 "{exchange} at 823 Hz, run {attempt}: PD phase {pd:.2} % of A, periods 10–20 median {median:.2} %, \
@@ -488,8 +575,8 @@ fn at_823_hz_ilc_pd_tracks_through_the_registers_with_either_exchange() {
                  exchange {}; on the model: {model_pd:.2} %, {model_steady:.4} %",
                 s["realtime"]["lateness_ns"]["p99"], s["driver"]["request_ns"]
             );
-            assert_tracks_as_on_the_model(exchange, &s, model_pd, true_median);
-            assert_sensed_is_the_truth_but_for_the_stamps(exchange, &s, true_median, median, worst_stamp);
+            assert_tracks_as_on_the_model(exchange, &s, model_pd, judged.true_median);
+            assert_sensed_is_the_truth_but_for_the_stamps(exchange, &s, &judged);
             completed = true;
             break;
         }
@@ -521,7 +608,8 @@ fn the_box_clock_stamps_each_reading_where_the_box_took_it_through_a_crystal_200
             None
         })
         .expect("in three runs the VM never let the loop through");
-    let (true_median, sensed, worst_stamp) = assert_judged("clock", &dir, &s, &truth);
+    let judged = assert_judged("clock", &dir, &s, &truth);
+    let (true_median, worst_stamp) = (judged.true_median, judged.worst_stamp_us);
     let tick_us = s["realtime"]["period_seconds"].as_f64().unwrap() * 1e6;
     assert!(
         worst_stamp < 0.1 * tick_us,
@@ -540,7 +628,7 @@ fn the_box_clock_stamps_each_reading_where_the_box_took_it_through_a_crystal_200
         assert!(true_median < 1.0, "true median {true_median} % of A");
     }
     // Measured sensed 0.03 % above the true figure.
-    assert_sensed_is_the_truth_but_for_the_stamps("clock", &s, true_median, sensed, worst_stamp);
+    assert_sensed_is_the_truth_but_for_the_stamps("clock", &s, &judged);
 }
 
 #[test]

@@ -86,7 +86,7 @@ fn rtu_ilc_pd_tracks_through_a_paced_serial_line_with_either_exchange() {
             }
             let pd = periods_pct(&s)[1];
             let (median, worst) = late_periods(&s);
-            let (true_median, _, _) = assert_judged(&format!("RTU {exchange}"), &dir, &s, &truth);
+            let true_median = assert_judged(&format!("RTU {exchange}"), &dir, &s, &truth).true_median;
             let dropped = s["driver"]["dropped_readings"].as_u64().unwrap();
             let p50_us = s["driver"]["request_ns"]["p50"].as_f64().unwrap() / 1e3;
             eprintln!(
