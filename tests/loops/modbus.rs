@@ -242,21 +242,21 @@ fn true_periods_at_the_readings(s: &serde_json::Value, truth: &Path) -> [f64; 20
     worst
 }
 
-/// How many of each of the first 20 periods' ticks went without a new
-/// reading, from driver.csv's flags.
-fn dropped_by_period(dir: &Path, s: &serde_json::Value) -> [u32; 20] {
+/// The share of each of the first 20 periods' ticks that went without a
+/// new reading, from driver.csv's flags.
+fn dropped_by_period(dir: &Path, s: &serde_json::Value) -> [f64; 20] {
     let omega = s["scene"]["load"]["omega"].as_f64().unwrap();
     let tick = s["scene"]["run"]["tick"].as_f64().unwrap();
-    let period = std::f64::consts::TAU / omega;
-    let mut dropped = [0; 20];
+    let ticks_per_period = std::f64::consts::TAU / omega / tick;
+    let mut dropped = [0.0; 20];
     let flags = Csv::read(&dir.join("driver.csv")).column("dropped");
     for (n, flag) in flags.iter().enumerate() {
-        let k = (n as f64 * tick / period).floor() as usize;
+        let k = (n as f64 / ticks_per_period).floor() as usize;
         if k < 20 && *flag != 0.0 {
-            dropped[k] += 1;
+            dropped[k] += 1.0;
         }
     }
-    dropped
+    dropped.map(|n| n / ticks_per_period)
 }
 
 /// Periods counted from 1, as the docs count them.
@@ -309,10 +309,7 @@ fn assert_judged(test: &str, dir: &Path, s: &serde_json::Value, truth: &Path) ->
         .map(|v| v.as_f64().unwrap())
         .collect();
     let dropped_in = dropped_by_period(dir, s);
-    let ticks_per_period = (std::f64::consts::TAU
-        / s["scene"]["load"]["omega"].as_f64().unwrap()
-        / s["scene"]["run"]["tick"].as_f64().unwrap()) as u32;
-    let covered: Vec<usize> = (9..20).filter(|&k| dropped_in[k] * 20 <= ticks_per_period).collect();
+    let covered: Vec<usize> = (9..20).filter(|&k| dropped_in[k] <= 0.05).collect();
     assert!(
         !covered.is_empty(),
         "{test}: every one of periods 10–20 lost more than 5 % of its readings: {dropped_in:?}"
@@ -452,9 +449,9 @@ fn periods_pct(s: &serde_json::Value) -> Vec<f64> {
 /// the box spoils the period it falls in, and the median is the measure of
 /// the tracking that does not hang on where the stalls fell.
 fn late_periods(s: &serde_json::Value) -> (f64, f64) {
-    let mut late = periods_pct(s)[9..20].to_vec();
-    late.sort_by(f64::total_cmp);
-    (late[late.len() / 2], late[late.len() - 1])
+    let pct = periods_pct(s);
+    let late: Vec<usize> = (9..20).collect();
+    (median_of(&pct, &late), pct[9..20].iter().copied().fold(0.0, f64::max))
 }
 
 /// ILC-PD on the model driver, in real time: what the loop through the
